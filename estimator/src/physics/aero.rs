@@ -1,0 +1,127 @@
+//! In-flight acceleration: gravity, drag and Magnus lift.
+//!
+//! a(V, W) = g + c (-C_D |V| V + R (W x V) / (1 + 2 S)),  c = rho A / (2 m),
+//! S = R |W| / |V|.
+//!
+//! The lift is 1/2 rho A C_L(S) |V|^2 along W x V with C_L(S) = S / (1 + 2S)
+//! (Stepanek's 1 / (2 + 1/S)); written with W x V it is smooth at W = 0, where
+//! the spin direction is undefined, which keeps Gauss-Newton well behaved on
+//! shots with no spin.
+
+use super::{skew, BallParams, Mat3, Vec3};
+
+/// Below this speed the drag/lift terms are treated as zero (the ball is not
+/// in flight); avoids dividing by |V| = 0.
+const MIN_SPEED: f64 = 1e-9;
+
+/// Acceleration of the ball centre, m/s^2.
+pub fn acceleration(v: &Vec3, w: &Vec3, params: &BallParams) -> Vec3 {
+    let g = Vec3::new(0.0, 0.0, -params.gravity);
+    let speed = v.norm();
+    if speed < MIN_SPEED {
+        return g;
+    }
+    let c = params.aero_factor();
+    let s = params.radius * w.norm() / speed;
+    g + c * (-params.c_d * speed * v + params.radius * w.cross(v) / (1.0 + 2.0 * s))
+}
+
+/// d a / d V and d a / d W.
+#[derive(Clone, Copy, Debug)]
+pub struct AeroJacobians {
+    pub d_v: Mat3,
+    pub d_w: Mat3,
+}
+
+/// Analytic Jacobians of [`acceleration`].
+pub fn acceleration_jacobians(v: &Vec3, w: &Vec3, params: &BallParams) -> AeroJacobians {
+    let speed = v.norm();
+    if speed < MIN_SPEED {
+        return AeroJacobians {
+            d_v: Mat3::zeros(),
+            d_w: Mat3::zeros(),
+        };
+    }
+    let c = params.aero_factor();
+    let r = params.radius;
+    let wn = w.norm();
+    let s = r * wn / speed;
+    let h = 1.0 / (1.0 + 2.0 * s);
+    let dh_ds = -2.0 * h * h;
+    let u = w.cross(v);
+
+    // Drag: -C_D (|V| I + V V^T / |V|).
+    let drag_dv = -params.c_d * (Mat3::identity() * speed + v * v.transpose() / speed);
+    // dS/dV = -R |W| V^T / |V|^3; dS/dW = R W^T / (|W| |V|) (zero at W = 0,
+    // where it multiplies W x V = 0 anyway).
+    let ds_dv = -(r * wn / (speed * speed * speed)) * v.transpose();
+    let lift_dv = r * (h * skew(w) + dh_ds * u * ds_dv);
+    let lift_dw = if wn > 0.0 {
+        let ds_dw = (r / (wn * speed)) * w.transpose();
+        r * (-h * skew(v) + dh_ds * u * ds_dw)
+    } else {
+        -r * skew(v)
+    };
+    AeroJacobians {
+        d_v: c * (drag_dv + lift_dv),
+        d_w: c * lift_dw,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::physics::test_util::{assert_mat_close, numeric_jacobian};
+
+    fn cases() -> Vec<(Vec3, Vec3)> {
+        vec![
+            (Vec3::new(25.0, -1.0, 3.0), Vec3::new(10.0, 180.0, -20.0)),
+            (Vec3::new(-12.0, 4.0, -6.0), Vec3::new(-300.0, 2.0, 40.0)),
+            (Vec3::new(30.0, 0.0, 0.5), Vec3::new(0.0, 0.0, 0.0)),
+            (Vec3::new(8.0, 1.0, 2.0), Vec3::new(0.0, 1e-3, 0.0)),
+        ]
+    }
+
+    #[test]
+    fn jacobians_match_finite_differences() {
+        let p = BallParams::default();
+        for (v, w) in cases() {
+            let j = acceleration_jacobians(&v, &w, &p);
+            let nv = numeric_jacobian(|x| acceleration(x, &w, &p), &v);
+            let nw = numeric_jacobian(|x| acceleration(&v, x, &p), &w);
+            assert_mat_close(&j.d_v, &nv, 1e-6, "d a / d V");
+            assert_mat_close(&j.d_w, &nw, 1e-6, "d a / d W");
+        }
+    }
+
+    #[test]
+    fn drag_opposes_velocity_in_every_component() {
+        // ESTHER's filter adds speed to negative components; ours must not.
+        let p = BallParams {
+            gravity: 0.0,
+            ..BallParams::default()
+        };
+        let v = Vec3::new(-20.0, -3.0, -4.0);
+        let a = acceleration(&v, &Vec3::zeros(), &p);
+        assert!(a.x > 0.0 && a.y > 0.0 && a.z > 0.0, "{a:?}");
+        assert!((a.norm() - p.aero_factor() * p.c_d * v.norm_squared()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn topspin_pushes_down_and_lift_matches_stepanek() {
+        let p = BallParams {
+            gravity: 0.0,
+            c_d: 0.0,
+            ..BallParams::default()
+        };
+        let v = Vec3::new(20.0, 0.0, 0.0);
+        // Topspin for a ball travelling +x is +y.
+        let w = Vec3::new(0.0, 40.0 * crate::physics::HZ, 0.0);
+        let a = acceleration(&v, &w, &p);
+        assert!(a.z < 0.0);
+        let s = p.radius * w.norm() / v.norm();
+        let c_l = s / (1.0 + 2.0 * s);
+        let expected = 0.5 * p.rho * p.area() * c_l * v.norm_squared() / p.mass;
+        assert!((a.norm() - expected).abs() < 1e-9 * expected);
+    }
+}

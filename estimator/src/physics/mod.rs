@@ -1,0 +1,40 @@
+//! The ball physics, in one place: the estimator's model (drag, Magnus lift,
+//! gravity, the paper's spin-coupled bounce), its analytic Jacobians, the RK4
+//! landing prediction, and — beside it — the simulator's richer truth model.
+//!
+//! The factor graph, the EKF/AEKF baselines and the simulator all call these
+//! functions, so a change to the model is a change everywhere at once.
+
+mod aero;
+mod bounce;
+mod params;
+mod predict;
+pub mod truth;
+#[cfg(test)]
+mod test_util;
+
+pub use aero::{acceleration, acceleration_jacobians, AeroJacobians};
+pub use bounce::{bounce, bounce_jacobians, BounceJacobians};
+pub use params::BallParams;
+pub use predict::{predict_landings, Landing, LandingPrediction, PredictOptions};
+
+/// Three-vector in the world frame (m, m/s, rad/s).
+pub type Vec3 = nalgebra::Vector3<f64>;
+/// 3x3 block (Jacobians).
+pub type Mat3 = nalgebra::Matrix3<f64>;
+
+/// The cross-product matrix: `skew(a) * b == a.cross(&b)`.
+pub fn skew(a: &Vec3) -> Mat3 {
+    Mat3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
+}
+
+/// Ball state at one instant: position of the centre, velocity, spin.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BallState {
+    pub p: Vec3,
+    pub v: Vec3,
+    pub w: Vec3,
+}
+
+/// rev/s to rad/s.
+pub const HZ: f64 = std::f64::consts::TAU;

@@ -1,0 +1,191 @@
+//! Landing prediction: RK4 integration of the estimator's model from a state,
+//! through the first bounce, to the second.
+//!
+//! Fixed steps (default 4 ms) with the ground crossing located on the cubic
+//! Hermite interpolant of each step: the same accuracy as small steps at a
+//! fraction of the cost, and no allocation, since this runs after every
+//! detection.
+
+use super::{acceleration, bounce, BallParams, BallState, Vec3};
+
+/// Where and when the ball centre meets the court (z = ground_z + R).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Landing {
+    /// Time, s, on the same axis as the state's time.
+    pub t: f64,
+    /// Ball centre at contact.
+    pub p: Vec3,
+}
+
+/// The next two landings from a state; `None` when not reached within the
+/// horizon.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LandingPrediction {
+    pub first: Option<Landing>,
+    pub second: Option<Landing>,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct PredictOptions {
+    /// RK4 step, s.
+    pub dt: f64,
+    /// Give up after this much flight time, s.
+    pub horizon: f64,
+}
+
+impl Default for PredictOptions {
+    fn default() -> Self {
+        Self {
+            dt: 0.004,
+            horizon: 6.0,
+        }
+    }
+}
+
+fn rk4_step(p: &Vec3, v: &Vec3, w: &Vec3, h: f64, params: &BallParams) -> (Vec3, Vec3) {
+    let a1 = acceleration(v, w, params);
+    let v2 = v + a1 * (h / 2.0);
+    let a2 = acceleration(&v2, w, params);
+    let v3 = v + a2 * (h / 2.0);
+    let a3 = acceleration(&v3, w, params);
+    let v4 = v + a3 * h;
+    let a4 = acceleration(&v4, w, params);
+    let p_next = p + (v + 2.0 * v2 + 2.0 * v3 + v4) * (h / 6.0);
+    let v_next = v + (a1 + 2.0 * a2 + 2.0 * a3 + a4) * (h / 6.0);
+    (p_next, v_next)
+}
+
+/// Cubic Hermite interpolation on a step of length h at fraction s in [0, 1]:
+/// position and velocity.
+pub(crate) fn hermite(p0: &Vec3, v0: &Vec3, p1: &Vec3, v1: &Vec3, h: f64, s: f64) -> (Vec3, Vec3) {
+    let s2 = s * s;
+    let s3 = s2 * s;
+    let h00 = 2.0 * s3 - 3.0 * s2 + 1.0;
+    let h10 = s3 - 2.0 * s2 + s;
+    let h01 = -2.0 * s3 + 3.0 * s2;
+    let h11 = s3 - s2;
+    let p = h00 * p0 + (h10 * h) * v0 + h01 * p1 + (h11 * h) * v1;
+    let d00 = 6.0 * s2 - 6.0 * s;
+    let d10 = 3.0 * s2 - 4.0 * s + 1.0;
+    let d01 = -6.0 * s2 + 6.0 * s;
+    let d11 = 3.0 * s2 - 2.0 * s;
+    let v = (d00 / h) * p0 + d10 * v0 + (d01 / h) * p1 + d11 * v1;
+    (p, v)
+}
+
+/// Integrates from `state` at time `t0` until the ball has landed twice (or
+/// the horizon is reached). The spin is constant in flight (the estimator's
+/// model) and changes at each bounce.
+pub fn predict_landings(
+    state: &BallState,
+    t0: f64,
+    params: &BallParams,
+    opts: &PredictOptions,
+) -> LandingPrediction {
+    let contact = params.contact_z();
+    let (mut p, mut v, mut w) = (state.p, state.v, state.w);
+    let mut t = t0;
+    let mut out = LandingPrediction::default();
+    // A ball starting below the contact height (noise at a bounce) is moved
+    // up so the first crossing found is a real one.
+    if p.z < contact {
+        p.z = contact;
+    }
+    let mut landed = 0;
+    let steps = (opts.horizon / opts.dt).ceil() as usize;
+    let h = opts.dt;
+    for _ in 0..steps {
+        let (p1, v1) = rk4_step(&p, &v, &w, h, params);
+        if p1.z <= contact && v1.z < 0.0 {
+            // Bisection on the Hermite cubic for the crossing.
+            let (mut lo, mut hi) = (0.0, 1.0);
+            for _ in 0..30 {
+                let mid = 0.5 * (lo + hi);
+                let (pm, _) = hermite(&p, &v, &p1, &v1, h, mid);
+                if pm.z > contact {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let s = 0.5 * (lo + hi);
+            let (mut pc, vc) = hermite(&p, &v, &p1, &v1, h, s);
+            pc.z = contact;
+            let tc = t + s * h;
+            let landing = Landing { t: tc, p: pc };
+            if landed == 0 {
+                out.first = Some(landing);
+            } else {
+                out.second = Some(landing);
+                return out;
+            }
+            landed += 1;
+            let (vb, wb) = bounce(&vc, &w, params);
+            p = pc;
+            v = vb;
+            w = wb;
+            t = tc;
+            continue;
+        }
+        p = p1;
+        v = v1;
+        t += h;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vacuum_flight_lands_where_the_parabola_does() {
+        // No air: no drag, and no lift from the rolling spin after the bounce.
+        let params = BallParams {
+            rho: 0.0,
+            ..BallParams::default()
+        };
+        let g = params.gravity;
+        let state = BallState {
+            p: Vec3::new(-11.0, 0.5, 1.0),
+            v: Vec3::new(20.0, -1.0, 3.0),
+            w: Vec3::zeros(),
+        };
+        let pred = predict_landings(&state, 0.0, &params, &PredictOptions::default());
+        let first = pred.first.unwrap();
+        // z(t) = 1 + 3 t - g t^2 / 2 = R
+        let dz = 1.0 - params.radius;
+        let t = (3.0 + (9.0 + 2.0 * g * dz).sqrt()) / g;
+        assert!((first.t - t).abs() < 1e-6, "{} vs {t}", first.t);
+        assert!((first.p.x - (-11.0 + 20.0 * t)).abs() < 1e-5);
+        let second = pred.second.unwrap();
+        assert!(second.t > first.t && second.p.x > first.p.x);
+        // After a bounce the flight time is 2 e_z v_z / g.
+        let vz = 3.0 - g * t;
+        let t2 = 2.0 * params.e_z * (-vz) / g;
+        assert!((second.t - first.t - t2).abs() < 1e-6, "{} {} {}", second.t, first.t, t2);
+    }
+
+    #[test]
+    fn step_size_barely_matters() {
+        let params = BallParams::default();
+        let state = BallState {
+            p: Vec3::new(-11.0, 0.5, 1.0),
+            v: Vec3::new(28.0, -1.0, 4.0),
+            w: Vec3::new(0.0, 250.0, 30.0),
+        };
+        let coarse = predict_landings(&state, 0.0, &params, &PredictOptions::default());
+        let fine = predict_landings(
+            &state,
+            0.0,
+            &params,
+            &PredictOptions {
+                dt: 0.0002,
+                ..Default::default()
+            },
+        );
+        let d1 = (coarse.first.unwrap().p - fine.first.unwrap().p).norm();
+        let d2 = (coarse.second.unwrap().p - fine.second.unwrap().p).norm();
+        assert!(d1 < 1e-3 && d2 < 2e-3, "{d1} {d2}");
+    }
+}
