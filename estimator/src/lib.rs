@@ -1,1 +1,2 @@
+pub mod camera;
 pub mod physics;

@@ -1,1 +1,6 @@
+//! ballrig: sessions, the simulator, replay, scoring, gates and reports.
+//!
+//! Data flow: session (read / simulated) -> replay (pacer, injected network,
+//! tracker) -> events -> scoring -> gates and reports.
 
+pub mod session;

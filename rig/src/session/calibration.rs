@@ -1,0 +1,93 @@
+//! Cameras to and from their session messages (`camera_info`, `/tf_static`).
+
+use super::msgs::{CameraInfo, Header, TransformStamped};
+use ballrig_estimator::camera::{Camera, Distortion, Intrinsics};
+use ballrig_estimator::physics::Vec3;
+use nalgebra::{Quaternion, UnitQuaternion};
+
+/// Camera index from `camera_<n>`.
+pub fn camera_index(frame: &str) -> Option<u8> {
+    frame.strip_prefix("camera_")?.parse().ok()
+}
+
+pub fn frame_name(id: u8) -> String {
+    format!("camera_{id}")
+}
+
+/// Intrinsics from a CameraInfo; the error says what is wrong with it.
+pub fn intrinsics_from(info: &CameraInfo) -> Result<Intrinsics, String> {
+    let k = info.k;
+    if !k.iter().all(|x| x.is_finite()) || k[0] <= 0.0 || k[4] <= 0.0 {
+        return Err(format!("k = {k:?} is not a camera matrix (fx, fy > 0)"));
+    }
+    if info.width == 0 || info.height == 0 {
+        return Err(format!("image size {}x{}", info.width, info.height));
+    }
+    let d = &info.d;
+    if !d.iter().all(|x| x.is_finite()) {
+        return Err("non-finite distortion coefficient".into());
+    }
+    let distortion = match (info.distortion_model.as_str(), d.len()) {
+        (_, 0) => Distortion::None,
+        ("plumb_bob", 5) => Distortion::PlumbBob([d[0], d[1], d[2], d[3], d[4]]),
+        ("rational_polynomial", 8) => {
+            Distortion::Rational([d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]])
+        }
+        (m, n) => return Err(format!("distortion model `{m}` with {n} coefficients")),
+    };
+    Ok(Intrinsics {
+        width: info.width,
+        height: info.height,
+        fx: k[0],
+        fy: k[4],
+        cx: k[2],
+        cy: k[5],
+        distortion,
+    })
+}
+
+/// Pose from a `/tf_static` transform world -> camera_<n>.
+pub fn pose_from(t: &TransformStamped) -> Result<(UnitQuaternion<f64>, Vec3), String> {
+    let [x, y, z, w] = t.rotation;
+    let q = Quaternion::new(w, x, y, z);
+    let n = q.norm();
+    if !n.is_finite() || (n - 1.0).abs() > 1e-3 {
+        return Err(format!("rotation {:?} is not a unit quaternion", t.rotation));
+    }
+    let c = Vec3::from(t.translation);
+    if !c.iter().all(|v| v.is_finite()) {
+        return Err("non-finite translation".into());
+    }
+    Ok((UnitQuaternion::from_quaternion(q), c))
+}
+
+pub fn camera_info_of(cam: &Camera, stamp_ns: i64) -> CameraInfo {
+    let k = &cam.intrinsics;
+    let (model, d) = match k.distortion {
+        Distortion::None => ("plumb_bob", vec![0.0; 5]),
+        Distortion::PlumbBob(d) => ("plumb_bob", d.to_vec()),
+        Distortion::Rational(d) => ("rational_polynomial", d.to_vec()),
+    };
+    let kk = [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0];
+    CameraInfo {
+        header: Header::new(stamp_ns, frame_name(cam.id)),
+        height: k.height,
+        width: k.width,
+        distortion_model: model.into(),
+        d,
+        k: kk,
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        ..Default::default()
+    }
+}
+
+pub fn transform_of(cam: &Camera, stamp_ns: i64) -> TransformStamped {
+    let q = cam.rotation.quaternion();
+    TransformStamped {
+        header: Header::new(stamp_ns, "world"),
+        child_frame_id: frame_name(cam.id),
+        translation: [cam.center.x, cam.center.y, cam.center.z],
+        rotation: [q.i, q.j, q.k, q.w],
+    }
+}

@@ -1,0 +1,13 @@
+//! Sessions on disk (session-format.md): CDR messages in ROS 2 MCAP.
+
+pub mod calibration;
+pub mod cdr;
+pub mod msgdef;
+pub mod msgs;
+pub mod problems;
+pub mod reader;
+pub mod writer;
+
+pub use problems::{Problem, ProblemKind, Problems};
+pub use reader::{Payload, Record, SessionReader, Topic};
+pub use writer::SessionWriter;

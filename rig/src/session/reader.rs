@@ -1,0 +1,603 @@
+//! Streams a session in log-time order, validating as it goes.
+//!
+//! With a summary, mcap's indexed reader yields messages in log-time order
+//! across channels, holding only the chunks in play (so a session larger than
+//! memory streams). Without one (a truncated file) it falls back to a linear
+//! scan in file order and reports the truncation. Malformed messages are
+//! counted in [`Problems`] and skipped; the rest of the session still reads.
+
+use super::calibration::{camera_index, intrinsics_from, pose_from};
+use super::msgdef;
+use super::msgs::*;
+use super::problems::{ProblemKind, Problems};
+use super::writer::SESSION_METADATA;
+use ballrig_estimator::camera::{Camera, Intrinsics};
+use ballrig_estimator::physics::Vec3;
+use mcap::records::{MessageHeader, Record as McapRecord};
+use mcap::sans_io::indexed_reader::{IndexedReadEvent, IndexedReader};
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
+use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
+use nalgebra::UnitQuaternion;
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+
+/// What a topic carries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Topic {
+    Ball(u8),
+    CameraInfo(u8),
+    TfStatic,
+    Pose,
+    Shots,
+    TruthBall,
+    TruthBounce,
+    TruthSpin,
+    /// Not in the spec: ignored.
+    Other,
+}
+
+impl Topic {
+    pub fn parse(topic: &str) -> Topic {
+        match topic {
+            "/tf_static" => return Topic::TfStatic,
+            "/pose/keypoints" => return Topic::Pose,
+            "/shots" => return Topic::Shots,
+            "/truth/ball" => return Topic::TruthBall,
+            "/truth/bounce" => return Topic::TruthBounce,
+            "/truth/spin" => return Topic::TruthSpin,
+            _ => {}
+        }
+        let mut parts = topic.trim_start_matches('/').splitn(2, '/');
+        match (parts.next().and_then(camera_index), parts.next()) {
+            (Some(n), Some("ball")) => Topic::Ball(n),
+            (Some(n), Some("camera_info")) => Topic::CameraInfo(n),
+            _ => Topic::Other,
+        }
+    }
+
+    /// The schema the spec gives this topic.
+    pub fn schema(self) -> Option<&'static str> {
+        Some(match self {
+            Topic::Ball(_) => BallDetection::TYPE,
+            Topic::CameraInfo(_) => CameraInfo::TYPE,
+            Topic::TfStatic => TfMessage::TYPE,
+            Topic::Pose => PoseKeypoints::TYPE,
+            Topic::Shots => ShotEvent::TYPE,
+            Topic::TruthBall => BallStateMsg::TYPE,
+            Topic::TruthBounce => BallBounce::TYPE,
+            Topic::TruthSpin => SpinLabel::TYPE,
+            Topic::Other => return None,
+        })
+    }
+}
+
+/// A decoded message.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Payload {
+    Detection { camera: u8, det: BallDetection },
+    CameraInfo { camera: u8, info: CameraInfo },
+    Tf(TfMessage),
+    Pose(PoseKeypoints),
+    Shot(ShotEvent),
+    TruthBall(BallStateMsg),
+    TruthBounce(BallBounce),
+    TruthSpin(SpinLabel),
+}
+
+/// A message with its MCAP times (ns).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Record {
+    pub log_time: u64,
+    pub publish_time: u64,
+    pub payload: Payload,
+}
+
+/// Per-channel bookkeeping.
+#[derive(Clone, Debug)]
+pub struct ChannelStats {
+    pub topic: String,
+    pub schema: String,
+    /// Messages read (good or bad).
+    pub messages: u64,
+    /// `None` when the channel's encoding or schema was refused.
+    pub kind: Option<Topic>,
+}
+
+#[derive(Default, Clone, Copy)]
+struct CameraSlot {
+    intrinsics: Option<Intrinsics>,
+    pose: Option<(UnitQuaternion<f64>, Vec3)>,
+}
+
+enum Source {
+    Indexed {
+        reader: Box<IndexedReader>,
+        summary: Box<mcap::Summary>,
+    },
+    Linear {
+        reader: Box<LinearReader>,
+        schemas: HashMap<u16, (String, String, Vec<u8>)>,
+    },
+    Done,
+}
+
+/// Opens and streams one session.
+pub struct SessionReader {
+    path: PathBuf,
+    file: File,
+    source: Source,
+    pub profile: String,
+    pub library: String,
+    pub metadata: BTreeMap<String, String>,
+    pub channels: BTreeMap<u16, ChannelStats>,
+    cameras: BTreeMap<u8, CameraSlot>,
+    pub problems: Problems,
+    chunk_buf: Vec<u8>,
+    msg_buf: Vec<u8>,
+}
+
+/// Why a file could not be opened as a session at all.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: not an MCAP file ({detail})")]
+    NotMcap { path: String, detail: String },
+}
+
+const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+impl SessionReader {
+    pub fn open(path: &Path) -> Result<Self, OpenError> {
+        let name = path.display().to_string();
+        let io = |source| OpenError::Io {
+            path: name.clone(),
+            source,
+        };
+        let mut file = File::open(path).map_err(io)?;
+        let (profile, library) = read_header(&mut file).map_err(|detail| OpenError::NotMcap {
+            path: name.clone(),
+            detail,
+        })?;
+        let mut problems = Problems::new(&name);
+        if profile != "ros2" {
+            problems.add(
+                ProblemKind::Profile,
+                None,
+                None,
+                format!("header profile `{profile}`, expected `ros2`"),
+            );
+        }
+        let mut me = Self {
+            path: path.to_path_buf(),
+            file,
+            source: Source::Done,
+            profile,
+            library,
+            metadata: BTreeMap::new(),
+            channels: BTreeMap::new(),
+            cameras: BTreeMap::new(),
+            problems,
+            chunk_buf: Vec::new(),
+            msg_buf: Vec::new(),
+        };
+        match me.read_summary() {
+            Ok(Some(summary)) => me.start_indexed(summary),
+            Ok(None) | Err(_) => {
+                let len = me.file.metadata().map(|m| m.len()).unwrap_or(0);
+                me.problems.add(
+                    ProblemKind::Truncated,
+                    None,
+                    None,
+                    format!("no readable summary or footer in {len} bytes: the file is truncated or was not closed; reading what is there in file order"),
+                );
+                me.file.seek(SeekFrom::Start(0)).map_err(io)?;
+                me.source = Source::Linear {
+                    reader: Box::new(LinearReader::new()),
+                    schemas: HashMap::new(),
+                };
+            }
+        }
+        Ok(me)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn read_summary(&mut self) -> mcap::McapResult<Option<mcap::Summary>> {
+        let mut reader = SummaryReader::new();
+        while let Some(event) = reader.next_event() {
+            match event? {
+                SummaryReadEvent::ReadRequest(n) => {
+                    let got = self.file.read(reader.insert(n))?;
+                    reader.notify_read(got);
+                }
+                SummaryReadEvent::SeekRequest(to) => {
+                    let pos = self.file.seek(to)?;
+                    reader.notify_seeked(pos);
+                }
+            }
+        }
+        Ok(reader.finish())
+    }
+
+    fn start_indexed(&mut self, summary: mcap::Summary) {
+        for idx in &summary.metadata_indexes {
+            if idx.name != SESSION_METADATA {
+                continue;
+            }
+            match self.read_metadata(idx.offset, idx.length) {
+                Ok(m) => self.metadata = m,
+                Err(e) => self.problems.add(ProblemKind::Metadata, None, None, e),
+            }
+        }
+        for ch in summary.channels.values() {
+            let (schema, enc, data) = match &ch.schema {
+                Some(s) => (s.name.clone(), s.encoding.clone(), s.data.to_vec()),
+                None => (String::new(), String::new(), Vec::new()),
+            };
+            self.add_channel(ch.id, &ch.topic, &ch.message_encoding, &schema, &enc, &data);
+        }
+        match IndexedReader::new(&summary) {
+            Ok(reader) => {
+                self.source = Source::Indexed {
+                    reader: Box::new(reader),
+                    summary: Box::new(summary),
+                }
+            }
+            Err(e) => {
+                self.problems
+                    .add(ProblemKind::Truncated, None, None, format!("chunk index unusable: {e}"));
+                self.source = Source::Done;
+            }
+        }
+    }
+
+    fn read_metadata(&mut self, offset: u64, length: u64) -> Result<BTreeMap<String, String>, String> {
+        let mut buf = vec![0u8; length.min(1 << 24) as usize];
+        self.file
+            .seek(SeekFrom::Start(offset))
+            .and_then(|_| self.file.read_exact(&mut buf))
+            .map_err(|e| format!("metadata at offset {offset}: {e}"))?;
+        if buf.len() < 9 {
+            return Err(format!("metadata record at offset {offset} is too short"));
+        }
+        match mcap::parse_record(buf[0], &buf[9..]) {
+            Ok(McapRecord::Metadata(m)) => Ok(m.metadata),
+            Ok(_) => Err(format!("record at offset {offset} is not metadata")),
+            Err(e) => Err(format!("metadata at offset {offset}: {e}")),
+        }
+    }
+
+    fn add_channel(&mut self, id: u16, topic: &str, msg_enc: &str, schema: &str, schema_enc: &str, data: &[u8]) {
+        let kind = Topic::parse(topic);
+        let mut stats = ChannelStats {
+            topic: topic.to_string(),
+            schema: schema.to_string(),
+            messages: 0,
+            kind: Some(kind),
+        };
+        if let Some(expected) = kind.schema() {
+            let refuse = |problems: &mut Problems, k, d: String| {
+                problems.add(k, Some(topic), None, d);
+            };
+            if msg_enc != "cdr" || schema_enc != "ros2msg" {
+                refuse(
+                    &mut self.problems,
+                    ProblemKind::Encoding,
+                    format!("message encoding `{msg_enc}`, schema encoding `{schema_enc}`: expected `cdr` and `ros2msg`; channel skipped"),
+                );
+                stats.kind = None;
+            } else if msgdef::normalize(schema, "") != msgdef::normalize(expected, "") {
+                refuse(
+                    &mut self.problems,
+                    ProblemKind::Schema,
+                    format!("schema `{schema}`, expected `{expected}`; channel skipped"),
+                );
+                stats.kind = None;
+            } else {
+                let text = String::from_utf8_lossy(data);
+                if let Err(e) = msgdef::check_compatible(schema, &text) {
+                    refuse(
+                        &mut self.problems,
+                        ProblemKind::Schema,
+                        format!("schema `{schema}` does not parse as expected: {e}; channel skipped"),
+                    );
+                    stats.kind = None;
+                }
+            }
+        }
+        self.channels.insert(id, stats);
+    }
+
+    /// The cameras whose calibration (camera_info and /tf_static) has been
+    /// read so far.
+    pub fn cameras(&self) -> BTreeMap<u8, Camera> {
+        self.cameras
+            .iter()
+            .filter_map(|(&id, s)| {
+                Some((
+                    id,
+                    Camera {
+                        id,
+                        intrinsics: s.intrinsics?,
+                        rotation: s.pose?.0,
+                        center: s.pose?.1,
+                    },
+                ))
+            })
+            .collect()
+    }
+
+    /// The next good message in log-time order, or `None` at the end.
+    #[allow(clippy::should_implement_trait)]
+    pub fn next(&mut self) -> Option<Record> {
+        loop {
+            let header = self.next_raw()?;
+            let buf = std::mem::take(&mut self.msg_buf);
+            let out = self.handle(&header, &buf);
+            self.msg_buf = buf;
+            if let Some(r) = out {
+                return Some(r);
+            }
+        }
+    }
+
+    /// Reads the next raw message into `msg_buf`.
+    fn next_raw(&mut self) -> Option<MessageHeader> {
+        loop {
+            match &mut self.source {
+                Source::Done => return None,
+                Source::Indexed { reader, .. } => match reader.next_event() {
+                    None => {
+                        self.source = Source::Done;
+                        return None;
+                    }
+                    Some(Ok(IndexedReadEvent::Message { header, data })) => {
+                        self.msg_buf.clear();
+                        self.msg_buf.extend_from_slice(data);
+                        return Some(header);
+                    }
+                    Some(Ok(IndexedReadEvent::ReadChunkRequest { offset, length })) => {
+                        self.chunk_buf.resize(length, 0);
+                        let res = self
+                            .file
+                            .seek(SeekFrom::Start(offset))
+                            .and_then(|_| self.file.read_exact(&mut self.chunk_buf));
+                        let res = res
+                            .map_err(|e| e.to_string())
+                            .and_then(|_| reader.insert_chunk_record_data(offset, &self.chunk_buf).map_err(|e| e.to_string()));
+                        if let Err(e) = res {
+                            self.problems.add(
+                                ProblemKind::Truncated,
+                                None,
+                                None,
+                                format!("chunk at offset {offset} ({length} bytes) unreadable: {e}; rest of the file skipped"),
+                            );
+                            self.source = Source::Done;
+                        }
+                    }
+                    Some(Err(e)) => {
+                        self.problems
+                            .add(ProblemKind::Truncated, None, None, format!("reading chunks: {e}; rest of the file skipped"));
+                        self.source = Source::Done;
+                    }
+                },
+                Source::Linear { .. } => return self.next_linear(),
+            }
+        }
+    }
+
+    fn next_linear(&mut self) -> Option<MessageHeader> {
+        loop {
+            let Source::Linear { reader, schemas } = &mut self.source else {
+                return None;
+            };
+            let event = match reader.next_event() {
+                None => {
+                    self.source = Source::Done;
+                    return None;
+                }
+                Some(Err(e)) => {
+                    let pos = self.file.stream_position().unwrap_or(0);
+                    self.problems.add(
+                        ProblemKind::Truncated,
+                        None,
+                        None,
+                        format!("file order scan stopped near byte {pos}: {e}"),
+                    );
+                    self.source = Source::Done;
+                    return None;
+                }
+                Some(Ok(ev)) => ev,
+            };
+            match event {
+                LinearReadEvent::ReadRequest(n) => {
+                    let got = match self.file.read(reader.insert(n)) {
+                        Ok(g) => g,
+                        Err(_) => 0,
+                    };
+                    reader.notify_read(got);
+                }
+                LinearReadEvent::Record { data, opcode } => {
+                    let rec = match mcap::parse_record(opcode, data) {
+                        Ok(r) => r,
+                        Err(e) => {
+                            self.problems.add(ProblemKind::Truncated, None, None, format!("record opcode {opcode:#x}: {e}"));
+                            continue;
+                        }
+                    };
+                    match rec {
+                        McapRecord::Schema { header, data } => {
+                            schemas.insert(header.id, (header.name, header.encoding, data.to_vec()));
+                        }
+                        McapRecord::Channel(ch) => {
+                            let (name, enc, text) = schemas.get(&ch.schema_id).cloned().unwrap_or_default();
+                            if !self.channels.contains_key(&ch.id) {
+                                self.add_channel(ch.id, &ch.topic, &ch.message_encoding, &name, &enc, &text);
+                            }
+                        }
+                        McapRecord::Metadata(m) if m.name == SESSION_METADATA => self.metadata = m.metadata,
+                        McapRecord::Message { header, data } => {
+                            self.msg_buf.clear();
+                            self.msg_buf.extend_from_slice(&data);
+                            return Some(header);
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+    }
+
+    fn handle(&mut self, h: &MessageHeader, data: &[u8]) -> Option<Record> {
+        let stats = self.channels.get_mut(&h.channel_id)?;
+        stats.messages += 1;
+        let kind = stats.kind?;
+        let topic = stats.topic.clone();
+        let t = h.log_time;
+        let decode_err = |problems: &mut Problems, e: super::cdr::CdrError| {
+            problems.add(ProblemKind::Decode, Some(&topic), Some(t), format!("message does not decode: {e}"));
+            None
+        };
+        let payload = match kind {
+            Topic::Other => return None,
+            Topic::Ball(camera) => {
+                let det = match BallDetection::from_cdr(data) {
+                    Ok(d) => d,
+                    Err(e) => return decode_err(&mut self.problems, e),
+                };
+                if !(det.u.is_finite() && det.v.is_finite()) {
+                    self.problems.add(
+                        ProblemKind::NonFinite,
+                        Some(&topic),
+                        Some(t),
+                        format!("detection frame {} has pixel ({}, {})", det.frame, det.u, det.v),
+                    );
+                    return None;
+                }
+                let calibrated = self
+                    .cameras
+                    .get(&camera)
+                    .is_some_and(|c| c.intrinsics.is_some() && c.pose.is_some());
+                if !calibrated {
+                    self.problems.add(
+                        ProblemKind::NoCalibration,
+                        Some(&topic),
+                        Some(t),
+                        format!("camera_{camera} has no calibration (camera_info and /tf_static) before this detection"),
+                    );
+                    return None;
+                }
+                Payload::Detection { camera, det }
+            }
+            Topic::CameraInfo(camera) => {
+                let info = match CameraInfo::from_cdr(data) {
+                    Ok(d) => d,
+                    Err(e) => return decode_err(&mut self.problems, e),
+                };
+                match intrinsics_from(&info) {
+                    Ok(k) => self.cameras.entry(camera).or_default().intrinsics = Some(k),
+                    Err(e) => {
+                        self.problems.add(ProblemKind::BadCalibration, Some(&topic), Some(t), e);
+                        return None;
+                    }
+                }
+                Payload::CameraInfo { camera, info }
+            }
+            Topic::TfStatic => {
+                let tf = match TfMessage::from_cdr(data) {
+                    Ok(d) => d,
+                    Err(e) => return decode_err(&mut self.problems, e),
+                };
+                for tr in &tf.transforms {
+                    let Some(cam) = camera_index(&tr.child_frame_id) else {
+                        continue;
+                    };
+                    if tr.header.frame_id != "world" {
+                        self.problems.add(
+                            ProblemKind::BadCalibration,
+                            Some(&topic),
+                            Some(t),
+                            format!("transform to {} is from `{}`, expected `world`", tr.child_frame_id, tr.header.frame_id),
+                        );
+                        continue;
+                    }
+                    match pose_from(tr) {
+                        Ok(p) => self.cameras.entry(cam).or_default().pose = Some(p),
+                        Err(e) => self.problems.add(
+                            ProblemKind::BadCalibration,
+                            Some(&topic),
+                            Some(t),
+                            format!("{}: {e}", tr.child_frame_id),
+                        ),
+                    }
+                }
+                Payload::Tf(tf)
+            }
+            Topic::Pose => match PoseKeypoints::from_cdr(data) {
+                Ok(p) => Payload::Pose(p),
+                Err(e) => return decode_err(&mut self.problems, e),
+            },
+            Topic::Shots => match ShotEvent::from_cdr(data) {
+                Ok(p) => Payload::Shot(p),
+                Err(e) => return decode_err(&mut self.problems, e),
+            },
+            Topic::TruthBall => match BallStateMsg::from_cdr(data) {
+                Ok(p) => Payload::TruthBall(p),
+                Err(e) => return decode_err(&mut self.problems, e),
+            },
+            Topic::TruthBounce => match BallBounce::from_cdr(data) {
+                Ok(p) => Payload::TruthBounce(p),
+                Err(e) => return decode_err(&mut self.problems, e),
+            },
+            Topic::TruthSpin => match SpinLabel::from_cdr(data) {
+                Ok(p) => Payload::TruthSpin(p),
+                Err(e) => return decode_err(&mut self.problems, e),
+            },
+        };
+        Some(Record {
+            log_time: h.log_time,
+            publish_time: h.publish_time,
+            payload,
+        })
+    }
+
+    /// Message count from the file's statistics, when it has a summary.
+    pub fn message_count(&self) -> Option<u64> {
+        match &self.source {
+            Source::Indexed { summary, .. } => summary.stats.as_ref().map(|s| s.message_count),
+            _ => None,
+        }
+    }
+}
+
+fn read_header(file: &mut File) -> Result<(String, String), String> {
+    let mut head = [0u8; 17];
+    file.read_exact(&mut head)
+        .map_err(|e| format!("cannot read the magic and header: {e}"))?;
+    if &head[..8] != MAGIC {
+        return Err("bad magic".into());
+    }
+    if head[8] != 0x01 {
+        return Err(format!("first record has opcode {:#x}, expected the header (0x01)", head[8]));
+    }
+    let len = u64::from_le_bytes(head[9..17].try_into().unwrap());
+    if len > 1 << 20 {
+        return Err(format!("header record of {len} bytes"));
+    }
+    let mut body = vec![0u8; len as usize];
+    file.read_exact(&mut body)
+        .map_err(|e| format!("header record cut short: {e}"))?;
+    match mcap::parse_record(0x01, &body) {
+        Ok(McapRecord::Header(h)) => Ok((h.profile, h.library)),
+        Ok(_) => Err("first record is not a header".into()),
+        Err(e) => Err(format!("header record: {e}")),
+    }
+}

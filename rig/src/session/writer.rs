@@ -1,0 +1,110 @@
+//! Writes a session: plain ROS 2 MCAP, zstd chunks, summary and statistics.
+//!
+//! The file is written as `<path>.partial` and renamed on `finish`, so a
+//! reader never sees a half-written session under the final name.
+
+use super::msgdef;
+use super::msgs::RosMessage;
+use mcap::records::{MessageHeader, Metadata};
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+/// Name of the session's metadata record.
+pub const SESSION_METADATA: &str = "ballrig.session";
+
+pub struct SessionWriter {
+    writer: mcap::Writer<BufWriter<File>>,
+    schemas: HashMap<&'static str, u16>,
+    channels: HashMap<String, u16>,
+    sequence: u32,
+    tmp: PathBuf,
+    path: PathBuf,
+}
+
+impl SessionWriter {
+    /// Creates the file and writes the `ballrig.session` metadata
+    /// (`format_version` is added; give `ground_z`, `source` and any others).
+    pub fn create(path: &Path, metadata: &BTreeMap<String, String>) -> anyhow::Result<Self> {
+        let mut tmp = path.as_os_str().to_owned();
+        tmp.push(".partial");
+        let tmp = PathBuf::from(tmp);
+        let file = File::create(&tmp)
+            .map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", tmp.display()))?;
+        let mut writer = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library("ballrig")
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(3)
+            .chunk_size(Some(512 * 1024))
+            .create(BufWriter::new(file))?;
+        let mut meta = metadata.clone();
+        meta.insert("format_version".into(), "1".into());
+        meta.entry("ground_z".into()).or_insert_with(|| "0".into());
+        writer.write_metadata(&Metadata {
+            name: SESSION_METADATA.into(),
+            metadata: meta,
+        })?;
+        Ok(Self {
+            writer,
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            sequence: 0,
+            tmp,
+            path: path.to_path_buf(),
+        })
+    }
+
+    fn channel<M: RosMessage>(&mut self, topic: &str) -> anyhow::Result<u16> {
+        if let Some(&id) = self.channels.get(topic) {
+            return Ok(id);
+        }
+        let schema = match self.schemas.get(M::TYPE) {
+            Some(&id) => id,
+            None => {
+                let text = msgdef::full_definition(M::TYPE);
+                let id = self.writer.add_schema(M::TYPE, "ros2msg", text.as_bytes())?;
+                self.schemas.insert(M::TYPE, id);
+                id
+            }
+        };
+        let mut meta = BTreeMap::new();
+        meta.insert("offered_qos_profiles".to_string(), String::new());
+        let id = self.writer.add_channel(schema, topic, "cdr", &meta)?;
+        self.channels.insert(topic.to_string(), id);
+        Ok(id)
+    }
+
+    /// Writes one message. Times in ns: `log_time` on the central computer's
+    /// clock, `publish_time` on the sender's.
+    pub fn write<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        log_time: u64,
+        publish_time: u64,
+        msg: &M,
+    ) -> anyhow::Result<()> {
+        let channel_id = self.channel::<M>(topic)?;
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer.write_to_known_channel(
+            &MessageHeader {
+                channel_id,
+                sequence: self.sequence,
+                log_time,
+                publish_time,
+            },
+            &msg.to_cdr(),
+        )?;
+        Ok(())
+    }
+
+    /// Writes the summary and moves the file to its final name.
+    pub fn finish(mut self) -> anyhow::Result<PathBuf> {
+        self.writer.finish()?;
+        drop(self.writer);
+        std::fs::rename(&self.tmp, &self.path)
+            .map_err(|e| anyhow::anyhow!("{}: cannot rename: {e}", self.path.display()))?;
+        Ok(self.path)
+    }
+}
