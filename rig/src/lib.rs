@@ -4,3 +4,5 @@
 //! tracker) -> events -> scoring -> gates and reports.
 
 pub mod session;
+pub mod sim;
+pub mod cli;

@@ -1,1 +1,38 @@
-fn main(){}
+//! The `ballrig` binary: parses, runs a subcommand, maps errors to exit codes.
+//!
+//! Exit codes: 0 success; 1 the command ran and found a failure (a session
+//! that cannot be replayed, a gate that failed); 2 it could not run (bad
+//! arguments, unreadable input).
+
+use clap::{Parser, Subcommand};
+use rig::cli;
+
+#[derive(Parser)]
+#[command(name = "ballrig", version, about = "Hardware-in-the-loop test rig and replay harness for a multi-camera tennis-ball tracker")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Simulate a session: six cameras, shots, poses and truth.
+    Simulate(cli::simulate::Args),
+    /// Show what a session holds and every problem found in it.
+    Info(cli::info::Args),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Simulate(a) => cli::simulate::run(a),
+        Command::Info(a) => cli::info::run(a),
+    };
+    match result {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("ballrig: {e:#}");
+            std::process::exit(2);
+        }
+    }
+}

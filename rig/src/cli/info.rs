@@ -1,0 +1,154 @@
+//! `ballrig info`: what a session holds and what is wrong with it.
+
+use crate::session::{Payload, SessionReader};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Session (MCAP).
+    pub session: PathBuf,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Default, serde::Serialize)]
+struct CameraSummary {
+    detections: u64,
+    first_ns: u64,
+    last_ns: u64,
+    /// Median frame rate from stamps and frame counters, Hz.
+    frame_rate_hz: Option<f64>,
+    #[serde(skip)]
+    rates: Vec<f64>,
+    #[serde(skip)]
+    last: Option<(u32, i64)>,
+    calibration: Option<String>,
+}
+
+#[derive(Default, serde::Serialize)]
+struct Summary {
+    file: String,
+    profile: String,
+    metadata: BTreeMap<String, String>,
+    channels: Vec<(String, String, u64)>,
+    cameras: BTreeMap<u8, CameraSummary>,
+    shots: u64,
+    truth_bounces: u64,
+    pose_frames: u64,
+    duration_s: f64,
+    problems: BTreeMap<String, u64>,
+    problem_lines: Vec<String>,
+    replayable: bool,
+}
+
+/// Reads the whole session; exit 0 when it can be replayed, 1 when not.
+pub fn run(args: Args) -> anyhow::Result<i32> {
+    let mut r = SessionReader::open(&args.session)?;
+    let mut s = Summary {
+        file: args.session.display().to_string(),
+        profile: r.profile.clone(),
+        ..Default::default()
+    };
+    let (mut first, mut last) = (u64::MAX, 0u64);
+    let mut shot_events = 0;
+    let mut spin_labels = 0;
+    while let Some(rec) = r.next() {
+        first = first.min(rec.log_time);
+        last = last.max(rec.log_time);
+        match &rec.payload {
+            Payload::Detection { camera, det } => {
+                let c = s.cameras.entry(*camera).or_default();
+                if c.detections == 0 {
+                    c.first_ns = rec.log_time;
+                }
+                c.detections += 1;
+                c.last_ns = rec.log_time;
+                if let Some((f, t)) = c.last {
+                    let df = det.frame.wrapping_sub(f) as f64;
+                    let dt = (det.header.stamp_ns - t) as f64 * 1e-9;
+                    if df >= 1.0 && df < 50.0 && dt > 0.0 {
+                        c.rates.push(df / dt);
+                    }
+                }
+                c.last = Some((det.frame, det.header.stamp_ns));
+            }
+            Payload::Shot(_) => shot_events += 1,
+            Payload::TruthSpin(_) => spin_labels += 1,
+            Payload::TruthBounce(_) => s.truth_bounces += 1,
+            Payload::Pose(_) => s.pose_frames += 1,
+            _ => {}
+        }
+    }
+    s.shots = if shot_events > 0 { shot_events } else { spin_labels };
+    s.duration_s = if last >= first { (last - first) as f64 * 1e-9 } else { 0.0 };
+    let cams = r.cameras();
+    for (id, cam) in &cams {
+        let c = s.cameras.entry(*id).or_default();
+        let k = &cam.intrinsics;
+        c.calibration = Some(format!(
+            "{}x{} f=({:.1}, {:.1}) c=({:.1}, {:.1}) {:?} at ({:.3}, {:.3}, {:.3})",
+            k.width, k.height, k.fx, k.fy, k.cx, k.cy, k.distortion, cam.center.x, cam.center.y, cam.center.z
+        ));
+    }
+    for c in s.cameras.values_mut() {
+        if !c.rates.is_empty() {
+            c.rates.sort_by(f64::total_cmp);
+            c.frame_rate_hz = Some(c.rates[c.rates.len() / 2]);
+        }
+    }
+    s.metadata = r.metadata.clone();
+    s.channels = r
+        .channels
+        .values()
+        .map(|c| (c.topic.clone(), c.schema.clone(), c.messages))
+        .collect();
+    s.problems = r.problems.counts.iter().map(|(k, v)| (format!("{k:?}"), *v)).collect();
+    s.problem_lines = r.problems.lines();
+    let detections: u64 = s.cameras.values().map(|c| c.detections).sum();
+    s.replayable = !r.problems.any_fatal() && !cams.is_empty() && detections > 0;
+    if s.metadata.is_empty() {
+        s.problem_lines.push(format!("{}: no `ballrig.session` metadata record", s.file));
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        print_table(&s);
+    }
+    Ok(if s.replayable { 0 } else { 1 })
+}
+
+fn print_table(s: &Summary) {
+    println!("{}  (profile {}, {:.1} s)", s.file, s.profile, s.duration_s);
+    for (k, v) in &s.metadata {
+        println!("  meta {k} = {v}");
+    }
+    println!("channels:");
+    for (topic, schema, n) in &s.channels {
+        println!("  {topic:<28} {schema:<34} {n:>8}");
+    }
+    println!("cameras:");
+    for (id, c) in &s.cameras {
+        let rate = c.frame_rate_hz.map(|r| format!("{r:.1} Hz")).unwrap_or_else(|| "-".into());
+        let det_rate = c.detections as f64 / s.duration_s.max(1e-9);
+        println!(
+            "  camera_{id:<3} {:>7} detections ({det_rate:.1}/s over the session), frame rate {rate}",
+            c.detections
+        );
+        match &c.calibration {
+            Some(cal) => println!("             {cal}"),
+            None => println!("             NO CALIBRATION"),
+        }
+    }
+    println!("shots: {}  truth bounces: {}  pose frames: {}", s.shots, s.truth_bounces, s.pose_frames);
+    if s.problem_lines.is_empty() {
+        println!("problems: none");
+    } else {
+        println!("problems: {:?}", s.problems);
+        for l in &s.problem_lines {
+            println!("  {l}");
+        }
+    }
+    println!("replayable: {}", if s.replayable { "yes" } else { "NO" });
+}

@@ -1,0 +1,4 @@
+//! The subcommands of the `ballrig` binary, one file each.
+
+pub mod info;
+pub mod simulate;

@@ -1,0 +1,353 @@
+//! The simulator: a session as the rig would record it, with truth.
+//!
+//! Shots are planned one at a time and written window by window (pose lead,
+//! flight, handling gap), so memory stays flat however long the session.
+
+pub mod detections;
+pub mod pose;
+pub mod rig;
+pub mod shots;
+
+use crate::session::calibration::{camera_info_of, frame_name, transform_of};
+use crate::session::msgs::*;
+use crate::session::SessionWriter;
+use ballrig_estimator::physics::{BallParams, Vec3};
+use detections::{CameraStream, Emitted, StreamOptions, StreamStats};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use rig::{RigOptions, SimCamera};
+use shots::{Player, Profile, Shot};
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BinaryHeap};
+use std::path::Path;
+
+/// Session epoch: 2026-01-01T00:00:00Z, so stamps look like a real rig's.
+pub const EPOCH_NS: i64 = 1_767_225_600_000_000_000;
+
+/// Everything that shapes a simulated session.
+#[derive(Clone, Debug)]
+pub struct SimOptions {
+    pub shots: u32,
+    pub seed: u64,
+    pub profile: Profile,
+    pub players: usize,
+    pub rig: RigOptionsSer,
+    pub stream: StreamOptions,
+    pub pose_rate_hz: f64,
+    /// Rate of /truth/ball, Hz.
+    pub truth_rate_hz: f64,
+}
+
+/// The rig options that the CLI sets.
+#[derive(Clone, Copy, Debug)]
+pub struct RigOptionsSer {
+    pub cameras: usize,
+    pub distortion: bool,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        Self {
+            shots: 20,
+            seed: 1,
+            profile: Profile::Competitive,
+            players: 2,
+            rig: RigOptionsSer {
+                cameras: 6,
+                distortion: true,
+            },
+            stream: StreamOptions::default(),
+            pose_rate_hz: 60.0,
+            truth_rate_hz: 500.0,
+        }
+    }
+}
+
+/// What the simulator made, for its report.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct SimReport {
+    pub shots: u32,
+    pub duration_s: f64,
+    pub messages: u64,
+    pub cameras: BTreeMap<u8, CameraReport>,
+    pub in_flight_s: f64,
+}
+
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct CameraReport {
+    pub stats: StreamStats,
+    pub dropout_setting: f64,
+    pub false_positive_setting: f64,
+    pub clock_offset_us: f64,
+}
+
+enum Body {
+    Det(BallDetection, u8),
+    Pose(PoseKeypoints),
+    Shot(ShotEvent),
+    Truth(BallStateMsg),
+    Bounce(BallBounce),
+    Spin(SpinLabel),
+}
+
+struct Pending {
+    log: u64,
+    publish: u64,
+    seq: u64,
+    body: Body,
+}
+
+impl PartialEq for Pending {
+    fn eq(&self, o: &Self) -> bool {
+        (self.log, self.seq) == (o.log, o.seq)
+    }
+}
+impl Eq for Pending {}
+impl PartialOrd for Pending {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Pending {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        (self.log, self.seq).cmp(&(o.log, o.seq))
+    }
+}
+
+fn ns(t: f64) -> i64 {
+    EPOCH_NS + (t * 1e9).round() as i64
+}
+
+fn rng(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(stream);
+    r
+}
+
+struct Queue {
+    heap: BinaryHeap<Reverse<Pending>>,
+    seq: u64,
+}
+
+impl Queue {
+    fn push(&mut self, log: f64, publish: f64, body: Body) {
+        self.seq += 1;
+        self.heap.push(Reverse(Pending {
+            log: ns(log) as u64,
+            publish: ns(publish) as u64,
+            seq: self.seq,
+            body,
+        }));
+    }
+
+    /// Writes every message logged before `until` (all when None).
+    fn flush(&mut self, w: &mut SessionWriter, until: Option<f64>) -> anyhow::Result<u64> {
+        let limit = until.map(|t| ns(t) as u64).unwrap_or(u64::MAX);
+        let mut n = 0;
+        while self.heap.peek().is_some_and(|p| p.0.log < limit) {
+            let Reverse(p) = self.heap.pop().expect("peeked");
+            match &p.body {
+                Body::Det(d, cam) => w.write(&format!("/{}/ball", frame_name(*cam)), p.log, p.publish, d)?,
+                Body::Pose(m) => w.write("/pose/keypoints", p.log, p.publish, m)?,
+                Body::Shot(m) => w.write("/shots", p.log, p.publish, m)?,
+                Body::Truth(m) => w.write("/truth/ball", p.log, p.publish, m)?,
+                Body::Bounce(m) => w.write("/truth/bounce", p.log, p.publish, m)?,
+                Body::Spin(m) => w.write("/truth/spin", p.log, p.publish, m)?,
+            }
+            n += 1;
+        }
+        Ok(n)
+    }
+}
+
+/// Projects keypoints through the pose camera with noise and losses.
+fn pose_message(
+    cam: &SimCamera,
+    points: &[Vec3; pose::HALPE26],
+    sigma: f64,
+    t: f64,
+    track: i32,
+    rng: &mut ChaCha8Rng,
+) -> PoseKeypoints {
+    let n = Normal::new(0.0, sigma).unwrap();
+    let mut msg = PoseKeypoints {
+        header: Header::new(ns(t), frame_name(cam.truth.id)),
+        layout: "halpe26".into(),
+        track_id: track,
+        box_score: rng.random_range(1.5..3.0),
+        ..Default::default()
+    };
+    for p in points {
+        let px = cam.truth.project(p).unwrap_or([f64::NAN, f64::NAN]);
+        let (mut u, mut v) = (px[0] + n.sample(rng), px[1] + n.sample(rng));
+        let mut score = rng.random_range(0.6..0.95);
+        if rng.random_bool(0.03) {
+            // A missed keypoint: AlphaPose still reports one, with a low score.
+            u += 30.0 * n.sample(rng) / sigma;
+            v += 30.0 * n.sample(rng) / sigma;
+            score = rng.random_range(0.0..0.15);
+        }
+        msg.x.push(u as f32);
+        msg.y.push(v as f32);
+        msg.score.push(score as f32);
+    }
+    msg
+}
+
+/// Simulates a session into `out`.
+pub fn simulate(opts: &SimOptions, out: &Path) -> anyhow::Result<SimReport> {
+    let base = BallParams::default();
+    let rig_opts = RigOptions {
+        cameras: opts.rig.cameras,
+        distortion: opts.rig.distortion,
+        ..RigOptions::default()
+    };
+    let mut rig_rng = rng(opts.seed, 1);
+    let cams = rig::ball_cameras(&rig_opts, &mut rig_rng);
+    let pose_cam = rig::pose_camera(&rig_opts, &mut rig_rng);
+    let players: Vec<Player> = (0..opts.players.max(1))
+        .map(|i| Player::draw(opts.profile, i, &mut rig_rng))
+        .collect();
+    let mut streams: Vec<CameraStream> = cams
+        .iter()
+        .enumerate()
+        .map(|(i, c)| CameraStream::new(*c, opts.stream, rng(opts.seed, 100 + i as u64)))
+        .collect();
+    let mut shot_rng = rng(opts.seed, 2);
+    let mut pose_rng = rng(opts.seed, 3);
+
+    let mut meta = BTreeMap::new();
+    meta.insert("source".into(), "simulator".into());
+    meta.insert("seed".into(), opts.seed.to_string());
+    meta.insert("profile".into(), opts.profile.name().into());
+    meta.insert("shots".into(), opts.shots.to_string());
+    meta.insert("cameras".into(), opts.rig.cameras.to_string());
+    meta.insert("pose_camera".into(), frame_name(pose_cam.truth.id));
+    meta.insert(
+        "players".into(),
+        players.iter().map(|p| p.name.clone()).collect::<Vec<_>>().join(","),
+    );
+    meta.insert("description".into(), "simulated by ballrig simulate".into());
+    let mut w = SessionWriter::create(out, &meta)?;
+
+    // Calibration first, before any detection.
+    let all: Vec<&SimCamera> = cams.iter().chain(std::iter::once(&pose_cam)).collect();
+    let tf = TfMessage {
+        transforms: all.iter().map(|c| transform_of(&c.recorded, ns(0.0))).collect(),
+    };
+    w.write("/tf_static", ns(0.0) as u64, ns(0.0) as u64, &tf)?;
+    for c in &all {
+        let topic = format!("/{}/camera_info", frame_name(c.recorded.id));
+        w.write(&topic, ns(0.0) as u64, ns(0.0) as u64, &camera_info_of(&c.recorded, ns(0.0)))?;
+    }
+
+    let mut q = Queue {
+        heap: BinaryHeap::new(),
+        seq: 0,
+    };
+    let mut report = SimReport::default();
+    let mut messages = 1 + all.len() as u64;
+    let mut window_start = 0.05;
+    let pose_lead = 2.0;
+    let bystander = Vec3::new(-16.0, 5.5, 0.0);
+    let mut emitted = Vec::new();
+    for id in 0..opts.shots {
+        let contact = window_start + pose_lead;
+        let player_idx = shot_rng.random_range(0..players.len());
+        let mut shot: Option<Shot> = None;
+        for _ in 0..200 {
+            shot = shots::plan_shot(id, player_idx, &players[player_idx], contact, base, &mut shot_rng);
+            if shot.is_some() {
+                break;
+            }
+        }
+        let shot = shot.ok_or_else(|| anyhow::anyhow!("shot {id}: no draw lands in the court"))?;
+        let (_, flight_end) = shot.flight.span();
+        report.in_flight_s += flight_end - contact;
+        let window_end = flight_end + shot_rng.random_range(0.2..1.2);
+        let player = &players[shot.player];
+
+        // Camera frames.
+        for s in streams.iter_mut() {
+            emitted.clear();
+            s.frames(window_start, window_end, Some(&shot), ns, &mut emitted);
+            for Emitted { log_time, publish_time, camera, det, .. } in emitted.drain(..) {
+                q.push(log_time, publish_time, Body::Det(det, camera));
+            }
+        }
+        // Pose frames: hitter and bystander, from the lead to 0.6 s after.
+        let dt = 1.0 / opts.pose_rate_hz;
+        let mut k = (window_start / dt).ceil() as i64;
+        loop {
+            let t = k as f64 * dt;
+            k += 1;
+            if t >= (contact + 0.6).min(window_end) {
+                break;
+            }
+            if pose_rng.random_bool(0.02) {
+                continue; // a frame AlphaPose dropped
+            }
+            let latency = 0.035 + pose_rng.random_range(0.0..0.01);
+            let hitter = pose::hitter_keypoints(&shot.swing, &shot.hitter_pos, player.height, t - contact);
+            let m = pose_message(&pose_cam, &hitter, player.keypoint_noise, t, 1, &mut pose_rng);
+            q.push(t + latency, t + latency - 1e-3, Body::Pose(m));
+            let b = pose::bystander_keypoints(&bystander, t);
+            let m = pose_message(&pose_cam, &b, player.keypoint_noise, t, 2, &mut pose_rng);
+            q.push(t + latency, t + latency - 1e-3, Body::Pose(m));
+        }
+        // Truth.
+        q.push(contact, contact, Body::Shot(ShotEvent {
+            header: Header::new(ns(contact), "world"),
+            shot_id: id,
+            hitter: player.name.clone(),
+        }));
+        let w0 = shot.launch.w;
+        q.push(contact, contact, Body::Spin(SpinLabel {
+            header: Header::new(ns(contact), "world"),
+            shot_id: id,
+            spin: [w0.x, w0.y, w0.z],
+            source: "simulator".into(),
+        }));
+        let tdt = 1.0 / opts.truth_rate_hz;
+        let mut k = 0;
+        while let Some(s) = shot.flight.state_at(contact + k as f64 * tdt) {
+            let t = contact + k as f64 * tdt;
+            k += 1;
+            q.push(t, t, Body::Truth(BallStateMsg {
+                header: Header::new(ns(t), "world"),
+                shot_id: id,
+                position: s.p.into(),
+                velocity: s.v.into(),
+                spin: s.w.into(),
+            }));
+        }
+        for (i, b) in shot.flight.bounces.iter().enumerate() {
+            q.push(b.t, b.t, Body::Bounce(BallBounce {
+                header: Header::new(ns(b.t), "world"),
+                shot_id: id,
+                index: i as u32 + 1,
+                position: b.p.into(),
+            }));
+        }
+        messages += q.flush(&mut w, Some(window_end))?;
+        window_start = window_end;
+    }
+    messages += q.flush(&mut w, None)?;
+    w.finish()?;
+    report.shots = opts.shots;
+    report.duration_s = window_start;
+    report.messages = messages;
+    for s in &streams {
+        report.cameras.insert(
+            s.cam.truth.id,
+            CameraReport {
+                stats: s.stats,
+                dropout_setting: s.dropout_rate,
+                false_positive_setting: s.fp_rate,
+                clock_offset_us: s.clock_offset * 1e6,
+            },
+        );
+    }
+    Ok(report)
+}
