@@ -1,1 +1,387 @@
-fn main(){}
+//! End-to-end checks of the foundation: fixtures regenerate byte for byte,
+//! `ballrig info` reads them cleanly, and every kind of bad session file is
+//! named with file, channel and log time while the rest still reads.
+
+use rig::session::calibration::{camera_info_of, transform_of};
+use rig::session::msgdef::full_definition;
+use rig::session::msgs::*;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn ballrig(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .args(args)
+        .current_dir(root())
+        .output()
+        .expect("ballrig runs")
+}
+
+fn info_json(path: &Path) -> (i32, serde_json::Value) {
+    let out = ballrig(&["info", path.to_str().unwrap(), "--json"]);
+    let v = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
+    (out.status.code().unwrap_or(-1), v)
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ballrig-foundation-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn fixtures_regenerate_byte_for_byte_from_the_readme_commands() {
+    let readme = std::fs::read_to_string(root().join("fixtures/README.md")).unwrap();
+    let cmds: Vec<&str> = readme
+        .lines()
+        .filter(|l| l.starts_with("ballrig simulate "))
+        .collect();
+    assert_eq!(cmds.len(), 2, "fixtures/README.md lists the commands");
+    for cmd in cmds {
+        let mut args: Vec<String> = cmd.split_whitespace().skip(1).map(String::from).collect();
+        let i = args.iter().position(|a| a == "--out").expect("--out");
+        let committed = root().join(&args[i + 1]);
+        let fresh = tmp(committed.file_name().unwrap().to_str().unwrap());
+        args[i + 1] = fresh.to_str().unwrap().to_string();
+        let argv: Vec<&str> = args.iter().map(String::as_str).collect();
+        let out = ballrig(&argv);
+        assert!(
+            out.status.success(),
+            "{cmd}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let a = std::fs::read(&committed).unwrap();
+        let b = std::fs::read(&fresh).unwrap();
+        assert!(
+            a == b,
+            "{cmd} no longer makes {} (regenerate the fixture)",
+            committed.display()
+        );
+        assert!(a.len() < 10_000_000, "fixture under 10 MB");
+    }
+}
+
+#[test]
+fn info_reads_the_default_fixture_cleanly() {
+    let (code, v) = info_json(&root().join("fixtures/default.mcap"));
+    assert_eq!(code, 0);
+    assert_eq!(v["replayable"], true);
+    assert_eq!(v["problem_lines"].as_array().unwrap().len(), 0);
+    assert_eq!(v["shots"], 20);
+    assert_eq!(v["truth_bounces"], 40);
+    let cams = v["cameras"].as_object().unwrap();
+    for id in 0..6 {
+        let c = &cams[&id.to_string()];
+        let rate = c["frame_rate_hz"].as_f64().unwrap();
+        assert!((rate - 140.0).abs() < 2.0, "camera {id} at {rate} Hz");
+        assert!(c["detections"].as_u64().unwrap() > 1000);
+        assert!(c["calibration"].as_str().unwrap().contains("1440x1080"));
+    }
+}
+
+/// A small session written with the mcap crate directly, so tests can put
+/// anything in it. Camera 0 is calibrated; `bad` adds the faulty parts.
+fn write_session(
+    path: &Path,
+    profile: &str,
+    bad: impl FnOnce(&mut mcap::Writer<std::io::BufWriter<std::fs::File>>),
+) {
+    let f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::WriteOptions::new()
+        .profile(profile)
+        .create(f)
+        .unwrap();
+    let mut meta = BTreeMap::new();
+    meta.insert("format_version".to_string(), "1".to_string());
+    w.write_metadata(&mcap::records::Metadata {
+        name: "ballrig.session".into(),
+        metadata: meta,
+    })
+    .unwrap();
+    let qos: BTreeMap<String, String> =
+        [("offered_qos_profiles".to_string(), String::new())].into();
+    let chan = |w: &mut mcap::Writer<_>, topic: &str, ty: &str| {
+        let s = w
+            .add_schema(ty, "ros2msg", full_definition(ty).as_bytes())
+            .unwrap();
+        w.add_channel(s, topic, "cdr", &qos).unwrap()
+    };
+    let cam = ballrig_estimator::camera::Camera::looking_at(
+        0,
+        ballrig_estimator::camera::Intrinsics {
+            width: 1440,
+            height: 1080,
+            fx: 1000.0,
+            fy: 1000.0,
+            cx: 719.5,
+            cy: 539.5,
+            distortion: ballrig_estimator::camera::Distortion::None,
+        },
+        nalgebra::Vector3::new(-18.0, 0.0, 5.5),
+        nalgebra::Vector3::zeros(),
+    );
+    let tf = chan(&mut w, "/tf_static", TfMessage::TYPE);
+    let ci = chan(&mut w, "/camera_0/camera_info", CameraInfo::TYPE);
+    let ball = chan(&mut w, "/camera_0/ball", BallDetection::TYPE);
+    let put = |w: &mut mcap::Writer<_>, ch: u16, t: u64, data: &[u8]| {
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: 0,
+                log_time: t,
+                publish_time: t,
+            },
+            data,
+        )
+        .unwrap();
+    };
+    put(
+        &mut w,
+        tf,
+        1,
+        &TfMessage {
+            transforms: vec![transform_of(&cam, 1)],
+        }
+        .to_cdr(),
+    );
+    put(&mut w, ci, 2, &camera_info_of(&cam, 2).to_cdr());
+    for k in 0..20u64 {
+        let d = BallDetection {
+            header: Header::new(1000 + k as i64, "camera_0"),
+            frame: k as u32,
+            u: 700.0,
+            v: 500.0,
+            radius: 3.0,
+            confidence: 0.9,
+        };
+        put(&mut w, ball, 1000 + k, &d.to_cdr());
+    }
+    bad(&mut w);
+    w.finish().unwrap();
+}
+
+fn problems(v: &serde_json::Value) -> Vec<String> {
+    v["problem_lines"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l.as_str().unwrap().to_string())
+        .collect()
+}
+
+fn qos() -> BTreeMap<String, String> {
+    [("offered_qos_profiles".to_string(), String::new())].into()
+}
+
+#[test]
+fn a_clean_hand_made_session_reads() {
+    let p = tmp("clean.mcap");
+    write_session(&p, "ros2", |_| {});
+    let (code, v) = info_json(&p);
+    assert_eq!(code, 0, "{v}");
+    assert_eq!(v["cameras"]["0"]["detections"], 20);
+    assert!(problems(&v).is_empty());
+}
+
+#[test]
+fn undecodable_and_non_finite_detections_are_named_counted_and_skipped() {
+    let p = tmp("bad-messages.mcap");
+    write_session(&p, "ros2", |w| {
+        let s = w
+            .add_schema(
+                BallDetection::TYPE,
+                "ros2msg",
+                full_definition(BallDetection::TYPE).as_bytes(),
+            )
+            .unwrap();
+        let ch = w.add_channel(s, "/camera_0/ball", "cdr", &qos()).unwrap();
+        let good = BallDetection {
+            header: Header::new(5000, "camera_0"),
+            u: f64::NAN,
+            ..Default::default()
+        }
+        .to_cdr();
+        for (t, data) in [
+            (5000u64, good.clone()),
+            (5001, good[..20].to_vec()),
+            (5002, vec![0, 0, 0, 0, 1]),
+        ] {
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: 0,
+                    log_time: t,
+                    publish_time: t,
+                },
+                &data,
+            )
+            .unwrap();
+        }
+    });
+    let (code, v) = info_json(&p);
+    assert_eq!(code, 0, "bad messages do not make a session unreplayable");
+    assert_eq!(
+        v["cameras"]["0"]["detections"], 20,
+        "the good ones still read"
+    );
+    assert_eq!(v["problems"]["NonFinite"], 1);
+    assert_eq!(v["problems"]["Decode"], 2);
+    let lines = problems(&v);
+    assert!(lines
+        .iter()
+        .any(|l| l
+            .contains("bad-messages.mcap: channel /camera_0/ball at log time 5000 ns: NonFinite")));
+    assert!(lines
+        .iter()
+        .any(|l| l.contains("at log time 5001 ns: Decode") && l.contains("truncated")));
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.contains("at log time 5002 ns: Decode")
+                && l.contains("expected little-endian")),
+        "{lines:?}"
+    );
+}
+
+#[test]
+fn wrong_encoding_bad_schema_and_uncalibrated_camera_are_refused_by_channel() {
+    let p = tmp("bad-channels.mcap");
+    write_session(&p, "ros2", |w| {
+        let put = |w: &mut mcap::Writer<_>, ch: u16| {
+            let d = BallDetection {
+                header: Header::new(9000, "camera_x"),
+                ..Default::default()
+            }
+            .to_cdr();
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: 0,
+                    log_time: 9000,
+                    publish_time: 9000,
+                },
+                &d,
+            )
+            .unwrap();
+        };
+        let s = w
+            .add_schema(
+                BallDetection::TYPE,
+                "ros2msg",
+                full_definition(BallDetection::TYPE).as_bytes(),
+            )
+            .unwrap();
+        let json = w.add_channel(s, "/camera_1/ball", "json", &qos()).unwrap();
+        put(w, json);
+        let broken = w
+            .add_schema(
+                BallDetection::TYPE,
+                "ros2msg",
+                b"std_msgs/Header header\nfloat64\n",
+            )
+            .unwrap();
+        let ch = w
+            .add_channel(broken, "/camera_2/ball", "cdr", &qos())
+            .unwrap();
+        put(w, ch);
+        let nocal = w.add_channel(s, "/camera_9/ball", "cdr", &qos()).unwrap();
+        put(w, nocal);
+    });
+    let (code, v) = info_json(&p);
+    assert_eq!(code, 0, "camera 0 still replays");
+    let lines = problems(&v);
+    assert!(
+        lines.iter().any(|l| l.contains("channel /camera_1/ball")
+            && l.contains("Encoding")
+            && l.contains("`json`")),
+        "{lines:?}"
+    );
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.contains("channel /camera_2/ball") && l.contains("Schema")),
+        "{lines:?}"
+    );
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.contains("channel /camera_9/ball at log time 9000 ns: NoCalibration")),
+        "{lines:?}"
+    );
+}
+
+#[test]
+fn wrong_profile_makes_the_session_unreplayable() {
+    let p = tmp("ros1.mcap");
+    write_session(&p, "ros1", |_| {});
+    let (code, v) = info_json(&p);
+    assert_eq!(code, 1);
+    assert!(problems(&v)
+        .iter()
+        .any(|l| l.contains("ros1.mcap") && l.contains("profile `ros1`")));
+}
+
+#[test]
+fn a_truncated_session_reads_up_to_the_cut_and_says_so() {
+    let full = std::fs::read(root().join("fixtures/default.mcap")).unwrap();
+    let p = tmp("truncated.mcap");
+    std::fs::write(&p, &full[..full.len() / 2]).unwrap();
+    let (code, v) = info_json(&p);
+    assert_eq!(code, 0, "what is there still replays");
+    let lines = problems(&v);
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.contains("truncated.mcap") && l.contains("Truncated")),
+        "{lines:?}"
+    );
+    let dets: u64 = v["cameras"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|c| c["detections"].as_u64().unwrap())
+        .sum();
+    assert!(dets > 5_000, "read {dets} detections before the cut");
+}
+
+#[test]
+fn not_an_mcap_file_is_an_error_naming_the_file() {
+    let p = tmp("notes.mcap");
+    std::fs::write(&p, b"this is not a session").unwrap();
+    let out = ballrig(&["info", p.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("notes.mcap") && err.contains("not an MCAP"),
+        "{err}"
+    );
+    let out = ballrig(&["info", "/nonexistent/x.mcap"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/x.mcap"));
+}
+
+#[test]
+fn simulate_is_deterministic_and_seed_sensitive() {
+    let a = tmp("a.mcap");
+    let b = tmp("b.mcap");
+    let c = tmp("c.mcap");
+    for (p, seed) in [(&a, "7"), (&b, "7"), (&c, "8")] {
+        let out = ballrig(&[
+            "simulate",
+            "--shots",
+            "2",
+            "--seed",
+            seed,
+            "--out",
+            p.to_str().unwrap(),
+        ]);
+        assert!(out.status.success());
+    }
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    assert_ne!(std::fs::read(&a).unwrap(), std::fs::read(&c).unwrap());
+    assert!(!PathBuf::from(format!("{}.partial", a.display())).exists());
+}

@@ -25,8 +25,8 @@ impl Distortion {
         let r2 = x * x + y * y;
         let r4 = r2 * r2;
         let r6 = r4 * r2;
-        let radial =
-            (1.0 + k[0] * r2 + k[1] * r4 + k[2] * r6) / (1.0 + den[0] * r2 + den[1] * r4 + den[2] * r6);
+        let radial = (1.0 + k[0] * r2 + k[1] * r4 + k[2] * r6)
+            / (1.0 + den[0] * r2 + den[1] * r4 + den[2] * r6);
         let xd = x * radial + 2.0 * p[0] * x * y + p[1] * (r2 + 2.0 * x * x);
         let yd = y * radial + p[0] * (r2 + 2.0 * y * y) + 2.0 * p[1] * x * y;
         (xd, yd)
@@ -74,7 +74,8 @@ pub struct Camera {
 impl Camera {
     /// Point in the camera frame.
     pub fn to_camera(&self, p_world: &Vec3) -> Vec3 {
-        self.rotation.inverse_transform_vector(&(p_world - self.center))
+        self.rotation
+            .inverse_transform_vector(&(p_world - self.center))
     }
 
     /// Pixel of a world point; `None` when it is behind the camera.
@@ -92,7 +93,10 @@ impl Camera {
     /// at integers, so the image spans [-0.5, width - 0.5]).
     pub fn in_image(&self, px: &[f64; 2]) -> bool {
         let k = &self.intrinsics;
-        px[0] >= -0.5 && px[1] >= -0.5 && px[0] <= k.width as f64 - 0.5 && px[1] <= k.height as f64 - 0.5
+        px[0] >= -0.5
+            && px[1] >= -0.5
+            && px[0] <= k.width as f64 - 0.5
+            && px[1] <= k.height as f64 - 0.5
     }
 
     /// Unit ray in the world frame through a pixel.

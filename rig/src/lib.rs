@@ -3,6 +3,6 @@
 //! Data flow: session (read / simulated) -> replay (pacer, injected network,
 //! tracker) -> events -> scoring -> gates and reports.
 
+pub mod cli;
 pub mod session;
 pub mod sim;
-pub mod cli;

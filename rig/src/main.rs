@@ -8,7 +8,11 @@ use clap::{Parser, Subcommand};
 use rig::cli;
 
 #[derive(Parser)]
-#[command(name = "ballrig", version, about = "Hardware-in-the-loop test rig and replay harness for a multi-camera tennis-ball tracker")]
+#[command(
+    name = "ballrig",
+    version,
+    about = "Hardware-in-the-loop test rig and replay harness for a multi-camera tennis-ball tracker"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -9,9 +9,9 @@ mod aero;
 mod bounce;
 mod params;
 mod predict;
-pub mod truth;
 #[cfg(test)]
 mod test_util;
+pub mod truth;
 
 pub use aero::{acceleration, acceleration_jacobians, AeroJacobians};
 pub use bounce::{bounce, bounce_jacobians, BounceJacobians};

@@ -163,7 +163,13 @@ mod tests {
         // After a bounce the flight time is 2 e_z v_z / g.
         let vz = 3.0 - g * t;
         let t2 = 2.0 * params.e_z * (-vz) / g;
-        assert!((second.t - first.t - t2).abs() < 1e-6, "{} {} {}", second.t, first.t, t2);
+        assert!(
+            (second.t - first.t - t2).abs() < 1e-6,
+            "{} {} {}",
+            second.t,
+            first.t,
+            t2
+        );
     }
 
     #[test]

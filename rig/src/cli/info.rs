@@ -2,6 +2,8 @@
 
 use crate::session::{Payload, SessionReader};
 use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -11,6 +13,10 @@ pub struct Args {
     /// Print JSON instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Also write every good message, decoded, as JSON lines to this file
+    /// (`-` for standard output).
+    #[arg(long)]
+    pub dump: Option<PathBuf>,
 }
 
 #[derive(Default, serde::Serialize)]
@@ -54,7 +60,27 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     let (mut first, mut last) = (u64::MAX, 0u64);
     let mut shot_events = 0;
     let mut spin_labels = 0;
+    let mut dump: Option<Box<dyn Write>> = match &args.dump {
+        None => None,
+        Some(p) if p.as_os_str() == "-" => Some(Box::new(std::io::stdout().lock())),
+        Some(p) => Some(Box::new(BufWriter::new(
+            File::create(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
+        ))),
+    };
     while let Some(rec) = r.next() {
+        if let Some(d) = dump.as_mut() {
+            let line = serde_json::json!({
+                "topic": rec.topic(),
+                "log_time": rec.log_time,
+                "publish_time": rec.publish_time,
+                "msg": match &rec.payload {
+                    Payload::Detection { det, .. } => serde_json::to_value(det)?,
+                    Payload::CameraInfo { info, .. } => serde_json::to_value(info)?,
+                    other => serde_json::to_value(other)?,
+                },
+            });
+            writeln!(d, "{line}")?;
+        }
         first = first.min(rec.log_time);
         last = last.max(rec.log_time);
         match &rec.payload {
@@ -68,7 +94,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
                 if let Some((f, t)) = c.last {
                     let df = det.frame.wrapping_sub(f) as f64;
                     let dt = (det.header.stamp_ns - t) as f64 * 1e-9;
-                    if df >= 1.0 && df < 50.0 && dt > 0.0 {
+                    if (1.0..50.0).contains(&df) && dt > 0.0 {
                         c.rates.push(df / dt);
                     }
                 }
@@ -81,15 +107,32 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             _ => {}
         }
     }
-    s.shots = if shot_events > 0 { shot_events } else { spin_labels };
-    s.duration_s = if last >= first { (last - first) as f64 * 1e-9 } else { 0.0 };
+    s.shots = if shot_events > 0 {
+        shot_events
+    } else {
+        spin_labels
+    };
+    s.duration_s = if last >= first {
+        (last - first) as f64 * 1e-9
+    } else {
+        0.0
+    };
     let cams = r.cameras();
     for (id, cam) in &cams {
         let c = s.cameras.entry(*id).or_default();
         let k = &cam.intrinsics;
         c.calibration = Some(format!(
             "{}x{} f=({:.1}, {:.1}) c=({:.1}, {:.1}) {:?} at ({:.3}, {:.3}, {:.3})",
-            k.width, k.height, k.fx, k.fy, k.cx, k.cy, k.distortion, cam.center.x, cam.center.y, cam.center.z
+            k.width,
+            k.height,
+            k.fx,
+            k.fy,
+            k.cx,
+            k.cy,
+            k.distortion,
+            cam.center.x,
+            cam.center.y,
+            cam.center.z
         ));
     }
     for c in s.cameras.values_mut() {
@@ -104,12 +147,21 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         .values()
         .map(|c| (c.topic.clone(), c.schema.clone(), c.messages))
         .collect();
-    s.problems = r.problems.counts.iter().map(|(k, v)| (format!("{k:?}"), *v)).collect();
+    s.problems = r
+        .problems
+        .counts
+        .iter()
+        .map(|(k, v)| (format!("{k:?}"), *v))
+        .collect();
     s.problem_lines = r.problems.lines();
     let detections: u64 = s.cameras.values().map(|c| c.detections).sum();
     s.replayable = !r.problems.any_fatal() && !cams.is_empty() && detections > 0;
     if s.metadata.is_empty() {
-        s.problem_lines.push(format!("{}: no `ballrig.session` metadata record", s.file));
+        s.problem_lines
+            .push(format!("{}: no `ballrig.session` metadata record", s.file));
+    }
+    if let Some(mut d) = dump.take() {
+        d.flush()?;
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&s)?);
@@ -130,7 +182,10 @@ fn print_table(s: &Summary) {
     }
     println!("cameras:");
     for (id, c) in &s.cameras {
-        let rate = c.frame_rate_hz.map(|r| format!("{r:.1} Hz")).unwrap_or_else(|| "-".into());
+        let rate = c
+            .frame_rate_hz
+            .map(|r| format!("{r:.1} Hz"))
+            .unwrap_or_else(|| "-".into());
         let det_rate = c.detections as f64 / s.duration_s.max(1e-9);
         println!(
             "  camera_{id:<3} {:>7} detections ({det_rate:.1}/s over the session), frame rate {rate}",
@@ -141,7 +196,10 @@ fn print_table(s: &Summary) {
             None => println!("             NO CALIBRATION"),
         }
     }
-    println!("shots: {}  truth bounces: {}  pose frames: {}", s.shots, s.truth_bounces, s.pose_frames);
+    println!(
+        "shots: {}  truth bounces: {}  pose frames: {}",
+        s.shots, s.truth_bounces, s.pose_frames
+    );
     if s.problem_lines.is_empty() {
         println!("problems: none");
     } else {

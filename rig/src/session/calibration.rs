@@ -52,7 +52,10 @@ pub fn pose_from(t: &TransformStamped) -> Result<(UnitQuaternion<f64>, Vec3), St
     let q = Quaternion::new(w, x, y, z);
     let n = q.norm();
     if !n.is_finite() || (n - 1.0).abs() > 1e-3 {
-        return Err(format!("rotation {:?} is not a unit quaternion", t.rotation));
+        return Err(format!(
+            "rotation {:?} is not a unit quaternion",
+            t.rotation
+        ));
     }
     let c = Vec3::from(t.translation);
     if !c.iter().all(|v| v.is_finite()) {
@@ -77,7 +80,9 @@ pub fn camera_info_of(cam: &Camera, stamp_ns: i64) -> CameraInfo {
         d,
         k: kk,
         r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        p: [
+            k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ],
         ..Default::default()
     }
 }

@@ -216,12 +216,18 @@ mod tests {
         assert_eq!(r.f64("b").unwrap(), 1.5);
         assert_eq!(r.str("c").unwrap(), "ab");
         assert_eq!(r.f32("d").unwrap(), 2.0);
-        assert!(matches!(r.u32("e"), Err(CdrError::Truncated { field: "e", .. })));
+        assert!(matches!(
+            r.u32("e"),
+            Err(CdrError::Truncated { field: "e", .. })
+        ));
     }
 
     #[test]
     fn rejects_big_endian_and_bad_lengths() {
-        assert!(matches!(CdrReader::new(&[0, 0, 0, 0]), Err(CdrError::Encapsulation(0, 0))));
+        assert!(matches!(
+            CdrReader::new(&[0, 0, 0, 0]),
+            Err(CdrError::Encapsulation(0, 0))
+        ));
         let mut w = CdrWriter::new();
         w.u32(1_000_000);
         let b = w.finish();

@@ -16,7 +16,8 @@ pub const HEADER: &str = "builtin_interfaces/Time stamp\nstring frame_id\n";
 pub const POINT: &str = "float64 x\nfloat64 y\nfloat64 z\n";
 pub const VECTOR3: &str = "float64 x\nfloat64 y\nfloat64 z\n";
 pub const QUATERNION: &str = "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n";
-pub const TRANSFORM: &str = "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n";
+pub const TRANSFORM: &str =
+    "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n";
 pub const TRANSFORM_STAMPED: &str =
     "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n";
 pub const TF_MESSAGE: &str = "geometry_msgs/TransformStamped[] transforms\n";
@@ -104,7 +105,11 @@ fn parse_fields(text: &str, pkg: &str) -> Result<Fields, String> {
             Some((b, _)) => b, // bounded string
             None => base,
         };
-        let base = if PRIMITIVES.contains(&base) {
+        let base = if base == "time" {
+            // ROS 1's builtin, which some tools still write into Header:
+            // the same 8 bytes as builtin_interfaces/Time.
+            "builtin_interfaces/Time".to_string()
+        } else if PRIMITIVES.contains(&base) {
             base.to_string()
         } else {
             normalize(base, pkg)
@@ -132,18 +137,26 @@ pub fn parse(name: &str, text: &str) -> Result<Schema, String> {
     for sec in sections {
         let (head, body) = sec.split_once('\n').unwrap_or((sec, ""));
         let Some(dep) = head.trim().strip_prefix("MSG:") else {
-            return Err(format!("dependency section starts `{head}`, expected `MSG: <type>`"));
+            return Err(format!(
+                "dependency section starts `{head}`, expected `MSG: <type>`"
+            ));
         };
         let dep = normalize(dep.trim(), "");
         let dep_pkg = dep.split('/').next().unwrap_or("").to_string();
         types.insert(dep.clone(), parse_fields(body, &dep_pkg)?);
     }
+    // builtin_interfaces/Time needs no definition where `time` stood for it.
+    types
+        .entry("builtin_interfaces/Time".into())
+        .or_insert_with(|| parse_fields(TIME, "builtin_interfaces").expect("own text"));
     // Every referenced type must be defined.
     for (ty, fields) in &types {
         for (fty, fname) in fields {
             let base = fty.split('[').next().unwrap_or(fty);
             if !PRIMITIVES.contains(&base) && !types.contains_key(base) {
-                return Err(format!("{ty}.{fname}: type {base} is not defined in the schema"));
+                return Err(format!(
+                    "{ty}.{fname}: type {base} is not defined in the schema"
+                ));
             }
         }
     }
@@ -163,7 +176,10 @@ pub fn full_definition(name: &str) -> String {
             continue;
         }
         seen.push(dep.clone());
-        out.push_str(&format!("{SEPARATOR}\nMSG: {dep}\n{}", known(&dep).expect("known")));
+        out.push_str(&format!(
+            "{SEPARATOR}\nMSG: {dep}\n{}",
+            known(&dep).expect("known")
+        ));
         let mut more = deps_of(&dep);
         more.reverse();
         stack.extend(more);
@@ -219,7 +235,11 @@ mod tests {
 
     #[test]
     fn own_definitions_check_out_in_every_spelling() {
-        for ty in ["ballrig_msgs/msg/BallDetection", "sensor_msgs/msg/CameraInfo", "tf2_msgs/msg/TFMessage"] {
+        for ty in [
+            "ballrig_msgs/msg/BallDetection",
+            "sensor_msgs/msg/CameraInfo",
+            "tf2_msgs/msg/TFMessage",
+        ] {
             let text = full_definition(ty);
             check_compatible(ty, &text).unwrap();
             let spelled = text.replace("MSG: std_msgs/Header", "MSG: std_msgs/msg/Header");
@@ -232,8 +252,12 @@ mod tests {
     fn a_changed_layout_or_missing_dependency_is_refused() {
         let ty = "ballrig_msgs/msg/BallDetection";
         let swapped = full_definition(ty).replace("float64 u\nfloat64 v", "float64 v\nfloat64 u");
-        assert!(check_compatible(ty, &swapped).unwrap_err().contains("fields"));
+        assert!(check_compatible(ty, &swapped)
+            .unwrap_err()
+            .contains("fields"));
         let cut = BALL_DETECTION.to_string();
-        assert!(check_compatible(ty, &cut).unwrap_err().contains("not defined"));
+        assert!(check_compatible(ty, &cut)
+            .unwrap_err()
+            .contains("not defined"));
     }
 }

@@ -20,7 +20,7 @@ pub trait RosMessage: Sized {
 }
 
 /// `std_msgs/Header`, with the stamp as ns.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Header {
     pub stamp_ns: i64,
     pub frame_id: String,
@@ -60,7 +60,7 @@ fn put_vec3(w: &mut CdrWriter, v: &[f64; 3]) {
     w.f64_array(v);
 }
 
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct BallDetection {
     pub header: Header,
     pub frame: u32,
@@ -92,7 +92,7 @@ impl RosMessage for BallDetection {
     }
 }
 
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct PoseKeypoints {
     pub header: Header,
     pub layout: String,
@@ -127,7 +127,7 @@ impl RosMessage for PoseKeypoints {
     }
 }
 
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct ShotEvent {
     pub header: Header,
     pub shot_id: u32,
@@ -150,7 +150,7 @@ impl RosMessage for ShotEvent {
     }
 }
 
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct BallStateMsg {
     pub header: Header,
     pub shot_id: u32,
@@ -179,7 +179,7 @@ impl RosMessage for BallStateMsg {
     }
 }
 
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct BallBounce {
     pub header: Header,
     pub shot_id: u32,
@@ -205,7 +205,7 @@ impl RosMessage for BallBounce {
     }
 }
 
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct SpinLabel {
     pub header: Header,
     pub shot_id: u32,
@@ -232,7 +232,7 @@ impl RosMessage for SpinLabel {
 }
 
 /// `sensor_msgs/CameraInfo`.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct CameraInfo {
     pub header: Header,
     pub height: u32,
@@ -291,7 +291,7 @@ impl RosMessage for CameraInfo {
 }
 
 /// `geometry_msgs/TransformStamped`; rotation as x, y, z, w.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct TransformStamped {
     pub header: Header,
     pub child_frame_id: String,
@@ -300,7 +300,7 @@ pub struct TransformStamped {
 }
 
 /// `tf2_msgs/TFMessage`.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct TfMessage {
     pub transforms: Vec<TransformStamped>,
 }

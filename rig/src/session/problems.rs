@@ -63,7 +63,13 @@ impl Problems {
         }
     }
 
-    pub fn add(&mut self, kind: ProblemKind, channel: Option<&str>, log_time: Option<u64>, detail: impl Into<String>) {
+    pub fn add(
+        &mut self,
+        kind: ProblemKind,
+        channel: Option<&str>,
+        log_time: Option<u64>,
+        detail: impl Into<String>,
+    ) {
         let n = self.counts.entry(kind).or_insert(0);
         *n += 1;
         if *n <= KEEP {

@@ -74,10 +74,11 @@ impl Topic {
 }
 
 /// A decoded message.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[serde(untagged)]
 pub enum Payload {
     Detection { camera: u8, det: BallDetection },
-    CameraInfo { camera: u8, info: CameraInfo },
+    CameraInfo { camera: u8, info: Box<CameraInfo> },
     Tf(TfMessage),
     Pose(PoseKeypoints),
     Shot(ShotEvent),
@@ -92,6 +93,22 @@ pub struct Record {
     pub log_time: u64,
     pub publish_time: u64,
     pub payload: Payload,
+}
+
+impl Record {
+    /// The topic this record was read from.
+    pub fn topic(&self) -> String {
+        match &self.payload {
+            Payload::Detection { camera, .. } => format!("/camera_{camera}/ball"),
+            Payload::CameraInfo { camera, .. } => format!("/camera_{camera}/camera_info"),
+            Payload::Tf(_) => "/tf_static".into(),
+            Payload::Pose(_) => "/pose/keypoints".into(),
+            Payload::Shot(_) => "/shots".into(),
+            Payload::TruthBall(_) => "/truth/ball".into(),
+            Payload::TruthBounce(_) => "/truth/bounce".into(),
+            Payload::TruthSpin(_) => "/truth/spin".into(),
+        }
+    }
 }
 
 /// Per-channel bookkeeping.
@@ -252,14 +269,22 @@ impl SessionReader {
                 }
             }
             Err(e) => {
-                self.problems
-                    .add(ProblemKind::Truncated, None, None, format!("chunk index unusable: {e}"));
+                self.problems.add(
+                    ProblemKind::Truncated,
+                    None,
+                    None,
+                    format!("chunk index unusable: {e}"),
+                );
                 self.source = Source::Done;
             }
         }
     }
 
-    fn read_metadata(&mut self, offset: u64, length: u64) -> Result<BTreeMap<String, String>, String> {
+    fn read_metadata(
+        &mut self,
+        offset: u64,
+        length: u64,
+    ) -> Result<BTreeMap<String, String>, String> {
         let mut buf = vec![0u8; length.min(1 << 24) as usize];
         self.file
             .seek(SeekFrom::Start(offset))
@@ -275,7 +300,15 @@ impl SessionReader {
         }
     }
 
-    fn add_channel(&mut self, id: u16, topic: &str, msg_enc: &str, schema: &str, schema_enc: &str, data: &[u8]) {
+    fn add_channel(
+        &mut self,
+        id: u16,
+        topic: &str,
+        msg_enc: &str,
+        schema: &str,
+        schema_enc: &str,
+        data: &[u8],
+    ) {
         let kind = Topic::parse(topic);
         let mut stats = ChannelStats {
             topic: topic.to_string(),
@@ -307,7 +340,9 @@ impl SessionReader {
                     refuse(
                         &mut self.problems,
                         ProblemKind::Schema,
-                        format!("schema `{schema}` does not parse as expected: {e}; channel skipped"),
+                        format!(
+                            "schema `{schema}` does not parse as expected: {e}; channel skipped"
+                        ),
                     );
                     stats.kind = None;
                 }
@@ -370,9 +405,11 @@ impl SessionReader {
                             .file
                             .seek(SeekFrom::Start(offset))
                             .and_then(|_| self.file.read_exact(&mut self.chunk_buf));
-                        let res = res
-                            .map_err(|e| e.to_string())
-                            .and_then(|_| reader.insert_chunk_record_data(offset, &self.chunk_buf).map_err(|e| e.to_string()));
+                        let res = res.map_err(|e| e.to_string()).and_then(|_| {
+                            reader
+                                .insert_chunk_record_data(offset, &self.chunk_buf)
+                                .map_err(|e| e.to_string())
+                        });
                         if let Err(e) = res {
                             self.problems.add(
                                 ProblemKind::Truncated,
@@ -384,8 +421,12 @@ impl SessionReader {
                         }
                     }
                     Some(Err(e)) => {
-                        self.problems
-                            .add(ProblemKind::Truncated, None, None, format!("reading chunks: {e}; rest of the file skipped"));
+                        self.problems.add(
+                            ProblemKind::Truncated,
+                            None,
+                            None,
+                            format!("reading chunks: {e}; rest of the file skipped"),
+                        );
                         self.source = Source::Done;
                     }
                 },
@@ -419,31 +460,44 @@ impl SessionReader {
             };
             match event {
                 LinearReadEvent::ReadRequest(n) => {
-                    let got = match self.file.read(reader.insert(n)) {
-                        Ok(g) => g,
-                        Err(_) => 0,
-                    };
+                    let got = self.file.read(reader.insert(n)).unwrap_or_default();
                     reader.notify_read(got);
                 }
                 LinearReadEvent::Record { data, opcode } => {
                     let rec = match mcap::parse_record(opcode, data) {
                         Ok(r) => r,
                         Err(e) => {
-                            self.problems.add(ProblemKind::Truncated, None, None, format!("record opcode {opcode:#x}: {e}"));
+                            self.problems.add(
+                                ProblemKind::Truncated,
+                                None,
+                                None,
+                                format!("record opcode {opcode:#x}: {e}"),
+                            );
                             continue;
                         }
                     };
                     match rec {
                         McapRecord::Schema { header, data } => {
-                            schemas.insert(header.id, (header.name, header.encoding, data.to_vec()));
+                            schemas
+                                .insert(header.id, (header.name, header.encoding, data.to_vec()));
                         }
                         McapRecord::Channel(ch) => {
-                            let (name, enc, text) = schemas.get(&ch.schema_id).cloned().unwrap_or_default();
+                            let (name, enc, text) =
+                                schemas.get(&ch.schema_id).cloned().unwrap_or_default();
                             if !self.channels.contains_key(&ch.id) {
-                                self.add_channel(ch.id, &ch.topic, &ch.message_encoding, &name, &enc, &text);
+                                self.add_channel(
+                                    ch.id,
+                                    &ch.topic,
+                                    &ch.message_encoding,
+                                    &name,
+                                    &enc,
+                                    &text,
+                                );
                             }
                         }
-                        McapRecord::Metadata(m) if m.name == SESSION_METADATA => self.metadata = m.metadata,
+                        McapRecord::Metadata(m) if m.name == SESSION_METADATA => {
+                            self.metadata = m.metadata
+                        }
                         McapRecord::Message { header, data } => {
                             self.msg_buf.clear();
                             self.msg_buf.extend_from_slice(&data);
@@ -463,7 +517,12 @@ impl SessionReader {
         let topic = stats.topic.clone();
         let t = h.log_time;
         let decode_err = |problems: &mut Problems, e: super::cdr::CdrError| {
-            problems.add(ProblemKind::Decode, Some(&topic), Some(t), format!("message does not decode: {e}"));
+            problems.add(
+                ProblemKind::Decode,
+                Some(&topic),
+                Some(t),
+                format!("message does not decode: {e}"),
+            );
             None
         };
         let payload = match kind {
@@ -478,7 +537,10 @@ impl SessionReader {
                         ProblemKind::NonFinite,
                         Some(&topic),
                         Some(t),
-                        format!("detection frame {} has pixel ({}, {})", det.frame, det.u, det.v),
+                        format!(
+                            "detection frame {} has pixel ({}, {})",
+                            det.frame, det.u, det.v
+                        ),
                     );
                     return None;
                 }
@@ -505,11 +567,15 @@ impl SessionReader {
                 match intrinsics_from(&info) {
                     Ok(k) => self.cameras.entry(camera).or_default().intrinsics = Some(k),
                     Err(e) => {
-                        self.problems.add(ProblemKind::BadCalibration, Some(&topic), Some(t), e);
+                        self.problems
+                            .add(ProblemKind::BadCalibration, Some(&topic), Some(t), e);
                         return None;
                     }
                 }
-                Payload::CameraInfo { camera, info }
+                Payload::CameraInfo {
+                    camera,
+                    info: Box::new(info),
+                }
             }
             Topic::TfStatic => {
                 let tf = match TfMessage::from_cdr(data) {
@@ -525,7 +591,10 @@ impl SessionReader {
                             ProblemKind::BadCalibration,
                             Some(&topic),
                             Some(t),
-                            format!("transform to {} is from `{}`, expected `world`", tr.child_frame_id, tr.header.frame_id),
+                            format!(
+                                "transform to {} is from `{}`, expected `world`",
+                                tr.child_frame_id, tr.header.frame_id
+                            ),
                         );
                         continue;
                     }
@@ -586,7 +655,10 @@ fn read_header(file: &mut File) -> Result<(String, String), String> {
         return Err("bad magic".into());
     }
     if head[8] != 0x01 {
-        return Err(format!("first record has opcode {:#x}, expected the header (0x01)", head[8]));
+        return Err(format!(
+            "first record has opcode {:#x}, expected the header (0x01)",
+            head[8]
+        ));
     }
     let len = u64::from_le_bytes(head[9..17].try_into().unwrap());
     if len > 1 << 20 {

@@ -64,7 +64,9 @@ impl SessionWriter {
             Some(&id) => id,
             None => {
                 let text = msgdef::full_definition(M::TYPE);
-                let id = self.writer.add_schema(M::TYPE, "ros2msg", text.as_bytes())?;
+                let id = self
+                    .writer
+                    .add_schema(M::TYPE, "ros2msg", text.as_bytes())?;
                 self.schemas.insert(M::TYPE, id);
                 id
             }

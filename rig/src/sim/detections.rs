@@ -80,9 +80,12 @@ pub struct CameraStream {
 
 impl CameraStream {
     pub fn new(cam: SimCamera, opts: StreamOptions, mut rng: ChaCha8Rng) -> Self {
-        let period = 1.0 / (opts.rate_hz * (1.0 + Normal::new(0.0, 5e-4).unwrap().sample(&mut rng)));
+        let period =
+            1.0 / (opts.rate_hz * (1.0 + Normal::new(0.0, 5e-4).unwrap().sample(&mut rng)));
         let phase = rng.random_range(0.0..period);
-        let clock_offset = Normal::new(0.0, opts.clock_offset_sigma.max(1e-12)).unwrap().sample(&mut rng);
+        let clock_offset = Normal::new(0.0, opts.clock_offset_sigma.max(1e-12))
+            .unwrap()
+            .sample(&mut rng);
         let dropout_rate = rng.random_range(opts.dropout.0..=opts.dropout.1);
         let burst = rng.random_range(2.0..6.0);
         // Stationary loss L with mean burst B: P(g->b) = L / (B (1 - L)).
@@ -107,7 +110,14 @@ impl CameraStream {
     }
 
     /// The frames exposed in [t_a, t_b), with what the detector reported.
-    pub fn frames(&mut self, t_a: f64, t_b: f64, shot: Option<&Shot>, to_ns: impl Fn(f64) -> i64, out: &mut Vec<Emitted>) {
+    pub fn frames(
+        &mut self,
+        t_a: f64,
+        t_b: f64,
+        shot: Option<&Shot>,
+        to_ns: impl Fn(f64) -> i64,
+        out: &mut Vec<Emitted>,
+    ) {
         let o = &self.opts;
         let jitter = Normal::new(0.0, o.frame_jitter.max(1e-12)).unwrap();
         let pix = Normal::new(0.0, o.pixel_sigma.max(1e-12)).unwrap();
@@ -131,24 +141,28 @@ impl CameraStream {
             } else {
                 self.rng.random_bool(self.p_good_to_bad)
             };
-            let mut emit = |rng: &mut ChaCha8Rng, u: f64, v: f64, radius: f64, conf: f64, fp: bool| {
-                let send = t_exp + rng.random_range(o.detect_time.0..o.detect_time.1);
-                let log = send + o.network_latency + rng.random_range(0.0..30e-6);
-                out.push(Emitted {
-                    log_time: log,
-                    publish_time: send + self.clock_offset,
-                    camera: cam.id,
-                    det: BallDetection {
-                        header: Header::new(to_ns(t_exp + self.clock_offset), frame_name(cam.id)),
-                        frame: frame as u32,
-                        u,
-                        v,
-                        radius: radius as f32,
-                        confidence: conf as f32,
-                    },
-                    false_positive: fp,
-                });
-            };
+            let mut emit =
+                |rng: &mut ChaCha8Rng, u: f64, v: f64, radius: f64, conf: f64, fp: bool| {
+                    let send = t_exp + rng.random_range(o.detect_time.0..o.detect_time.1);
+                    let log = send + o.network_latency + rng.random_range(0.0..30e-6);
+                    out.push(Emitted {
+                        log_time: log,
+                        publish_time: send + self.clock_offset,
+                        camera: cam.id,
+                        det: BallDetection {
+                            header: Header::new(
+                                to_ns(t_exp + self.clock_offset),
+                                frame_name(cam.id),
+                            ),
+                            frame: frame as u32,
+                            u,
+                            v,
+                            radius: radius as f32,
+                            confidence: conf as f32,
+                        },
+                        false_positive: fp,
+                    });
+                };
             if let Some(state) = shot.and_then(|s| s.flight.state_at(t_exp)) {
                 let p: Vec3 = state.p;
                 match cam.project(&p).filter(|px| cam.in_image(px)) {

@@ -148,7 +148,9 @@ impl Queue {
         while self.heap.peek().is_some_and(|p| p.0.log < limit) {
             let Reverse(p) = self.heap.pop().expect("peeked");
             match &p.body {
-                Body::Det(d, cam) => w.write(&format!("/{}/ball", frame_name(*cam)), p.log, p.publish, d)?,
+                Body::Det(d, cam) => {
+                    w.write(&format!("/{}/ball", frame_name(*cam)), p.log, p.publish, d)?
+                }
                 Body::Pose(m) => w.write("/pose/keypoints", p.log, p.publish, m)?,
                 Body::Shot(m) => w.write("/shots", p.log, p.publish, m)?,
                 Body::Truth(m) => w.write("/truth/ball", p.log, p.publish, m)?,
@@ -226,7 +228,11 @@ pub fn simulate(opts: &SimOptions, out: &Path) -> anyhow::Result<SimReport> {
     meta.insert("pose_camera".into(), frame_name(pose_cam.truth.id));
     meta.insert(
         "players".into(),
-        players.iter().map(|p| p.name.clone()).collect::<Vec<_>>().join(","),
+        players
+            .iter()
+            .map(|p| p.name.clone())
+            .collect::<Vec<_>>()
+            .join(","),
     );
     meta.insert("description".into(), "simulated by ballrig simulate".into());
     let mut w = SessionWriter::create(out, &meta)?;
@@ -234,12 +240,20 @@ pub fn simulate(opts: &SimOptions, out: &Path) -> anyhow::Result<SimReport> {
     // Calibration first, before any detection.
     let all: Vec<&SimCamera> = cams.iter().chain(std::iter::once(&pose_cam)).collect();
     let tf = TfMessage {
-        transforms: all.iter().map(|c| transform_of(&c.recorded, ns(0.0))).collect(),
+        transforms: all
+            .iter()
+            .map(|c| transform_of(&c.recorded, ns(0.0)))
+            .collect(),
     };
     w.write("/tf_static", ns(0.0) as u64, ns(0.0) as u64, &tf)?;
     for c in &all {
         let topic = format!("/{}/camera_info", frame_name(c.recorded.id));
-        w.write(&topic, ns(0.0) as u64, ns(0.0) as u64, &camera_info_of(&c.recorded, ns(0.0)))?;
+        w.write(
+            &topic,
+            ns(0.0) as u64,
+            ns(0.0) as u64,
+            &camera_info_of(&c.recorded, ns(0.0)),
+        )?;
     }
 
     let mut q = Queue {
@@ -257,7 +271,14 @@ pub fn simulate(opts: &SimOptions, out: &Path) -> anyhow::Result<SimReport> {
         let player_idx = shot_rng.random_range(0..players.len());
         let mut shot: Option<Shot> = None;
         for _ in 0..200 {
-            shot = shots::plan_shot(id, player_idx, &players[player_idx], contact, base, &mut shot_rng);
+            shot = shots::plan_shot(
+                id,
+                player_idx,
+                &players[player_idx],
+                contact,
+                base,
+                &mut shot_rng,
+            );
             if shot.is_some() {
                 break;
             }
@@ -272,7 +293,14 @@ pub fn simulate(opts: &SimOptions, out: &Path) -> anyhow::Result<SimReport> {
         for s in streams.iter_mut() {
             emitted.clear();
             s.frames(window_start, window_end, Some(&shot), ns, &mut emitted);
-            for Emitted { log_time, publish_time, camera, det, .. } in emitted.drain(..) {
+            for Emitted {
+                log_time,
+                publish_time,
+                camera,
+                det,
+                ..
+            } in emitted.drain(..)
+            {
                 q.push(log_time, publish_time, Body::Det(det, camera));
             }
         }
@@ -289,46 +317,70 @@ pub fn simulate(opts: &SimOptions, out: &Path) -> anyhow::Result<SimReport> {
                 continue; // a frame AlphaPose dropped
             }
             let latency = 0.035 + pose_rng.random_range(0.0..0.01);
-            let hitter = pose::hitter_keypoints(&shot.swing, &shot.hitter_pos, player.height, t - contact);
-            let m = pose_message(&pose_cam, &hitter, player.keypoint_noise, t, 1, &mut pose_rng);
+            let hitter =
+                pose::hitter_keypoints(&shot.swing, &shot.hitter_pos, player.height, t - contact);
+            let m = pose_message(
+                &pose_cam,
+                &hitter,
+                player.keypoint_noise,
+                t,
+                1,
+                &mut pose_rng,
+            );
             q.push(t + latency, t + latency - 1e-3, Body::Pose(m));
             let b = pose::bystander_keypoints(&bystander, t);
             let m = pose_message(&pose_cam, &b, player.keypoint_noise, t, 2, &mut pose_rng);
             q.push(t + latency, t + latency - 1e-3, Body::Pose(m));
         }
         // Truth.
-        q.push(contact, contact, Body::Shot(ShotEvent {
-            header: Header::new(ns(contact), "world"),
-            shot_id: id,
-            hitter: player.name.clone(),
-        }));
+        q.push(
+            contact,
+            contact,
+            Body::Shot(ShotEvent {
+                header: Header::new(ns(contact), "world"),
+                shot_id: id,
+                hitter: player.name.clone(),
+            }),
+        );
         let w0 = shot.launch.w;
-        q.push(contact, contact, Body::Spin(SpinLabel {
-            header: Header::new(ns(contact), "world"),
-            shot_id: id,
-            spin: [w0.x, w0.y, w0.z],
-            source: "simulator".into(),
-        }));
+        q.push(
+            contact,
+            contact,
+            Body::Spin(SpinLabel {
+                header: Header::new(ns(contact), "world"),
+                shot_id: id,
+                spin: [w0.x, w0.y, w0.z],
+                source: "simulator".into(),
+            }),
+        );
         let tdt = 1.0 / opts.truth_rate_hz;
         let mut k = 0;
         while let Some(s) = shot.flight.state_at(contact + k as f64 * tdt) {
             let t = contact + k as f64 * tdt;
             k += 1;
-            q.push(t, t, Body::Truth(BallStateMsg {
-                header: Header::new(ns(t), "world"),
-                shot_id: id,
-                position: s.p.into(),
-                velocity: s.v.into(),
-                spin: s.w.into(),
-            }));
+            q.push(
+                t,
+                t,
+                Body::Truth(BallStateMsg {
+                    header: Header::new(ns(t), "world"),
+                    shot_id: id,
+                    position: s.p.into(),
+                    velocity: s.v.into(),
+                    spin: s.w.into(),
+                }),
+            );
         }
         for (i, b) in shot.flight.bounces.iter().enumerate() {
-            q.push(b.t, b.t, Body::Bounce(BallBounce {
-                header: Header::new(ns(b.t), "world"),
-                shot_id: id,
-                index: i as u32 + 1,
-                position: b.p.into(),
-            }));
+            q.push(
+                b.t,
+                b.t,
+                Body::Bounce(BallBounce {
+                    header: Header::new(ns(b.t), "world"),
+                    shot_id: id,
+                    index: i as u32 + 1,
+                    position: b.p.into(),
+                }),
+            );
         }
         messages += q.flush(&mut w, Some(window_end))?;
         window_start = window_end;

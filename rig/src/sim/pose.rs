@@ -17,32 +17,32 @@ pub const HALPE26: usize = 26;
 /// Rest positions relative to the hip centre, body frame (x forward, y
 /// left, z up), for a 1.80 m person.
 const REST: [[f64; 3]; HALPE26] = [
-    [0.08, 0.0, 0.72],    // 0 nose
-    [0.07, 0.03, 0.75],   // 1 left eye
-    [0.07, -0.03, 0.75],  // 2 right eye
-    [0.0, 0.07, 0.73],    // 3 left ear
-    [0.0, -0.07, 0.73],   // 4 right ear
-    [0.0, 0.19, 0.50],    // 5 left shoulder
-    [0.0, -0.19, 0.50],   // 6 right shoulder
-    [0.05, 0.25, 0.22],   // 7 left elbow
-    [0.15, -0.25, 0.22],  // 8 right elbow (replaced by the swing)
-    [0.20, 0.22, 0.05],   // 9 left wrist
-    [0.35, -0.20, 0.05],  // 10 right wrist (replaced by the swing)
-    [0.0, 0.10, 0.0],     // 11 left hip
-    [0.0, -0.10, 0.0],    // 12 right hip
-    [0.05, 0.11, -0.45],  // 13 left knee
-    [0.05, -0.11, -0.45], // 14 right knee
-    [0.0, 0.12, -0.88],   // 15 left ankle
-    [0.0, -0.12, -0.88],  // 16 right ankle
-    [0.02, 0.0, 0.85],    // 17 head
-    [0.0, 0.0, 0.55],     // 18 neck
-    [0.0, 0.0, 0.0],      // 19 hip
-    [0.15, 0.13, -0.93],  // 20 left big toe
-    [0.15, -0.13, -0.93], // 21 right big toe
-    [0.13, 0.17, -0.93],  // 22 left small toe
-    [0.13, -0.17, -0.93], // 23 right small toe
-    [-0.05, 0.12, -0.93], // 24 left heel
-    [-0.05, -0.12, -0.93],// 25 right heel
+    [0.08, 0.0, 0.72],     // 0 nose
+    [0.07, 0.03, 0.75],    // 1 left eye
+    [0.07, -0.03, 0.75],   // 2 right eye
+    [0.0, 0.07, 0.73],     // 3 left ear
+    [0.0, -0.07, 0.73],    // 4 right ear
+    [0.0, 0.19, 0.50],     // 5 left shoulder
+    [0.0, -0.19, 0.50],    // 6 right shoulder
+    [0.05, 0.25, 0.22],    // 7 left elbow
+    [0.15, -0.25, 0.22],   // 8 right elbow (replaced by the swing)
+    [0.20, 0.22, 0.05],    // 9 left wrist
+    [0.35, -0.20, 0.05],   // 10 right wrist (replaced by the swing)
+    [0.0, 0.10, 0.0],      // 11 left hip
+    [0.0, -0.10, 0.0],     // 12 right hip
+    [0.05, 0.11, -0.45],   // 13 left knee
+    [0.05, -0.11, -0.45],  // 14 right knee
+    [0.0, 0.12, -0.88],    // 15 left ankle
+    [0.0, -0.12, -0.88],   // 16 right ankle
+    [0.02, 0.0, 0.85],     // 17 head
+    [0.0, 0.0, 0.55],      // 18 neck
+    [0.0, 0.0, 0.0],       // 19 hip
+    [0.15, 0.13, -0.93],   // 20 left big toe
+    [0.15, -0.13, -0.93],  // 21 right big toe
+    [0.13, 0.17, -0.93],   // 22 left small toe
+    [0.13, -0.17, -0.93],  // 23 right small toe
+    [-0.05, 0.12, -0.93],  // 24 left heel
+    [-0.05, -0.12, -0.93], // 25 right heel
 ];
 
 const ARM: f64 = 0.62;
@@ -97,8 +97,10 @@ pub fn hitter_keypoints(swing: &Swing, hip_ground: &Vec3, height: f64, dt: f64) 
     let shoulder = out[6];
     // Arc in the body frame: angle 0 points forward-right; climbs with path.
     let theta = swing.path_deg.to_radians();
-    let dir = Vec3::new(beta.cos() * 0.9, -0.45 - 0.55 * beta.sin(), 0.0);
-    let h = Vec3::new(cy * dir.x - sy * dir.y, sy * dir.x + cy * dir.y, 0.0).normalize();
+    // A circle about the shoulder: back and to the right (-y) in the
+    // backswing, forward at contact, across the body in the follow-through.
+    let dir = Vec3::new(beta.cos(), beta.sin(), 0.0);
+    let h = Vec3::new(cy * dir.x - sy * dir.y, sy * dir.x + cy * dir.y, 0.0);
     let climb = (theta.tan() * beta).clamp(-1.2, 1.2) * 0.5;
     let reach = ARM * scale;
     let wrist = shoulder + reach * (h * (1.0 - 0.25 * climb.abs()) + Vec3::z() * (climb - 0.35));
@@ -144,7 +146,10 @@ mod tests {
         // The torso turn adds to the arm's own speed.
         assert!(speed > 15.0 && speed < 45.0, "{speed}");
         assert!(b.z > a.z, "low-to-high");
-        let flat = Swing { path_deg: -20.0, ..swing };
+        let flat = Swing {
+            path_deg: -20.0,
+            ..swing
+        };
         let a = hitter_keypoints(&flat, &at, 1.8, -h)[10];
         let b = hitter_keypoints(&flat, &at, 1.8, h)[10];
         assert!(b.z < a.z, "high-to-low for a slice");

@@ -67,7 +67,8 @@ fn perturb(cam: &Camera, opts: &RigOptions, rng: &mut impl Rng) -> Camera {
     let np = Normal::new(0.0, opts.calib_pos_sigma).unwrap();
     let nr = Normal::new(0.0, opts.calib_rot_sigma).unwrap();
     let dc = Vec3::new(np.sample(rng), np.sample(rng), np.sample(rng));
-    let dr = UnitQuaternion::from_scaled_axis(Vec3::new(nr.sample(rng), nr.sample(rng), nr.sample(rng)));
+    let dr =
+        UnitQuaternion::from_scaled_axis(Vec3::new(nr.sample(rng), nr.sample(rng), nr.sample(rng)));
     Camera {
         center: cam.center + dc,
         rotation: dr * cam.rotation,
@@ -125,7 +126,8 @@ pub fn behind_net(c: &Vec3, p: &Vec3) -> bool {
     let s = -c.x / (p.x - c.x);
     let y = c.y + s * (p.y - c.y);
     let z = c.z + s * (p.z - c.z);
-    let top = NET_HEIGHT_CENTRE + (NET_HEIGHT_POST - NET_HEIGHT_CENTRE) * (y.abs() / NET_HALF_SPAN).min(1.0);
+    let top = NET_HEIGHT_CENTRE
+        + (NET_HEIGHT_POST - NET_HEIGHT_CENTRE) * (y.abs() / NET_HALF_SPAN).min(1.0);
     y.abs() <= NET_HALF_SPAN && z < top
 }
 

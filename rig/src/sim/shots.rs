@@ -12,6 +12,7 @@
 //! - plus N(0, 2 Hz) per component for the contact's randomness; |spin|
 //!   capped at the profile's maximum (60 Hz for heavy-spin);
 //! - ball speed = 1.15 s + N(0, 1) m/s, within the profile's range.
+//!
 //! The launch direction is then found by shooting: the elevation is bisected
 //! (with the truth model) so the first bounce lands at a target drawn in the
 //! robot's half; shots that cannot reach it are drawn again.
@@ -158,23 +159,43 @@ pub fn plan_shot(
     };
     let (pm, ps) = p.path();
     let n = Normal::new(0.0, 1.0).unwrap();
-    let path = if lob { 5.0 + 5.0 * n.sample(rng) } else { pm + player.path_bias_deg + ps * n.sample(rng) };
+    let path = if lob {
+        5.0 + 5.0 * n.sample(rng)
+    } else {
+        pm + player.path_bias_deg + ps * n.sample(rng)
+    };
     let swing = Swing {
         path_deg: path.clamp(-40.0, 60.0),
         wrist_speed: (speed - Normal::new(0.0, 1.0).unwrap().sample(rng)) / 1.15,
         pronation_deg: player.pronation_deg + 8.0 * n.sample(rng),
     };
-    let hitter_pos = Vec3::new(-HALF_LENGTH - rng.random_range(0.0..1.2), rng.random_range(-3.0..3.0), 0.0);
+    let hitter_pos = Vec3::new(
+        -HALF_LENGTH - rng.random_range(0.0..1.2),
+        rng.random_range(-3.0..3.0),
+        0.0,
+    );
     // Contact in front of the hitter, to their right (-y when facing +x).
     let contact = hitter_pos + Vec3::new(0.45, -0.55, rng.random_range(0.7..1.2));
     let target = if lob {
-        Vec3::new(rng.random_range(7.0..11.0), rng.random_range(-3.5..3.5), 0.0)
+        Vec3::new(
+            rng.random_range(7.0..11.0),
+            rng.random_range(-3.5..3.5),
+            0.0,
+        )
     } else {
-        Vec3::new(rng.random_range(2.0..11.0), rng.random_range(-4.0..4.0), 0.0)
+        Vec3::new(
+            rng.random_range(2.0..11.0),
+            rng.random_range(-4.0..4.0),
+            0.0,
+        )
     };
     let truth = TruthParams::sample(base, rng);
     let dir_h = Vec3::new(target.x - contact.x, target.y - contact.y, 0.0).normalize();
-    let spin_noise = Vec3::new(2.0 * n.sample(rng), 2.0 * n.sample(rng), 2.0 * n.sample(rng));
+    let spin_noise = Vec3::new(
+        2.0 * n.sample(rng),
+        2.0 * n.sample(rng),
+        2.0 * n.sample(rng),
+    );
     let mut spin = swing_spin(&swing, &dir_h, &spin_noise);
     let max = p.max_spin_hz() * HZ;
     if spin.norm() > max {
@@ -189,7 +210,11 @@ pub fn plan_shot(
         let f = fly(&truth, launch_at(elev), 0.0, 0.002);
         f.bounces.first().map(|b| b.p.x).unwrap_or(f64::INFINITY)
     };
-    let (mut lo, mut hi) = if lob { (12f64.to_radians(), 40f64.to_radians()) } else { (-3f64.to_radians(), 15f64.to_radians()) };
+    let (mut lo, mut hi) = if lob {
+        (12f64.to_radians(), 40f64.to_radians())
+    } else {
+        (-3f64.to_radians(), 15f64.to_radians())
+    };
     if first_x(lo) > target.x || first_x(hi) < target.x {
         return None;
     }
@@ -207,7 +232,10 @@ pub fn plan_shot(
     let clears = flight
         .segments
         .first()
-        .map(|(_, s)| s.windows(2).all(|w| !(w[0].p.x < 0.0 && w[1].p.x >= 0.0) || w[1].p.z > 1.07 + base.radius))
+        .map(|(_, s)| {
+            s.windows(2)
+                .all(|w| !(w[0].p.x < 0.0 && w[1].p.x >= 0.0) || w[1].p.z > 1.07 + base.radius)
+        })
         .unwrap_or(false);
     if !clears || flight.bounces.len() < 2 {
         return None;

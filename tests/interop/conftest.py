@@ -1,0 +1,34 @@
+"""Shared fixtures: the ballrig binary and the repository root."""
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="session")
+def ballrig():
+    exe = os.environ.get("BALLRIG_BIN")
+    if not exe:
+        pytest.fail("BALLRIG_BIN is not set: run these through `cargo test` (tests/interop.rs)")
+    return exe
+
+
+@pytest.fixture(scope="session")
+def root():
+    return ROOT
+
+
+def dump(ballrig, session, tmp_path):
+    """Every message ballrig reads from `session`, as dicts."""
+    out = tmp_path / (Path(session).stem + ".jsonl")
+    info = subprocess.run(
+        [ballrig, "info", str(session), "--json", "--dump", str(out)],
+        capture_output=True, text=True,
+    )
+    summary = json.loads(info.stdout)
+    with open(out) as f:
+        return info.returncode, summary, [json.loads(line) for line in f]
