@@ -2,7 +2,7 @@
 //! triangulation of the baselines and the simulator's cameras share.
 
 use crate::physics::Vec3;
-use nalgebra::{Rotation3, UnitQuaternion};
+use nalgebra::{Matrix2, Matrix2x3, Rotation3, UnitQuaternion};
 
 /// Lens distortion, OpenCV's coefficient order.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -30,6 +30,34 @@ impl Distortion {
         let xd = x * radial + 2.0 * p[0] * x * y + p[1] * (r2 + 2.0 * x * x);
         let yd = y * radial + p[0] * (r2 + 2.0 * y * y) + 2.0 * p[1] * x * y;
         (xd, yd)
+    }
+
+    /// [`Distortion::apply`] and its 2x2 Jacobian d(xd, yd)/d(x, y).
+    pub fn apply_with_jacobian(&self, x: f64, y: f64) -> ((f64, f64), Matrix2<f64>) {
+        let (k, p, den) = match self {
+            Distortion::None => return ((x, y), Matrix2::identity()),
+            Distortion::PlumbBob(d) => ([d[0], d[1], d[4]], [d[2], d[3]], [0.0; 3]),
+            Distortion::Rational(d) => ([d[0], d[1], d[4]], [d[2], d[3]], [d[5], d[6], d[7]]),
+        };
+        let r2 = x * x + y * y;
+        let r4 = r2 * r2;
+        let r6 = r4 * r2;
+        let n = 1.0 + k[0] * r2 + k[1] * r4 + k[2] * r6;
+        let d = 1.0 + den[0] * r2 + den[1] * r4 + den[2] * r6;
+        let dn = k[0] + 2.0 * k[1] * r2 + 3.0 * k[2] * r4;
+        let dd = den[0] + 2.0 * den[1] * r2 + 3.0 * den[2] * r4;
+        let rad = n / d;
+        let drad = (dn * d - n * dd) / (d * d); // d rad / d r2
+        let xd = x * rad + 2.0 * p[0] * x * y + p[1] * (r2 + 2.0 * x * x);
+        let yd = y * rad + p[0] * (r2 + 2.0 * y * y) + 2.0 * p[1] * x * y;
+        let cross = 2.0 * x * y * drad + 2.0 * p[0] * x + 2.0 * p[1] * y;
+        let j = Matrix2::new(
+            rad + 2.0 * x * x * drad + 2.0 * p[0] * y + 6.0 * p[1] * x,
+            cross,
+            cross,
+            rad + 2.0 * y * y * drad + 6.0 * p[0] * y + 2.0 * p[1] * x,
+        );
+        ((xd, yd), j)
     }
 
     /// Inverts [`Distortion::apply`] by fixed-point iteration (OpenCV's
@@ -87,6 +115,24 @@ impl Camera {
         let k = &self.intrinsics;
         let (xd, yd) = k.distortion.apply(pc.x / pc.z, pc.y / pc.z);
         Some([k.fx * xd + k.cx, k.fy * yd + k.cy])
+    }
+
+    /// Pixel of a world point and its Jacobian d pixel / d p_world (2x3);
+    /// `None` behind the camera.
+    pub fn project_with_jacobian(&self, p_world: &Vec3) -> Option<([f64; 2], Matrix2x3<f64>)> {
+        let pc = self.to_camera(p_world);
+        if pc.z <= 1e-6 {
+            return None;
+        }
+        let k = &self.intrinsics;
+        let iz = 1.0 / pc.z;
+        let (x, y) = (pc.x * iz, pc.y * iz);
+        let ((xd, yd), jd) = k.distortion.apply_with_jacobian(x, y);
+        // d(x, y)/d pc
+        let jn = Matrix2x3::new(iz, 0.0, -x * iz, 0.0, iz, -y * iz);
+        let jk = Matrix2::new(k.fx, 0.0, 0.0, k.fy);
+        let r_t = self.rotation.to_rotation_matrix().matrix().transpose();
+        Some(([k.fx * xd + k.cx, k.fy * yd + k.cy], jk * jd * jn * r_t))
     }
 
     /// Whether a pixel lies on the sensor (OpenCV convention: pixel centres
@@ -150,6 +196,31 @@ mod tests {
         let left = c.project(&Vec3::new(0.0, 1.0, 0.0)).unwrap();
         assert!(left[0] < 719.5, "+y is to the left when looking along +x");
         assert!(c.project(&Vec3::new(-30.0, 0.0, 0.0)).is_none());
+    }
+
+    #[test]
+    fn projection_jacobian_matches_finite_differences() {
+        for d in [
+            Distortion::None,
+            Distortion::PlumbBob([-0.12, 0.05, 0.001, -0.0005, 0.01]),
+            Distortion::Rational([-0.1, 0.02, 0.0005, 0.0002, 0.003, 0.01, 0.002, 0.001]),
+        ] {
+            let c = cam(d);
+            let p = Vec3::new(6.0, -3.5, 1.7);
+            let (_, j) = c.project_with_jacobian(&p).unwrap();
+            for i in 0..3 {
+                let h = 1e-6;
+                let mut a = p;
+                let mut b = p;
+                a[i] += h;
+                b[i] -= h;
+                let (pa, pb) = (c.project(&a).unwrap(), c.project(&b).unwrap());
+                for r in 0..2 {
+                    let num = (pa[r] - pb[r]) / (2.0 * h);
+                    assert!((num - j[(r, i)]).abs() < 1e-4 * (1.0 + num.abs()), "{d:?} {r} {i}: {num} vs {}", j[(r, i)]);
+                }
+            }
+        }
     }
 
     #[test]

@@ -6,3 +6,7 @@
 pub mod cli;
 pub mod session;
 pub mod sim;
+pub mod replay;
+pub mod results;
+pub mod scoring;
+pub mod truth;

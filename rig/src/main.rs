@@ -24,6 +24,8 @@ enum Command {
     Simulate(cli::simulate::Args),
     /// Show what a session holds and every problem found in it.
     Info(cli::info::Args),
+    /// Replay a session through a tracker; print latency and landing error.
+    Replay(cli::replay::Args),
 }
 
 fn main() {
@@ -31,6 +33,7 @@ fn main() {
     let result = match cli.command {
         Command::Simulate(a) => cli::simulate::run(a),
         Command::Info(a) => cli::info::run(a),
+        Command::Replay(a) => cli::replay::run(a),
     };
     match result {
         Ok(code) => std::process::exit(code),

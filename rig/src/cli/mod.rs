@@ -1,4 +1,5 @@
 //! The subcommands of the `ballrig` binary, one file each.
 
 pub mod info;
+pub mod replay;
 pub mod simulate;

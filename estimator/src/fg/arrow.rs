@@ -1,0 +1,238 @@
+//! The linear system of a ball track, and its direct solver.
+//!
+//! States form a chain (each factor links state k to k+1) and every motion
+//! factor also touches the spins, so the Gauss-Newton system is block
+//! tridiagonal in the 6x6 state blocks plus a dense border of the
+//! spins (an "arrow"). Eliminating the states oldest first costs O(n) 6x6
+//! work and leaves the joint system of (newest state, spins), whose inverse is
+//! their marginal covariance, which the gate reuses. General sparse
+//! factorisation (faer) would find the same ordering at more cost.
+//!
+//! Storage is sized once (`with_capacity`); `reset` and `solve` allocate
+//! nothing while n stays within it.
+
+use nalgebra::{SMatrix, SVector};
+
+/// Border size: the spins of up to three segments (hit, first bounce,
+/// second bounce).
+pub const NB: usize = 9;
+/// Size of the last block: newest state and border.
+pub const NL: usize = 6 + NB;
+
+pub type Mat6 = SMatrix<f64, 6, 6>;
+pub type Vec6 = SVector<f64, 6>;
+pub type Mat6B = SMatrix<f64, 6, NB>;
+pub type MatB = SMatrix<f64, NB, NB>;
+pub type VecB = SVector<f64, NB>;
+pub type MatL = SMatrix<f64, NL, NL>;
+pub type VecL = SVector<f64, NL>;
+
+/// H dx = g, arranged by blocks. `d[i]` diagonal, `c[i]` couples i to i+1,
+/// `b[i]` couples i to the border, `e` the border block.
+#[derive(Clone)]
+pub struct Arrow {
+    pub n: usize,
+    pub d: Vec<Mat6>,
+    pub c: Vec<Mat6>,
+    pub b: Vec<Mat6B>,
+    pub g: Vec<Vec6>,
+    pub e: MatB,
+    pub ge: VecB,
+    // Elimination results, for back-substitution.
+    yc: Vec<Mat6>,
+    yb: Vec<Mat6B>,
+    yg: Vec<Vec6>,
+    /// Solution: state steps and border step.
+    pub dx: Vec<Vec6>,
+    pub dw: VecB,
+    /// Marginal covariance of (newest state, border) after `solve`.
+    pub last_cov: MatL,
+}
+
+/// The system was not positive definite.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct NotPositiveDefinite {
+    /// State block that failed (n for the last, joint block).
+    pub at: usize,
+}
+
+impl Arrow {
+    pub fn with_capacity(cap: usize) -> Self {
+        Self {
+            n: 0,
+            d: Vec::with_capacity(cap),
+            c: Vec::with_capacity(cap),
+            b: Vec::with_capacity(cap),
+            g: Vec::with_capacity(cap),
+            e: MatB::zeros(),
+            ge: VecB::zeros(),
+            yc: Vec::with_capacity(cap),
+            yb: Vec::with_capacity(cap),
+            yg: Vec::with_capacity(cap),
+            dx: Vec::with_capacity(cap),
+            dw: VecB::zeros(),
+            last_cov: MatL::zeros(),
+        }
+    }
+
+    /// Zeroes the system for n states.
+    pub fn reset(&mut self, n: usize) {
+        self.n = n;
+        for v in [&mut self.d, &mut self.c, &mut self.yc] {
+            v.clear();
+            v.resize(n, Mat6::zeros());
+        }
+        for v in [&mut self.b, &mut self.yb] {
+            v.clear();
+            v.resize(n, Mat6B::zeros());
+        }
+        for v in [&mut self.g, &mut self.yg, &mut self.dx] {
+            v.clear();
+            v.resize(n, Vec6::zeros());
+        }
+        self.e = MatB::zeros();
+        self.ge = VecB::zeros();
+    }
+
+    /// Adds `lambda` times the diagonal (Levenberg-Marquardt damping).
+    pub fn damp(&mut self, lambda: f64) {
+        for d in &mut self.d {
+            for k in 0..6 {
+                d[(k, k)] += lambda * d[(k, k)].max(1e-9);
+            }
+        }
+        for k in 0..NB {
+            self.e[(k, k)] += lambda * self.e[(k, k)].max(1e-9);
+        }
+    }
+
+    /// Eliminates state i into state i+1 and the border.
+    fn eliminate(&mut self, i: usize) -> Result<(), NotPositiveDefinite> {
+        let chol = self.d[i].cholesky().ok_or(NotPositiveDefinite { at: i })?;
+        let yc = chol.solve(&self.c[i]);
+        let yb = chol.solve(&self.b[i]);
+        let yg = chol.solve(&self.g[i]);
+        let ct = self.c[i].transpose();
+        let bt = self.b[i].transpose();
+        if i + 1 < self.n {
+            self.d[i + 1] -= ct * yc;
+            self.b[i + 1] -= ct * yb;
+            self.g[i + 1] -= ct * yg;
+        }
+        self.e -= bt * yb;
+        self.ge -= bt * yg;
+        self.yc[i] = yc;
+        self.yb[i] = yb;
+        self.yg[i] = yg;
+        Ok(())
+    }
+
+    /// Eliminates every state but the last and returns the joint
+    /// (last state, border) system, without solving it.
+    pub fn reduce_to_last(&mut self) -> Result<(MatL, VecL), NotPositiveDefinite> {
+        assert!(self.n >= 1);
+        for i in 0..self.n - 1 {
+            self.eliminate(i)?;
+        }
+        let l = self.n - 1;
+        let mut h = MatL::zeros();
+        h.fixed_view_mut::<6, 6>(0, 0).copy_from(&self.d[l]);
+        h.fixed_view_mut::<6, NB>(0, 6).copy_from(&self.b[l]);
+        h.fixed_view_mut::<NB, 6>(6, 0).copy_from(&self.b[l].transpose());
+        h.fixed_view_mut::<NB, NB>(6, 6).copy_from(&self.e);
+        let mut g = VecL::zeros();
+        g.fixed_rows_mut::<6>(0).copy_from(&self.g[l]);
+        g.fixed_rows_mut::<NB>(6).copy_from(&self.ge);
+        Ok((h, g))
+    }
+
+    /// Solves H dx = g; fills `dx`, `dw` and `last_cov`.
+    pub fn solve(&mut self) -> Result<(), NotPositiveDefinite> {
+        let (h, g) = self.reduce_to_last()?;
+        let chol = h.cholesky().ok_or(NotPositiveDefinite { at: self.n })?;
+        let sol = chol.solve(&g);
+        self.last_cov = chol.inverse();
+        let l = self.n - 1;
+        self.dx[l] = sol.fixed_rows::<6>(0).into_owned();
+        self.dw = sol.fixed_rows::<NB>(6).into_owned();
+        for i in (0..l).rev() {
+            self.dx[i] = self.yg[i] - self.yc[i] * self.dx[i + 1] - self.yb[i] * self.dw;
+        }
+        Ok(())
+    }
+
+    /// Eliminates state 0 only (for marginalisation): afterwards `d[1]`,
+    /// `b[1]`, `e`, `g[1]`, `ge` hold the Schur complement.
+    pub fn eliminate_first(&mut self) -> Result<(), NotPositiveDefinite> {
+        self.eliminate(0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DMatrix, DVector};
+
+    /// A random SPD arrow system against a dense solve.
+    #[test]
+    fn matches_a_dense_solve() {
+        let n = 7;
+        let dim = 6 * n + NB;
+        let mut seed = 12345u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 33) as f64 / (1u64 << 31) as f64) - 0.5
+        };
+        // J with arrow sparsity: rows per state touch i, i+1 and the border.
+        let mut j = DMatrix::<f64>::zeros(12 * n + NB, dim);
+        for i in 0..n {
+            for r in 0..12 {
+                let row = 12 * i + r;
+                for c in 0..6 {
+                    j[(row, 6 * i + c)] = rnd();
+                    if i + 1 < n {
+                        j[(row, 6 * (i + 1) + c)] = rnd();
+                    }
+                }
+                for c in 0..NB {
+                    j[(row, 6 * n + c)] = rnd() * 0.3;
+                }
+            }
+        }
+        for k in 0..NB {
+            j[(12 * n + k, 6 * n + k)] = 1.0;
+        }
+        let h = j.transpose() * &j;
+        let g = DVector::from_fn(dim, |_, _| rnd());
+        let mut a = Arrow::with_capacity(n);
+        a.reset(n);
+        for i in 0..n {
+            a.d[i] = h.fixed_view::<6, 6>(6 * i, 6 * i).into_owned();
+            if i + 1 < n {
+                a.c[i] = h.fixed_view::<6, 6>(6 * i, 6 * (i + 1)).into_owned();
+            }
+            a.b[i] = h.fixed_view::<6, NB>(6 * i, 6 * n).into_owned();
+            a.g[i] = g.fixed_rows::<6>(6 * i).into_owned();
+        }
+        a.e = h.fixed_view::<NB, NB>(6 * n, 6 * n).into_owned();
+        a.ge = g.fixed_rows::<NB>(6 * n).into_owned();
+        a.solve().unwrap();
+        let dense = h.clone().cholesky().unwrap().solve(&g);
+        for i in 0..n {
+            for k in 0..6 {
+                assert!((a.dx[i][k] - dense[6 * i + k]).abs() < 1e-8);
+            }
+        }
+        for k in 0..NB {
+            assert!((a.dw[k] - dense[6 * n + k]).abs() < 1e-8);
+        }
+        // Marginal covariance of the last block = that block of H^-1.
+        let inv = h.try_inverse().unwrap();
+        for r in 0..NL {
+            for c in 0..NL {
+                let (rr, cc) = (if r < 6 { 6 * (n - 1) + r } else { 6 * n + r - 6 }, if c < 6 { 6 * (n - 1) + c } else { 6 * n + c - 6 });
+                assert!((a.last_cov[(r, c)] - inv[(rr, cc)]).abs() < 1e-8);
+            }
+        }
+    }
+}

@@ -1,0 +1,111 @@
+//! The batch smoother: Levenberg-Marquardt over every state of a shot. The
+//! reference the incremental smoother is tested against, and the tool for
+//! hindsight truth and spin labels.
+
+use super::arrow::Arrow;
+use super::smoother::SolveError;
+use super::system::{build, stack, Context, Model, Node, Prior, Spins};
+use crate::camera::Camera;
+use crate::physics::Vec3;
+use nalgebra::{SMatrix, SVector};
+
+#[derive(Clone, Copy, Debug)]
+pub struct BatchConfig {
+    pub max_iterations: usize,
+    pub initial_lambda: f64,
+    /// Weak prior on the first state: std of L (m) and V (m/s).
+    pub first_sigma_l: f64,
+    pub first_sigma_v: f64,
+}
+
+impl Default for BatchConfig {
+    fn default() -> Self {
+        Self {
+            max_iterations: 50,
+            initial_lambda: 1e-4,
+            first_sigma_l: 1.0,
+            first_sigma_v: 10.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct BatchResult {
+    pub nodes: Vec<Node>,
+    pub spins: Spins,
+    pub cost: f64,
+    pub iterations: usize,
+}
+
+/// Solves the whole chain from its initial estimates (e.g. the incremental
+/// tracker's). The segments of the nodes are taken as given.
+pub fn solve(nodes: &[Node], spins: Spins, cams: &[Option<Camera>], model: &Model, spin_mean: Vec3, spin_sigma: f64, cfg: &BatchConfig) -> Result<BatchResult, SolveError> {
+    let mut nodes = nodes.to_vec();
+    let mut spins = spins;
+    let mut h = SMatrix::<f64, 15, 15>::zeros();
+    for k in 0..3 {
+        h[(k, k)] = 1.0 / cfg.first_sigma_l.powi(2);
+        h[(k + 3, k + 3)] = 1.0 / cfg.first_sigma_v.powi(2);
+    }
+    let prior = Prior {
+        h,
+        b: SVector::zeros(),
+        lin: stack(&nodes[0].x, &spins),
+    };
+    let cx = Context {
+        cams,
+        model,
+        prior: Some(&prior),
+        spin_mean,
+        spin_sigma,
+    };
+    let mut ar = Arrow::with_capacity(nodes.len());
+    let mut lambda = cfg.initial_lambda;
+    let mut cost = build(&mut ar, &nodes, &spins, &cx).ok_or(SolveError::BehindCamera)?;
+    let mut iterations = 0;
+    for _ in 0..cfg.max_iterations {
+        iterations += 1;
+        build(&mut ar, &nodes, &spins, &cx).ok_or(SolveError::BehindCamera)?;
+        ar.damp(lambda);
+        if ar.solve().is_err() {
+            lambda *= 10.0;
+            continue;
+        }
+        let mut trial = nodes.clone();
+        for (n, dx) in trial.iter_mut().zip(&ar.dx) {
+            n.x += dx;
+        }
+        let mut tw = spins;
+        for (k, w) in tw.iter_mut().enumerate() {
+            *w += ar.dw.fixed_rows::<3>(3 * k);
+        }
+        let step = ar.dx.iter().map(|d| d.amax()).fold(ar.dw.amax(), f64::max);
+        match build(&mut ar, &trial, &tw, &cx) {
+            Some(c) if c.is_finite() && c <= cost => {
+                nodes = trial;
+                spins = tw;
+                let done = (cost - c) < 1e-9 * cost.max(1.0) || step < 1e-7;
+                cost = c;
+                lambda = (lambda * 0.3).max(1e-9);
+                if done {
+                    break;
+                }
+            }
+            _ => {
+                lambda *= 10.0;
+                if lambda > 1e8 {
+                    break;
+                }
+            }
+        }
+    }
+    if !cost.is_finite() {
+        return Err(SolveError::NonFinite);
+    }
+    Ok(BatchResult {
+        nodes,
+        spins,
+        cost,
+        iterations,
+    })
+}

@@ -1,0 +1,43 @@
+//! Projection factor: r = pi(X_i, L_k) - z, the detected pixel against the
+//! projection of the ball centre through camera i (with its distortion).
+
+use crate::camera::Camera;
+use crate::physics::Vec3;
+use nalgebra::{Matrix2x3, Vector2};
+
+/// Residual (px) and d r / d L; `None` when L is behind the camera.
+pub fn residual(cam: &Camera, l: &Vec3, z: &[f64; 2]) -> Option<(Vector2<f64>, Matrix2x3<f64>)> {
+    let (px, j) = cam.project_with_jacobian(l)?;
+    Some((Vector2::new(px[0] - z[0], px[1] - z[1]), j))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::{Distortion, Intrinsics};
+    use crate::fg::factors::check;
+    use nalgebra::{DMatrix, DVector};
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let k = Intrinsics {
+            width: 1440,
+            height: 1080,
+            fx: 1100.0,
+            fy: 1100.0,
+            cx: 719.5,
+            cy: 539.5,
+            distortion: Distortion::PlumbBob([-0.1, 0.04, 0.001, -0.0004, 0.0]),
+        };
+        let cam = Camera::looking_at(0, k, Vec3::new(18.0, 4.0, 5.5), Vec3::new(-1.0, 2.0, 0.3));
+        let l = Vec3::new(-3.0, 1.0, 1.5);
+        let z = [700.0, 500.0];
+        let (_, j) = residual(&cam, &l, &z).unwrap();
+        let f = |x: &DVector<f64>| {
+            let (r, _) = residual(&cam, &Vec3::new(x[0], x[1], x[2]), &z).unwrap();
+            DVector::from_column_slice(r.as_slice())
+        };
+        let num = check::numeric(f, &DVector::from_column_slice(l.as_slice()));
+        check::close(&DMatrix::from_column_slice(2, 3, j.as_slice()), &num, 1e-5);
+    }
+}

@@ -1,0 +1,265 @@
+//! The fixed-lag smoother: the newest N states of a track, Gauss-Newton
+//! over all of them at each update, older states folded by Schur complement
+//! into a Gaussian prior on (oldest kept state, spins).
+//!
+//! A detection is placed by its stamp, anywhere inside the window, so
+//! out-of-order arrivals within the reorder window are used, not dropped.
+
+use super::arrow::{Arrow, Mat6, Vec6, NB, NL};
+use super::factors::bounce::time_to_contact;
+use super::system::{build, build_first, stack, Context, Model, Node, Prior, Spins};
+use crate::camera::Camera;
+use crate::physics::{acceleration, bounce, BallParams, Vec3};
+use nalgebra::{SMatrix, SVector};
+
+/// Why a solve failed; the track is then reset.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SolveError {
+    NotPositiveDefinite,
+    NonFinite,
+    BehindCamera,
+}
+
+impl SolveError {
+    pub fn reason(self) -> &'static str {
+        match self {
+            SolveError::NotPositiveDefinite => "system not positive definite",
+            SolveError::NonFinite => "non-finite estimate",
+            SolveError::BehindCamera => "state behind a camera (diverged)",
+        }
+    }
+}
+
+/// Moves (L, V) forward by dt under spin w (one RK4 step, dt a few ms at
+/// most); reports a ground crossing on the way with the bounce applied.
+pub fn propagate(x: &Vec6, w: &Vec3, dt: f64, params: &BallParams) -> (Vec6, Option<Vec3>) {
+    let l = x.fixed_rows::<3>(0).into_owned();
+    let v = x.fixed_rows::<3>(3).into_owned();
+    let step = |v: &Vec3, h: f64| {
+        let a1 = acceleration(v, w, params);
+        let v2 = v + a1 * (h / 2.0);
+        let a2 = acceleration(&v2, w, params);
+        let v3 = v + a2 * (h / 2.0);
+        let a3 = acceleration(&v3, w, params);
+        let v4 = v + a3 * h;
+        let a4 = acceleration(&v4, w, params);
+        ((v + 2.0 * v2 + 2.0 * v3 + v4) * (h / 6.0), (a1 + 2.0 * a2 + 2.0 * a3 + a4) * (h / 6.0))
+    };
+    let (dl, dv) = step(&v, dt);
+    let (l1, v1) = (l + dl, v + dv);
+    let mut out = Vec6::zeros();
+    if dt > 0.0 && l1.z < params.contact_z() && v.z < 0.0 {
+        let tau = time_to_contact(&l, &v, dt, params);
+        let (dl, dv) = step(&v, tau);
+        let (vb, wb) = bounce(&(v + dv), w, params);
+        let lc = l + dl;
+        out.fixed_rows_mut::<3>(0).copy_from(&(lc + vb * (dt - tau)));
+        out.fixed_rows_mut::<3>(3).copy_from(&vb);
+        return (out, Some(wb));
+    }
+    out.fixed_rows_mut::<3>(0).copy_from(&l1);
+    out.fixed_rows_mut::<3>(3).copy_from(&v1);
+    (out, None)
+}
+
+pub struct Smoother {
+    pub nodes: Vec<Node>,
+    pub spins: Spins,
+    prior: Prior,
+    arrow: Arrow,
+    marg: Arrow,
+    /// States kept (N).
+    pub window: usize,
+    /// Estimated (time, position) of the first and second bounce, once
+    /// their straddling states have been seen.
+    pub bounces: [Option<(f64, Vec3)>; 2],
+    pub spin_mean: Vec3,
+    pub spin_sigma: f64,
+}
+
+impl Smoother {
+    pub fn new(window: usize) -> Self {
+        Self {
+            nodes: Vec::with_capacity(window + 2),
+            spins: [Vec3::zeros(); 3],
+            prior: Prior {
+                h: SMatrix::zeros(),
+                b: SVector::zeros(),
+                lin: SVector::zeros(),
+            },
+            arrow: Arrow::with_capacity(window + 2),
+            marg: Arrow::with_capacity(2),
+            window,
+            bounces: [None; 2],
+            spin_mean: Vec3::zeros(),
+            spin_sigma: 1.0,
+        }
+    }
+
+    /// Starts a track from initialised nodes (sorted by time), with a prior
+    /// of std `sigma_l` (m) and `sigma_v` (m/s) on the first state.
+    pub fn start(&mut self, nodes: &[Node], spins: Spins, sigma_l: f64, sigma_v: f64, spin_mean: Vec3, spin_sigma: f64) {
+        self.nodes.clear();
+        self.nodes.extend_from_slice(nodes);
+        self.spins = spins;
+        self.bounces = [None; 2];
+        self.spin_mean = spin_mean;
+        self.spin_sigma = spin_sigma;
+        let mut h = SMatrix::<f64, NL, NL>::zeros();
+        for k in 0..3 {
+            h[(k, k)] = 1.0 / (sigma_l * sigma_l);
+            h[(k + 3, k + 3)] = 1.0 / (sigma_v * sigma_v);
+        }
+        self.prior = Prior {
+            h,
+            b: SVector::zeros(),
+            lin: stack(&nodes[0].x, &spins),
+        };
+    }
+
+    pub fn newest(&self) -> &Node {
+        self.nodes.last().expect("a started track has nodes")
+    }
+
+    /// Marginal covariance of the newest state from the last solve.
+    pub fn newest_cov(&self) -> Mat6 {
+        self.arrow.last_cov.fixed_view::<6, 6>(0, 0).into_owned()
+    }
+
+    /// Marginal covariance of the spins from the last solve.
+    pub fn spin_cov(&self) -> SMatrix<f64, NB, NB> {
+        self.arrow.last_cov.fixed_view::<NB, NB>(6, 6).into_owned()
+    }
+
+    /// Gauss-Newton, at most `iters` iterations, stopping once the step is
+    /// below 0.1 mm / 1 mm/s.
+    pub fn solve(&mut self, cams: &[Option<Camera>], model: &Model, iters: usize) -> Result<(), SolveError> {
+        for _ in 0..iters {
+            let cx = Context {
+                cams,
+                model,
+                prior: Some(&self.prior),
+                spin_mean: self.spin_mean,
+                spin_sigma: self.spin_sigma,
+            };
+            build(&mut self.arrow, &self.nodes, &self.spins, &cx).ok_or(SolveError::BehindCamera)?;
+            self.arrow.solve().map_err(|_| SolveError::NotPositiveDefinite)?;
+            let mut biggest = 0.0f64;
+            for (n, dx) in self.nodes.iter_mut().zip(&self.arrow.dx) {
+                n.x += dx;
+                biggest = biggest.max(dx.amax());
+            }
+            for k in 0..3 {
+                self.spins[k] += self.arrow.dw.fixed_rows::<3>(3 * k);
+            }
+            if !self.nodes.iter().all(|n| n.x.iter().all(|v| v.is_finite())) || !self.arrow.dw.iter().all(|v| v.is_finite()) {
+                return Err(SolveError::NonFinite);
+            }
+            if biggest < 1e-4 {
+                break;
+            }
+        }
+        self.update_bounces(&model.params);
+        Ok(())
+    }
+
+    fn update_bounces(&mut self, params: &BallParams) {
+        for pair in self.nodes.windows(2) {
+            let (a, b) = (&pair[0], &pair[1]);
+            if b.seg > a.seg && (a.seg as usize) < 2 {
+                let tau = time_to_contact(&a.l(), &a.v(), b.t - a.t, params);
+                let mut p = a.l() + a.v() * tau;
+                p.z = params.contact_z();
+                self.bounces[a.seg as usize] = Some((a.t + tau, p));
+            }
+        }
+    }
+
+    /// Index at which a state at time t belongs (after any equal stamps).
+    pub fn position(&self, t: f64) -> usize {
+        self.nodes.partition_point(|n| n.t <= t)
+    }
+
+    /// Places a detection by its stamp, initialised from the state before
+    /// it; opens a new spin segment when the ball crosses the ground in
+    /// between. Returns false when it would open a fourth segment.
+    pub fn insert(&mut self, t: f64, cam: u8, px: [f64; 2], params: &BallParams) -> bool {
+        let at = self.position(t);
+        debug_assert!(at > 0, "callers refuse states older than the window");
+        let prev = self.nodes[at - 1];
+        let s = prev.seg as usize;
+        let (x, crossed) = propagate(&prev.x, &self.spins[s], t - prev.t, params);
+        let next_seg = self.nodes.get(at).map(|n| n.seg);
+        let seg = match (crossed, next_seg) {
+            // Between two states of one segment: stay in it.
+            (_, Some(ns)) if ns == prev.seg => prev.seg,
+            // Just before a known bounce: before or after it by its time.
+            (_, Some(ns)) => {
+                if self.bounces[s].is_some_and(|(tb, _)| t >= tb) {
+                    ns
+                } else {
+                    prev.seg
+                }
+            }
+            (Some(wb), None) => {
+                if s + 1 >= 3 {
+                    return false;
+                }
+                self.spins[s + 1] = wb;
+                prev.seg + 1
+            }
+            (None, None) => prev.seg,
+        };
+        let x = if seg == prev.seg && crossed.is_some() {
+            // Kept before the bounce: do not carry the bounced velocity.
+            let mut d = prev.x;
+            let v = prev.v();
+            let mut l = d.fixed_rows_mut::<3>(0);
+            l += v * (t - prev.t);
+            d
+        } else {
+            x
+        };
+        self.nodes.insert(at, Node { t, cam, px, seg, x });
+        true
+    }
+
+    /// Folds the oldest state into the prior while the window is over N.
+    pub fn marginalize(&mut self, cams: &[Option<Camera>], model: &Model) -> Result<Option<Node>, SolveError> {
+        if self.nodes.len() <= self.window {
+            return Ok(None);
+        }
+        let cx = Context {
+            cams,
+            model,
+            prior: Some(&self.prior),
+            spin_mean: self.spin_mean,
+            spin_sigma: self.spin_sigma,
+        };
+        let marg = &mut self.marg;
+        let r = build_first(marg, &self.nodes, &self.spins, &cx);
+        let res = match r {
+            None => Err(SolveError::BehindCamera),
+            Some(()) => marg.eliminate_first().map_err(|_| SolveError::NotPositiveDefinite),
+        };
+        if res.is_ok() {
+            let mut h = SMatrix::<f64, NL, NL>::zeros();
+            h.fixed_view_mut::<6, 6>(0, 0).copy_from(&marg.d[1]);
+            h.fixed_view_mut::<6, NB>(0, 6).copy_from(&marg.b[1]);
+            h.fixed_view_mut::<NB, 6>(6, 0).copy_from(&marg.b[1].transpose());
+            h.fixed_view_mut::<NB, NB>(6, 6).copy_from(&marg.e);
+            // Symmetrise: elimination round-off would otherwise accumulate.
+            h = (h + h.transpose()) * 0.5;
+            let mut b = SVector::<f64, NL>::zeros();
+            b.fixed_rows_mut::<6>(0).copy_from(&(-marg.g[1]));
+            b.fixed_rows_mut::<NB>(6).copy_from(&(-marg.ge));
+            self.prior = Prior {
+                h,
+                b,
+                lin: stack(&self.nodes[1].x, &self.spins),
+            };
+        }
+        res?;
+        Ok(Some(self.nodes.remove(0)))
+    }
+}

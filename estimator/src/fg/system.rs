@@ -1,0 +1,299 @@
+//! Builds the Gauss-Newton system of a chain of states from the factors:
+//! whitening by each factor's noise, reweighting by the robust kernel.
+
+use super::arrow::{Arrow, Vec6, NB, NL};
+use super::factors::{aerodynamic, bounce, location, projection};
+use super::robust::Kernel;
+use crate::camera::Camera;
+use crate::physics::{acceleration, acceleration_jacobians, BallParams, Mat3, Vec3};
+use nalgebra::{SMatrix, SVector};
+
+/// Noise and kernel settings of the graph.
+#[derive(Clone, Copy, Debug)]
+pub struct Model {
+    pub params: BallParams,
+    /// Pixel noise std, px.
+    pub pixel_sigma: f64,
+    /// Robust kernel on the whitened projection residual.
+    pub kernel: Kernel,
+    /// Std of the aerodynamic model's error, m/s^2 (unmodelled forces,
+    /// C_D and C_L error): velocity factor sigma = q dt.
+    pub accel_sigma: f64,
+    /// Floors of the location and velocity sigmas (conditioning at tiny dt).
+    pub min_sigma_l: f64,
+    pub min_sigma_v: f64,
+    /// Bounce factor sigmas: velocity (m/s), spin (rad/s), location (m).
+    pub bounce_sigma_v: f64,
+    pub bounce_sigma_w: f64,
+    pub bounce_sigma_l: f64,
+    /// Weak prior on spins with no factor yet, rad/s.
+    pub free_spin_sigma: f64,
+}
+
+impl Default for Model {
+    fn default() -> Self {
+        Self {
+            params: BallParams::default(),
+            pixel_sigma: 1.5,
+            kernel: Kernel::Huber(2.5),
+            accel_sigma: 4.0,
+            min_sigma_l: 1e-4,
+            min_sigma_v: 2e-3,
+            bounce_sigma_v: 0.4,
+            bounce_sigma_w: 40.0,
+            bounce_sigma_l: 5e-3,
+            free_spin_sigma: 1e3,
+        }
+    }
+}
+
+/// One state of the chain: a detection's time, camera and pixel, its
+/// segment (0 before the first bounce) and its estimate x = (L, V).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Node {
+    pub t: f64,
+    pub cam: u8,
+    pub px: [f64; 2],
+    pub seg: u8,
+    pub x: Vec6,
+}
+
+impl Node {
+    pub fn l(&self) -> Vec3 {
+        self.x.fixed_rows::<3>(0).into_owned()
+    }
+    pub fn v(&self) -> Vec3 {
+        self.x.fixed_rows::<3>(3).into_owned()
+    }
+}
+
+/// A Gaussian prior on (first state, spins), linearised at `lin`: it adds
+/// H and -(H (x - lin) + b) to the system.
+#[derive(Clone, Copy, Debug)]
+pub struct Prior {
+    pub h: SMatrix<f64, NL, NL>,
+    pub b: SVector<f64, NL>,
+    pub lin: SVector<f64, NL>,
+}
+
+pub type Spins = [Vec3; 3];
+
+pub fn stack(x: &Vec6, w: &Spins) -> SVector<f64, NL> {
+    let mut s = SVector::<f64, NL>::zeros();
+    s.fixed_rows_mut::<6>(0).copy_from(x);
+    for k in 0..3 {
+        s.fixed_rows_mut::<3>(6 + 3 * k).copy_from(&w[k]);
+    }
+    s
+}
+
+/// Adds the prior at node 0.
+pub fn add_prior(ar: &mut Arrow, prior: &Prior, x0: &Vec6, w: &Spins) -> f64 {
+    let d = stack(x0, w) - prior.lin;
+    let grad = prior.h * d + prior.b;
+    ar.d[0] += prior.h.fixed_view::<6, 6>(0, 0);
+    ar.b[0] += prior.h.fixed_view::<6, NB>(0, 6);
+    ar.e += prior.h.fixed_view::<NB, NB>(6, 6);
+    ar.g[0] -= grad.fixed_rows::<6>(0);
+    ar.ge -= grad.fixed_rows::<NB>(6);
+    0.5 * d.dot(&(prior.h * d)) + prior.b.dot(&d)
+}
+
+/// Adds a node's projection factor; returns its robust cost, or None when
+/// the state is behind the camera.
+pub fn add_projection(ar: &mut Arrow, i: usize, node: &Node, cam: &Camera, m: &Model) -> Option<f64> {
+    let (r, j) = projection::residual(cam, &node.l(), &node.px)?;
+    let s = r.norm() / m.pixel_sigma;
+    let w = m.kernel.weight(s) / (m.pixel_sigma * m.pixel_sigma);
+    let jt = j.transpose();
+    let mut d = ar.d[i].fixed_view_mut::<3, 3>(0, 0);
+    d += jt * j * w;
+    let mut g = ar.g[i].fixed_rows_mut::<3>(0);
+    g -= jt * r * w;
+    Some(m.kernel.loss(s))
+}
+
+/// A factor between states i and i+1: whitened residual and Jacobians
+/// wrt x_i, x_{i+1} and up to two spins.
+struct Binary<const M: usize> {
+    r: SVector<f64, M>,
+    ja: SMatrix<f64, M, 6>,
+    jb: SMatrix<f64, M, 6>,
+    /// (spin index, Jacobian)
+    jw: [(usize, SMatrix<f64, M, 3>); 2],
+    nw: usize,
+}
+
+impl<const M: usize> Binary<M> {
+    fn add(&self, ar: &mut Arrow, i: usize) -> f64 {
+        let jat = self.ja.transpose();
+        let jbt = self.jb.transpose();
+        ar.d[i] += jat * self.ja;
+        ar.d[i + 1] += jbt * self.jb;
+        ar.c[i] += jat * self.jb;
+        ar.g[i] -= jat * self.r;
+        ar.g[i + 1] -= jbt * self.r;
+        for a in 0..self.nw {
+            let (sa, ja) = &self.jw[a];
+            let jwt = ja.transpose();
+            let mut bi = ar.b[i].fixed_view_mut::<6, 3>(0, 3 * sa);
+            bi += jat * ja;
+            let mut bj = ar.b[i + 1].fixed_view_mut::<6, 3>(0, 3 * sa);
+            bj += jbt * ja;
+            let mut ge = ar.ge.fixed_rows_mut::<3>(3 * sa);
+            ge -= jwt * self.r;
+            for b in 0..self.nw {
+                let (sb, jb) = &self.jw[b];
+                let mut e = ar.e.fixed_view_mut::<3, 3>(3 * sa, 3 * sb);
+                e += jwt * jb;
+            }
+        }
+        0.5 * self.r.norm_squared()
+    }
+}
+
+fn whiten<const M: usize>(f: &mut Binary<M>, sig: &[f64; M]) {
+    for (k, s) in sig.iter().enumerate() {
+        let w = 1.0 / s;
+        f.r[k] *= w;
+        f.ja.row_mut(k).scale_mut(w);
+        f.jb.row_mut(k).scale_mut(w);
+        for a in 0..f.nw {
+            f.jw[a].1.row_mut(k).scale_mut(w);
+        }
+    }
+}
+
+/// Location and aerodynamic factors between two states of one segment.
+pub fn add_motion(ar: &mut Arrow, i: usize, n0: &Node, n1: &Node, w: &Spins, m: &Model) -> f64 {
+    let s = n0.seg as usize;
+    let dt = n1.t - n0.t;
+    let (l0, v0, l1, v1) = (n0.l(), n0.v(), n1.l(), n1.v());
+    let a = acceleration(&v0, &w[s], &m.params);
+    let ja = acceleration_jacobians(&v0, &w[s], &m.params);
+    let (rl, dl_dv, dl_dw) = location::residual(&l0, &v0, &l1, &a, &ja, dt);
+    let (rv, dv_dv, dv_dw) = aerodynamic::residual(&v0, &v1, &a, &ja, dt);
+    let mut f = Binary::<6> {
+        r: SVector::zeros(),
+        ja: SMatrix::zeros(),
+        jb: SMatrix::identity(),
+        jw: [(s, SMatrix::zeros()), (0, SMatrix::zeros())],
+        nw: 1,
+    };
+    f.r.fixed_rows_mut::<3>(0).copy_from(&rl);
+    f.r.fixed_rows_mut::<3>(3).copy_from(&rv);
+    f.ja.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-Mat3::identity()));
+    f.ja.fixed_view_mut::<3, 3>(0, 3).copy_from(&dl_dv);
+    f.ja.fixed_view_mut::<3, 3>(3, 3).copy_from(&dv_dv);
+    f.jw[0].1.fixed_view_mut::<3, 3>(0, 0).copy_from(&dl_dw);
+    f.jw[0].1.fixed_view_mut::<3, 3>(3, 0).copy_from(&dv_dw);
+    let dt = dt.abs();
+    let sl = (0.5 * m.accel_sigma * dt * dt).max(m.min_sigma_l);
+    let sv = (m.accel_sigma * dt).max(m.min_sigma_v);
+    whiten(&mut f, &[sl, sl, sl, sv, sv, sv]);
+    f.add(ar, i)
+}
+
+/// The bounce factor between the states that straddle a ground crossing.
+pub fn add_bounce(ar: &mut Arrow, i: usize, n0: &Node, n1: &Node, w: &Spins, m: &Model) -> f64 {
+    let s = n0.seg as usize;
+    let dt = (n1.t - n0.t).max(0.0);
+    let (l0, v0, l1, v1) = (n0.l(), n0.v(), n1.l(), n1.v());
+    let tau1 = bounce::time_to_contact(&l0, &v0, dt, &m.params);
+    let tau2 = dt - tau1;
+    let b = bounce::residual(&l0, &v0, &w[s], &l1, &v1, &w[s + 1], tau1, tau2, &m.params);
+    let id = Mat3::identity();
+    let mut f = Binary::<9> {
+        r: SVector::zeros(),
+        ja: SMatrix::zeros(),
+        jb: SMatrix::zeros(),
+        jw: [(s, SMatrix::zeros()), (s + 1, SMatrix::zeros())],
+        nw: 2,
+    };
+    f.r.fixed_rows_mut::<3>(0).copy_from(&b.r_l);
+    f.r.fixed_rows_mut::<3>(3).copy_from(&b.r_v);
+    f.r.fixed_rows_mut::<3>(6).copy_from(&b.r_w);
+    f.ja.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-id));
+    f.ja.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-id * tau1));
+    f.ja.fixed_view_mut::<3, 3>(3, 3).copy_from(&(-b.jac.dv_dv));
+    f.ja.fixed_view_mut::<3, 3>(6, 3).copy_from(&(-b.jac.dw_dv));
+    f.jb.fixed_view_mut::<3, 3>(0, 0).copy_from(&id);
+    f.jb.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-id * tau2));
+    f.jb.fixed_view_mut::<3, 3>(3, 3).copy_from(&id);
+    f.jw[0].1.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-b.jac.dv_dw));
+    f.jw[0].1.fixed_view_mut::<3, 3>(6, 0).copy_from(&(-b.jac.dw_dw));
+    f.jw[1].1.fixed_view_mut::<3, 3>(6, 0).copy_from(&id);
+    let (sl, sv, sw) = (m.bounce_sigma_l, m.bounce_sigma_v, m.bounce_sigma_w);
+    whiten(&mut f, &[sl, sl, sl, sv, sv, sv, sw, sw, sw]);
+    f.add(ar, i)
+}
+
+/// A unary prior on spin `s`.
+pub fn add_spin_prior(ar: &mut Arrow, s: usize, w: &Vec3, mean: &Vec3, sigma: f64) -> f64 {
+    let r = super::factors::priors::spin(w, mean);
+    let k = 1.0 / (sigma * sigma);
+    let mut e = ar.e.fixed_view_mut::<3, 3>(3 * s, 3 * s);
+    e += Mat3::identity() * k;
+    let mut g = ar.ge.fixed_rows_mut::<3>(3 * s);
+    g -= r * k;
+    0.5 * r.norm_squared() * k
+}
+
+/// Everything a chain needs besides its nodes.
+pub struct Context<'a> {
+    pub cams: &'a [Option<Camera>],
+    pub model: &'a Model,
+    pub prior: Option<&'a Prior>,
+    pub spin_mean: Vec3,
+    pub spin_sigma: f64,
+}
+
+/// Assembles the whole chain; returns its cost, or None when a state is
+/// behind its camera (a diverged solve).
+pub fn build(ar: &mut Arrow, nodes: &[Node], w: &Spins, cx: &Context) -> Option<f64> {
+    ar.reset(nodes.len());
+    let mut cost = 0.0;
+    if let Some(p) = cx.prior {
+        cost += add_prior(ar, p, &nodes[0].x, w);
+    }
+    for (i, n) in nodes.iter().enumerate() {
+        let cam = cx.cams.get(n.cam as usize)?.as_ref()?;
+        cost += add_projection(ar, i, n, cam, cx.model)?;
+        if i + 1 < nodes.len() {
+            let n1 = &nodes[i + 1];
+            cost += if n1.seg > n.seg {
+                add_bounce(ar, i, n, n1, w, cx.model)
+            } else {
+                add_motion(ar, i, n, n1, w, cx.model)
+            };
+        }
+    }
+    let first = nodes[0].seg as usize;
+    let last = nodes[nodes.len() - 1].seg as usize;
+    // The hit's spin prior counts once, in every solve (it is not folded
+    // into the marginal prior).
+    cost += add_spin_prior(ar, 0, &w[0], &cx.spin_mean, cx.spin_sigma);
+    for (s, ws) in w.iter().enumerate().skip(1) {
+        if s > last || (s < first && cx.prior.is_none()) {
+            cost += add_spin_prior(ar, s, ws, ws, cx.model.free_spin_sigma);
+        }
+    }
+    Some(cost)
+}
+
+/// The factors that touch node 0, on a two-node system, for
+/// marginalisation (no spin priors: they stay in every solve).
+pub fn build_first(ar: &mut Arrow, nodes: &[Node], w: &Spins, cx: &Context) -> Option<()> {
+    ar.reset(2);
+    if let Some(p) = cx.prior {
+        add_prior(ar, p, &nodes[0].x, w);
+    }
+    let cam = cx.cams.get(nodes[0].cam as usize)?.as_ref()?;
+    add_projection(ar, 0, &nodes[0], cam, cx.model)?;
+    if nodes[1].seg > nodes[0].seg {
+        add_bounce(ar, 0, &nodes[0], &nodes[1], w, cx.model);
+    } else {
+        add_motion(ar, 0, &nodes[0], &nodes[1], w, cx.model);
+    }
+    Some(())
+}

@@ -1,0 +1,344 @@
+//! The factor-graph tracker: validates and gates each detection, starts
+//! tracks by RANSAC, runs the fixed-lag smoother, predicts the landings.
+
+use super::init::{try_start, InitConfig};
+use super::smoother::{propagate, Smoother};
+use super::system::{Model, Node, Spins};
+use crate::camera::Camera;
+use crate::physics::{predict_landings, BallState, PredictOptions, Vec3};
+use crate::tracker::{Detection, Estimate, LandingEstimate, Outcome, Refusal, SpinPrior, Tracker};
+use nalgebra::{Matrix2, Matrix3};
+
+#[derive(Clone, Copy, Debug)]
+pub struct FgConfig {
+    pub model: Model,
+    /// States kept in the smoother (N).
+    pub window: usize,
+    /// Gauss-Newton iterations per detection.
+    pub iterations: usize,
+    /// Iterations when a track starts.
+    pub init_iterations: usize,
+    /// How far behind the newest state a detection may be placed, s.
+    pub reorder_window: f64,
+    /// A gap in detections longer than this ends the track, s.
+    pub gap_end: f64,
+    /// Mahalanobis gate (chi-square, 2 dof) once a track stands.
+    pub gate_chi2: f64,
+    /// Consecutive gated detections that end a track.
+    pub max_gated_run: usize,
+    pub init: InitConfig,
+    /// Detections kept for starting a track, s.
+    pub init_buffer: f64,
+    pub predict: PredictOptions,
+    /// Keep every state of every track (for the batch smoother and
+    /// hindsight truth; allocates, so off in the real-time path).
+    pub record_history: bool,
+}
+
+impl Default for FgConfig {
+    fn default() -> Self {
+        Self {
+            model: Model::default(),
+            window: 16,
+            iterations: 2,
+            init_iterations: 8,
+            reorder_window: 0.010,
+            gap_end: 0.15,
+            gate_chi2: 30.0,
+            max_gated_run: 30,
+            init: InitConfig::default(),
+            init_buffer: 0.08,
+            predict: PredictOptions::default(),
+            record_history: false,
+        }
+    }
+}
+
+/// A finished track's states (with `record_history`).
+#[derive(Clone, Debug)]
+pub struct TrackRecord {
+    pub nodes: Vec<Node>,
+    pub spins: Spins,
+    pub spin_mean: Vec3,
+    pub spin_sigma: f64,
+}
+
+pub struct FgTracker {
+    pub cfg: FgConfig,
+    cams: Vec<Option<Camera>>,
+    sm: Smoother,
+    tracking: bool,
+    buf: Vec<Detection>,
+    inliers: Vec<usize>,
+    init_nodes: Vec<Node>,
+    prior: SpinPrior,
+    shot_start: f64,
+    gated_run: usize,
+    est: Option<Estimate>,
+    reason: Option<&'static str>,
+    seed: u64,
+    since_try: u32,
+    current: Vec<Node>,
+    pub finished: Vec<TrackRecord>,
+}
+
+const BUF_CAP: usize = 96;
+
+impl FgTracker {
+    pub fn new(cameras: &[Camera], cfg: FgConfig) -> Self {
+        let mut cams = vec![None; 256];
+        for c in cameras {
+            cams[c.id as usize] = Some(*c);
+        }
+        Self {
+            sm: Smoother::new(cfg.window),
+            cfg,
+            cams,
+            tracking: false,
+            buf: Vec::with_capacity(BUF_CAP),
+            inliers: Vec::with_capacity(BUF_CAP),
+            init_nodes: Vec::with_capacity(BUF_CAP),
+            prior: SpinPrior::none(),
+            shot_start: f64::NEG_INFINITY,
+            gated_run: 0,
+            est: None,
+            reason: None,
+            seed: 0x9E37_79B9_7F4A_7C15,
+            since_try: 0,
+            current: Vec::new(),
+            finished: Vec::new(),
+        }
+    }
+
+    /// Whether a track currently stands.
+    pub fn tracking(&self) -> bool {
+        self.tracking
+    }
+
+    /// The smoother (read-only), for diagnostics.
+    pub fn smoother(&self) -> &Smoother {
+        &self.sm
+    }
+
+    fn end_track(&mut self, reason: Option<&'static str>) {
+        if self.tracking && self.cfg.record_history {
+            self.current.extend_from_slice(&self.sm.nodes);
+            self.finished.push(TrackRecord {
+                nodes: std::mem::take(&mut self.current),
+                spins: self.sm.spins,
+                spin_mean: self.sm.spin_mean,
+                spin_sigma: self.sm.spin_sigma,
+            });
+        }
+        self.current.clear();
+        if reason.is_some() {
+            self.reason = reason;
+        }
+        self.tracking = false;
+        self.gated_run = 0;
+        self.buf.clear();
+    }
+
+    fn validate(&self, d: &Detection) -> Result<&Camera, Refusal> {
+        if !(d.px[0].is_finite() && d.px[1].is_finite() && d.t.is_finite()) {
+            return Err(Refusal::NonFinite);
+        }
+        let cam = self.cams.get(d.camera as usize).and_then(|c| c.as_ref()).ok_or(Refusal::UnknownCamera)?;
+        if !cam.in_image(&d.px) {
+            return Err(Refusal::OutsideImage);
+        }
+        Ok(cam)
+    }
+
+    /// Squared Mahalanobis distance of a detection from the track's
+    /// prediction, from the newest state's marginal covariance.
+    fn gate(&self, d: &Detection, cam: &Camera) -> f64 {
+        let at = self.sm.position(d.t).max(1);
+        let prev = &self.sm.nodes[at - 1];
+        let dt = d.t - prev.t;
+        let (x, _) = propagate(&prev.x, &self.sm.spins[prev.seg as usize], dt, &self.cfg.model.params);
+        let l = x.fixed_rows::<3>(0).into_owned();
+        let Some((px, j)) = cam.project_with_jacobian(&l) else {
+            return f64::INFINITY;
+        };
+        let p = self.sm.newest_cov();
+        let pll = p.fixed_view::<3, 3>(0, 0);
+        let plv = p.fixed_view::<3, 3>(0, 3);
+        let pvv = p.fixed_view::<3, 3>(3, 3);
+        let q = 0.5 * self.cfg.model.accel_sigma * dt * dt;
+        let pl = pll + (plv + plv.transpose()) * dt + pvv * (dt * dt) + Matrix3::identity() * (q * q);
+        let s = j * pl * j.transpose() + Matrix2::identity() * self.cfg.model.pixel_sigma.powi(2);
+        let r = nalgebra::Vector2::new(d.px[0] - px[0], d.px[1] - px[1]);
+        match s.try_inverse() {
+            Some(si) => r.dot(&(si * r)),
+            None => f64::INFINITY,
+        }
+    }
+
+    fn refresh_estimate(&mut self) {
+        let n = *self.sm.newest();
+        let s = n.seg as usize;
+        let state = BallState {
+            p: n.l(),
+            v: n.v(),
+            w: self.sm.spins[s],
+        };
+        let pred = predict_landings(&state, n.t, &self.cfg.model.params, &self.cfg.predict);
+        let seen = |b: Option<(f64, Vec3)>| b.map(|(t, p)| LandingEstimate { t, p, observed: true });
+        let predicted = |l: Option<crate::physics::Landing>| l.map(|l| LandingEstimate { t: l.t, p: l.p, observed: false });
+        let (first, second) = match s {
+            0 => (predicted(pred.first), predicted(pred.second)),
+            1 => (seen(self.sm.bounces[0]), predicted(pred.first)),
+            _ => (seen(self.sm.bounces[0]), seen(self.sm.bounces[1])),
+        };
+        self.est = Some(Estimate {
+            t: n.t,
+            state,
+            bounces: s as u8,
+            first,
+            second,
+        });
+    }
+
+    fn search(&mut self, d: &Detection) -> Outcome {
+        let horizon = d.t - self.cfg.init_buffer;
+        self.buf.retain(|b| b.t >= horizon);
+        if self.buf.len() == BUF_CAP {
+            self.buf.remove(0);
+        }
+        self.buf.push(*d);
+        self.since_try += 1;
+        if self.buf.len() < self.cfg.init.min_inliers || self.since_try < 2 {
+            return Outcome::Buffered;
+        }
+        self.since_try = 0;
+        let g = self.cfg.model.params.gravity;
+        let Some(fit) = try_start(&self.buf, &self.cams, g, &self.cfg.init, &mut self.inliers, &mut self.seed) else {
+            return Outcome::Buffered;
+        };
+        self.init_nodes.clear();
+        for &i in &self.inliers {
+            let b = &self.buf[i];
+            let (p, v) = fit.at(b.t);
+            let mut x = super::arrow::Vec6::zeros();
+            x.fixed_rows_mut::<3>(0).copy_from(&p);
+            x.fixed_rows_mut::<3>(3).copy_from(&v);
+            self.init_nodes.push(Node {
+                t: b.t,
+                cam: b.camera,
+                px: b.px,
+                seg: 0,
+                x,
+            });
+        }
+        self.init_nodes.sort_unstable_by(|a, b| a.t.total_cmp(&b.t));
+        let spins = [self.prior.mean, Vec3::zeros(), Vec3::zeros()];
+        self.sm.start(&self.init_nodes, spins, 0.5, 5.0, self.prior.mean, self.prior.sigma);
+        self.tracking = true;
+        self.gated_run = 0;
+        self.buf.clear();
+        if let Err(e) = self.sm.solve(&self.cams, &self.cfg.model, self.cfg.init_iterations) {
+            self.end_track(Some(e.reason()));
+            return Outcome::Used;
+        }
+        if let Err(e) = self.fold() {
+            self.end_track(Some(e));
+            return Outcome::Used;
+        }
+        self.refresh_estimate();
+        Outcome::Used
+    }
+
+    /// Marginalises down to the window.
+    fn fold(&mut self) -> Result<(), &'static str> {
+        while self.sm.nodes.len() > self.sm.window {
+            match self.sm.marginalize(&self.cams, &self.cfg.model) {
+                Ok(Some(n)) => {
+                    if self.cfg.record_history {
+                        self.current.push(n);
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => return Err(e.reason()),
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Tracker for FgTracker {
+    fn name(&self) -> &'static str {
+        "fg"
+    }
+
+    fn start_shot(&mut self, t: f64, prior: SpinPrior) {
+        self.end_track(None);
+        self.shot_start = t;
+        self.prior = prior;
+        self.est = None;
+    }
+
+    fn feed(&mut self, d: &Detection) -> Outcome {
+        let cam = match self.validate(d) {
+            Ok(c) => *c,
+            Err(r) => return Outcome::Refused(r),
+        };
+        if d.t < self.shot_start {
+            return Outcome::Late;
+        }
+        if self.tracking {
+            let newest = self.sm.newest().t;
+            if d.t - newest > self.cfg.gap_end {
+                self.end_track(None);
+                return self.search(d);
+            }
+            if d.t < newest - self.cfg.reorder_window || d.t <= self.sm.nodes[0].t {
+                return Outcome::Late;
+            }
+            if self.gate(d, &cam) > self.cfg.gate_chi2 {
+                self.gated_run += 1;
+                if self.gated_run > self.cfg.max_gated_run {
+                    self.end_track(Some("lost: detections inconsistent with the track"));
+                }
+                return Outcome::Refused(Refusal::Gated);
+            }
+            self.gated_run = 0;
+            if !self.sm.insert(d.t, d.camera, d.px, &self.cfg.model.params) {
+                self.end_track(None);
+                return Outcome::Used;
+            }
+            if let Err(e) = self.sm.solve(&self.cams, &self.cfg.model, self.cfg.iterations) {
+                self.end_track(Some(e.reason()));
+                return Outcome::Used;
+            }
+            if let Err(e) = self.fold() {
+                self.end_track(Some(e));
+                return Outcome::Used;
+            }
+            self.refresh_estimate();
+            // Past the second bounce and well on: this flight is done.
+            if let Some((tb, _)) = self.sm.bounces[1] {
+                if d.t > tb + 0.3 {
+                    self.end_track(None);
+                }
+            }
+            return Outcome::Used;
+        }
+        self.search(d)
+    }
+
+    fn estimate(&self) -> Option<Estimate> {
+        self.est
+    }
+
+    fn reset(&mut self) {
+        self.end_track(None);
+        self.est = None;
+        self.shot_start = f64::NEG_INFINITY;
+        self.reason = None;
+    }
+
+    fn take_reset_reason(&mut self) -> Option<&'static str> {
+        self.reason.take()
+    }
+}

@@ -1,0 +1,223 @@
+//! The tracker side of a replay: takes deliveries in arrival order, drops
+//! network duplicates, feeds the tracker, and scores what it states.
+//! `ballrig serve` runs the same engine on datagrams.
+
+use super::schedule::{Delivery, Kind};
+use crate::scoring::{ShotScore, Stated};
+use crate::truth::SessionTruth;
+use crate::results::DetectionCounts;
+use ballrig_estimator::physics::{Vec3, HZ};
+use ballrig_estimator::tracker::{Detection, Estimate, Outcome, Refusal, SpinPrior, Tracker};
+
+/// Where the spin prior of each shot comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SpinPriorMode {
+    /// The TCN on the hitter's pose.
+    Tcn,
+    /// Zero mean, 30 Hz.
+    None,
+    /// The session's /truth/spin, 3 Hz.
+    Label,
+}
+
+impl SpinPriorMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            SpinPriorMode::Tcn => "tcn",
+            SpinPriorMode::None => "none",
+            SpinPriorMode::Label => "label",
+        }
+    }
+}
+
+/// Remembers recent frames per camera to drop duplicated datagrams.
+struct Dedup {
+    recent: Vec<[u64; 8]>,
+    next: Vec<usize>,
+}
+
+impl Dedup {
+    fn new() -> Self {
+        Self {
+            recent: vec![[u64::MAX; 8]; 256],
+            next: vec![0; 256],
+        }
+    }
+    fn seen(&mut self, camera: u8, frame: u32, stamp_ns: i64) -> bool {
+        let key = ((frame as u64) << 32) ^ (stamp_ns as u64 & 0xFFFF_FFFF);
+        let c = camera as usize;
+        if self.recent[c].contains(&key) {
+            return true;
+        }
+        self.recent[c][self.next[c]] = key;
+        self.next[c] = (self.next[c] + 1) % 8;
+        false
+    }
+}
+
+pub struct Engine {
+    pub tracker: Box<dyn Tracker + Send>,
+    truth: SessionTruth,
+    spin_mode: SpinPriorMode,
+    pub label_sigma_hz: f64,
+    pub none_sigma_hz: f64,
+    pub counts: DetectionCounts,
+    dedup: Dedup,
+    current: Option<(u32, ShotScore)>,
+    pub scores: Vec<ShotScore>,
+    pub spin_errors_hz: Vec<f64>,
+    pub resets: Vec<String>,
+}
+
+/// What one delivery produced.
+pub struct Processed {
+    pub outcome: Option<Outcome>,
+    pub estimate: Option<Estimate>,
+}
+
+impl Engine {
+    pub fn new(tracker: Box<dyn Tracker + Send>, truth: SessionTruth, spin_mode: SpinPriorMode) -> Self {
+        Self {
+            tracker,
+            truth,
+            spin_mode,
+            label_sigma_hz: 3.0,
+            none_sigma_hz: 30.0,
+            counts: DetectionCounts::default(),
+            dedup: Dedup::new(),
+            current: None,
+            scores: Vec::new(),
+            spin_errors_hz: Vec::new(),
+            resets: Vec::new(),
+        }
+    }
+
+    pub fn truth(&self) -> &SessionTruth {
+        &self.truth
+    }
+
+    fn prior_for(&mut self, shot: u32) -> SpinPrior {
+        let truth = self.truth.shots.get(&shot).and_then(|s| s.spin);
+        let prior = match self.spin_mode {
+            SpinPriorMode::Label => match truth {
+                Some(w) => SpinPrior {
+                    mean: w,
+                    sigma: self.label_sigma_hz * HZ,
+                },
+                None => SpinPrior {
+                    mean: Vec3::zeros(),
+                    sigma: self.none_sigma_hz * HZ,
+                },
+            },
+            // The TCN joins with its issue; until then it is the none prior.
+            SpinPriorMode::None | SpinPriorMode::Tcn => SpinPrior {
+                mean: Vec3::zeros(),
+                sigma: self.none_sigma_hz * HZ,
+            },
+        };
+        if self.spin_mode != SpinPriorMode::None {
+            if let Some(w) = truth {
+                self.spin_errors_hz.push((prior.mean - w).norm() / HZ);
+            }
+        }
+        prior
+    }
+
+    fn close_shot(&mut self) {
+        if let Some((_, s)) = self.current.take() {
+            self.scores.push(s);
+        }
+    }
+
+    /// Handles one delivery.
+    pub fn handle(&mut self, d: &Delivery) -> Processed {
+        match d.kind {
+            Kind::Shot { id, contact_ns } => {
+                let prior = self.prior_for(id);
+                self.tracker.start_shot(contact_ns as f64 * 1e-9, prior);
+                Processed {
+                    outcome: None,
+                    estimate: None,
+                }
+            }
+            Kind::Detection {
+                camera,
+                stamp_ns,
+                frame,
+                u,
+                v,
+            } => {
+                self.counts.received += 1;
+                if self.dedup.seen(camera, frame, stamp_ns) {
+                    self.counts.duplicates += 1;
+                    return Processed {
+                        outcome: None,
+                        estimate: None,
+                    };
+                }
+                let det = Detection {
+                    camera,
+                    t: stamp_ns as f64 * 1e-9,
+                    px: [u, v],
+                };
+                let outcome = self.tracker.feed(&det);
+                match outcome {
+                    Outcome::Used => self.counts.used += 1,
+                    Outcome::Buffered => self.counts.buffered += 1,
+                    Outcome::Late => self.counts.late += 1,
+                    Outcome::Refused(Refusal::Gated) => self.counts.gated += 1,
+                    Outcome::Refused(_) => self.counts.rejected += 1,
+                }
+                if let Some(reason) = self.tracker.take_reset_reason() {
+                    self.resets.push(format!("t={:.3}s: {reason}", det.t));
+                }
+                let estimate = self.tracker.estimate();
+                self.score(stamp_ns, &estimate);
+                Processed {
+                    outcome: Some(outcome),
+                    estimate,
+                }
+            }
+        }
+    }
+
+    fn score(&mut self, stamp_ns: i64, est: &Option<Estimate>) {
+        let abs = stamp_ns + self.truth.epoch_ns;
+        let shot = self.truth.shot_at(abs).map(|s| (s.id, s.bounces));
+        match shot {
+            None => self.close_shot(),
+            Some((id, bounces)) => {
+                if self.current.as_ref().map(|c| c.0) != Some(id) {
+                    self.close_shot();
+                    self.current = Some((
+                        id,
+                        ShotScore {
+                            stated: Vec::with_capacity(2048),
+                            truth: bounces,
+                        },
+                    ));
+                }
+                let st = Stated {
+                    first: est.and_then(|e| e.first.map(|l| l.p)),
+                    second: est.and_then(|e| e.second.map(|l| l.p)),
+                };
+                if let Some((_, s)) = self.current.as_mut() {
+                    s.stated.push(st);
+                }
+            }
+        }
+    }
+
+    /// Ends the replay: closes the open shot.
+    pub fn finish(&mut self) {
+        self.close_shot();
+    }
+
+    pub fn spin_prior_rmse_hz(&self) -> Option<f64> {
+        if self.spin_errors_hz.is_empty() {
+            return None;
+        }
+        let n = self.spin_errors_hz.len() as f64;
+        Some((self.spin_errors_hz.iter().map(|e| e * e).sum::<f64>() / n).sqrt())
+    }
+}

@@ -1,0 +1,152 @@
+//! The replay rig: session -> schedule (send times, injected network) ->
+//! engine (tracker, scoring) -> results. `--fast` runs it as fast as
+//! possible, deterministically; real time paces it against the clock.
+
+pub mod engine;
+pub mod network;
+pub mod schedule;
+
+use crate::results::{LandingBlock, LatencyBlock, Results};
+use crate::scoring::landing_rmse;
+use crate::session::SessionReader;
+use crate::truth::SessionTruth;
+use ballrig_estimator::camera::Camera;
+use ballrig_estimator::fg::{FgConfig, FgTracker};
+use ballrig_estimator::tracker::{Estimate, Tracker};
+use ballrig_timing::histogram::Latency;
+use engine::{Engine, SpinPriorMode};
+use network::NetworkOptions;
+use schedule::{Delivery, Schedule};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Which tracker.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EstimatorKind {
+    Fg,
+    Ekf,
+    Aekf,
+}
+
+impl EstimatorKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            EstimatorKind::Fg => "fg",
+            EstimatorKind::Ekf => "ekf",
+            EstimatorKind::Aekf => "aekf",
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct ReplayOptions {
+    pub session: PathBuf,
+    pub estimator: EstimatorKind,
+    pub spin_prior: SpinPriorMode,
+    pub network: NetworkOptions,
+    pub fg: FgConfig,
+}
+
+/// Builds the tracker for a session's cameras.
+pub fn make_tracker(kind: EstimatorKind, cams: &[Camera], fg: &FgConfig) -> anyhow::Result<Box<dyn Tracker + Send>> {
+    match kind {
+        EstimatorKind::Fg => Ok(Box::new(FgTracker::new(cams, *fg))),
+        other => anyhow::bail!("estimator `{}` is not available yet", other.name()),
+    }
+}
+
+/// Reads the calibration at the head of a session (everything before the
+/// first detection).
+pub fn read_cameras(path: &Path) -> anyhow::Result<Vec<Camera>> {
+    let mut r = SessionReader::open(path)?;
+    while let Some(rec) = r.next() {
+        if matches!(rec.payload, crate::session::Payload::Detection { .. }) {
+            break;
+        }
+    }
+    let cams: Vec<Camera> = r.cameras().into_values().collect();
+    if cams.is_empty() {
+        anyhow::bail!("{}: no camera has a calibration (camera_info and /tf_static): nothing to replay", path.display());
+    }
+    Ok(cams)
+}
+
+/// One processed detection, for consumers (estimates MCAP, plots).
+pub struct Event {
+    pub delivery: Delivery,
+    pub estimate: Option<Estimate>,
+    pub compute_ns: i64,
+}
+
+/// Replays as fast as possible. `on_event` sees every processed delivery.
+pub fn run_fast(opts: &ReplayOptions, mut on_event: impl FnMut(&Event)) -> anyhow::Result<Results> {
+    let truth = SessionTruth::read(&opts.session)?;
+    let cams = read_cameras(&opts.session)?;
+    let tracker = make_tracker(opts.estimator, &cams, &opts.fg)?;
+    let mut engine = Engine::new(tracker, truth.clone(), opts.spin_prior);
+    let reader = SessionReader::open(&opts.session)?;
+    let mut schedule = Schedule::new(reader, truth.epoch_ns, opts.network);
+    let mut compute = Latency::new();
+    let started = Instant::now();
+    let mut last_arrival = 0i64;
+    while let Some(d) = schedule.next() {
+        let t0 = Instant::now();
+        let p = engine.handle(&d);
+        let dt = t0.elapsed().as_nanos() as i64;
+        last_arrival = d.arrival_ns;
+        if p.outcome.is_some() {
+            compute.record(dt);
+        }
+        on_event(&Event {
+            delivery: d,
+            estimate: p.estimate,
+            compute_ns: dt,
+        });
+    }
+    engine.finish();
+    let wall = started.elapsed().as_secs_f64();
+    let mut r = results(opts, &engine, "fast", &schedule);
+    r.latency_us = LatencyBlock {
+        compute: compute.percentiles().map(Into::into),
+        end_to_end: None,
+        pacing_error: None,
+    };
+    r.wall_s = wall;
+    r.speed_x = (last_arrival as f64 * 1e-9) / wall.max(1e-9);
+    Ok(r)
+}
+
+fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedule) -> Results {
+    let mut counts = engine.counts.clone();
+    counts.lost_in_network = schedule.counts.lost;
+    let landing = landing_rmse(&engine.scores);
+    Results {
+        ballrig_results: 1,
+        session: opts.session.display().to_string(),
+        estimator: opts.estimator.name().into(),
+        spin_prior: opts.spin_prior.name().into(),
+        mode: mode.into(),
+        shots: engine.scores.iter().filter(|s| s.truth.iter().any(|t| t.is_some())).count() as u64,
+        detections: counts,
+        latency_us: LatencyBlock {
+            compute: None,
+            end_to_end: None,
+            pacing_error: None,
+        },
+        deadline_misses: 0,
+        landing_rmse_m: LandingBlock::from(&landing),
+        spin_prior_rmse_hz: engine.spin_prior_rmse_hz(),
+        truth: "session".into(),
+        complete: true,
+        track_resets: engine.resets.clone(),
+        session_problems: schedule
+            .reader()
+            .problems
+            .counts
+            .iter()
+            .map(|(k, v)| (format!("{k:?}"), *v))
+            .collect(),
+        wall_s: 0.0,
+        speed_x: 0.0,
+    }
+}
