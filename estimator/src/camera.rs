@@ -217,7 +217,11 @@ mod tests {
                 let (pa, pb) = (c.project(&a).unwrap(), c.project(&b).unwrap());
                 for r in 0..2 {
                     let num = (pa[r] - pb[r]) / (2.0 * h);
-                    assert!((num - j[(r, i)]).abs() < 1e-4 * (1.0 + num.abs()), "{d:?} {r} {i}: {num} vs {}", j[(r, i)]);
+                    assert!(
+                        (num - j[(r, i)]).abs() < 1e-4 * (1.0 + num.abs()),
+                        "{d:?} {r} {i}: {num} vs {}",
+                        j[(r, i)]
+                    );
                 }
             }
         }

@@ -4,9 +4,9 @@
 //! tracker) -> events -> scoring -> gates and reports.
 
 pub mod cli;
-pub mod session;
-pub mod sim;
 pub mod replay;
 pub mod results;
 pub mod scoring;
+pub mod session;
+pub mod sim;
 pub mod truth;

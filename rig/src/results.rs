@@ -107,7 +107,8 @@ impl Results {
     /// Writes the file atomically (temp + rename), so it is always complete.
     pub fn write(&self, path: &std::path::Path) -> anyhow::Result<()> {
         let tmp = path.with_extension("json.partial");
-        std::fs::write(&tmp, serde_json::to_string_pretty(self)? + "\n").map_err(|e| anyhow::anyhow!("{}: {e}", tmp.display()))?;
+        std::fs::write(&tmp, serde_json::to_string_pretty(self)? + "\n")
+            .map_err(|e| anyhow::anyhow!("{}: {e}", tmp.display()))?;
         std::fs::rename(&tmp, path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         Ok(())
     }

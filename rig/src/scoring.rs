@@ -107,7 +107,9 @@ mod tests {
         }
         let r = s.stage_rmse(0);
         assert_eq!(r[0], None, "no statement in the first quarter");
-        assert!((r[1].unwrap() - (0.2f64.powi(2) + 0.3f64.powi(2)).sqrt() / 2f64.sqrt()).abs() < 1e-12);
+        assert!(
+            (r[1].unwrap() - (0.2f64.powi(2) + 0.3f64.powi(2)).sqrt() / 2f64.sqrt()).abs() < 1e-12
+        );
         assert_eq!(s.stage_rmse(1), [None; 4]);
     }
 }

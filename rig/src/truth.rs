@@ -61,7 +61,10 @@ impl SessionTruth {
                 }
                 Payload::TruthBall(b) => {
                     let e = t.shots.entry(b.shot_id).or_default();
-                    e.end_ns = Some(e.end_ns.map_or(b.header.stamp_ns, |x| x.max(b.header.stamp_ns)));
+                    e.end_ns = Some(
+                        e.end_ns
+                            .map_or(b.header.stamp_ns, |x| x.max(b.header.stamp_ns)),
+                    );
                 }
                 _ => {}
             }

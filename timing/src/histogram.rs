@@ -55,7 +55,9 @@ impl Latency {
 
     /// Values at the given quantiles, us (for CDF plots).
     pub fn quantiles(&self, qs: &[f64]) -> Vec<f64> {
-        qs.iter().map(|&q| self.h.value_at_quantile(q) as f64 / 1e3).collect()
+        qs.iter()
+            .map(|&q| self.h.value_at_quantile(q) as f64 / 1e3)
+            .collect()
     }
 
     pub fn merge(&mut self, other: &Latency) {

@@ -11,6 +11,7 @@
 //! Storage is sized once (`with_capacity`); `reset` and `solve` allocate
 //! nothing while n stays within it.
 
+use super::dense;
 use nalgebra::{SMatrix, SVector};
 
 /// Border size: the spins of up to three segments (hit, first bounce,
@@ -38,15 +39,18 @@ pub struct Arrow {
     pub g: Vec<Vec6>,
     pub e: MatB,
     pub ge: VecB,
-    // Elimination results, for back-substitution.
+    // Elimination results, for back-substitution: Cholesky factors and
+    // the forward-solved couplings.
+    l: Vec<Mat6>,
     yc: Vec<Mat6>,
     yb: Vec<Mat6B>,
     yg: Vec<Vec6>,
     /// Solution: state steps and border step.
     pub dx: Vec<Vec6>,
     pub dw: VecB,
-    /// Marginal covariance of (newest state, border) after `solve`.
-    pub last_cov: MatL,
+    /// Cholesky factor of the joint (newest state, border) block after
+    /// `solve`; its inverse is their marginal covariance.
+    last_chol: Option<MatL>,
 }
 
 /// The system was not positive definite.
@@ -66,19 +70,20 @@ impl Arrow {
             g: Vec::with_capacity(cap),
             e: MatB::zeros(),
             ge: VecB::zeros(),
+            l: Vec::with_capacity(cap),
             yc: Vec::with_capacity(cap),
             yb: Vec::with_capacity(cap),
             yg: Vec::with_capacity(cap),
             dx: Vec::with_capacity(cap),
             dw: VecB::zeros(),
-            last_cov: MatL::zeros(),
+            last_chol: None,
         }
     }
 
     /// Zeroes the system for n states.
     pub fn reset(&mut self, n: usize) {
         self.n = n;
-        for v in [&mut self.d, &mut self.c, &mut self.yc] {
+        for v in [&mut self.d, &mut self.c, &mut self.yc, &mut self.l] {
             v.clear();
             v.resize(n, Mat6::zeros());
         }
@@ -107,23 +112,33 @@ impl Arrow {
     }
 
     /// Eliminates state i into state i+1 and the border.
+    ///
+    /// With D = L L^T and Z = L^-1 [C | B | g] (forward substitution only),
+    /// the Schur updates are Z^T Z products; back-substitution then needs
+    /// one backward solve per state: dx_i = L^-T (z_g - Z_c dx_{i+1} - Z_b dw).
     fn eliminate(&mut self, i: usize) -> Result<(), NotPositiveDefinite> {
-        let chol = self.d[i].cholesky().ok_or(NotPositiveDefinite { at: i })?;
-        let yc = chol.solve(&self.c[i]);
-        let yb = chol.solve(&self.b[i]);
-        let yg = chol.solve(&self.g[i]);
-        let ct = self.c[i].transpose();
-        let bt = self.b[i].transpose();
+        let l = dense::cholesky(&self.d[i]).ok_or(NotPositiveDefinite { at: i })?;
+        let mut z = SMatrix::<f64, 6, { 6 + NB + 1 }>::zeros();
+        z.fixed_view_mut::<6, 6>(0, 0).copy_from(&self.c[i]);
+        z.fixed_view_mut::<6, NB>(0, 6).copy_from(&self.b[i]);
+        z.fixed_view_mut::<6, 1>(0, 6 + NB).copy_from(&self.g[i]);
+        dense::forward(&l, &mut z);
+        let zc: Mat6 = z.fixed_view::<6, 6>(0, 0).into_owned();
+        let zb: Mat6B = z.fixed_view::<6, NB>(0, 6).into_owned();
+        let zg: Vec6 = z.fixed_view::<6, 1>(0, 6 + NB).into_owned();
+        let zct = zc.transpose();
+        let zbt = zb.transpose();
         if i + 1 < self.n {
-            self.d[i + 1] -= ct * yc;
-            self.b[i + 1] -= ct * yb;
-            self.g[i + 1] -= ct * yg;
+            self.d[i + 1] -= zct * zc;
+            self.b[i + 1] -= zct * zb;
+            self.g[i + 1] -= zct * zg;
         }
-        self.e -= bt * yb;
-        self.ge -= bt * yg;
-        self.yc[i] = yc;
-        self.yb[i] = yb;
-        self.yg[i] = yg;
+        self.e -= zbt * zb;
+        self.ge -= zbt * zg;
+        self.yc[i] = zc;
+        self.yb[i] = zb;
+        self.yg[i] = zg;
+        self.l[i] = l;
         Ok(())
     }
 
@@ -138,7 +153,8 @@ impl Arrow {
         let mut h = MatL::zeros();
         h.fixed_view_mut::<6, 6>(0, 0).copy_from(&self.d[l]);
         h.fixed_view_mut::<6, NB>(0, 6).copy_from(&self.b[l]);
-        h.fixed_view_mut::<NB, 6>(6, 0).copy_from(&self.b[l].transpose());
+        h.fixed_view_mut::<NB, 6>(6, 0)
+            .copy_from(&self.b[l].transpose());
         h.fixed_view_mut::<NB, NB>(6, 6).copy_from(&self.e);
         let mut g = VecL::zeros();
         g.fixed_rows_mut::<6>(0).copy_from(&self.g[l]);
@@ -149,16 +165,39 @@ impl Arrow {
     /// Solves H dx = g; fills `dx`, `dw` and `last_cov`.
     pub fn solve(&mut self) -> Result<(), NotPositiveDefinite> {
         let (h, g) = self.reduce_to_last()?;
-        let chol = h.cholesky().ok_or(NotPositiveDefinite { at: self.n })?;
-        let sol = chol.solve(&g);
-        self.last_cov = chol.inverse();
+        let chol = dense::cholesky(&h).ok_or(NotPositiveDefinite { at: self.n })?;
+        let mut sol = g;
+        dense::solve(&chol, &mut sol);
+        self.last_chol = Some(chol);
         let l = self.n - 1;
         self.dx[l] = sol.fixed_rows::<6>(0).into_owned();
         self.dw = sol.fixed_rows::<NB>(6).into_owned();
         for i in (0..l).rev() {
-            self.dx[i] = self.yg[i] - self.yc[i] * self.dx[i + 1] - self.yb[i] * self.dw;
+            let mut x = self.yg[i] - self.yc[i] * self.dx[i + 1] - self.yb[i] * self.dw;
+            dense::backward(&self.l[i], &mut x);
+            self.dx[i] = x;
         }
         Ok(())
+    }
+
+    /// Marginal covariance of (newest state, border) from the last solve
+    /// (computed on demand: only the gate needs it).
+    pub fn last_cov(&self) -> Option<MatL> {
+        let c = self.last_chol.as_ref()?;
+        let mut e = MatL::identity();
+        dense::solve(c, &mut e);
+        Some(e)
+    }
+
+    /// Marginal covariance of the newest state alone.
+    pub fn last_state_cov(&self) -> Option<Mat6> {
+        let c = self.last_chol.as_ref()?;
+        let mut e = SMatrix::<f64, NL, 6>::zeros();
+        for k in 0..6 {
+            e[(k, k)] = 1.0;
+        }
+        dense::solve(c, &mut e);
+        Some(e.fixed_view::<6, 6>(0, 0).into_owned())
     }
 
     /// Eliminates state 0 only (for marginalisation): afterwards `d[1]`,
@@ -180,7 +219,9 @@ mod tests {
         let dim = 6 * n + NB;
         let mut seed = 12345u64;
         let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((seed >> 33) as f64 / (1u64 << 31) as f64) - 0.5
         };
         // J with arrow sparsity: rows per state touch i, i+1 and the border.
@@ -228,10 +269,27 @@ mod tests {
         }
         // Marginal covariance of the last block = that block of H^-1.
         let inv = h.try_inverse().unwrap();
+        let s6 = a.last_state_cov().unwrap();
+        for r in 0..6 {
+            for c in 0..6 {
+                assert!((s6[(r, c)] - inv[(6 * (n - 1) + r, 6 * (n - 1) + c)]).abs() < 1e-8);
+            }
+        }
         for r in 0..NL {
             for c in 0..NL {
-                let (rr, cc) = (if r < 6 { 6 * (n - 1) + r } else { 6 * n + r - 6 }, if c < 6 { 6 * (n - 1) + c } else { 6 * n + c - 6 });
-                assert!((a.last_cov[(r, c)] - inv[(rr, cc)]).abs() < 1e-8);
+                let (rr, cc) = (
+                    if r < 6 {
+                        6 * (n - 1) + r
+                    } else {
+                        6 * n + r - 6
+                    },
+                    if c < 6 {
+                        6 * (n - 1) + c
+                    } else {
+                        6 * n + c - 6
+                    },
+                );
+                assert!((a.last_cov().unwrap()[(r, c)] - inv[(rr, cc)]).abs() < 1e-8);
             }
         }
     }

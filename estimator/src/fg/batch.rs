@@ -39,7 +39,15 @@ pub struct BatchResult {
 
 /// Solves the whole chain from its initial estimates (e.g. the incremental
 /// tracker's). The segments of the nodes are taken as given.
-pub fn solve(nodes: &[Node], spins: Spins, cams: &[Option<Camera>], model: &Model, spin_mean: Vec3, spin_sigma: f64, cfg: &BatchConfig) -> Result<BatchResult, SolveError> {
+pub fn solve(
+    nodes: &[Node],
+    spins: Spins,
+    cams: &[Option<Camera>],
+    model: &Model,
+    spin_mean: Vec3,
+    spin_sigma: f64,
+    cfg: &BatchConfig,
+) -> Result<BatchResult, SolveError> {
     let mut nodes = nodes.to_vec();
     let mut spins = spins;
     let mut h = SMatrix::<f64, 15, 15>::zeros();

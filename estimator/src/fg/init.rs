@@ -25,7 +25,10 @@ impl Ballistic {
     pub fn at(&self, t: f64) -> (Vec3, Vec3) {
         let dt = t - self.t0;
         let gv = Vec3::new(0.0, 0.0, -self.g);
-        (self.p0 + self.v0 * dt + gv * (0.5 * dt * dt), self.v0 + gv * dt)
+        (
+            self.p0 + self.v0 * dt + gv * (0.5 * dt * dt),
+            self.v0 + gv * dt,
+        )
     }
 }
 
@@ -51,13 +54,20 @@ impl Default for InitConfig {
     }
 }
 
-fn cam_of<'a>(cams: &'a [Option<Camera>], id: u8) -> Option<&'a Camera> {
+fn cam_of(cams: &[Option<Camera>], id: u8) -> Option<&Camera> {
     cams.get(id as usize).and_then(|c| c.as_ref())
 }
 
 /// Least squares over the detections `idx` (weights 1/depth^2 from a
 /// previous fit, when given).
-fn fit(dets: &[Detection], idx: impl Iterator<Item = usize> + Clone, cams: &[Option<Camera>], t0: f64, g: f64, prev: Option<&Ballistic>) -> Option<Ballistic> {
+fn fit(
+    dets: &[Detection],
+    idx: impl Iterator<Item = usize> + Clone,
+    cams: &[Option<Camera>],
+    t0: f64,
+    g: f64,
+    prev: Option<&Ballistic>,
+) -> Option<Ballistic> {
     let mut ata = Matrix6::<f64>::zeros();
     let mut atb = Vector6::<f64>::zeros();
     for i in idx {
@@ -113,7 +123,14 @@ fn next(state: &mut u64) -> u64 {
 /// Tries to start a track from `dets`; on success the inliers' indices are
 /// written to `inliers` (capacity is kept; nothing is allocated once it is
 /// large enough).
-pub fn try_start(dets: &[Detection], cams: &[Option<Camera>], g: f64, cfg: &InitConfig, inliers: &mut Vec<usize>, seed: &mut u64) -> Option<Ballistic> {
+pub fn try_start(
+    dets: &[Detection],
+    cams: &[Option<Camera>],
+    g: f64,
+    cfg: &InitConfig,
+    inliers: &mut Vec<usize>,
+    seed: &mut u64,
+) -> Option<Ballistic> {
     let n = dets.len();
     if n < cfg.min_inliers {
         return None;
@@ -138,7 +155,10 @@ pub fn try_start(dets: &[Detection], cams: &[Option<Camera>], g: f64, cfg: &Init
         let Some(fitted) = fit(dets, [a, b, c].into_iter(), cams, t0, g, None) else {
             continue;
         };
-        let count = dets.iter().filter(|d| reprojection(&fitted, d, cams) < cfg.inlier_px).count();
+        let count = dets
+            .iter()
+            .filter(|d| reprojection(&fitted, d, cams) < cfg.inlier_px)
+            .count();
         if best.as_ref().is_none_or(|(k, _)| count > *k) {
             best = Some((count, fitted));
         }

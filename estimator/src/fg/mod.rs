@@ -22,6 +22,7 @@
 
 pub mod arrow;
 pub mod batch;
+pub mod dense;
 pub mod factors;
 pub mod init;
 pub mod robust;

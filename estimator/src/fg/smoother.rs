@@ -43,7 +43,10 @@ pub fn propagate(x: &Vec6, w: &Vec3, dt: f64, params: &BallParams) -> (Vec6, Opt
         let a3 = acceleration(&v3, w, params);
         let v4 = v + a3 * h;
         let a4 = acceleration(&v4, w, params);
-        ((v + 2.0 * v2 + 2.0 * v3 + v4) * (h / 6.0), (a1 + 2.0 * a2 + 2.0 * a3 + a4) * (h / 6.0))
+        (
+            (v + 2.0 * v2 + 2.0 * v3 + v4) * (h / 6.0),
+            (a1 + 2.0 * a2 + 2.0 * a3 + a4) * (h / 6.0),
+        )
     };
     let (dl, dv) = step(&v, dt);
     let (l1, v1) = (l + dl, v + dv);
@@ -53,7 +56,8 @@ pub fn propagate(x: &Vec6, w: &Vec3, dt: f64, params: &BallParams) -> (Vec6, Opt
         let (dl, dv) = step(&v, tau);
         let (vb, wb) = bounce(&(v + dv), w, params);
         let lc = l + dl;
-        out.fixed_rows_mut::<3>(0).copy_from(&(lc + vb * (dt - tau)));
+        out.fixed_rows_mut::<3>(0)
+            .copy_from(&(lc + vb * (dt - tau)));
         out.fixed_rows_mut::<3>(3).copy_from(&vb);
         return (out, Some(wb));
     }
@@ -98,7 +102,15 @@ impl Smoother {
 
     /// Starts a track from initialised nodes (sorted by time), with a prior
     /// of std `sigma_l` (m) and `sigma_v` (m/s) on the first state.
-    pub fn start(&mut self, nodes: &[Node], spins: Spins, sigma_l: f64, sigma_v: f64, spin_mean: Vec3, spin_sigma: f64) {
+    pub fn start(
+        &mut self,
+        nodes: &[Node],
+        spins: Spins,
+        sigma_l: f64,
+        sigma_v: f64,
+        spin_mean: Vec3,
+        spin_sigma: f64,
+    ) {
         self.nodes.clear();
         self.nodes.extend_from_slice(nodes);
         self.spins = spins;
@@ -123,17 +135,24 @@ impl Smoother {
 
     /// Marginal covariance of the newest state from the last solve.
     pub fn newest_cov(&self) -> Mat6 {
-        self.arrow.last_cov.fixed_view::<6, 6>(0, 0).into_owned()
+        self.arrow.last_state_cov().unwrap_or_else(Mat6::identity)
     }
 
     /// Marginal covariance of the spins from the last solve.
-    pub fn spin_cov(&self) -> SMatrix<f64, NB, NB> {
-        self.arrow.last_cov.fixed_view::<NB, NB>(6, 6).into_owned()
+    pub fn spin_cov(&self) -> Option<SMatrix<f64, NB, NB>> {
+        self.arrow
+            .last_cov()
+            .map(|c| c.fixed_view::<NB, NB>(6, 6).into_owned())
     }
 
     /// Gauss-Newton, at most `iters` iterations, stopping once the step is
     /// below 0.1 mm / 1 mm/s.
-    pub fn solve(&mut self, cams: &[Option<Camera>], model: &Model, iters: usize) -> Result<(), SolveError> {
+    pub fn solve(
+        &mut self,
+        cams: &[Option<Camera>],
+        model: &Model,
+        iters: usize,
+    ) -> Result<(), SolveError> {
         for _ in 0..iters {
             let cx = Context {
                 cams,
@@ -142,8 +161,11 @@ impl Smoother {
                 spin_mean: self.spin_mean,
                 spin_sigma: self.spin_sigma,
             };
-            build(&mut self.arrow, &self.nodes, &self.spins, &cx).ok_or(SolveError::BehindCamera)?;
-            self.arrow.solve().map_err(|_| SolveError::NotPositiveDefinite)?;
+            build(&mut self.arrow, &self.nodes, &self.spins, &cx)
+                .ok_or(SolveError::BehindCamera)?;
+            self.arrow
+                .solve()
+                .map_err(|_| SolveError::NotPositiveDefinite)?;
             let mut biggest = 0.0f64;
             for (n, dx) in self.nodes.iter_mut().zip(&self.arrow.dx) {
                 n.x += dx;
@@ -152,7 +174,9 @@ impl Smoother {
             for k in 0..3 {
                 self.spins[k] += self.arrow.dw.fixed_rows::<3>(3 * k);
             }
-            if !self.nodes.iter().all(|n| n.x.iter().all(|v| v.is_finite())) || !self.arrow.dw.iter().all(|v| v.is_finite()) {
+            if !self.nodes.iter().all(|n| n.x.iter().all(|v| v.is_finite()))
+                || !self.arrow.dw.iter().all(|v| v.is_finite())
+            {
                 return Err(SolveError::NonFinite);
             }
             if biggest < 1e-4 {
@@ -225,7 +249,11 @@ impl Smoother {
     }
 
     /// Folds the oldest state into the prior while the window is over N.
-    pub fn marginalize(&mut self, cams: &[Option<Camera>], model: &Model) -> Result<Option<Node>, SolveError> {
+    pub fn marginalize(
+        &mut self,
+        cams: &[Option<Camera>],
+        model: &Model,
+    ) -> Result<Option<Node>, SolveError> {
         if self.nodes.len() <= self.window {
             return Ok(None);
         }
@@ -240,13 +268,16 @@ impl Smoother {
         let r = build_first(marg, &self.nodes, &self.spins, &cx);
         let res = match r {
             None => Err(SolveError::BehindCamera),
-            Some(()) => marg.eliminate_first().map_err(|_| SolveError::NotPositiveDefinite),
+            Some(()) => marg
+                .eliminate_first()
+                .map_err(|_| SolveError::NotPositiveDefinite),
         };
         if res.is_ok() {
             let mut h = SMatrix::<f64, NL, NL>::zeros();
             h.fixed_view_mut::<6, 6>(0, 0).copy_from(&marg.d[1]);
             h.fixed_view_mut::<6, NB>(0, 6).copy_from(&marg.b[1]);
-            h.fixed_view_mut::<NB, 6>(6, 0).copy_from(&marg.b[1].transpose());
+            h.fixed_view_mut::<NB, 6>(6, 0)
+                .copy_from(&marg.b[1].transpose());
             h.fixed_view_mut::<NB, NB>(6, 6).copy_from(&marg.e);
             // Symmetrise: elimination round-off would otherwise accumulate.
             h = (h + h.transpose()) * 0.5;

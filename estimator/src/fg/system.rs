@@ -81,8 +81,8 @@ pub type Spins = [Vec3; 3];
 pub fn stack(x: &Vec6, w: &Spins) -> SVector<f64, NL> {
     let mut s = SVector::<f64, NL>::zeros();
     s.fixed_rows_mut::<6>(0).copy_from(x);
-    for k in 0..3 {
-        s.fixed_rows_mut::<3>(6 + 3 * k).copy_from(&w[k]);
+    for (k, wk) in w.iter().enumerate() {
+        s.fixed_rows_mut::<3>(6 + 3 * k).copy_from(wk);
     }
     s
 }
@@ -101,7 +101,13 @@ pub fn add_prior(ar: &mut Arrow, prior: &Prior, x0: &Vec6, w: &Spins) -> f64 {
 
 /// Adds a node's projection factor; returns its robust cost, or None when
 /// the state is behind the camera.
-pub fn add_projection(ar: &mut Arrow, i: usize, node: &Node, cam: &Camera, m: &Model) -> Option<f64> {
+pub fn add_projection(
+    ar: &mut Arrow,
+    i: usize,
+    node: &Node,
+    cam: &Camera,
+    m: &Model,
+) -> Option<f64> {
     let (r, j) = projection::residual(cam, &node.l(), &node.px)?;
     let s = r.norm() / m.pixel_sigma;
     let w = m.kernel.weight(s) / (m.pixel_sigma * m.pixel_sigma);
@@ -182,7 +188,8 @@ pub fn add_motion(ar: &mut Arrow, i: usize, n0: &Node, n1: &Node, w: &Spins, m: 
     };
     f.r.fixed_rows_mut::<3>(0).copy_from(&rl);
     f.r.fixed_rows_mut::<3>(3).copy_from(&rv);
-    f.ja.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-Mat3::identity()));
+    f.ja.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&(-Mat3::identity()));
     f.ja.fixed_view_mut::<3, 3>(0, 3).copy_from(&dl_dv);
     f.ja.fixed_view_mut::<3, 3>(3, 3).copy_from(&dv_dv);
     f.jw[0].1.fixed_view_mut::<3, 3>(0, 0).copy_from(&dl_dw);
@@ -220,8 +227,14 @@ pub fn add_bounce(ar: &mut Arrow, i: usize, n0: &Node, n1: &Node, w: &Spins, m: 
     f.jb.fixed_view_mut::<3, 3>(0, 0).copy_from(&id);
     f.jb.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-id * tau2));
     f.jb.fixed_view_mut::<3, 3>(3, 3).copy_from(&id);
-    f.jw[0].1.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-b.jac.dv_dw));
-    f.jw[0].1.fixed_view_mut::<3, 3>(6, 0).copy_from(&(-b.jac.dw_dw));
+    f.jw[0]
+        .1
+        .fixed_view_mut::<3, 3>(3, 0)
+        .copy_from(&(-b.jac.dv_dw));
+    f.jw[0]
+        .1
+        .fixed_view_mut::<3, 3>(6, 0)
+        .copy_from(&(-b.jac.dw_dw));
     f.jw[1].1.fixed_view_mut::<3, 3>(6, 0).copy_from(&id);
     let (sl, sv, sw) = (m.bounce_sigma_l, m.bounce_sigma_v, m.bounce_sigma_w);
     whiten(&mut f, &[sl, sl, sl, sv, sv, sv, sw, sw, sw]);

@@ -39,7 +39,7 @@ impl Default for FgConfig {
     fn default() -> Self {
         Self {
             model: Model::default(),
-            window: 16,
+            window: 10,
             iterations: 2,
             init_iterations: 8,
             reorder_window: 0.010,
@@ -143,7 +143,11 @@ impl FgTracker {
         if !(d.px[0].is_finite() && d.px[1].is_finite() && d.t.is_finite()) {
             return Err(Refusal::NonFinite);
         }
-        let cam = self.cams.get(d.camera as usize).and_then(|c| c.as_ref()).ok_or(Refusal::UnknownCamera)?;
+        let cam = self
+            .cams
+            .get(d.camera as usize)
+            .and_then(|c| c.as_ref())
+            .ok_or(Refusal::UnknownCamera)?;
         if !cam.in_image(&d.px) {
             return Err(Refusal::OutsideImage);
         }
@@ -156,7 +160,12 @@ impl FgTracker {
         let at = self.sm.position(d.t).max(1);
         let prev = &self.sm.nodes[at - 1];
         let dt = d.t - prev.t;
-        let (x, _) = propagate(&prev.x, &self.sm.spins[prev.seg as usize], dt, &self.cfg.model.params);
+        let (x, _) = propagate(
+            &prev.x,
+            &self.sm.spins[prev.seg as usize],
+            dt,
+            &self.cfg.model.params,
+        );
         let l = x.fixed_rows::<3>(0).into_owned();
         let Some((px, j)) = cam.project_with_jacobian(&l) else {
             return f64::INFINITY;
@@ -166,7 +175,8 @@ impl FgTracker {
         let plv = p.fixed_view::<3, 3>(0, 3);
         let pvv = p.fixed_view::<3, 3>(3, 3);
         let q = 0.5 * self.cfg.model.accel_sigma * dt * dt;
-        let pl = pll + (plv + plv.transpose()) * dt + pvv * (dt * dt) + Matrix3::identity() * (q * q);
+        let pl =
+            pll + (plv + plv.transpose()) * dt + pvv * (dt * dt) + Matrix3::identity() * (q * q);
         let s = j * pl * j.transpose() + Matrix2::identity() * self.cfg.model.pixel_sigma.powi(2);
         let r = nalgebra::Vector2::new(d.px[0] - px[0], d.px[1] - px[1]);
         match s.try_inverse() {
@@ -184,8 +194,20 @@ impl FgTracker {
             w: self.sm.spins[s],
         };
         let pred = predict_landings(&state, n.t, &self.cfg.model.params, &self.cfg.predict);
-        let seen = |b: Option<(f64, Vec3)>| b.map(|(t, p)| LandingEstimate { t, p, observed: true });
-        let predicted = |l: Option<crate::physics::Landing>| l.map(|l| LandingEstimate { t: l.t, p: l.p, observed: false });
+        let seen = |b: Option<(f64, Vec3)>| {
+            b.map(|(t, p)| LandingEstimate {
+                t,
+                p,
+                observed: true,
+            })
+        };
+        let predicted = |l: Option<crate::physics::Landing>| {
+            l.map(|l| LandingEstimate {
+                t: l.t,
+                p: l.p,
+                observed: false,
+            })
+        };
         let (first, second) = match s {
             0 => (predicted(pred.first), predicted(pred.second)),
             1 => (seen(self.sm.bounces[0]), predicted(pred.first)),
@@ -213,7 +235,14 @@ impl FgTracker {
         }
         self.since_try = 0;
         let g = self.cfg.model.params.gravity;
-        let Some(fit) = try_start(&self.buf, &self.cams, g, &self.cfg.init, &mut self.inliers, &mut self.seed) else {
+        let Some(fit) = try_start(
+            &self.buf,
+            &self.cams,
+            g,
+            &self.cfg.init,
+            &mut self.inliers,
+            &mut self.seed,
+        ) else {
             return Outcome::Buffered;
         };
         self.init_nodes.clear();
@@ -233,11 +262,21 @@ impl FgTracker {
         }
         self.init_nodes.sort_unstable_by(|a, b| a.t.total_cmp(&b.t));
         let spins = [self.prior.mean, Vec3::zeros(), Vec3::zeros()];
-        self.sm.start(&self.init_nodes, spins, 0.5, 5.0, self.prior.mean, self.prior.sigma);
+        self.sm.start(
+            &self.init_nodes,
+            spins,
+            0.5,
+            5.0,
+            self.prior.mean,
+            self.prior.sigma,
+        );
         self.tracking = true;
         self.gated_run = 0;
         self.buf.clear();
-        if let Err(e) = self.sm.solve(&self.cams, &self.cfg.model, self.cfg.init_iterations) {
+        if let Err(e) = self
+            .sm
+            .solve(&self.cams, &self.cfg.model, self.cfg.init_iterations)
+        {
             self.end_track(Some(e.reason()));
             return Outcome::Used;
         }
@@ -307,7 +346,10 @@ impl Tracker for FgTracker {
                 self.end_track(None);
                 return Outcome::Used;
             }
-            if let Err(e) = self.sm.solve(&self.cams, &self.cfg.model, self.cfg.iterations) {
+            if let Err(e) = self
+                .sm
+                .solve(&self.cams, &self.cfg.model, self.cfg.iterations)
+            {
                 self.end_track(Some(e.reason()));
                 return Outcome::Used;
             }

@@ -36,7 +36,7 @@ pub struct PredictOptions {
 impl Default for PredictOptions {
     fn default() -> Self {
         Self {
-            dt: 0.004,
+            dt: 0.015,
             horizon: 6.0,
         }
     }

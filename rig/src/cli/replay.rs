@@ -56,8 +56,11 @@ pub fn parse_duration_ns(s: &str) -> Result<i64, String> {
     } else {
         (s, 1.0)
     };
-    let v: f64 = num.trim().parse().map_err(|_| format!("`{s}` is not a duration (e.g. 1ms, 250us)"))?;
-    if !(v >= 0.0) || !v.is_finite() {
+    let v: f64 = num
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a duration (e.g. 1ms, 250us)"))?;
+    if v.is_nan() || v < 0.0 || !v.is_finite() {
         return Err(format!("`{s}`: a duration is finite and not negative"));
     }
     Ok((v * mult).round() as i64)
@@ -69,7 +72,11 @@ pub fn default_session() -> PathBuf {
 
 pub fn run(args: Args) -> anyhow::Result<i32> {
     let session = args.session.clone().unwrap_or_else(default_session);
-    for (name, p) in [("--loss", args.loss), ("--reorder", args.reorder), ("--duplicate", args.duplicate)] {
+    for (name, p) in [
+        ("--loss", args.loss),
+        ("--reorder", args.reorder),
+        ("--duplicate", args.duplicate),
+    ] {
         if !(0.0..=1.0).contains(&p) {
             anyhow::bail!("{name} {p}: a fraction between 0 and 1");
         }
@@ -112,7 +119,11 @@ pub fn print_summary(r: &Results) {
         d.received, d.used, d.rejected, d.late, d.gated, d.buffered, d.duplicates, d.lost_in_network
     );
     println!("latency (us)        p50       p99       max");
-    for (name, p) in [("compute", &r.latency_us.compute), ("end-to-end", &r.latency_us.end_to_end), ("pacing error", &r.latency_us.pacing_error)] {
+    for (name, p) in [
+        ("compute", &r.latency_us.compute),
+        ("end-to-end", &r.latency_us.end_to_end),
+        ("pacing error", &r.latency_us.pacing_error),
+    ] {
         match p {
             Some(p) => println!("  {name:<14} {:>9.1} {:>9.1} {:>9.1}", p.p50, p.p99, p.max),
             None => println!("  {name:<14} {:>9} {:>9} {:>9}", "-", "-", "-"),
@@ -120,8 +131,17 @@ pub fn print_summary(r: &Results) {
     }
     println!("deadline misses: {}", r.deadline_misses);
     println!("landing RMSE (m), mean over shots    stage 1   stage 2   stage 3   stage 4");
-    for (name, s) in [("first bounce", &r.landing_rmse_m.first), ("second bounce", &r.landing_rmse_m.second)] {
-        println!("  {name:<33} {:>9} {:>9} {:>9} {:>9}", fmt(s.mean[0]), fmt(s.mean[1]), fmt(s.mean[2]), fmt(s.mean[3]));
+    for (name, s) in [
+        ("first bounce", &r.landing_rmse_m.first),
+        ("second bounce", &r.landing_rmse_m.second),
+    ] {
+        println!(
+            "  {name:<33} {:>9} {:>9} {:>9} {:>9}",
+            fmt(s.mean[0]),
+            fmt(s.mean[1]),
+            fmt(s.mean[2]),
+            fmt(s.mean[3])
+        );
     }
     if let Some(s) = r.spin_prior_rmse_hz {
         println!("spin prior RMSE: {s:.2} Hz");

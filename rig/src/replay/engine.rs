@@ -3,9 +3,9 @@
 //! `ballrig serve` runs the same engine on datagrams.
 
 use super::schedule::{Delivery, Kind};
+use crate::results::DetectionCounts;
 use crate::scoring::{ShotScore, Stated};
 use crate::truth::SessionTruth;
-use crate::results::DetectionCounts;
 use ballrig_estimator::physics::{Vec3, HZ};
 use ballrig_estimator::tracker::{Detection, Estimate, Outcome, Refusal, SpinPrior, Tracker};
 
@@ -43,8 +43,13 @@ impl Dedup {
             next: vec![0; 256],
         }
     }
-    fn seen(&mut self, camera: u8, frame: u32, stamp_ns: i64) -> bool {
-        let key = ((frame as u64) << 32) ^ (stamp_ns as u64 & 0xFFFF_FFFF);
+    /// A datagram seen before: same camera, frame, stamp and pixel (a frame
+    /// may carry several candidates, which are not duplicates).
+    fn seen(&mut self, camera: u8, frame: u32, stamp_ns: i64, u: f64, v: f64) -> bool {
+        let key = ((frame as u64) << 32)
+            ^ (stamp_ns as u64).rotate_left(17)
+            ^ u.to_bits()
+            ^ v.to_bits().rotate_left(29);
         let c = camera as usize;
         if self.recent[c].contains(&key) {
             return true;
@@ -76,7 +81,11 @@ pub struct Processed {
 }
 
 impl Engine {
-    pub fn new(tracker: Box<dyn Tracker + Send>, truth: SessionTruth, spin_mode: SpinPriorMode) -> Self {
+    pub fn new(
+        tracker: Box<dyn Tracker + Send>,
+        truth: SessionTruth,
+        spin_mode: SpinPriorMode,
+    ) -> Self {
         Self {
             tracker,
             truth,
@@ -148,7 +157,7 @@ impl Engine {
                 v,
             } => {
                 self.counts.received += 1;
-                if self.dedup.seen(camera, frame, stamp_ns) {
+                if self.dedup.seen(camera, frame, stamp_ns, u, v) {
                     self.counts.duplicates += 1;
                     return Processed {
                         outcome: None,

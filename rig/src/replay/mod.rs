@@ -48,7 +48,11 @@ pub struct ReplayOptions {
 }
 
 /// Builds the tracker for a session's cameras.
-pub fn make_tracker(kind: EstimatorKind, cams: &[Camera], fg: &FgConfig) -> anyhow::Result<Box<dyn Tracker + Send>> {
+pub fn make_tracker(
+    kind: EstimatorKind,
+    cams: &[Camera],
+    fg: &FgConfig,
+) -> anyhow::Result<Box<dyn Tracker + Send>> {
     match kind {
         EstimatorKind::Fg => Ok(Box::new(FgTracker::new(cams, *fg))),
         other => anyhow::bail!("estimator `{}` is not available yet", other.name()),
@@ -66,7 +70,10 @@ pub fn read_cameras(path: &Path) -> anyhow::Result<Vec<Camera>> {
     }
     let cams: Vec<Camera> = r.cameras().into_values().collect();
     if cams.is_empty() {
-        anyhow::bail!("{}: no camera has a calibration (camera_info and /tf_static): nothing to replay", path.display());
+        anyhow::bail!(
+            "{}: no camera has a calibration (camera_info and /tf_static): nothing to replay",
+            path.display()
+        );
     }
     Ok(cams)
 }
@@ -126,7 +133,11 @@ fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedul
         estimator: opts.estimator.name().into(),
         spin_prior: opts.spin_prior.name().into(),
         mode: mode.into(),
-        shots: engine.scores.iter().filter(|s| s.truth.iter().any(|t| t.is_some())).count() as u64,
+        shots: engine
+            .scores
+            .iter()
+            .filter(|s| s.truth.iter().any(|t| t.is_some()))
+            .count() as u64,
         detections: counts,
         latency_us: LatencyBlock {
             compute: None,

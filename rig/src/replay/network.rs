@@ -35,7 +35,8 @@ impl Default for NetworkOptions {
 
 /// SplitMix64 of (seed, seq, lane): independent uniform draws per datagram.
 fn uniform(seed: u64, seq: u64, lane: u64) -> f64 {
-    let mut z = seed ^ seq.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ lane.wrapping_mul(0xD1B5_4A32_D192_ED03);
+    let mut z =
+        seed ^ seq.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ lane.wrapping_mul(0xD1B5_4A32_D192_ED03);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^= z >> 31;
@@ -52,7 +53,10 @@ pub fn fate(o: &NetworkOptions, seq: u64) -> Option<(i64, Option<i64>)> {
         let mut d = o.latency_ns as f64;
         if o.jitter_ns > 0 {
             // Box-Muller from two lanes.
-            let (u1, u2) = (uniform(o.seed, seq, lane).max(1e-300), uniform(o.seed, seq, lane + 1));
+            let (u1, u2) = (
+                uniform(o.seed, seq, lane).max(1e-300),
+                uniform(o.seed, seq, lane + 1),
+            );
             d += o.jitter_ns as f64 * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
         }
         if uniform(o.seed, seq, lane + 2) < o.reorder {
@@ -80,10 +84,15 @@ mod tests {
         let n = 20_000;
         let fates: Vec<_> = (0..n).map(|s| fate(&o, s)).collect();
         let lost = fates.iter().filter(|f| f.is_none()).count() as f64 / n as f64;
-        let dup = fates.iter().filter(|f| matches!(f, Some((_, Some(_))))).count() as f64 / n as f64;
+        let dup = fates
+            .iter()
+            .filter(|f| matches!(f, Some((_, Some(_)))))
+            .count() as f64
+            / n as f64;
         assert!((lost - 0.2).abs() < 0.015, "{lost}");
         assert!((dup - 0.08).abs() < 0.015, "{dup}");
-        let mean = fates.iter().flatten().map(|f| f.0 as f64).sum::<f64>() / fates.iter().flatten().count() as f64;
+        let mean = fates.iter().flatten().map(|f| f.0 as f64).sum::<f64>()
+            / fates.iter().flatten().count() as f64;
         assert!((mean - 1e6).abs() < 5e3, "{mean}");
         assert_eq!(fates, (0..n).map(|s| fate(&o, s)).collect::<Vec<_>>());
     }

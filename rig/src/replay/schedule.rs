@@ -15,8 +15,17 @@ use std::collections::BinaryHeap;
 /// What is delivered to the tracker.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Kind {
-    Detection { camera: u8, stamp_ns: i64, frame: u32, u: f64, v: f64 },
-    Shot { id: u32, contact_ns: i64 },
+    Detection {
+        camera: u8,
+        stamp_ns: i64,
+        frame: u32,
+        u: f64,
+        v: f64,
+    },
+    Shot {
+        id: u32,
+        contact_ns: i64,
+    },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -24,7 +24,13 @@ mod tests {
         let eval = |x: &DVector<f64>| {
             let v = Vec3::new(x[0], x[1], x[2]);
             let w = Vec3::new(x[3], x[4], x[5]);
-            residual(&v, &v1, &acceleration(&v, &w, &p), &acceleration_jacobians(&v, &w, &p), dt)
+            residual(
+                &v,
+                &v1,
+                &acceleration(&v, &w, &p),
+                &acceleration_jacobians(&v, &w, &p),
+                dt,
+            )
         };
         let x = DVector::from_vec(vec![25.0, -1.0, 3.0, -50.0, 220.0, 15.0]);
         let (_, dv, dw) = eval(&x);

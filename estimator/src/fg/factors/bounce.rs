@@ -16,7 +16,11 @@ pub fn time_to_contact(l: &Vec3, v: &Vec3, dt: f64, params: &BallParams) -> f64 
     let g = params.gravity;
     // dz + vz t - g t^2 / 2 = 0, smallest positive root.
     let disc = v.z * v.z + 2.0 * g * dz;
-    let t = if disc > 0.0 { (v.z + disc.sqrt()) / g } else { 0.0 };
+    let t = if disc > 0.0 {
+        (v.z + disc.sqrt()) / g
+    } else {
+        0.0
+    };
     t.clamp(0.0, dt)
 }
 
@@ -29,7 +33,18 @@ pub struct BounceResidual {
     pub tau2: f64,
 }
 
-pub fn residual(l0: &Vec3, v0: &Vec3, w0: &Vec3, l1: &Vec3, v1: &Vec3, w1: &Vec3, tau1: f64, tau2: f64, params: &BallParams) -> BounceResidual {
+#[allow(clippy::too_many_arguments)] // the factor's variables, as in its formula
+pub fn residual(
+    l0: &Vec3,
+    v0: &Vec3,
+    w0: &Vec3,
+    l1: &Vec3,
+    v1: &Vec3,
+    w1: &Vec3,
+    tau1: f64,
+    tau2: f64,
+    params: &BallParams,
+) -> BounceResidual {
     let (vb, wb) = bounce(v0, w0, params);
     BounceResidual {
         r_l: l1 - (l0 + v0 * tau1 + v1 * tau2),

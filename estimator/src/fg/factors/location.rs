@@ -8,7 +8,14 @@ use crate::physics::{AeroJacobians, Mat3, Vec3};
 
 /// Residual and Jacobians wrt (L_k, V_k, L_{k+1}, W_j); d r / d L_k = -I and
 /// d r / d L_{k+1} = I are implied.
-pub fn residual(l0: &Vec3, v0: &Vec3, l1: &Vec3, a: &Vec3, ja: &AeroJacobians, dt: f64) -> (Vec3, Mat3, Mat3) {
+pub fn residual(
+    l0: &Vec3,
+    v0: &Vec3,
+    l1: &Vec3,
+    a: &Vec3,
+    ja: &AeroJacobians,
+    dt: f64,
+) -> (Vec3, Mat3, Mat3) {
     let h = 0.5 * dt * dt;
     let r = l1 - (l0 + v0 * dt + a * h);
     let d_v0 = -(Mat3::identity() * dt + ja.d_v * h);

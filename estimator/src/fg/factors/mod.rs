@@ -30,7 +30,10 @@ pub(crate) mod check {
     pub fn close(a: &DMatrix<f64>, b: &DMatrix<f64>, tol: f64) {
         assert_eq!(a.shape(), b.shape());
         for (x, y) in a.iter().zip(b.iter()) {
-            assert!((x - y).abs() <= tol * (1.0 + y.abs()), "analytic\n{a}\nnumeric\n{b}");
+            assert!(
+                (x - y).abs() <= tol * (1.0 + y.abs()),
+                "analytic\n{a}\nnumeric\n{b}"
+            );
         }
     }
 }

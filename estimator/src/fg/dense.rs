@@ -1,0 +1,101 @@
+//! Small dense Cholesky factorisation and solves for the fixed-size blocks
+//! of the arrow solver. nalgebra's generic triangular solves dominate the
+//! profile at these sizes (6x6, 15x15); plain loops over the column-major
+//! storage are several times faster and allocate nothing.
+
+use nalgebra::SMatrix;
+
+/// Lower Cholesky factor L (A = L L^T) of a symmetric positive definite A;
+/// `None` when a pivot is not positive.
+pub fn cholesky<const N: usize>(a: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
+    let mut l = SMatrix::<f64, N, N>::zeros();
+    for j in 0..N {
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= l[(j, k)] * l[(j, k)];
+        }
+        if d.is_nan() || d <= 0.0 || !d.is_finite() {
+            return None;
+        }
+        let d = d.sqrt();
+        l[(j, j)] = d;
+        let inv = 1.0 / d;
+        for i in j + 1..N {
+            let mut s = a[(i, j)];
+            for k in 0..j {
+                s -= l[(i, k)] * l[(j, k)];
+            }
+            l[(i, j)] = s * inv;
+        }
+    }
+    Some(l)
+}
+
+/// Solves (L L^T) X = B in place.
+pub fn solve<const N: usize, const M: usize>(l: &SMatrix<f64, N, N>, b: &mut SMatrix<f64, N, M>) {
+    for c in 0..M {
+        // Forward: L y = b.
+        for i in 0..N {
+            let mut s = b[(i, c)];
+            for k in 0..i {
+                s -= l[(i, k)] * b[(k, c)];
+            }
+            b[(i, c)] = s / l[(i, i)];
+        }
+        // Backward: L^T x = y.
+        for i in (0..N).rev() {
+            let mut s = b[(i, c)];
+            for k in i + 1..N {
+                s -= l[(k, i)] * b[(k, c)];
+            }
+            b[(i, c)] = s / l[(i, i)];
+        }
+    }
+}
+
+/// Solves L Y = B in place (forward substitution only).
+pub fn forward<const N: usize, const M: usize>(l: &SMatrix<f64, N, N>, b: &mut SMatrix<f64, N, M>) {
+    for c in 0..M {
+        for i in 0..N {
+            let mut s = b[(i, c)];
+            for k in 0..i {
+                s -= l[(i, k)] * b[(k, c)];
+            }
+            b[(i, c)] = s / l[(i, i)];
+        }
+    }
+}
+
+/// Solves L^T X = Y in place (backward substitution only).
+pub fn backward<const N: usize, const M: usize>(
+    l: &SMatrix<f64, N, N>,
+    b: &mut SMatrix<f64, N, M>,
+) {
+    for c in 0..M {
+        for i in (0..N).rev() {
+            let mut s = b[(i, c)];
+            for k in i + 1..N {
+                s -= l[(k, i)] * b[(k, c)];
+            }
+            b[(i, c)] = s / l[(i, i)];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn factor_and_solve_match_nalgebra() {
+        let m = SMatrix::<f64, 6, 6>::from_fn(|i, j| ((i * 7 + j * 3) % 5) as f64 - 2.0);
+        let a = m * m.transpose() + SMatrix::<f64, 6, 6>::identity();
+        let l = cholesky(&a).unwrap();
+        assert!((l * l.transpose() - a).amax() < 1e-12);
+        let mut b = SMatrix::<f64, 6, 2>::from_fn(|i, j| (i + 2 * j) as f64);
+        let want = a.cholesky().unwrap().solve(&b);
+        solve(&l, &mut b);
+        assert!((b - want).amax() < 1e-10);
+        assert!(cholesky(&(-a)).is_none());
+    }
+}
