@@ -93,4 +93,7 @@ pub trait Tracker {
     fn take_reset_reason(&mut self) -> Option<&'static str> {
         None
     }
+    /// For callers that need the concrete tracker back (e.g. the factor
+    /// graph's recorded tracks).
+    fn as_any_mut(&mut self) -> &mut dyn std::any::Any;
 }

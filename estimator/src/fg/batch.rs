@@ -22,7 +22,7 @@ impl Default for BatchConfig {
     fn default() -> Self {
         Self {
             max_iterations: 50,
-            initial_lambda: 1e-4,
+            initial_lambda: 1.0,
             first_sigma_l: 1.0,
             first_sigma_v: 10.0,
         }
@@ -39,6 +39,12 @@ pub struct BatchResult {
 
 /// Solves the whole chain from its initial estimates (e.g. the incremental
 /// tracker's). The segments of the nodes are taken as given.
+///
+/// Two stages: first with every spin held near its initial value, which
+/// makes the states consistent with each other (a fixed-lag smoother's
+/// history is not: each state was last updated at a different time), then
+/// free. Started free, LM can trade a wrong spin for the inconsistencies and
+/// settle in a worse minimum.
 pub fn solve(
     nodes: &[Node],
     spins: Spins,
@@ -47,6 +53,41 @@ pub fn solve(
     spin_mean: Vec3,
     spin_sigma: f64,
     cfg: &BatchConfig,
+) -> Result<BatchResult, SolveError> {
+    let anchored = solve_stage(
+        nodes,
+        spins,
+        cams,
+        model,
+        spin_mean,
+        spin_sigma,
+        cfg,
+        Some((spins, 0.5)),
+    )?;
+    let mut free = solve_stage(
+        &anchored.nodes,
+        anchored.spins,
+        cams,
+        model,
+        spin_mean,
+        spin_sigma,
+        cfg,
+        None,
+    )?;
+    free.iterations += anchored.iterations;
+    Ok(free)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn solve_stage(
+    nodes: &[Node],
+    spins: Spins,
+    cams: &[Option<Camera>],
+    model: &Model,
+    spin_mean: Vec3,
+    spin_sigma: f64,
+    cfg: &BatchConfig,
+    anchor: Option<(Spins, f64)>,
 ) -> Result<BatchResult, SolveError> {
     let mut nodes = nodes.to_vec();
     let mut spins = spins;
@@ -66,6 +107,7 @@ pub fn solve(
         prior: Some(&prior),
         spin_mean,
         spin_sigma,
+        anchor,
     };
     let mut ar = Arrow::with_capacity(nodes.len());
     let mut lambda = cfg.initial_lambda;

@@ -160,6 +160,7 @@ impl Smoother {
                 prior: Some(&self.prior),
                 spin_mean: self.spin_mean,
                 spin_sigma: self.spin_sigma,
+                anchor: None,
             };
             build(&mut self.arrow, &self.nodes, &self.spins, &cx)
                 .ok_or(SolveError::BehindCamera)?;
@@ -263,6 +264,7 @@ impl Smoother {
             prior: Some(&self.prior),
             spin_mean: self.spin_mean,
             spin_sigma: self.spin_sigma,
+            anchor: None,
         };
         let marg = &mut self.marg;
         let r = build_first(marg, &self.nodes, &self.spins, &cx);

@@ -259,6 +259,8 @@ pub struct Context<'a> {
     pub prior: Option<&'a Prior>,
     pub spin_mean: Vec3,
     pub spin_sigma: f64,
+    /// Holds every spin near given values (the batch smoother's first stage).
+    pub anchor: Option<(Spins, f64)>,
 }
 
 /// Assembles the whole chain; returns its cost, or None when a state is
@@ -289,6 +291,11 @@ pub fn build(ar: &mut Arrow, nodes: &[Node], w: &Spins, cx: &Context) -> Option<
     for (s, ws) in w.iter().enumerate().skip(1) {
         if s > last || (s < first && cx.prior.is_none()) {
             cost += add_spin_prior(ar, s, ws, ws, cx.model.free_spin_sigma);
+        }
+    }
+    if let Some((anchor, sigma)) = &cx.anchor {
+        for s in 0..3 {
+            cost += add_spin_prior(ar, s, &w[s], &anchor[s], *sigma);
         }
     }
     Some(cost)

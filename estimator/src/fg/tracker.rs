@@ -30,6 +30,10 @@ pub struct FgConfig {
     /// Detections kept for starting a track, s.
     pub init_buffer: f64,
     pub predict: PredictOptions,
+    /// A track ends once the ball is this far from the net along the court
+    /// (m): past the receiver's baseline, close to the back wall's cameras,
+    /// where nothing is left to predict and false positives gate in easily.
+    pub end_x: f64,
     /// Keep every state of every track (for the batch smoother and
     /// hindsight truth; allocates, so off in the real-time path).
     pub record_history: bool,
@@ -49,6 +53,7 @@ impl Default for FgConfig {
             init: InitConfig::default(),
             init_buffer: 0.08,
             predict: PredictOptions::default(),
+            end_x: 15.0,
             record_history: false,
         }
     }
@@ -78,6 +83,9 @@ pub struct FgTracker {
     reason: Option<&'static str>,
     seed: u64,
     since_try: u32,
+    /// After a flight ended normally: time of the last detection, while the
+    /// rest of that flight (and clutter) is ignored until a gap or a shot.
+    quiet_since: Option<f64>,
     current: Vec<Node>,
     pub finished: Vec<TrackRecord>,
 }
@@ -105,6 +113,7 @@ impl FgTracker {
             reason: None,
             seed: 0x9E37_79B9_7F4A_7C15,
             since_try: 0,
+            quiet_since: None,
             current: Vec::new(),
             finished: Vec::new(),
         }
@@ -315,6 +324,7 @@ impl Tracker for FgTracker {
         self.shot_start = t;
         self.prior = prior;
         self.est = None;
+        self.quiet_since = None;
     }
 
     fn feed(&mut self, d: &Detection) -> Outcome {
@@ -324,6 +334,13 @@ impl Tracker for FgTracker {
         };
         if d.t < self.shot_start {
             return Outcome::Late;
+        }
+        if let Some(last) = self.quiet_since {
+            if d.t - last <= self.cfg.gap_end {
+                self.quiet_since = Some(d.t.max(last));
+                return Outcome::Buffered;
+            }
+            self.quiet_since = None;
         }
         if self.tracking {
             let newest = self.sm.newest().t;
@@ -358,11 +375,12 @@ impl Tracker for FgTracker {
                 return Outcome::Used;
             }
             self.refresh_estimate();
-            // Past the second bounce and well on: this flight is done.
-            if let Some((tb, _)) = self.sm.bounces[1] {
-                if d.t > tb + 0.3 {
-                    self.end_track(None);
-                }
+            // Past the second bounce and well on, or at the back wall: this
+            // flight is done.
+            let past_bounces = self.sm.bounces[1].is_some_and(|(tb, _)| d.t > tb + 0.3);
+            if past_bounces || self.sm.newest().l().x.abs() > self.cfg.end_x {
+                self.end_track(None);
+                self.quiet_since = Some(d.t);
             }
             return Outcome::Used;
         }
@@ -375,6 +393,7 @@ impl Tracker for FgTracker {
 
     fn reset(&mut self) {
         self.end_track(None);
+        self.quiet_since = None;
         self.est = None;
         self.shot_start = f64::NEG_INFINITY;
         self.reason = None;
@@ -382,5 +401,9 @@ impl Tracker for FgTracker {
 
     fn take_reset_reason(&mut self) -> Option<&'static str> {
         self.reason.take()
+    }
+
+    fn as_any_mut(&mut self) -> &mut dyn std::any::Any {
+        self
     }
 }

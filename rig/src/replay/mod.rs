@@ -86,10 +86,43 @@ pub struct Event {
 }
 
 /// Replays as fast as possible. `on_event` sees every processed delivery.
-pub fn run_fast(opts: &ReplayOptions, mut on_event: impl FnMut(&Event)) -> anyhow::Result<Results> {
-    let truth = SessionTruth::read(&opts.session)?;
+pub fn run_fast(opts: &ReplayOptions, on_event: impl FnMut(&Event)) -> anyhow::Result<Results> {
     let cams = read_cameras(&opts.session)?;
     let tracker = make_tracker(opts.estimator, &cams, &opts.fg)?;
+    run_fast_with(opts, tracker, on_event).map(|(r, _)| r)
+}
+
+/// The factor graph's tracks over a whole session (every state, as the
+/// incremental smoother left it), from a fast replay.
+pub fn collect_tracks(
+    opts: &ReplayOptions,
+) -> anyhow::Result<(
+    Results,
+    Vec<ballrig_estimator::fg::TrackRecord>,
+    Vec<Camera>,
+)> {
+    let cams = read_cameras(&opts.session)?;
+    let fg = FgConfig {
+        record_history: true,
+        ..opts.fg
+    };
+    let tracker: Box<dyn Tracker + Send> = Box::new(FgTracker::new(&cams, fg));
+    let (r, mut t) = run_fast_with(opts, tracker, |_| {})?;
+    t.reset();
+    let fg = t
+        .as_any_mut()
+        .downcast_mut::<FgTracker>()
+        .expect("an FgTracker");
+    Ok((r, std::mem::take(&mut fg.finished), cams))
+}
+
+/// [`run_fast`] with a given tracker, which is handed back.
+pub fn run_fast_with(
+    opts: &ReplayOptions,
+    tracker: Box<dyn Tracker + Send>,
+    mut on_event: impl FnMut(&Event),
+) -> anyhow::Result<(Results, Box<dyn Tracker + Send>)> {
+    let truth = SessionTruth::read(&opts.session)?;
     let mut engine = Engine::new(tracker, truth.clone(), opts.spin_prior);
     let reader = SessionReader::open(&opts.session)?;
     let mut schedule = Schedule::new(reader, truth.epoch_ns, opts.network);
@@ -120,7 +153,7 @@ pub fn run_fast(opts: &ReplayOptions, mut on_event: impl FnMut(&Event)) -> anyho
     };
     r.wall_s = wall;
     r.speed_x = (last_arrival as f64 * 1e-9) / wall.max(1e-9);
-    Ok(r)
+    Ok((r, engine.tracker))
 }
 
 fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedule) -> Results {

@@ -1,0 +1,215 @@
+//! The factor-graph tracker on the default fixture: the incremental
+//! smoother agrees with the batch smoother, the per-detection path
+//! allocates nothing, the same options give the same estimates, and each
+//! shot gets one track.
+
+use ballrig_estimator::fg::batch::{self, BatchConfig};
+use ballrig_estimator::fg::{FgConfig, FgTracker};
+use ballrig_estimator::physics::HZ;
+use ballrig_estimator::tracker::{Detection, Outcome, SpinPrior, Tracker};
+use rig::replay::engine::SpinPriorMode;
+use rig::replay::network::NetworkOptions;
+use rig::replay::schedule::{Kind, Schedule};
+use rig::replay::{collect_tracks, read_cameras, run_fast, EstimatorKind, ReplayOptions};
+use rig::session::SessionReader;
+use rig::truth::SessionTruth;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+fn fixture() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap")
+}
+
+fn opts(spin: SpinPriorMode) -> ReplayOptions {
+    ReplayOptions {
+        session: fixture(),
+        estimator: EstimatorKind::Fg,
+        spin_prior: spin,
+        network: NetworkOptions::default(),
+        fg: FgConfig::default(),
+    }
+}
+
+// Counts allocations made by the thread that asks for it.
+struct Counting;
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    static COUNT_HERE: Cell<bool> = const { Cell::new(false) };
+}
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        if COUNT_HERE.with(|c| c.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        if COUNT_HERE.with(|c| c.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Worst final differences (L m, V m/s, W Hz) between the incremental
+/// smoother and the batch smoother over the fixture's tracks.
+fn agreement(spin: SpinPriorMode) -> (f64, f64, f64) {
+    let (_, tracks, cams) = collect_tracks(&opts(spin)).unwrap();
+    let mut all = vec![None; 256];
+    for c in &cams {
+        all[c.id as usize] = Some(*c);
+    }
+    let model = FgConfig::default().model;
+    let mut worst = (0.0f64, 0.0f64, 0.0f64);
+    let mut compared = 0;
+    for t in tracks.iter().filter(|t| t.nodes.len() > 200) {
+        let b = batch::solve(
+            &t.nodes,
+            t.spins,
+            &all,
+            &model,
+            t.spin_mean,
+            t.spin_sigma,
+            &BatchConfig::default(),
+        )
+        .unwrap();
+        let (inc, bat) = (t.nodes.last().unwrap(), b.nodes.last().unwrap());
+        let dl = (inc.l() - bat.l()).norm();
+        let dv = (inc.v() - bat.v()).norm();
+        let dw: Vec<f64> = (0..=inc.seg as usize)
+            .map(|s| (t.spins[s] - b.spins[s]).norm() / HZ)
+            .collect();
+        println!("{:?} prior, track of {} states: final dL {:.2} mm, dV {:.2} cm/s, dW per segment {dw:.3?} Hz", spin, t.nodes.len(), dl * 1e3, dv * 1e2);
+        worst = (
+            worst.0.max(dl),
+            worst.1.max(dv),
+            dw.iter().fold(worst.2, |m, &x| m.max(x)),
+        );
+        compared += 1;
+    }
+    println!(
+        "{spin:?} prior, worst over {compared} tracks: dL {:.2} mm, dV {:.2} cm/s, dW {:.3} Hz",
+        worst.0 * 1e3,
+        worst.1 * 1e2,
+        worst.2
+    );
+    assert!(compared >= 18, "{compared} long tracks");
+    worst
+}
+
+#[test]
+fn incremental_smoother_agrees_with_the_batch_smoother() {
+    // With a label prior W is linearised near its value from the start:
+    // everything agrees within 1 cm, 5 cm/s and 1 Hz.
+    let (dl, dv, dw) = agreement(SpinPriorMode::Label);
+    assert!(dl < 0.01 && dv < 0.05 && dw < 1.0, "{dl} {dv} {dw}");
+    // With no prior, the first states are marginalised while W is still
+    // near zero, where the lift's 1/(1+2S) is twice its value at 50 Hz: the
+    // marginal prior keeps that linearisation, and W_0 differs from the
+    // batch's by up to ~3 Hz (both are 1-7 Hz from the truth, which decays
+    // in flight). L and V still agree.
+    let (dl, dv, dw) = agreement(SpinPriorMode::None);
+    assert!(dl < 0.01 && dv < 0.05 && dw < 3.5, "{dl} {dv} {dw}");
+}
+
+#[test]
+fn one_track_per_shot_and_no_resets() {
+    let (r, tracks, _) = collect_tracks(&opts(SpinPriorMode::None)).unwrap();
+    let long = tracks.iter().filter(|t| t.nodes.len() > 200).count();
+    assert_eq!(long, 20, "{} tracks, {} long", tracks.len(), long);
+    assert!(r.track_resets.is_empty(), "{:?}", r.track_resets);
+    assert_eq!(r.shots, 20);
+    assert_eq!(r.detections.rejected, 0);
+}
+
+#[test]
+fn the_same_options_give_the_same_estimates() {
+    let trace = || {
+        let mut v = Vec::new();
+        run_fast(&opts(SpinPriorMode::Label), |e| {
+            if let Some(est) = e.estimate {
+                v.push((
+                    e.delivery.seq,
+                    est.state.p,
+                    est.state.v,
+                    est.first.map(|l| l.p),
+                    est.second.map(|l| l.p),
+                ));
+            }
+        })
+        .unwrap();
+        v
+    };
+    let (a, b) = (trace(), trace());
+    assert!(a.len() > 20_000);
+    assert!(a == b, "two fast replays differ");
+}
+
+#[test]
+fn the_per_detection_path_allocates_nothing_once_a_shot_is_under_way() {
+    let cams = read_cameras(&fixture()).unwrap();
+    let truth = SessionTruth::read(&fixture()).unwrap();
+    let mut sched = Schedule::new(
+        SessionReader::open(&fixture()).unwrap(),
+        truth.epoch_ns,
+        NetworkOptions::default(),
+    );
+    let mut dets = Vec::new();
+    let mut shots = Vec::new();
+    while let Some(d) = sched.next() {
+        match d.kind {
+            Kind::Detection {
+                camera,
+                stamp_ns,
+                u,
+                v,
+                ..
+            } => dets.push((
+                dets.len(),
+                Detection {
+                    camera,
+                    t: stamp_ns as f64 * 1e-9,
+                    px: [u, v],
+                },
+            )),
+            Kind::Shot { contact_ns, .. } => shots.push((dets.len(), contact_ns as f64 * 1e-9)),
+        }
+    }
+    let mut tr = FgTracker::new(&cams, FgConfig::default());
+    let mut used_since_start = 0;
+    let mut measured = 0;
+    let mut next_shot = 0;
+    for (i, d) in &dets {
+        while next_shot < shots.len() && shots[next_shot].0 == *i {
+            tr.start_shot(shots[next_shot].1, SpinPrior::none());
+            used_since_start = 0;
+            next_shot += 1;
+        }
+        // Measure once a track stands and has run a while (its buffers are
+        // at their working size).
+        let measure = tr.tracking() && used_since_start > 50;
+        COUNT_HERE.with(|c| c.set(measure));
+        let out = tr.feed(d);
+        let _ = tr.estimate();
+        COUNT_HERE.with(|c| c.set(false));
+        if measure {
+            measured += 1;
+        }
+        if out == Outcome::Used {
+            used_since_start += 1;
+        }
+    }
+    assert!(measured > 15_000, "measured {measured} detections");
+    assert_eq!(
+        ALLOCS.load(Ordering::Relaxed),
+        0,
+        "allocations on the per-detection path"
+    );
+}
