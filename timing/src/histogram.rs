@@ -60,6 +60,11 @@ impl Latency {
             .collect()
     }
 
+    /// How many recorded values exceed `ns`.
+    pub fn count_above(&self, ns: u64) -> u64 {
+        self.h.len() - self.h.count_between(1, ns)
+    }
+
     pub fn merge(&mut self, other: &Latency) {
         let _ = self.h.add(&other.h);
     }

@@ -1,0 +1,93 @@
+//! Per-detection compute of each tracker on the default fixture: criterion
+//! times whole passes over the session's detections (update and landing
+//! prediction for each), and the pass also records every detection's own
+//! time in a histogram, printed as p50/p99/max.
+//!
+//! `cargo bench --bench per_detection` (release profile, one core).
+
+use ballrig_estimator::fg::{FgConfig, FgTracker};
+use ballrig_estimator::tracker::{Detection, SpinPrior, Tracker};
+use ballrig_timing::histogram::Latency;
+use criterion::{criterion_group, criterion_main, Criterion};
+use rig::replay::network::NetworkOptions;
+use rig::replay::schedule::{Kind, Schedule};
+use rig::replay::read_cameras;
+use rig::session::SessionReader;
+use rig::truth::SessionTruth;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+enum Step {
+    Shot(f64),
+    Det(Detection),
+}
+
+fn load() -> (Vec<ballrig_estimator::camera::Camera>, Vec<Step>) {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap");
+    let cams = read_cameras(&path).unwrap();
+    let truth = SessionTruth::read(&path).unwrap();
+    let mut s = Schedule::new(SessionReader::open(&path).unwrap(), truth.epoch_ns, NetworkOptions::default());
+    let mut steps = Vec::new();
+    while let Some(d) = s.next() {
+        steps.push(match d.kind {
+            Kind::Shot { contact_ns, .. } => Step::Shot(contact_ns as f64 * 1e-9),
+            Kind::Detection { camera, stamp_ns, u, v, .. } => Step::Det(Detection { camera, t: stamp_ns as f64 * 1e-9, px: [u, v] }),
+        });
+    }
+    (cams, steps)
+}
+
+fn pass(tracker: &mut dyn Tracker, steps: &[Step], hist: &mut Latency) -> Duration {
+    tracker.reset();
+    let mut total = Duration::ZERO;
+    for s in steps {
+        match s {
+            Step::Shot(t) => tracker.start_shot(*t, SpinPrior::none()),
+            Step::Det(d) => {
+                let t0 = Instant::now();
+                let _ = tracker.feed(d);
+                let e = tracker.estimate();
+                let dt = t0.elapsed();
+                std::hint::black_box(e);
+                total += dt;
+                hist.record(dt.as_nanos() as i64);
+            }
+        }
+    }
+    total
+}
+
+fn bench(c: &mut Criterion) {
+    let (cams, steps) = load();
+    let n = steps.iter().filter(|s| matches!(s, Step::Det(_))).count() as u32;
+    let mut g = c.benchmark_group("per_detection");
+    g.sample_size(10).measurement_time(Duration::from_secs(8));
+    let mut hist = Latency::new();
+    let mut fg = FgTracker::new(&cams, FgConfig::default());
+    g.bench_function("fg", |b| {
+        b.iter_custom(|iters| {
+            let mut t = Duration::ZERO;
+            for _ in 0..iters {
+                t += pass(&mut fg, &steps, &mut hist) / n;
+            }
+            t
+        })
+    });
+    g.finish();
+    let p = hist.percentiles().unwrap();
+    let q = hist.quantiles(&[0.999, 0.9999, 0.99999]);
+    println!(
+        "fg per-detection compute over {} detections: p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, p99.99 {:.1} us, p99.999 {:.1} us, max {:.1} us, over 1 ms: {}",
+        hist.len(),
+        p.p50,
+        p.p99,
+        q[0],
+        q[1],
+        q[2],
+        p.max,
+        hist.count_above(1_000_000)
+    );
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
