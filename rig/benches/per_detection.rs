@@ -10,8 +10,8 @@ use ballrig_estimator::tracker::{Detection, SpinPrior, Tracker};
 use ballrig_timing::histogram::Latency;
 use criterion::{criterion_group, criterion_main, Criterion};
 use rig::replay::network::NetworkOptions;
-use rig::replay::schedule::{Kind, Schedule};
 use rig::replay::read_cameras;
+use rig::replay::schedule::{Kind, Schedule};
 use rig::session::SessionReader;
 use rig::truth::SessionTruth;
 use std::path::PathBuf;
@@ -26,12 +26,26 @@ fn load() -> (Vec<ballrig_estimator::camera::Camera>, Vec<Step>) {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap");
     let cams = read_cameras(&path).unwrap();
     let truth = SessionTruth::read(&path).unwrap();
-    let mut s = Schedule::new(SessionReader::open(&path).unwrap(), truth.epoch_ns, NetworkOptions::default());
+    let mut s = Schedule::new(
+        SessionReader::open(&path).unwrap(),
+        truth.epoch_ns,
+        NetworkOptions::default(),
+    );
     let mut steps = Vec::new();
     while let Some(d) = s.next() {
         steps.push(match d.kind {
             Kind::Shot { contact_ns, .. } => Step::Shot(contact_ns as f64 * 1e-9),
-            Kind::Detection { camera, stamp_ns, u, v, .. } => Step::Det(Detection { camera, t: stamp_ns as f64 * 1e-9, px: [u, v] }),
+            Kind::Detection {
+                camera,
+                stamp_ns,
+                u,
+                v,
+                ..
+            } => Step::Det(Detection {
+                camera,
+                t: stamp_ns as f64 * 1e-9,
+                px: [u, v],
+            }),
         });
     }
     (cams, steps)

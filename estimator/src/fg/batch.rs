@@ -54,6 +54,9 @@ pub fn solve(
     spin_sigma: f64,
     cfg: &BatchConfig,
 ) -> Result<BatchResult, SolveError> {
+    // The weak prior on the first state stays centred on the initial
+    // estimate in both stages.
+    let first = nodes.first().ok_or(SolveError::NonFinite)?.x;
     let anchored = solve_stage(
         nodes,
         spins,
@@ -62,6 +65,7 @@ pub fn solve(
         spin_mean,
         spin_sigma,
         cfg,
+        &first,
         Some((spins, 0.5)),
     )?;
     let mut free = solve_stage(
@@ -72,6 +76,7 @@ pub fn solve(
         spin_mean,
         spin_sigma,
         cfg,
+        &first,
         None,
     )?;
     free.iterations += anchored.iterations;
@@ -87,6 +92,7 @@ fn solve_stage(
     spin_mean: Vec3,
     spin_sigma: f64,
     cfg: &BatchConfig,
+    first: &super::arrow::Vec6,
     anchor: Option<(Spins, f64)>,
 ) -> Result<BatchResult, SolveError> {
     let mut nodes = nodes.to_vec();
@@ -99,7 +105,7 @@ fn solve_stage(
     let prior = Prior {
         h,
         b: SVector::zeros(),
-        lin: stack(&nodes[0].x, &spins),
+        lin: stack(first, &spins),
     };
     let cx = Context {
         cams,

@@ -40,6 +40,13 @@ pub struct Args {
     /// Seed of the injected network.
     #[arg(long, default_value_t = 1)]
     pub net_seed: u64,
+    /// Write one JSON line per detection: outcome, compute time, estimate.
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
+    /// Write every track's states and their batch smoothing (JSON), with the
+    /// model and cameras, for cross-checks.
+    #[arg(long)]
+    pub export_tracks: Option<PathBuf>,
 }
 
 /// "1ms", "250us", "2.5ms", "1s", "300ns" or plain ns.
@@ -96,7 +103,21 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         },
         fg: Default::default(),
     };
-    let results = run_fast(&opts, |_| {})?;
+    let mut trace = Vec::new();
+    let want_trace = args.trace.is_some();
+    let results = run_fast(&opts, |e| {
+        if want_trace {
+            if let Some(l) = crate::replay::export::trace_line(e) {
+                trace.push(l);
+            }
+        }
+    })?;
+    if let Some(p) = &args.trace {
+        crate::replay::export::write_trace(p, &trace)?;
+    }
+    if let Some(p) = &args.export_tracks {
+        crate::replay::export::export_tracks(&opts, p)?;
+    }
     if let Some(p) = &args.json {
         results.write(p)?;
     }

@@ -3,6 +3,7 @@
 //! possible, deterministically; real time paces it against the clock.
 
 pub mod engine;
+pub mod export;
 pub mod network;
 pub mod schedule;
 
@@ -81,6 +82,7 @@ pub fn read_cameras(path: &Path) -> anyhow::Result<Vec<Camera>> {
 /// One processed detection, for consumers (estimates MCAP, plots).
 pub struct Event {
     pub delivery: Delivery,
+    pub outcome: Option<ballrig_estimator::tracker::Outcome>,
     pub estimate: Option<Estimate>,
     pub compute_ns: i64,
 }
@@ -139,6 +141,7 @@ pub fn run_fast_with(
         }
         on_event(&Event {
             delivery: d,
+            outcome: p.outcome,
             estimate: p.estimate,
             compute_ns: dt,
         });

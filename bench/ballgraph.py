@@ -1,0 +1,180 @@
+"""The paper's ball graph in GTSAM, with the same factors and noise as
+ballrig's factor graph (estimator/src/fg): used by bench/gtsam_compare.py and
+tests/interop/test_gtsam_batch.py.
+
+Projection: GTSAM's built-in GenericProjectionFactorCal3DS2 (Cal3DS2 is
+OpenCV's plumb_bob with k3 = 0), Huber-robust, camera poses as variables
+held by tight priors. Location, aerodynamic and bounce: CustomFactors with
+analytic Jacobians, the formulas of ballrig's physics module.
+"""
+import math
+
+import numpy as np
+import gtsam
+from gtsam.symbol_shorthand import L, V, W, X
+
+HZ = 2.0 * math.pi
+
+
+def skew(a):
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+class Model:
+    def __init__(self, m):
+        self.__dict__.update(m)
+        self.area = math.pi * self.radius ** 2
+        self.c = 0.5 * self.rho * self.area / self.mass
+        self.k = 1.5 * self.radius ** 2 / self.inner_radius ** 2
+        self.contact_z = self.ground_z + self.radius
+
+    def accel(self, v, w):
+        """Acceleration and its Jacobians wrt v and w."""
+        g = np.array([0.0, 0.0, -self.gravity])
+        s_ = np.linalg.norm(v)
+        if s_ < 1e-9:
+            return g, np.zeros((3, 3)), np.zeros((3, 3))
+        r = self.radius
+        wn = np.linalg.norm(w)
+        S = r * wn / s_
+        h = 1.0 / (1.0 + 2.0 * S)
+        dh = -2.0 * h * h
+        u = np.cross(w, v)
+        a = g + self.c * (-self.c_d * s_ * v + r * u * h)
+        drag_dv = -self.c_d * (np.eye(3) * s_ + np.outer(v, v) / s_)
+        ds_dv = -(r * wn / s_ ** 3) * v
+        lift_dv = r * (h * skew(w) + dh * np.outer(u, ds_dv))
+        if wn > 0:
+            ds_dw = (r / (wn * s_)) * w
+            lift_dw = r * (-h * skew(v) + dh * np.outer(u, ds_dw))
+        else:
+            lift_dw = -r * skew(v)
+        return a, self.c * (drag_dv + lift_dv), self.c * lift_dw
+
+    def bounce_mats(self):
+        a = self.k / (1 + self.k)
+        b = self.radius / (1 + self.k)
+        dv_dv = np.diag([a, a, -self.e_z])
+        dv_dw = np.array([[0, b, 0], [-b, 0, 0], [0, 0, 0.0]])
+        roll = np.array([[0, -1 / self.radius, 0], [1 / self.radius, 0, 0], [0, 0, 0.0]])
+        keep = np.diag([0, 0, 1.0])
+        return dv_dv, dv_dw, roll @ dv_dv, roll @ dv_dw + keep
+
+    def time_to_contact(self, l, v, dt):
+        dz = l[2] - self.contact_z
+        disc = v[2] ** 2 + 2 * self.gravity * dz
+        t = (v[2] + math.sqrt(disc)) / self.gravity if disc > 0 else 0.0
+        return min(max(t, 0.0), dt)
+
+    def motion_sigmas(self, dt):
+        dt = abs(dt)
+        sl = max(0.5 * self.accel_sigma * dt * dt, self.min_sigma_l)
+        sv = max(self.accel_sigma * dt, self.min_sigma_v)
+        return np.array([sl, sl, sl, sv, sv, sv])
+
+
+def motion_factor(m, k0, k1, kw, dt):
+    """Location and aerodynamic factors between states k0 and k1 (one segment)."""
+    keys = [L(k0), V(k0), L(k1), V(k1), W(kw)]
+
+    def err(this, values, H):
+        l0, v0 = values.atPoint3(keys[0]), values.atPoint3(keys[1])
+        l1, v1 = values.atPoint3(keys[2]), values.atPoint3(keys[3])
+        w = values.atPoint3(keys[4])
+        a, av, aw = m.accel(v0, w)
+        h = 0.5 * dt * dt
+        r = np.concatenate([l1 - (l0 + v0 * dt + a * h), v1 - (v0 + a * dt)])
+        if H is not None:
+            z = np.zeros((3, 3))
+            I = np.eye(3)
+            H[0] = np.vstack([-I, z])
+            H[1] = np.vstack([-(I * dt + av * h), -(I + av * dt)])
+            H[2] = np.vstack([I, z])
+            H[3] = np.vstack([z, I])
+            H[4] = np.vstack([-aw * h, -aw * dt])
+        return r
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(m.motion_sigmas(dt)), keys, err)
+
+
+def bounce_factor(m, k0, k1, s, dt):
+    keys = [L(k0), V(k0), W(s), L(k1), V(k1), W(s + 1)]
+    dvv, dvw, dwv, dww = m.bounce_mats()
+
+    def err(this, values, H):
+        l0, v0, w0 = (values.atPoint3(k) for k in keys[:3])
+        l1, v1, w1 = (values.atPoint3(k) for k in keys[3:])
+        t1 = m.time_to_contact(l0, v0, dt)
+        t2 = dt - t1
+        r = np.concatenate([l1 - (l0 + v0 * t1 + v1 * t2), v1 - (dvv @ v0 + dvw @ w0), w1 - (dwv @ v0 + dww @ w0)])
+        if H is not None:
+            z = np.zeros((3, 3))
+            I = np.eye(3)
+            H[0] = np.vstack([-I, z, z])
+            H[1] = np.vstack([-I * t1, -dvv, -dwv])
+            H[2] = np.vstack([z, -dvw, -dww])
+            H[3] = np.vstack([I, z, z])
+            H[4] = np.vstack([-I * t2, I, z])
+            H[5] = np.vstack([z, z, I])
+        return r
+
+    sig = np.array([m.bounce_sigma_l] * 3 + [m.bounce_sigma_v] * 3 + [m.bounce_sigma_w] * 3)
+    return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(sig), keys, err)
+
+
+def camera_pose(cam):
+    R = np.array(cam["world_R_camera"]).reshape(3, 3)
+    return gtsam.Pose3(gtsam.Rot3(R), np.array(cam["center"]))
+
+
+def calibration(cam):
+    d = cam["distortion"]
+    assert len(d) == 5 and abs(d[4]) < 1e-15, "Cal3DS2 has no k3"
+    return gtsam.Cal3DS2(cam["fx"], cam["fy"], 0.0, cam["cx"], cam["cy"], d[0], d[1], d[2], d[3])
+
+
+def projection_factor(m, cam, cal, u, v, k):
+    base = gtsam.noiseModel.Isotropic.Sigma(2, m.pixel_sigma)
+    noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(m.huber), base)
+    return gtsam.GenericProjectionFactorCal3DS2(np.array([u, v]), noise, X(cam["id"]), L(k), cal)
+
+
+def add_cameras(graph, values, cams):
+    """Camera pose variables held by tight priors (1 um, 1 urad)."""
+    cals = {}
+    for c in cams:
+        pose = camera_pose(c)
+        graph.add(gtsam.PriorFactorPose3(X(c["id"]), pose, gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
+        values.insert(X(c["id"]), pose)
+        cals[c["id"]] = calibration(c)
+    return cals
+
+
+def batch_graph(model, cams, track):
+    """The whole-track graph of ballrig's batch smoother, and its initial values."""
+    m = Model(model)
+    graph = gtsam.NonlinearFactorGraph()
+    values = gtsam.Values()
+    by_id = {c["id"]: c for c in cams}
+    cals = add_cameras(graph, values, cams)
+    nodes = track["nodes"]
+    for k, n in enumerate(nodes):
+        x = np.array(n["x"])
+        values.insert(L(k), x[:3])
+        values.insert(V(k), x[3:])
+        graph.add(projection_factor(m, by_id[n["cam"]], cals[n["cam"]], n["u"], n["v"], k))
+        if k + 1 < len(nodes):
+            n1 = nodes[k + 1]
+            dt = n1["t"] - n["t"]
+            if n1["seg"] > n["seg"]:
+                graph.add(bounce_factor(m, k, k + 1, n["seg"], max(dt, 0.0)))
+            else:
+                graph.add(motion_factor(m, k, k + 1, n["seg"], dt))
+    last_seg = nodes[-1]["seg"]
+    for s in range(last_seg + 1):
+        values.insert(W(s), np.array(track["spins"][s]))
+    x0 = np.array(nodes[0]["x"])
+    graph.add(gtsam.PriorFactorPoint3(L(0), x0[:3], gtsam.noiseModel.Isotropic.Sigma(3, track["first_sigma_l"])))
+    graph.add(gtsam.PriorFactorPoint3(V(0), x0[3:], gtsam.noiseModel.Isotropic.Sigma(3, track["first_sigma_v"])))
+    graph.add(gtsam.PriorFactorPoint3(W(0), np.array(track["spin_mean"]), gtsam.noiseModel.Isotropic.Sigma(3, track["spin_sigma"])))
+    return graph, values, m
