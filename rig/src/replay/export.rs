@@ -113,8 +113,10 @@ pub fn export_tracks(opts: &ReplayOptions, path: &Path) -> anyhow::Result<()> {
             })),
         }));
     }
+    let epoch = crate::truth::SessionTruth::read(&opts.session)?.epoch_ns;
     let doc = json!({
         "session": opts.session.display().to_string(),
+        "epoch_ns": epoch,
         "model": model_json(&model),
         "cameras": cams.iter().map(camera_json).collect::<Vec<_>>(),
         "tracks": out,

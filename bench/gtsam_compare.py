@@ -1,0 +1,236 @@
+#!/usr/bin/env python3
+"""ballrig's factor-graph tracker side by side with GTSAM 4.3 iSAM2 on the
+paper's graph, same session, same detections, one run.
+
+  python bench/gtsam_compare.py [SESSION] [--shots N] [--ballrig PATH]
+
+ballrig replays the session (--fast) and exports its per-detection trace and
+its tracks; the detections it used for the first N shots are then fed, in
+arrival order, to iSAM2 on the same graph (bench/ballgraph.py: built-in
+projection factor, CustomFactors for location, aerodynamic and bounce, the
+same noise). Printed: per-detection latency (median, p99, max) for both and
+landing RMSE by stage, first and second bounce, for both.
+
+GTSAM's time per detection is isam.update() plus the estimate of the newest
+L, V, W (its landing prediction, in Python, is not counted); ballrig's is its
+whole update including the landing prediction.
+"""
+import argparse
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import gtsam
+from gtsam.symbol_shorthand import L, V, W
+
+sys.path.insert(0, str(Path(__file__).parent))
+from ballgraph import Model, add_cameras, bounce_factor, motion_factor, projection_factor  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def truth_of(session):
+    from rosbags.highlevel import AnyReader
+    shots, bounces, ends = {}, {}, {}
+    with AnyReader([Path(session)]) as r:
+        conns = [c for c in r.connections if c.topic in ("/shots", "/truth/bounce", "/truth/ball")]
+        for conn, ts, raw in r.messages(connections=conns):
+            m = r.deserialize(raw, conn.msgtype)
+            t = m.header.stamp.sec * 1e9 + m.header.stamp.nanosec
+            if conn.topic == "/shots":
+                shots[m.shot_id] = t
+            elif conn.topic == "/truth/bounce":
+                bounces[(m.shot_id, m.index)] = np.array([m.position.x, m.position.y])
+            else:
+                ends[m.shot_id] = max(ends.get(m.shot_id, 0), t)
+    return shots, bounces, ends
+
+
+def hermite(p0, v0, p1, v1, h, s):
+    s2, s3 = s * s, s * s * s
+    p = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * h * v0 + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * h * v1
+    v = ((6 * s2 - 6 * s) / h) * p0 + (3 * s2 - 4 * s + 1) * v0 + ((-6 * s2 + 6 * s) / h) * p1 + (3 * s2 - 2 * s) * v1
+    return p, v
+
+
+def predict(m, p, v, w, dt=0.015, horizon=6.0):
+    """Port of ballrig's predict_landings: the next two landings' (x, y)."""
+    out = []
+    p = p.copy()
+    p[2] = max(p[2], m.contact_z)
+    dv_dv, dv_dw, dw_dv, dw_dw = m.bounce_mats()
+    for _ in range(int(math.ceil(horizon / dt))):
+        def a(v):
+            return m.accel(v, w)[0]
+        a1 = a(v); v2 = v + a1 * dt / 2; a2 = a(v2); v3 = v + a2 * dt / 2; a3 = a(v3); v4 = v + a3 * dt; a4 = a(v4)
+        p1 = p + (v + 2 * v2 + 2 * v3 + v4) * dt / 6
+        v1 = v + (a1 + 2 * a2 + 2 * a3 + a4) * dt / 6
+        if p1[2] <= m.contact_z and v1[2] < 0:
+            lo, hi = 0.0, 1.0
+            for _ in range(30):
+                mid = 0.5 * (lo + hi)
+                if hermite(p, v, p1, v1, dt, mid)[0][2] > m.contact_z:
+                    lo = mid
+                else:
+                    hi = mid
+            pc, vc = hermite(p, v, p1, v1, dt, 0.5 * (lo + hi))
+            out.append(pc[:2].copy())
+            if len(out) == 2:
+                return out
+            v, w = dv_dv @ vc + dv_dw @ w, dw_dv @ vc + dw_dw @ w
+            pc[2] = m.contact_z
+            p = pc
+            continue
+        p, v = p1, v1
+    return out + [None] * (2 - len(out))
+
+
+def run_isam(doc, track, lines, m):
+    """Feeds the track's detections to iSAM2; returns, per trace line index,
+    the (first, second) landing it states, and its per-detection times."""
+    cams = doc["cameras"]
+    by_id = {c["id"]: c for c in cams}
+    nodes = {(round(n["t"], 9), n["cam"]): n for n in track["nodes"]}
+    isam = gtsam.ISAM2(gtsam.ISAM2Params())
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    cals = add_cameras(graph, values, cams)
+    times, stated, dropped = [], {}, 0
+    k = -1
+    prev = None  # (t, seg, k)
+    bounce_nodes = {}  # seg -> k before the bounce
+    last = None
+    for idx, line in lines:
+        key = (round(line["t"], 9), line["camera"])
+        n = nodes.get(key) if line["used"] else None
+        if n is not None and prev is not None and n["t"] < prev[0]:
+            dropped += 1  # GTSAM's chain is in stamp order, as the paper's code
+            n = None
+        if n is not None:
+            k += 1
+            t0 = time.perf_counter()
+            if prev is None:
+                x = np.array(n["x"])
+                values.insert(L(k), x[:3]); values.insert(V(k), x[3:])
+                values.insert(W(0), np.array(track["spin_mean"]))
+                graph.add(gtsam.PriorFactorPoint3(L(k), x[:3], gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
+                graph.add(gtsam.PriorFactorPoint3(V(k), x[3:], gtsam.noiseModel.Isotropic.Sigma(3, 5.0)))
+                graph.add(gtsam.PriorFactorPoint3(W(0), np.array(track["spin_mean"]), gtsam.noiseModel.Isotropic.Sigma(3, track["spin_sigma"])))
+            else:
+                pt, pseg, pk = prev
+                dt = n["t"] - pt
+                l0, v0 = last["l"], last["v"]
+                w0 = last["w"]
+                a = m.accel(v0, w0)[0]
+                l1, v1 = l0 + v0 * dt + 0.5 * a * dt * dt, v0 + a * dt
+                if n["seg"] > pseg:
+                    dvv, dvw, dwv, dww = m.bounce_mats()
+                    v1 = dvv @ v0 + dvw @ w0
+                    values.insert(W(n["seg"]), dwv @ v0 + dww @ w0)
+                    graph.add(bounce_factor(m, pk, k, pseg, max(dt, 0.0)))
+                    bounce_nodes[pseg] = pk
+                else:
+                    graph.add(motion_factor(m, pk, k, pseg, dt))
+                values.insert(L(k), l1); values.insert(V(k), v1)
+            graph.add(projection_factor(m, by_id[n["cam"]], cals[n["cam"]], n["u"], n["v"], k))
+            isam.update(graph, values)
+            graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+            est = {"l": isam.calculateEstimatePoint3(L(k)), "v": isam.calculateEstimatePoint3(V(k)),
+                   "w": isam.calculateEstimatePoint3(W(n["seg"]))}
+            times.append(time.perf_counter() - t0)
+            prev = (n["t"], n["seg"], k)
+            last = est
+            land = predict(m, est["l"], est["v"], est["w"])
+            seen = []
+            for s in range(n["seg"]):
+                b = bounce_nodes[s]
+                lb, vb = isam.calculateEstimatePoint3(L(b)), isam.calculateEstimatePoint3(V(b))
+                tau = m.time_to_contact(lb, vb, 1.0)
+                seen.append((lb + vb * tau)[:2])
+            both = (seen + land)[:2]
+            stated_now = (both[0], both[1] if len(both) > 1 else None)
+            stated[idx] = stated_now
+        elif last is not None:
+            stated[idx] = stated.get(idx - 1)
+    return stated, times, dropped
+
+
+def stage_rmse(errs_per_det):
+    n = len(errs_per_det)
+    out = []
+    for s in range(4):
+        part = [e for e in errs_per_det[s * n // 4:(s + 1) * n // 4] if e is not None]
+        out.append(math.sqrt(sum(e * e for e in part) / len(part)) if part else None)
+    return out
+
+
+def pct(xs):
+    xs = sorted(xs)
+    return xs[len(xs) // 2], xs[min(len(xs) - 1, int(0.99 * len(xs)))], xs[-1]
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("session", nargs="?", default=str(ROOT / "fixtures/default.mcap"))
+    ap.add_argument("--shots", type=int, default=3)
+    ap.add_argument("--ballrig", default=str(ROOT / "target/release/ballrig"))
+    a = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp())
+    subprocess.run([a.ballrig, "replay", a.session, "--fast", "--trace", str(tmp / "trace.jsonl"),
+                    "--export-tracks", str(tmp / "tracks.json")], check=True, capture_output=True)
+    trace = [json.loads(l) for l in open(tmp / "trace.jsonl")]
+    doc = json.load(open(tmp / "tracks.json"))
+    m = Model(doc["model"])
+    shots, bounces, ends = truth_of(a.session)
+    epoch = doc["epoch_ns"]  # trace times are seconds from the session's first log time
+    tracks = [t for t in doc["tracks"] if len(t["nodes"]) > 200]
+    rows = {"ballrig": {"lat": [], "first": [], "second": []}, "gtsam": {"lat": [], "first": [], "second": []}}
+    dropped_total = 0
+    for sid in sorted(shots)[: a.shots]:
+        t_start, t_end = shots[sid], ends[sid]
+        # Trace lines of this shot (by stamp), in arrival order.
+        lines = [(i, l) for i, l in enumerate(trace) if t_start <= l["t"] * 1e9 + epoch <= t_end]
+        span = (min(l["t"] for _, l in lines), max(l["t"] for _, l in lines))
+        track = next(t for t in tracks if span[0] - 0.1 <= t["nodes"][0]["t"] <= span[1])
+        stated, times, dropped = run_isam(doc, track, lines, m)
+        dropped_total += dropped
+        rows["gtsam"]["lat"] += times
+        rows["ballrig"]["lat"] += [l["compute_ns"] * 1e-9 for _, l in lines if l["used"]]
+        for which, key in ((0, "first"), (1, "second")):
+            truth = bounces.get((sid, which + 1))
+            if truth is None:
+                continue
+            def err(p):
+                return None if p is None else float(np.linalg.norm(np.array(p) - truth))
+            rows["ballrig"][key].append(stage_rmse([err(l[key]) for _, l in lines]))
+            rows["gtsam"][key].append(stage_rmse([err(stated.get(i, (None, None))[which]) if stated.get(i) else None for i, _ in lines]))
+        print(f"shot {sid}: {len(times)} detections through iSAM2 ({dropped} out of stamp order dropped)", flush=True)
+
+    def mean_stage(per_shot):
+        out = []
+        for s in range(4):
+            v = [r[s] for r in per_shot if r[s] is not None]
+            out.append(sum(v) / len(v) if v else None)
+        return out
+
+    f = lambda x: "-" if x is None else f"{x:.3f}"
+    print(f"\n{a.session}, first {a.shots} shots; one run, this machine")
+    print(f"{'':10} {'median us':>10} {'p99 us':>10} {'max us':>10}")
+    lat = {}
+    for name in ("ballrig", "gtsam"):
+        med, p99, mx = pct(rows[name]["lat"])
+        lat[name] = (med, p99)
+        print(f"{name:10} {med*1e6:10.1f} {p99*1e6:10.1f} {mx*1e6:10.1f}")
+    print(f"speed-up: {lat['gtsam'][0]/lat['ballrig'][0]:.0f}x at the median, {lat['gtsam'][1]/lat['ballrig'][1]:.0f}x at p99")
+    print(f"\nlanding RMSE (m), mean over shots   stage 1  stage 2  stage 3  stage 4")
+    for key in ("first", "second"):
+        for name in ("ballrig", "gtsam"):
+            print(f"{key + ' ' + name:35} " + "  ".join(f"{f(x):>7}" for x in mean_stage(rows[name][key])))
+
+
+if __name__ == "__main__":
+    main()
