@@ -196,8 +196,35 @@ impl Smoother {
                 let mut p = a.l() + a.v() * tau;
                 p.z = params.contact_z();
                 self.bounces[a.seg as usize] = Some((a.t + tau, p));
+                return;
             }
         }
+        // The straddling states have been marginalised: for a while longer
+        // the oldest state after the bounce, still being refined, locates it
+        // better than the frozen straddle did (model error over <= 30 ms
+        // back is ~1 mm).
+        let first = self.nodes[0];
+        let s = first.seg as usize;
+        if s == 0 || s > 2 {
+            return;
+        }
+        let Some((tb, _)) = self.bounces[s - 1] else {
+            return;
+        };
+        if first.t - tb > 0.03 {
+            return;
+        }
+        let (l, v) = (first.l(), first.v());
+        let g = params.gravity;
+        let disc = v.z * v.z + 2.0 * g * (l.z - params.contact_z());
+        if disc < 0.0 {
+            return;
+        }
+        let tau = (-v.z + disc.sqrt()) / g;
+        let a = acceleration(&v, &self.spins[s], params);
+        let mut p = l - v * tau + a * (0.5 * tau * tau);
+        p.z = params.contact_z();
+        self.bounces[s - 1] = Some((first.t - tau, p));
     }
 
     /// Index at which a state at time t belongs (after any equal stamps).

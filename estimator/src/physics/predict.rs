@@ -134,6 +134,38 @@ pub fn predict_landings(
     out
 }
 
+/// Points along the predicted path (every `dt`), through the first bounce
+/// to the second landing: for drawing, not for the per-detection path.
+pub fn predict_path(state: &BallState, params: &BallParams, dt: f64, horizon: f64) -> Vec<Vec3> {
+    let contact = params.contact_z();
+    let (mut p, mut v, mut w) = (state.p, state.v, state.w);
+    let mut out = vec![p];
+    let mut landed = 0;
+    let mut t = 0.0;
+    while t < horizon {
+        let (p1, v1) = rk4_step(&p, &v, &w, dt, params);
+        t += dt;
+        if p1.z <= contact && v1.z < 0.0 {
+            landed += 1;
+            let mut pc = p1;
+            pc.z = contact;
+            out.push(pc);
+            if landed == 2 {
+                break;
+            }
+            let (vb, wb) = bounce(&v1, &w, params);
+            p = pc;
+            v = vb;
+            w = wb;
+            continue;
+        }
+        p = p1;
+        v = v1;
+        out.push(p);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

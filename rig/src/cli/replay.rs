@@ -2,7 +2,8 @@
 
 use crate::replay::engine::SpinPriorMode;
 use crate::replay::network::NetworkOptions;
-use crate::replay::{run_fast, EstimatorKind, ReplayOptions};
+use crate::replay::realtime::RealtimeOptions;
+use crate::replay::{run_fast, run_realtime, EstimatorKind, ReplayOptions};
 use crate::results::Results;
 use std::path::PathBuf;
 
@@ -19,6 +20,19 @@ pub struct Args {
     /// As fast as possible, deterministic.
     #[arg(long)]
     pub fast: bool,
+    /// Real-time replay speed (2 = twice as fast as recorded).
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// Cores for the replayer and the tracker, as A,B.
+    #[arg(long, default_value = "0,1", value_parser = parse_cores)]
+    pub cores: (usize, usize),
+    /// Deadline of a prediction after its detection was sent (a miss is
+    /// counted beyond it).
+    #[arg(long, default_value = "5ms", value_parser = parse_duration_ns)]
+    pub budget: i64,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
     /// Write the results JSON here (results-format.md).
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -40,6 +54,10 @@ pub struct Args {
     /// Seed of the injected network.
     #[arg(long, default_value_t = 1)]
     pub net_seed: u64,
+    /// Write the estimates (state, landing statement, Foxglove markers) to
+    /// this MCAP file.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
     /// Write one JSON line per detection: outcome, compute time, estimate.
     #[arg(long)]
     pub trace: Option<PathBuf>,
@@ -71,6 +89,19 @@ pub fn parse_duration_ns(s: &str) -> Result<i64, String> {
         return Err(format!("`{s}`: a duration is finite and not negative"));
     }
     Ok((v * mult).round() as i64)
+}
+
+fn parse_cores(s: &str) -> Result<(usize, usize), String> {
+    let (a, b) = s.split_once(',').ok_or("expected two cores, e.g. 0,1")?;
+    let a: usize = a
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{a}` is not a core number"))?;
+    let b: usize = b
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{b}` is not a core number"))?;
+    Ok((a, b))
 }
 
 pub fn default_session() -> PathBuf {
@@ -105,18 +136,103 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     };
     let mut trace = Vec::new();
     let want_trace = args.trace.is_some();
-    let results = run_fast(&opts, |e| {
+    let mut estimates = match &args.out {
+        Some(p) => {
+            let cams = crate::replay::read_cameras(&opts.session)?;
+            let truth = crate::truth::SessionTruth::read(&opts.session)?;
+            let mut meta = std::collections::BTreeMap::new();
+            meta.insert("session".into(), opts.session.display().to_string());
+            meta.insert("estimator".into(), opts.estimator.name().into());
+            meta.insert("spin_prior".into(), opts.spin_prior.name().into());
+            Some(crate::replay::estimates::EstimatesWriter::create(
+                p, &cams, &truth, meta,
+            )?)
+        }
+        None => None,
+    };
+    let mut write_error: Option<anyhow::Error> = None;
+    let mut record = |e: &crate::replay::Event| {
         if want_trace {
             if let Some(l) = crate::replay::export::trace_line(e) {
                 trace.push(l);
             }
         }
-    })?;
+        if let Some(w) = estimates.as_mut() {
+            if write_error.is_none() {
+                if let Err(err) = w.on_event(e) {
+                    write_error = Some(err);
+                }
+            }
+        }
+    };
+    let results = if args.fast {
+        run_fast(&opts, &mut record)?
+    } else {
+        if !(args.rate > 0.0 && args.rate.is_finite()) {
+            anyhow::bail!("--rate {}: a positive speed factor", args.rate);
+        }
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            signal_hook::flag::register(sig, stop.clone())?;
+        }
+        let rt = RealtimeOptions {
+            rate: args.rate,
+            cores: Some(args.cores),
+            budget_ns: args.budget,
+            stop,
+        };
+        let total = crate::truth::SessionTruth::read(&opts.session)?;
+        let span_ns = total
+            .shots
+            .values()
+            .filter_map(|s| s.end_ns)
+            .max()
+            .unwrap_or(0)
+            - total.epoch_ns;
+        let bar = if args.quiet {
+            indicatif::ProgressBar::hidden()
+        } else {
+            let b = indicatif::ProgressBar::new((span_ns.max(1) / 1_000_000) as u64);
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{elapsed_precise} [{bar:40}] {pos}/{len} ms of session {msg}",
+                )
+                .expect("template")
+                .progress_chars("=> "),
+            );
+            b
+        };
+        let (r, m) = run_realtime(&opts, &rt, &mut record, |t| {
+            bar.set_position((t / 1_000_000).max(0) as u64)
+        })?;
+        bar.finish_and_clear();
+        let core = |c: Option<usize>| {
+            c.map(|c| c.to_string())
+                .unwrap_or_else(|| "not pinned".into())
+        };
+        println!(
+            "cores: replayer on {} (asked {}), tracker on {} (asked {}); max queue depth {}; {} out of order{}",
+            core(m.cores_given.0),
+            args.cores.0,
+            core(m.cores_given.1),
+            args.cores.1,
+            m.queue_depth_max,
+            m.out_of_order,
+            if m.interrupted { "; INTERRUPTED" } else { "" }
+        );
+        r
+    };
     if let Some(p) = &args.trace {
         crate::replay::export::write_trace(p, &trace)?;
     }
     if let Some(p) = &args.export_tracks {
         crate::replay::export::export_tracks(&opts, p)?;
+    }
+    if let Some(w) = estimates.take() {
+        w.finish(results.complete)?;
+    }
+    if let Some(e) = write_error {
+        return Err(e.context("writing the estimates"));
     }
     if let Some(p) = &args.json {
         results.write(p)?;

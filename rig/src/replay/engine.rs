@@ -68,7 +68,8 @@ pub struct Engine {
     pub none_sigma_hz: f64,
     pub counts: DetectionCounts,
     dedup: Dedup,
-    current: Option<(u32, ShotScore)>,
+    /// Per shot, what the tracker stated after each of its detections.
+    open: std::collections::BTreeMap<u32, ShotScore>,
     pub scores: Vec<ShotScore>,
     pub spin_errors_hz: Vec<f64>,
     pub resets: Vec<String>,
@@ -94,7 +95,7 @@ impl Engine {
             none_sigma_hz: 30.0,
             counts: DetectionCounts::default(),
             dedup: Dedup::new(),
-            current: None,
+            open: std::collections::BTreeMap::new(),
             scores: Vec::new(),
             spin_errors_hz: Vec::new(),
             resets: Vec::new(),
@@ -130,12 +131,6 @@ impl Engine {
             }
         }
         prior
-    }
-
-    fn close_shot(&mut self) {
-        if let Some((_, s)) = self.current.take() {
-            self.scores.push(s);
-        }
     }
 
     /// Handles one delivery.
@@ -192,34 +187,27 @@ impl Engine {
 
     fn score(&mut self, stamp_ns: i64, est: &Option<Estimate>) {
         let abs = stamp_ns + self.truth.epoch_ns;
-        let shot = self.truth.shot_at(abs).map(|s| (s.id, s.bounces));
-        match shot {
-            None => self.close_shot(),
-            Some((id, bounces)) => {
-                if self.current.as_ref().map(|c| c.0) != Some(id) {
-                    self.close_shot();
-                    self.current = Some((
-                        id,
-                        ShotScore {
-                            stated: Vec::with_capacity(2048),
-                            truth: bounces,
-                        },
-                    ));
-                }
-                let st = Stated {
-                    first: est.and_then(|e| e.first.map(|l| l.p)),
-                    second: est.and_then(|e| e.second.map(|l| l.p)),
-                };
-                if let Some((_, s)) = self.current.as_mut() {
-                    s.stated.push(st);
-                }
-            }
-        }
+        let Some((id, bounces)) = self.truth.shot_at(abs).map(|s| (s.id, s.bounces)) else {
+            return;
+        };
+        let st = Stated {
+            first: est.and_then(|e| e.first.map(|l| l.p)),
+            second: est.and_then(|e| e.second.map(|l| l.p)),
+        };
+        self.open
+            .entry(id)
+            .or_insert_with(|| ShotScore {
+                stated: Vec::with_capacity(2048),
+                truth: bounces,
+            })
+            .stated
+            .push(st);
     }
 
-    /// Ends the replay: closes the open shot.
+    /// Ends the replay: the shots' scores, in shot order.
     pub fn finish(&mut self) {
-        self.close_shot();
+        let open = std::mem::take(&mut self.open);
+        self.scores.extend(open.into_values());
     }
 
     pub fn spin_prior_rmse_hz(&self) -> Option<f64> {

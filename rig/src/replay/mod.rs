@@ -3,8 +3,10 @@
 //! possible, deterministically; real time paces it against the clock.
 
 pub mod engine;
+pub mod estimates;
 pub mod export;
 pub mod network;
+pub mod realtime;
 pub mod schedule;
 
 use crate::results::{LandingBlock, LatencyBlock, Results};
@@ -157,6 +159,41 @@ pub fn run_fast_with(
     r.wall_s = wall;
     r.speed_x = (last_arrival as f64 * 1e-9) / wall.max(1e-9);
     Ok((r, engine.tracker))
+}
+
+/// Replays at true wall-clock timing (scaled by `rt.rate`).
+pub fn run_realtime(
+    opts: &ReplayOptions,
+    rt: &realtime::RealtimeOptions,
+    on_event: impl FnMut(&Event),
+    on_progress: impl FnMut(i64),
+) -> anyhow::Result<(Results, realtime::Measured)> {
+    let truth = SessionTruth::read(&opts.session)?;
+    let cams = read_cameras(&opts.session)?;
+    let tracker = make_tracker(opts.estimator, &cams, &opts.fg)?;
+    let engine = Engine::new(tracker, truth.clone(), opts.spin_prior);
+    let schedule = Schedule::new(
+        SessionReader::open(&opts.session)?,
+        truth.epoch_ns,
+        opts.network,
+    );
+    let n = &opts.network;
+    let max_delay = n.latency_ns + n.reorder_delay_ns + 8 * n.jitter_ns + 1_000_000;
+    let started = Instant::now();
+    let (mut engine, schedule, m) =
+        realtime::run(schedule, engine, max_delay, rt, on_event, on_progress);
+    engine.finish();
+    let mut r = results(opts, &engine, "realtime", &schedule);
+    r.latency_us = LatencyBlock {
+        compute: m.compute.percentiles().map(Into::into),
+        end_to_end: m.end_to_end.percentiles().map(Into::into),
+        pacing_error: m.pacing.percentiles().map(Into::into),
+    };
+    r.deadline_misses = m.deadline_misses;
+    r.complete = !m.interrupted;
+    r.wall_s = started.elapsed().as_secs_f64();
+    r.speed_x = rt.rate;
+    Ok((r, m))
 }
 
 fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedule) -> Results {

@@ -6,6 +6,7 @@ pub mod msgdef;
 pub mod msgs;
 pub mod problems;
 pub mod reader;
+pub mod viz;
 pub mod writer;
 
 pub use problems::{Problem, ProblemKind, Problems};

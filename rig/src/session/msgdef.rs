@@ -39,6 +39,23 @@ pub const BALL_BOUNCE: &str =
 pub const SPIN_LABEL: &str =
     "std_msgs/Header header\nuint32 shot_id\ngeometry_msgs/Vector3 spin\nstring source\n";
 
+pub const LANDING_PREDICTION: &str = "# A tracker's statement of the next two landings, after one detection.\n\
+std_msgs/Header header\nuint32 shot_id\nuint8 bounces_seen\n\
+bool has_first\nbool first_observed\ngeometry_msgs/Point first\nbuiltin_interfaces/Time first_time\n\
+bool has_second\nbool second_observed\ngeometry_msgs/Point second\nbuiltin_interfaces/Time second_time\n";
+pub const DURATION: &str = "int32 sec\nuint32 nanosec\n";
+pub const POSE: &str = "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n";
+pub const COLOR_RGBA: &str = "float32 r\nfloat32 g\nfloat32 b\nfloat32 a\n";
+/// visualization_msgs/Marker as ROS 2 Foxy defines it (no texture/mesh_file
+/// fields): readers use the definition embedded in the file.
+pub const MARKER: &str = "int32 ARROW=0\nint32 SPHERE=2\nint32 LINE_STRIP=4\nint32 SPHERE_LIST=7\n\
+int32 ADD=0\nint32 DELETE=2\nint32 DELETEALL=3\n\
+std_msgs/Header header\nstring ns\nint32 id\nint32 type\nint32 action\ngeometry_msgs/Pose pose\n\
+geometry_msgs/Vector3 scale\nstd_msgs/ColorRGBA color\nbuiltin_interfaces/Duration lifetime\nbool frame_locked\n\
+geometry_msgs/Point[] points\nstd_msgs/ColorRGBA[] colors\nstring text\nstring mesh_resource\n\
+bool mesh_use_embedded_materials\n";
+pub const MARKER_ARRAY: &str = "visualization_msgs/Marker[] markers\n";
+
 /// The text of every type ballrig knows, by `pkg/Type`.
 pub fn known(name: &str) -> Option<&'static str> {
     Some(match name {
@@ -58,6 +75,12 @@ pub fn known(name: &str) -> Option<&'static str> {
         "ballrig_msgs/BallState" => BALL_STATE,
         "ballrig_msgs/BallBounce" => BALL_BOUNCE,
         "ballrig_msgs/SpinLabel" => SPIN_LABEL,
+        "ballrig_msgs/LandingPrediction" => LANDING_PREDICTION,
+        "builtin_interfaces/Duration" => DURATION,
+        "geometry_msgs/Pose" => POSE,
+        "std_msgs/ColorRGBA" => COLOR_RGBA,
+        "visualization_msgs/Marker" => MARKER,
+        "visualization_msgs/MarkerArray" => MARKER_ARRAY,
         _ => return None,
     })
 }
@@ -76,8 +99,8 @@ pub fn normalize(name: &str, pkg: &str) -> String {
 }
 
 const PRIMITIVES: &[&str] = &[
-    "bool", "byte", "char", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64",
-    "uint64", "float32", "float64", "string", "wstring",
+    "duration", "bool", "byte", "char", "int8", "uint8", "int16", "uint16", "int32", "uint32",
+    "int64", "uint64", "float32", "float64", "string", "wstring",
 ];
 
 /// A field: its type (normalised, with any array suffix) and name.

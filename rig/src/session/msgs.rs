@@ -2,18 +2,23 @@
 
 use super::cdr::{CdrError, CdrReader, CdrWriter};
 
-/// A ROS 2 message ballrig reads and writes.
-pub trait RosMessage: Sized {
+/// A ROS 2 message ballrig writes.
+pub trait RosEncode {
     /// Schema name, `pkg/msg/Type`.
     const TYPE: &'static str;
     fn encode(&self, w: &mut CdrWriter);
-    fn decode(r: &mut CdrReader) -> Result<Self, CdrError>;
 
     fn to_cdr(&self) -> Vec<u8> {
         let mut w = CdrWriter::new();
         self.encode(&mut w);
         w.finish()
     }
+}
+
+/// A ROS 2 message ballrig also reads.
+pub trait RosMessage: RosEncode + Sized {
+    fn decode(r: &mut CdrReader) -> Result<Self, CdrError>;
+
     fn from_cdr(payload: &[u8]) -> Result<Self, CdrError> {
         Self::decode(&mut CdrReader::new(payload)?)
     }
@@ -70,7 +75,7 @@ pub struct BallDetection {
     pub confidence: f32,
 }
 
-impl RosMessage for BallDetection {
+impl RosEncode for BallDetection {
     const TYPE: &'static str = "ballrig_msgs/msg/BallDetection";
     fn encode(&self, w: &mut CdrWriter) {
         self.header.encode(w);
@@ -80,6 +85,9 @@ impl RosMessage for BallDetection {
         w.f32(self.radius);
         w.f32(self.confidence);
     }
+}
+
+impl RosMessage for BallDetection {
     fn decode(r: &mut CdrReader) -> Result<Self, CdrError> {
         Ok(Self {
             header: Header::decode(r)?,
@@ -103,7 +111,7 @@ pub struct PoseKeypoints {
     pub score: Vec<f32>,
 }
 
-impl RosMessage for PoseKeypoints {
+impl RosEncode for PoseKeypoints {
     const TYPE: &'static str = "ballrig_msgs/msg/PoseKeypoints";
     fn encode(&self, w: &mut CdrWriter) {
         self.header.encode(w);
@@ -114,6 +122,9 @@ impl RosMessage for PoseKeypoints {
         w.f32_seq(&self.y);
         w.f32_seq(&self.score);
     }
+}
+
+impl RosMessage for PoseKeypoints {
     fn decode(r: &mut CdrReader) -> Result<Self, CdrError> {
         Ok(Self {
             header: Header::decode(r)?,
@@ -134,13 +145,16 @@ pub struct ShotEvent {
     pub hitter: String,
 }
 
-impl RosMessage for ShotEvent {
+impl RosEncode for ShotEvent {
     const TYPE: &'static str = "ballrig_msgs/msg/ShotEvent";
     fn encode(&self, w: &mut CdrWriter) {
         self.header.encode(w);
         w.u32(self.shot_id);
         w.string(&self.hitter);
     }
+}
+
+impl RosMessage for ShotEvent {
     fn decode(r: &mut CdrReader) -> Result<Self, CdrError> {
         Ok(Self {
             header: Header::decode(r)?,
@@ -159,7 +173,7 @@ pub struct BallStateMsg {
     pub spin: [f64; 3],
 }
 
-impl RosMessage for BallStateMsg {
+impl RosEncode for BallStateMsg {
     const TYPE: &'static str = "ballrig_msgs/msg/BallState";
     fn encode(&self, w: &mut CdrWriter) {
         self.header.encode(w);
@@ -168,6 +182,9 @@ impl RosMessage for BallStateMsg {
         put_vec3(w, &self.velocity);
         put_vec3(w, &self.spin);
     }
+}
+
+impl RosMessage for BallStateMsg {
     fn decode(r: &mut CdrReader) -> Result<Self, CdrError> {
         Ok(Self {
             header: Header::decode(r)?,
@@ -187,7 +204,7 @@ pub struct BallBounce {
     pub position: [f64; 3],
 }
 
-impl RosMessage for BallBounce {
+impl RosEncode for BallBounce {
     const TYPE: &'static str = "ballrig_msgs/msg/BallBounce";
     fn encode(&self, w: &mut CdrWriter) {
         self.header.encode(w);
@@ -195,6 +212,9 @@ impl RosMessage for BallBounce {
         w.u32(self.index);
         put_vec3(w, &self.position);
     }
+}
+
+impl RosMessage for BallBounce {
     fn decode(r: &mut CdrReader) -> Result<Self, CdrError> {
         Ok(Self {
             header: Header::decode(r)?,
@@ -213,7 +233,7 @@ pub struct SpinLabel {
     pub source: String,
 }
 
-impl RosMessage for SpinLabel {
+impl RosEncode for SpinLabel {
     const TYPE: &'static str = "ballrig_msgs/msg/SpinLabel";
     fn encode(&self, w: &mut CdrWriter) {
         self.header.encode(w);
@@ -221,6 +241,9 @@ impl RosMessage for SpinLabel {
         put_vec3(w, &self.spin);
         w.string(&self.source);
     }
+}
+
+impl RosMessage for SpinLabel {
     fn decode(r: &mut CdrReader) -> Result<Self, CdrError> {
         Ok(Self {
             header: Header::decode(r)?,
@@ -248,7 +271,7 @@ pub struct CameraInfo {
     pub roi: (u32, u32, u32, u32, bool),
 }
 
-impl RosMessage for CameraInfo {
+impl RosEncode for CameraInfo {
     const TYPE: &'static str = "sensor_msgs/msg/CameraInfo";
     fn encode(&self, w: &mut CdrWriter) {
         self.header.encode(w);
@@ -267,6 +290,9 @@ impl RosMessage for CameraInfo {
         w.u32(self.roi.3);
         w.bool(self.roi.4);
     }
+}
+
+impl RosMessage for CameraInfo {
     fn decode(r: &mut CdrReader) -> Result<Self, CdrError> {
         Ok(Self {
             header: Header::decode(r)?,
@@ -305,7 +331,7 @@ pub struct TfMessage {
     pub transforms: Vec<TransformStamped>,
 }
 
-impl RosMessage for TfMessage {
+impl RosEncode for TfMessage {
     const TYPE: &'static str = "tf2_msgs/msg/TFMessage";
     fn encode(&self, w: &mut CdrWriter) {
         w.u32(self.transforms.len() as u32);
@@ -316,6 +342,9 @@ impl RosMessage for TfMessage {
             w.f64_array(&t.rotation);
         }
     }
+}
+
+impl RosMessage for TfMessage {
     fn decode(r: &mut CdrReader) -> Result<Self, CdrError> {
         // Each transform takes at least 8 + 4 + 4 + 56 bytes.
         let n = r.struct_seq_len("transforms", 72)?;

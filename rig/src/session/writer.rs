@@ -4,7 +4,7 @@
 //! reader never sees a half-written session under the final name.
 
 use super::msgdef;
-use super::msgs::RosMessage;
+use super::msgs::RosEncode;
 use mcap::records::{MessageHeader, Metadata};
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -56,7 +56,7 @@ impl SessionWriter {
         })
     }
 
-    fn channel<M: RosMessage>(&mut self, topic: &str) -> anyhow::Result<u16> {
+    fn channel<M: RosEncode>(&mut self, topic: &str) -> anyhow::Result<u16> {
         if let Some(&id) = self.channels.get(topic) {
             return Ok(id);
         }
@@ -80,7 +80,7 @@ impl SessionWriter {
 
     /// Writes one message. Times in ns: `log_time` on the central computer's
     /// clock, `publish_time` on the sender's.
-    pub fn write<M: RosMessage>(
+    pub fn write<M: RosEncode>(
         &mut self,
         topic: &str,
         log_time: u64,
@@ -98,6 +98,19 @@ impl SessionWriter {
             },
             &msg.to_cdr(),
         )?;
+        Ok(())
+    }
+
+    /// Adds a metadata record (e.g. a replay's completion).
+    pub fn write_metadata(
+        &mut self,
+        name: &str,
+        metadata: BTreeMap<String, String>,
+    ) -> anyhow::Result<()> {
+        self.writer.write_metadata(&Metadata {
+            name: name.into(),
+            metadata,
+        })?;
         Ok(())
     }
 
