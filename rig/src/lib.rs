@@ -4,9 +4,11 @@
 //! tracker) -> events -> scoring -> gates and reports.
 
 pub mod cli;
+pub mod datagram;
 pub mod replay;
 pub mod results;
 pub mod scoring;
+pub mod serve;
 pub mod session;
 pub mod sim;
 pub mod truth;

@@ -26,6 +26,8 @@ enum Command {
     Info(cli::info::Args),
     /// Replay a session through a tracker; print latency and landing error.
     Replay(cli::replay::Args),
+    /// Run the tracker as the field service on UDP datagrams.
+    Serve(cli::serve::Args),
 }
 
 fn main() {
@@ -34,6 +36,7 @@ fn main() {
         Command::Simulate(a) => cli::simulate::run(a),
         Command::Info(a) => cli::info::run(a),
         Command::Replay(a) => cli::replay::run(a),
+        Command::Serve(a) => cli::serve::run_cli(a),
     };
     match result {
         Ok(code) => std::process::exit(code),

@@ -28,7 +28,7 @@ pub struct LatencyBlock {
     pub pacing_error: Option<Pct>,
 }
 
-#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct DetectionCounts {
     pub received: u64,
     pub used: u64,
@@ -101,6 +101,9 @@ pub struct Results {
     pub wall_s: f64,
     #[serde(default)]
     pub speed_x: f64,
+    /// With the udp transport: what the field service received.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub serve: Option<crate::serve::ServeCounters>,
 }
 
 impl Results {

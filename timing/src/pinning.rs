@@ -37,3 +37,14 @@ pub fn monotonic_ns() -> i64 {
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec * 1_000_000_000 + ts.tv_nsec
 }
+
+/// Gives the calling thread SCHED_FIFO priority `prio` (1-99); false when
+/// not permitted (no root or CAP_SYS_NICE). Only for threads that sleep
+/// between bursts: a FIFO thread that spins starves its core.
+pub fn set_fifo_priority(prio: i32) -> bool {
+    let p = libc::sched_param {
+        sched_priority: prio,
+    };
+    // SAFETY: a valid sched_param for the calling thread (pid 0).
+    unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) == 0 }
+}

@@ -2,4 +2,5 @@
 
 pub mod info;
 pub mod replay;
+pub mod serve;
 pub mod simulate;

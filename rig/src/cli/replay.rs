@@ -3,7 +3,7 @@
 use crate::replay::engine::SpinPriorMode;
 use crate::replay::network::NetworkOptions;
 use crate::replay::realtime::RealtimeOptions;
-use crate::replay::{run_fast, run_realtime, EstimatorKind, ReplayOptions};
+use crate::replay::{run_fast, run_realtime, EstimatorKind, ReplayOptions, Transport};
 use crate::results::Results;
 use std::path::PathBuf;
 
@@ -30,6 +30,9 @@ pub struct Args {
     /// counted beyond it).
     #[arg(long, default_value = "5ms", value_parser = parse_duration_ns)]
     pub budget: i64,
+    /// How detections reach the tracker in real time.
+    #[arg(long, value_enum, default_value_t = Transport::Inproc)]
+    pub transport: Transport,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -202,7 +205,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             );
             b
         };
-        let (r, m) = run_realtime(&opts, &rt, &mut record, |t| {
+        let (r, m) = run_realtime(&opts, &rt, args.transport, &mut record, |t| {
             bar.set_position((t / 1_000_000).max(0) as u64)
         })?;
         bar.finish_and_clear();
@@ -211,9 +214,10 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
                 .unwrap_or_else(|| "not pinned".into())
         };
         println!(
-            "cores: replayer on {} (asked {}), tracker on {} (asked {}); max queue depth {}; {} out of order{}",
+            "cores: replayer on {} (asked {}{}), tracker on {} (asked {}); max queue depth {}; {} out of order{}",
             core(m.cores_given.0),
             args.cores.0,
+            if m.fifo { ", SCHED_FIFO" } else { "" },
             core(m.cores_given.1),
             args.cores.1,
             m.queue_depth_max,

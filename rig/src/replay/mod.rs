@@ -161,10 +161,20 @@ pub fn run_fast_with(
     Ok((r, engine.tracker))
 }
 
+/// How deliveries reach the tracker in a real-time replay.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Transport {
+    /// A delay queue between the two cores.
+    Inproc,
+    /// Real datagrams over loopback to the field service.
+    Udp,
+}
+
 /// Replays at true wall-clock timing (scaled by `rt.rate`).
 pub fn run_realtime(
     opts: &ReplayOptions,
     rt: &realtime::RealtimeOptions,
+    transport: Transport,
     on_event: impl FnMut(&Event),
     on_progress: impl FnMut(i64),
 ) -> anyhow::Result<(Results, realtime::Measured)> {
@@ -180,10 +190,26 @@ pub fn run_realtime(
     let n = &opts.network;
     let max_delay = n.latency_ns + n.reorder_delay_ns + 8 * n.jitter_ns + 1_000_000;
     let started = Instant::now();
-    let (mut engine, schedule, m) =
-        realtime::run(schedule, engine, max_delay, rt, on_event, on_progress);
+    let (mut engine, schedule, m, serve) = match transport {
+        Transport::Inproc => {
+            let (e, s, m) = realtime::run(schedule, engine, max_delay, rt, on_event, on_progress);
+            (e, s, m, None)
+        }
+        Transport::Udp => {
+            let (e, s, m, c) = realtime::run_udp(
+                schedule,
+                engine,
+                cams.iter().map(|c| c.id).collect(),
+                rt,
+                on_event,
+                on_progress,
+            )?;
+            (e, s, m, Some(c))
+        }
+    };
     engine.finish();
     let mut r = results(opts, &engine, "realtime", &schedule);
+    r.serve = serve;
     r.latency_us = LatencyBlock {
         compute: m.compute.percentiles().map(Into::into),
         end_to_end: m.end_to_end.percentiles().map(Into::into),
@@ -197,7 +223,7 @@ pub fn run_realtime(
 }
 
 fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedule) -> Results {
-    let mut counts = engine.counts.clone();
+    let mut counts = engine.counts;
     counts.lost_in_network = schedule.counts.lost;
     let landing = landing_rmse(&engine.scores);
     Results {
@@ -232,5 +258,6 @@ fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedul
             .collect(),
         wall_s: 0.0,
         speed_x: 0.0,
+        serve: None,
     }
 }

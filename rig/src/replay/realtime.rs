@@ -13,7 +13,7 @@ use super::schedule::{Delivery, Schedule};
 use super::Event;
 use ballrig_timing::histogram::Latency;
 use ballrig_timing::pacing::{OsSleeper, Pacer};
-use ballrig_timing::pinning::{monotonic_ns, pin_current};
+use ballrig_timing::pinning::{monotonic_ns, pin_current, set_fifo_priority};
 use ballrig_timing::spsc;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -52,6 +52,8 @@ pub struct Measured {
     pub cores_given: (Option<usize>, Option<usize>),
     pub interrupted: bool,
     pub backpressure: u64,
+    /// Whether the replayer got SCHED_FIFO priority.
+    pub fifo: bool,
 }
 
 #[derive(Clone, Copy)]
@@ -100,6 +102,63 @@ impl Ord for DeliveryKey {
     }
 }
 
+/// Reads the session ahead on its own thread (beside the replayer, at
+/// normal priority), so that chunk decompression never delays a send.
+struct Reader {
+    rx: spsc::Consumer<Delivery>,
+    done: Arc<AtomicBool>,
+    handle: std::thread::JoinHandle<Schedule>,
+}
+
+impl Reader {
+    fn spawn(mut schedule: Schedule, core: Option<usize>, stop: Arc<AtomicBool>) -> Self {
+        let (mut tx, rx) = spsc::channel::<Delivery>(1 << 15);
+        let done = Arc::new(AtomicBool::new(false));
+        let d = done.clone();
+        let handle = std::thread::spawn(move || {
+            if let Some(c) = core {
+                pin_current(c);
+            }
+            'read: while let Some(mut item) = schedule.next() {
+                while let Err(back) = tx.push(item) {
+                    item = back;
+                    if stop.load(Ordering::Relaxed) {
+                        break 'read;
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(1));
+                }
+            }
+            d.store(true, Ordering::Release);
+            schedule
+        });
+        Self { rx, done, handle }
+    }
+
+    /// Waits until the first deliveries are read (or the session is), so
+    /// the clock can start.
+    fn prefill(&self) {
+        while self.rx.len() < 4096 && !self.done.load(Ordering::Acquire) {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+    }
+
+    /// The next delivery; None at the end (or on stop).
+    fn next(&mut self, stop: &AtomicBool) -> Option<Delivery> {
+        loop {
+            if let Some(d) = self.rx.pop() {
+                return Some(d);
+            }
+            if self.done.load(Ordering::Acquire) {
+                return self.rx.pop();
+            }
+            if stop.load(Ordering::Relaxed) {
+                return None;
+            }
+            std::hint::spin_loop();
+        }
+    }
+}
+
 /// Runs the engine in real time; `on_event` runs on the calling thread.
 pub fn run(
     schedule: Schedule,
@@ -114,16 +173,19 @@ pub fn run(
     let done_sending = Arc::new(AtomicBool::new(false));
     let done_tracking = Arc::new(AtomicBool::new(false));
     let rate = rt.rate.max(1e-3);
-    // Session time 0 maps to now + 50 ms (threads start and pin).
-    let origin = monotonic_ns() + 50_000_000;
-    let wall = move |session_ns: i64| origin + (session_ns as f64 / rate) as i64;
     let (core_a, core_b) = rt.cores.map_or((None, None), |(a, b)| (Some(a), Some(b)));
 
     let stop = rt.stop.clone();
     let ds = done_sending.clone();
+    let mut reader = Reader::spawn(schedule, core_a, rt.stop.clone());
+    reader.prefill();
+    let origin = monotonic_ns() + 20_000_000;
+    let wall = move |session_ns: i64| origin + (session_ns as f64 / rate) as i64;
     let replayer = std::thread::spawn(move || {
         let given = core_a.and_then(pin_current);
-        let mut schedule = schedule;
+        // The replayer sleeps between sends: FIFO priority keeps the other
+        // threads from delaying its wake-ups (pacing error), where allowed.
+        let fifo = set_fifo_priority(10);
         let mut pacing = Latency::new();
         let clock = Mono;
         let pacer = Pacer::new(&clock, OsSleeper);
@@ -142,7 +204,7 @@ pub fn run(
                     .peek()
                     .is_none_or(|Reverse(k)| latest_arrival < k.0 + max_delay_ns)
             {
-                match schedule.next() {
+                match reader.next(&stop) {
                     Some(d) => {
                         latest_arrival = latest_arrival.max(d.arrival_ns);
                         pending
@@ -170,7 +232,8 @@ pub fn run(
             }
         }
         ds.store(true, Ordering::Release);
-        (schedule, pacing, given, backpressure)
+        let schedule = reader.handle.join().expect("reader thread");
+        (schedule, pacing, given, backpressure, fifo)
     });
 
     let stop = rt.stop.clone();
@@ -195,14 +258,20 @@ pub fn run(
                 if ds.load(Ordering::Acquire) && from_replayer.is_empty() {
                     break;
                 }
-                std::hint::spin_loop();
+                std::thread::sleep(std::time::Duration::from_micros(100));
                 continue;
             };
             let due = wall(next.0);
-            if monotonic_ns() < due {
-                // Spin: this core is the tracker's, and a datagram sent
-                // meanwhile may arrive first.
-                std::hint::spin_loop();
+            let now = monotonic_ns();
+            if now < due {
+                // Far from due: nap in short slices (a datagram sent
+                // meanwhile may arrive first, and a spinning core slows its
+                // sibling); close to due: spin.
+                if due - now > 400_000 {
+                    std::thread::sleep(std::time::Duration::from_micros(100));
+                } else {
+                    std::hint::spin_loop();
+                }
                 continue;
             }
             heap.pop();
@@ -242,7 +311,11 @@ pub fn run(
         (engine, m)
     });
 
-    // Main thread: outputs and progress.
+    // Main thread: outputs and progress, beside the replayer (which sleeps
+    // most of the time) rather than beside the spinning tracker.
+    if let Some(a) = core_a {
+        pin_current(a);
+    }
     let mut last_progress = 0;
     loop {
         let mut any = false;
@@ -261,10 +334,159 @@ pub fn run(
             std::thread::sleep(std::time::Duration::from_micros(500));
         }
     }
-    let (schedule, pacing, given_a, backpressure) = replayer.join().expect("replayer thread");
+    let (schedule, pacing, given_a, backpressure, fifo) = replayer.join().expect("replayer thread");
     let (engine, mut m) = tracker.join().expect("tracker thread");
     m.pacing = pacing;
     m.cores_given.0 = given_a;
     m.backpressure = backpressure;
+    m.fifo = fifo;
     (engine, schedule, m)
+}
+
+/// The `udp` transport: the replayer sends real datagrams over loopback,
+/// one socket per camera host (and one for the rig's shot events), each at
+/// its arrival time (the injected delay applied at the sender, as netem on
+/// its egress would); the tracker thread runs the field service
+/// ([`crate::serve`]) on its socket.
+pub fn run_udp(
+    schedule: Schedule,
+    engine: Engine,
+    cameras: Vec<u8>,
+    rt: &RealtimeOptions,
+    mut on_event: impl FnMut(&Event),
+    mut on_progress: impl FnMut(i64),
+) -> std::io::Result<(Engine, Schedule, Measured, crate::serve::ServeCounters)> {
+    use crate::datagram::{Datagram, Payload};
+    use crate::replay::schedule::Kind;
+    use std::net::UdpSocket;
+    let socket = UdpSocket::bind("127.0.0.1:0")?;
+    let addr = socket.local_addr()?;
+    let (mut to_main, mut events) = spsc::channel::<Event>(1 << 16);
+    let done_sending = Arc::new(AtomicBool::new(false));
+    let done_tracking = Arc::new(AtomicBool::new(false));
+    let rate = rt.rate.max(1e-3);
+    let (core_a, core_b) = rt.cores.map_or((None, None), |(a, b)| (Some(a), Some(b)));
+
+    let stop = rt.stop.clone();
+    let ds = done_sending.clone();
+    let mut reader = Reader::spawn(schedule, core_a, rt.stop.clone());
+    reader.prefill();
+    let origin = monotonic_ns() + 20_000_000;
+    let wall = move |session_ns: i64| origin + (session_ns as f64 / rate) as i64;
+    let replayer = std::thread::spawn(move || -> std::io::Result<_> {
+        let given = core_a.and_then(pin_current);
+        let fifo = set_fifo_priority(10);
+        let mut socks: std::collections::HashMap<u8, UdpSocket> = std::collections::HashMap::new();
+        let rig = UdpSocket::bind("127.0.0.1:0")?;
+        let mut pacing = Latency::new();
+        let clock = Mono;
+        let pacer = Pacer::new(&clock, OsSleeper);
+        let stopped = || stop.load(Ordering::Relaxed);
+        while let Some(d) = reader.next(&stop) {
+            let due = wall(d.arrival_ns);
+            let Some(at) = pacer.wait_until(due, &stopped) else {
+                break;
+            };
+            pacing.record((at - due).abs());
+            let wire = wall(d.send_ns) + (at - due);
+            let (payload, sock) = match d.kind {
+                Kind::Detection {
+                    camera,
+                    stamp_ns,
+                    frame,
+                    u,
+                    v,
+                } => {
+                    let s = match socks.entry(camera) {
+                        std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+                        std::collections::hash_map::Entry::Vacant(e) => {
+                            e.insert(UdpSocket::bind("127.0.0.1:0")?)
+                        }
+                    };
+                    (
+                        Payload::Detection {
+                            camera,
+                            stamp_ns,
+                            frame,
+                            u,
+                            v,
+                            radius: 0.0,
+                            confidence: 1.0,
+                        },
+                        &*s,
+                    )
+                }
+                Kind::Shot { id, contact_ns } => (Payload::Shot { id, contact_ns }, &rig),
+            };
+            let dg = Datagram {
+                seq: d.seq,
+                wire_ns: wire,
+                copy: d.copy,
+                payload,
+            };
+            sock.send_to(&dg.encode(), addr)?;
+        }
+        ds.store(true, Ordering::Release);
+        let schedule = reader.handle.join().expect("reader thread");
+        Ok((schedule, pacing, given, fifo))
+    });
+
+    let stop = rt.stop.clone();
+    let ds = done_sending.clone();
+    let dt = done_tracking.clone();
+    let budget = rt.budget_ns;
+    let tracker = std::thread::spawn(move || -> std::io::Result<_> {
+        let given = core_b.and_then(pin_current);
+        let mut service = crate::serve::Service::new(engine, &cameras, None, Some(0));
+        service.budget_ns = budget;
+        let res = crate::serve::run(&socket, &mut service, &stop, &ds, |d, p, c| {
+            let mut ev = Event {
+                delivery: Delivery {
+                    arrival_ns: ((monotonic_ns() - origin) as f64 * rate) as i64,
+                    ..*d
+                },
+                outcome: p.outcome,
+                estimate: p.estimate,
+                compute_ns: c,
+            };
+            while let Err(back) = to_main.push(ev) {
+                ev = back;
+                std::hint::spin_loop();
+            }
+        });
+        dt.store(true, Ordering::Release);
+        res.map(|_| (service, given))
+    });
+
+    let mut last_progress = 0;
+    loop {
+        let mut any = false;
+        while let Some(e) = events.pop() {
+            on_event(&e);
+            any = true;
+            if e.delivery.arrival_ns - last_progress > 100_000_000 {
+                last_progress = e.delivery.arrival_ns;
+                on_progress(last_progress);
+            }
+        }
+        if done_tracking.load(Ordering::Acquire) && events.is_empty() {
+            break;
+        }
+        if !any {
+            std::thread::sleep(std::time::Duration::from_micros(500));
+        }
+    }
+    let (schedule, pacing, given_a, fifo) = replayer.join().expect("replayer thread")?;
+    let (service, given_b) = tracker.join().expect("tracker thread")?;
+    let m = Measured {
+        compute: service.compute,
+        end_to_end: service.end_to_end,
+        pacing,
+        deadline_misses: service.deadline_misses,
+        cores_given: (given_a, given_b),
+        interrupted: rt.stop.load(Ordering::Relaxed),
+        fifo,
+        ..Measured::default()
+    };
+    Ok((service.engine, schedule, m, service.counters))
 }

@@ -1,0 +1,259 @@
+//! The camera hosts' datagram format (version 1), which `ballrig serve`
+//! listens for and the replay's `udp` transport sends. Little-endian, fixed
+//! size, CRC-32 (IEEE) over everything before it.
+//!
+//! | offset | field | type |
+//! |---|---|---|
+//! | 0 | magic `BRGD` | 4 bytes |
+//! | 4 | version (1) | u8 |
+//! | 5 | kind: 1 detection, 2 shot event | u8 |
+//! | 6 | camera index | u8 |
+//! | 7 | copy (0, or 1 for a network duplicate; informative) | u8 |
+//! | 8 | sequence number | u64 |
+//! | 16 | wire time: sender's CLOCK_MONOTONIC when it entered the network, ns | i64 |
+//! | 24 | stamp: exposure (detection) or contact (shot), ns | i64 |
+//! | 32 | frame counter (detection) or shot id (shot) | u32 |
+//! | 36 | reserved, 0 | u32 |
+//! | 40 | u, px | f64 |
+//! | 48 | v, px | f64 |
+//! | 56 | radius, px | f32 |
+//! | 60 | confidence | f32 |
+//! | 64 | reserved, 0 | u32 |
+//! | 68 | CRC-32 of bytes 0..68 | u32 |
+//!
+//! Predictions (`BRGP`, version 1, 132 bytes): magic, version, flags (bit 0
+//! first known, 1 first observed, 2 second known, 3 second observed),
+//! bounces seen, 1 reserved byte, sequence of the detection (u64), estimate
+//! time (f64, s), position, velocity, spin (3 x f64 each), first landing
+//! (x, y, z, t), second landing (x, y, z, t), CRC-32 of all before it.
+
+pub const DETECTION_SIZE: usize = 72;
+pub const PREDICTION_SIZE: usize = 132;
+pub const MAGIC: &[u8; 4] = b"BRGD";
+pub const PREDICTION_MAGIC: &[u8; 4] = b"BRGP";
+pub const VERSION: u8 = 1;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Payload {
+    Detection {
+        camera: u8,
+        stamp_ns: i64,
+        frame: u32,
+        u: f64,
+        v: f64,
+        radius: f32,
+        confidence: f32,
+    },
+    Shot {
+        id: u32,
+        contact_ns: i64,
+    },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Datagram {
+    pub seq: u64,
+    pub wire_ns: i64,
+    pub copy: u8,
+    pub payload: Payload,
+}
+
+/// Why a datagram was dropped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum DatagramError {
+    #[error("{0} bytes: shorter than the {DETECTION_SIZE}-byte datagram")]
+    Truncated(usize),
+    #[error("{0} bytes: longer than the {DETECTION_SIZE}-byte datagram")]
+    Oversized(usize),
+    #[error("magic {0:02x?}, expected `BRGD`")]
+    WrongMagic([u8; 4]),
+    #[error("version {0}, expected {VERSION}")]
+    Version(u8),
+    #[error("CRC-32 {got:08x}, computed {want:08x}")]
+    Checksum { got: u32, want: u32 },
+    #[error("unknown kind {0}")]
+    Kind(u8),
+}
+
+impl Datagram {
+    pub fn encode(&self) -> [u8; DETECTION_SIZE] {
+        let mut b = [0u8; DETECTION_SIZE];
+        b[0..4].copy_from_slice(MAGIC);
+        b[4] = VERSION;
+        b[7] = self.copy;
+        b[8..16].copy_from_slice(&self.seq.to_le_bytes());
+        b[16..24].copy_from_slice(&self.wire_ns.to_le_bytes());
+        match self.payload {
+            Payload::Detection {
+                camera,
+                stamp_ns,
+                frame,
+                u,
+                v,
+                radius,
+                confidence,
+            } => {
+                b[5] = 1;
+                b[6] = camera;
+                b[24..32].copy_from_slice(&stamp_ns.to_le_bytes());
+                b[32..36].copy_from_slice(&frame.to_le_bytes());
+                b[40..48].copy_from_slice(&u.to_le_bytes());
+                b[48..56].copy_from_slice(&v.to_le_bytes());
+                b[56..60].copy_from_slice(&radius.to_le_bytes());
+                b[60..64].copy_from_slice(&confidence.to_le_bytes());
+            }
+            Payload::Shot { id, contact_ns } => {
+                b[5] = 2;
+                b[24..32].copy_from_slice(&contact_ns.to_le_bytes());
+                b[32..36].copy_from_slice(&id.to_le_bytes());
+            }
+        }
+        let crc = crc32fast::hash(&b[..68]);
+        b[68..72].copy_from_slice(&crc.to_le_bytes());
+        b
+    }
+
+    pub fn decode(b: &[u8]) -> Result<Datagram, DatagramError> {
+        if b.len() < DETECTION_SIZE {
+            return Err(DatagramError::Truncated(b.len()));
+        }
+        if b.len() > DETECTION_SIZE {
+            return Err(DatagramError::Oversized(b.len()));
+        }
+        let magic: [u8; 4] = b[0..4].try_into().unwrap();
+        if &magic != MAGIC {
+            return Err(DatagramError::WrongMagic(magic));
+        }
+        if b[4] != VERSION {
+            return Err(DatagramError::Version(b[4]));
+        }
+        let got = u32::from_le_bytes(b[68..72].try_into().unwrap());
+        let want = crc32fast::hash(&b[..68]);
+        if got != want {
+            return Err(DatagramError::Checksum { got, want });
+        }
+        let i64_at = |o: usize| i64::from_le_bytes(b[o..o + 8].try_into().unwrap());
+        let u32_at = |o: usize| u32::from_le_bytes(b[o..o + 4].try_into().unwrap());
+        let f64_at = |o: usize| f64::from_le_bytes(b[o..o + 8].try_into().unwrap());
+        let f32_at = |o: usize| f32::from_le_bytes(b[o..o + 4].try_into().unwrap());
+        let payload = match b[5] {
+            1 => Payload::Detection {
+                camera: b[6],
+                stamp_ns: i64_at(24),
+                frame: u32_at(32),
+                u: f64_at(40),
+                v: f64_at(48),
+                radius: f32_at(56),
+                confidence: f32_at(60),
+            },
+            2 => Payload::Shot {
+                id: u32_at(32),
+                contact_ns: i64_at(24),
+            },
+            k => return Err(DatagramError::Kind(k)),
+        };
+        Ok(Datagram {
+            seq: u64::from_le_bytes(b[8..16].try_into().unwrap()),
+            wire_ns: i64_at(16),
+            copy: b[7],
+            payload,
+        })
+    }
+}
+
+/// A landing prediction as sent by `ballrig serve`.
+pub fn encode_prediction(
+    seq: u64,
+    e: &ballrig_estimator::tracker::Estimate,
+) -> [u8; PREDICTION_SIZE] {
+    let mut b = [0u8; PREDICTION_SIZE];
+    b[0..4].copy_from_slice(PREDICTION_MAGIC);
+    b[4] = VERSION;
+    let mut flags = 0u8;
+    if let Some(f) = e.first {
+        flags |= 1 | if f.observed { 2 } else { 0 };
+    }
+    if let Some(s) = e.second {
+        flags |= 4 | if s.observed { 8 } else { 0 };
+    }
+    b[5] = flags;
+    b[6] = e.bounces;
+    b[8..16].copy_from_slice(&seq.to_le_bytes());
+    let mut o = 16;
+    let mut put = |x: f64, b: &mut [u8; PREDICTION_SIZE]| {
+        b[o..o + 8].copy_from_slice(&x.to_le_bytes());
+        o += 8;
+    };
+    put(e.t, &mut b);
+    for v in [e.state.p, e.state.v, e.state.w] {
+        for k in 0..3 {
+            put(v[k], &mut b);
+        }
+    }
+    for l in [e.first, e.second] {
+        let (p, t) = l.map(|l| (l.p, l.t)).unwrap_or_default();
+        for k in 0..3 {
+            put(p[k], &mut b);
+        }
+        put(t, &mut b);
+    }
+    debug_assert_eq!(o, PREDICTION_SIZE - 4);
+    let crc = crc32fast::hash(&b[..PREDICTION_SIZE - 4]);
+    b[PREDICTION_SIZE - 4..].copy_from_slice(&crc.to_le_bytes());
+    b
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_and_every_kind_of_damage() {
+        let d = Datagram {
+            seq: 77,
+            wire_ns: 123_456_789,
+            copy: 0,
+            payload: Payload::Detection {
+                camera: 4,
+                stamp_ns: 5_000_000_001,
+                frame: 9,
+                u: 700.5,
+                v: 12.25,
+                radius: 3.5,
+                confidence: 0.75,
+            },
+        };
+        let b = d.encode();
+        assert_eq!(Datagram::decode(&b), Ok(d));
+        assert_eq!(
+            Datagram::decode(&b[..40]),
+            Err(DatagramError::Truncated(40))
+        );
+        let mut long = b.to_vec();
+        long.push(0);
+        assert_eq!(Datagram::decode(&long), Err(DatagramError::Oversized(73)));
+        let mut m = b;
+        m[0] = b'X';
+        assert!(matches!(
+            Datagram::decode(&m),
+            Err(DatagramError::WrongMagic(_))
+        ));
+        let mut v = b;
+        v[4] = 2;
+        assert_eq!(Datagram::decode(&v), Err(DatagramError::Version(2)));
+        let mut c = b;
+        c[45] ^= 1;
+        assert!(matches!(
+            Datagram::decode(&c),
+            Err(DatagramError::Checksum { .. })
+        ));
+        let s = Datagram {
+            payload: Payload::Shot {
+                id: 3,
+                contact_ns: 42,
+            },
+            ..d
+        };
+        assert_eq!(Datagram::decode(&s.encode()), Ok(s));
+    }
+}

@@ -1,0 +1,269 @@
+//! The replay rig end to end: real time with nothing late equals fast; a
+//! replay stopped by SIGINT/SIGTERM leaves complete, readable outputs marked
+//! interrupted; the udp transport delivers every datagram to the field
+//! service; `ballrig serve` counts and drops every kind of malformed
+//! datagram and keeps serving.
+
+use rig::datagram::{Datagram, Payload, DETECTION_SIZE, PREDICTION_MAGIC};
+use rig::replay::engine::SpinPriorMode;
+use rig::replay::network::NetworkOptions;
+use rig::replay::realtime::RealtimeOptions;
+use rig::replay::{run_fast, run_realtime, EstimatorKind, ReplayOptions, Transport};
+use rig::results::Results;
+use rig::session::{ProblemKind, SessionReader};
+use std::io::{BufRead, BufReader};
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, OnceLock};
+use std::time::Duration;
+
+/// Real-time runs share the two cores: one at a time.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static M: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    M.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_ballrig")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ballrig-replay-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// A short simulated session (2 shots, ~9 s), made once.
+fn short() -> &'static Path {
+    static P: OnceLock<PathBuf> = OnceLock::new();
+    P.get_or_init(|| {
+        let p = tmp("short.mcap");
+        let ok = Command::new(bin())
+            .args(["simulate", "--shots", "2", "--seed", "11", "--out"])
+            .arg(&p)
+            .status()
+            .unwrap();
+        assert!(ok.success());
+        p
+    })
+}
+
+fn opts(session: &Path) -> ReplayOptions {
+    ReplayOptions {
+        session: session.to_path_buf(),
+        estimator: EstimatorKind::Fg,
+        spin_prior: SpinPriorMode::Label,
+        network: NetworkOptions::default(),
+        fg: Default::default(),
+    }
+}
+
+type Trace = Vec<(u64, [f64; 3], Option<[f64; 3]>, Option<[f64; 3]>)>;
+
+fn collect(e: &rig::replay::Event, v: &mut Trace) {
+    if let Some(est) = e.estimate {
+        if e.outcome.is_some() {
+            v.push((
+                e.delivery.seq,
+                est.state.p.into(),
+                est.first.map(|l| l.p.into()),
+                est.second.map(|l| l.p.into()),
+            ));
+        }
+    }
+}
+
+#[test]
+fn a_real_time_replay_with_nothing_late_gives_the_fast_estimates() {
+    let _one = serial();
+    let o = opts(short());
+    let mut fast = Trace::new();
+    run_fast(&o, |e| collect(e, &mut fast)).unwrap();
+    // A shared machine can delay the replayer past the 1 ms margin; such a
+    // run is recognised (out of order) and repeated.
+    for attempt in 0..3 {
+        let mut rt = Trace::new();
+        let ro = RealtimeOptions {
+            rate: 1.0,
+            cores: Some((0, 1)),
+            budget_ns: 5_000_000,
+            stop: Arc::new(AtomicBool::new(false)),
+        };
+        let (r, m) =
+            run_realtime(&o, &ro, Transport::Inproc, |e| collect(e, &mut rt), |_| {}).unwrap();
+        assert_eq!(r.mode, "realtime");
+        assert!(r.latency_us.end_to_end.is_some() && r.latency_us.pacing_error.is_some());
+        if m.out_of_order > 0 {
+            eprintln!(
+                "attempt {attempt}: {} deliveries out of order; again",
+                m.out_of_order
+            );
+            continue;
+        }
+        assert_eq!(rt.len(), fast.len());
+        assert!(rt == fast, "real-time estimates differ from fast ones");
+        return;
+    }
+    panic!("no real-time run without late deliveries in 3 attempts");
+}
+
+#[test]
+fn the_udp_transport_delivers_every_datagram_to_the_service() {
+    let _one = serial();
+    let o = opts(short());
+    let ro = RealtimeOptions {
+        rate: 2.0,
+        cores: Some((0, 1)),
+        budget_ns: 5_000_000,
+        stop: Arc::new(AtomicBool::new(false)),
+    };
+    let (r, _) = run_realtime(&o, &ro, Transport::Udp, |_| {}, |_| {}).unwrap();
+    let fast = run_fast(&o, |_| {}).unwrap();
+    let s = r.serve.expect("serve counters");
+    assert_eq!(s.valid, s.datagrams);
+    assert_eq!(
+        r.detections.received, fast.detections.received,
+        "no datagram lost on loopback"
+    );
+    assert!(r.detections.used > 1000);
+}
+
+fn stop_with(sig: i32, name: &str) {
+    let json = tmp(&format!("{name}.json"));
+    let out = tmp(&format!("{name}.mcap"));
+    let mut child = Command::new(bin())
+        .args(["replay", "--quiet", "--json"])
+        .arg(&json)
+        .arg("--out")
+        .arg(&out)
+        .arg(short())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(4000));
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(child.id() as i32, sig) };
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{name}: {status:?}");
+    let r: Results = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(!r.complete, "{name}: marked interrupted");
+    assert!(
+        r.detections.received > 0,
+        "{name}: what was processed is there"
+    );
+    let mut reader = SessionReader::open(&out).unwrap();
+    while reader.next().is_some() {}
+    let n: u64 = reader
+        .channels
+        .values()
+        .filter(|c| c.topic.starts_with("/estimate/"))
+        .map(|c| c.messages)
+        .sum();
+    assert_eq!(
+        reader.problems.count(ProblemKind::Truncated),
+        0,
+        "{name}: estimates MCAP is complete"
+    );
+    assert!(n > 10, "{name}: {n} messages");
+}
+
+#[test]
+fn sigint_and_sigterm_leave_complete_outputs_marked_interrupted() {
+    let _one = serial();
+    stop_with(libc::SIGINT, "sigint");
+    stop_with(libc::SIGTERM, "sigterm");
+}
+
+#[test]
+fn serve_counts_and_drops_every_kind_of_bad_datagram_and_keeps_serving() {
+    let calib = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap");
+    let preds = UdpSocket::bind("127.0.0.1:0").unwrap();
+    preds
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    let json = tmp("serve.json");
+    let mut child = Command::new(bin())
+        .args([
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--session-time",
+            "--calibration",
+        ])
+        .arg(&calib)
+        .arg("--predictions-to")
+        .arg(preds.local_addr().unwrap().to_string())
+        .arg("--json")
+        .arg(&json)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.as_mut().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .trim()
+        .strip_prefix("listening on ")
+        .expect("address line")
+        .to_string();
+    let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let good = |seq: u64, camera: u8| {
+        Datagram {
+            seq,
+            wire_ns: 0,
+            copy: 0,
+            payload: Payload::Detection {
+                camera,
+                stamp_ns: 1_000_000_000 + seq as i64 * 1_000_000,
+                frame: seq as u32,
+                u: 700.0,
+                v: 500.0,
+                radius: 3.0,
+                confidence: 0.9,
+            },
+        }
+        .encode()
+    };
+    let mut bad: Vec<Vec<u8>> = Vec::new();
+    bad.push(good(1, 0)[..40].to_vec()); // truncated
+    let mut long = good(2, 0).to_vec();
+    long.extend_from_slice(&[0; 8]);
+    bad.push(long); // oversized
+    let mut m = good(3, 0);
+    m[0] = b'Z';
+    bad.push(m.to_vec()); // wrong magic
+    let mut v = good(4, 0);
+    v[4] = 9;
+    bad.push(v.to_vec()); // version
+    let mut c = good(5, 0);
+    c[44] ^= 0x40;
+    bad.push(c.to_vec()); // checksum
+    bad.push(good(6, 200).to_vec()); // unknown camera
+    for b in &bad {
+        tx.send_to(b, &addr).unwrap();
+    }
+    for seq in 10..30u64 {
+        tx.send_to(&good(seq, (seq % 6) as u8), &addr).unwrap();
+    }
+    // The service keeps serving: a prediction comes back only once a track
+    // stands, so just check it still answers with valid datagrams counted.
+    std::thread::sleep(Duration::from_millis(300));
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    assert!(child.wait().unwrap().success());
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let c = &report["counters"];
+    assert_eq!(c["datagrams"], 26);
+    assert_eq!(c["truncated"], 1);
+    assert_eq!(c["oversized"], 1);
+    assert_eq!(c["wrong_magic"], 1);
+    assert_eq!(c["bad_version"], 1);
+    assert_eq!(c["bad_checksum"], 1);
+    assert_eq!(c["unknown_camera"], 1);
+    assert_eq!(c["valid"], 20);
+    assert_eq!(report["detections"]["received"], 20);
+    let _ = (DETECTION_SIZE, PREDICTION_MAGIC);
+}
