@@ -267,3 +267,51 @@ fn serve_counts_and_drops_every_kind_of_bad_datagram_and_keeps_serving() {
     assert_eq!(report["detections"]["received"], 20);
     let _ = (DETECTION_SIZE, PREDICTION_MAGIC);
 }
+
+fn rss_kb() -> u64 {
+    let s = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    s.lines()
+        .find(|l| l.starts_with("VmRSS:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_30_minute_session_streams_with_flat_memory() {
+    let p = tmp("thirty-minutes.mcap");
+    let ok = Command::new(bin())
+        .args(["simulate", "--shots", "380", "--seed", "30", "--out"])
+        .arg(&p)
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let size = std::fs::metadata(&p).unwrap().len();
+    let mut samples = Vec::new();
+    let mut n = 0u64;
+    let r = run_fast(&opts(&p), |_| {
+        n += 1;
+        if n % 20_000 == 0 {
+            samples.push(rss_kb());
+        }
+    })
+    .unwrap();
+    let _ = std::fs::remove_file(&p);
+    let duration = r.wall_s * r.speed_x;
+    let q = samples.len() / 4;
+    let early = samples[..q.max(1)].iter().copied().max().unwrap();
+    let late = samples[samples.len() / 2..].iter().copied().max().unwrap();
+    println!(
+        "{:.0} s session, {:.0} MB file, {} samples: RSS {} kB in the first quarter, at most {} kB in the second half",
+        duration,
+        size as f64 / 1e6,
+        samples.len(),
+        early,
+        late
+    );
+    assert!(duration > 1700.0, "{duration} s");
+    assert_eq!(r.shots, 380);
+    // Flat: the second half grows by less than 8 MB over the first quarter
+    // (the per-shot scores kept for the results, ~0.1 MB per 10 shots).
+    assert!(late < early + 8 * 1024, "{early} -> {late} kB");
+}

@@ -5,6 +5,9 @@
 //! compared horizontally with the truth. Per shot and stage the RMSE of those
 //! errors; mean and std over shots. A detection after which the tracker
 //! stated nothing (no track yet) contributes no error.
+//!
+//! A shot keeps two f32 errors per detection while it is open, and only its
+//! eight stage values once closed, so memory stays flat over long sessions.
 
 use ballrig_estimator::physics::Vec3;
 use serde::Serialize;
@@ -16,37 +19,63 @@ pub struct Stated {
     pub second: Option<Vec3>,
 }
 
-/// Per-shot accumulation.
-#[derive(Clone, Debug, Default)]
-pub struct ShotScore {
-    pub stated: Vec<Stated>,
-    pub truth: [Option<Vec3>; 2],
-}
-
 fn horiz(a: &Vec3, b: &Vec3) -> f64 {
     ((a.x - b.x).powi(2) + (a.y - b.y).powi(2)).sqrt()
 }
 
+/// An open shot: the errors after each of its detections (NaN: nothing
+/// stated, or no truth).
+#[derive(Clone, Debug, Default)]
+pub struct ShotScore {
+    pub errs: Vec<[f32; 2]>,
+    pub truth: [Option<Vec3>; 2],
+}
+
+/// A closed shot: RMSE per stage of each landing.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ShotStages {
+    pub stages: [[Option<f64>; 4]; 2],
+    pub has_truth: bool,
+}
+
 impl ShotScore {
+    pub fn push(&mut self, st: &Stated) {
+        let e = |p: Option<Vec3>, t: Option<Vec3>| match (p, t) {
+            (Some(p), Some(t)) => horiz(&p, &t) as f32,
+            _ => f32::NAN,
+        };
+        self.errs
+            .push([e(st.first, self.truth[0]), e(st.second, self.truth[1])]);
+    }
+
     /// RMSE per stage for landing `which` (0 first, 1 second).
     pub fn stage_rmse(&self, which: usize) -> [Option<f64>; 4] {
         let mut out = [None; 4];
-        let Some(truth) = self.truth[which] else {
+        if self.truth[which].is_none() {
             return out;
-        };
-        let n = self.stated.len();
+        }
+        let n = self.errs.len();
         for (s, o) in out.iter_mut().enumerate() {
             let (a, b) = (s * n / 4, (s + 1) * n / 4);
-            let errs: Vec<f64> = self.stated[a..b]
+            let (sum, k) = self.errs[a..b]
                 .iter()
-                .filter_map(|st| if which == 0 { st.first } else { st.second })
-                .map(|p| horiz(&p, &truth))
-                .collect();
-            if !errs.is_empty() {
-                *o = Some((errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt());
+                .map(|e| e[which])
+                .filter(|e| !e.is_nan())
+                .fold((0.0f64, 0usize), |(s, k), e| {
+                    (s + (e as f64).powi(2), k + 1)
+                });
+            if k > 0 {
+                *o = Some((sum / k as f64).sqrt());
             }
         }
         out
+    }
+
+    pub fn close(&self) -> ShotStages {
+        ShotStages {
+            stages: [self.stage_rmse(0), self.stage_rmse(1)],
+            has_truth: self.truth.iter().any(|t| t.is_some()),
+        }
     }
 }
 
@@ -79,9 +108,9 @@ fn stats(per_shot: &[[Option<f64>; 4]]) -> StageStats {
 }
 
 /// Aggregates shots into the results' landing block.
-pub fn landing_rmse(shots: &[ShotScore]) -> LandingRmse {
-    let first: Vec<_> = shots.iter().map(|s| s.stage_rmse(0)).collect();
-    let second: Vec<_> = shots.iter().map(|s| s.stage_rmse(1)).collect();
+pub fn landing_rmse(shots: &[ShotStages]) -> LandingRmse {
+    let first: Vec<_> = shots.iter().map(|s| s.stages[0]).collect();
+    let second: Vec<_> = shots.iter().map(|s| s.stages[1]).collect();
     LandingRmse {
         first: stats(&first),
         second: stats(&second),
@@ -100,16 +129,18 @@ mod tests {
             ..Default::default()
         };
         for k in 0..8 {
-            s.stated.push(Stated {
+            s.push(&Stated {
                 first: (k >= 2).then(|| Vec3::new(5.0 + 0.1 * k as f64, 0.0, 0.0)),
-                second: None,
+                second: Some(Vec3::zeros()),
             });
         }
         let r = s.stage_rmse(0);
         assert_eq!(r[0], None, "no statement in the first quarter");
         assert!(
-            (r[1].unwrap() - (0.2f64.powi(2) + 0.3f64.powi(2)).sqrt() / 2f64.sqrt()).abs() < 1e-12
+            (r[1].unwrap() - (0.2f64.powi(2) + 0.3f64.powi(2)).sqrt() / 2f64.sqrt()).abs() < 1e-6
         );
-        assert_eq!(s.stage_rmse(1), [None; 4]);
+        assert_eq!(s.stage_rmse(1), [None; 4], "no truth for the second");
+        let agg = landing_rmse(&[s.close(), s.close()]);
+        assert_eq!(agg.first.std[1], Some(0.0));
     }
 }

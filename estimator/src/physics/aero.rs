@@ -16,14 +16,22 @@ const MIN_SPEED: f64 = 1e-9;
 
 /// Acceleration of the ball centre, m/s^2.
 pub fn acceleration(v: &Vec3, w: &Vec3, params: &BallParams) -> Vec3 {
+    acceleration_with(v, w, w.norm(), params)
+}
+
+/// [`acceleration`] with |W| given: the landing prediction integrates
+/// with one spin per segment and saves a square root per evaluation.
+#[inline]
+pub fn acceleration_with(v: &Vec3, w: &Vec3, w_norm: f64, params: &BallParams) -> Vec3 {
     let g = Vec3::new(0.0, 0.0, -params.gravity);
     let speed = v.norm();
     if speed < MIN_SPEED {
         return g;
     }
     let c = params.aero_factor();
-    let s = params.radius * w.norm() / speed;
-    g + c * (-params.c_d * speed * v + params.radius * w.cross(v) / (1.0 + 2.0 * s))
+    // R (W x V) / (1 + 2 R |W| / |V|) = R |V| (W x V) / (|V| + 2 R |W|)
+    let r = params.radius;
+    g + c * (-params.c_d * speed * v + (r * speed / (speed + 2.0 * r * w_norm)) * w.cross(v))
 }
 
 /// d a / d V and d a / d W.

@@ -6,7 +6,8 @@
 //! fraction of the cost, and no allocation, since this runs after every
 //! detection.
 
-use super::{acceleration, bounce, BallParams, BallState, Vec3};
+use super::aero::acceleration_with;
+use super::{bounce, BallParams, BallState, Vec3};
 
 /// Where and when the ball centre meets the court (z = ground_z + R).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -43,13 +44,14 @@ impl Default for PredictOptions {
 }
 
 fn rk4_step(p: &Vec3, v: &Vec3, w: &Vec3, h: f64, params: &BallParams) -> (Vec3, Vec3) {
-    let a1 = acceleration(v, w, params);
+    let wn = w.norm();
+    let a1 = acceleration_with(v, w, wn, params);
     let v2 = v + a1 * (h / 2.0);
-    let a2 = acceleration(&v2, w, params);
+    let a2 = acceleration_with(&v2, w, wn, params);
     let v3 = v + a2 * (h / 2.0);
-    let a3 = acceleration(&v3, w, params);
+    let a3 = acceleration_with(&v3, w, wn, params);
     let v4 = v + a3 * h;
-    let a4 = acceleration(&v4, w, params);
+    let a4 = acceleration_with(&v4, w, wn, params);
     let p_next = p + (v + 2.0 * v2 + 2.0 * v3 + v4) * (h / 6.0);
     let v_next = v + (a1 + 2.0 * a2 + 2.0 * a3 + a4) * (h / 6.0);
     (p_next, v_next)

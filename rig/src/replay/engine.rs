@@ -4,7 +4,7 @@
 
 use super::schedule::{Delivery, Kind};
 use crate::results::DetectionCounts;
-use crate::scoring::{ShotScore, Stated};
+use crate::scoring::{ShotScore, ShotStages, Stated};
 use crate::truth::SessionTruth;
 use ballrig_estimator::physics::{Vec3, HZ};
 use ballrig_estimator::tracker::{Detection, Estimate, Outcome, Refusal, SpinPrior, Tracker};
@@ -70,7 +70,7 @@ pub struct Engine {
     dedup: Dedup,
     /// Per shot, what the tracker stated after each of its detections.
     open: std::collections::BTreeMap<u32, ShotScore>,
-    pub scores: Vec<ShotScore>,
+    pub scores: Vec<ShotStages>,
     pub spin_errors_hz: Vec<f64>,
     pub resets: Vec<String>,
 }
@@ -194,20 +194,29 @@ impl Engine {
             first: est.and_then(|e| e.first.map(|l| l.p)),
             second: est.and_then(|e| e.second.map(|l| l.p)),
         };
+        if !self.open.contains_key(&id) {
+            // A shot two before this one gets no more detections: close it.
+            while let Some((&old, _)) = self.open.first_key_value() {
+                if old + 1 >= id {
+                    break;
+                }
+                let s = self.open.remove(&old).expect("present");
+                self.scores.push(s.close());
+            }
+        }
         self.open
             .entry(id)
             .or_insert_with(|| ShotScore {
-                stated: Vec::with_capacity(2048),
+                errs: Vec::with_capacity(2048),
                 truth: bounces,
             })
-            .stated
-            .push(st);
+            .push(&st);
     }
 
     /// Ends the replay: the shots' scores, in shot order.
     pub fn finish(&mut self) {
         let open = std::mem::take(&mut self.open);
-        self.scores.extend(open.into_values());
+        self.scores.extend(open.into_values().map(|s| s.close()));
     }
 
     pub fn spin_prior_rmse_hz(&self) -> Option<f64> {

@@ -232,11 +232,7 @@ fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedul
         estimator: opts.estimator.name().into(),
         spin_prior: opts.spin_prior.name().into(),
         mode: mode.into(),
-        shots: engine
-            .scores
-            .iter()
-            .filter(|s| s.truth.iter().any(|t| t.is_some()))
-            .count() as u64,
+        shots: engine.scores.iter().filter(|s| s.has_truth).count() as u64,
         detections: counts,
         latency_us: LatencyBlock {
             compute: None,
