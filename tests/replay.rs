@@ -291,7 +291,7 @@ fn a_30_minute_session_streams_with_flat_memory() {
     let mut n = 0u64;
     let r = run_fast(&opts(&p), |_| {
         n += 1;
-        if n % 20_000 == 0 {
+        if n.is_multiple_of(20_000) {
             samples.push(rss_kb());
         }
     })

@@ -104,6 +104,10 @@ pub struct Results {
     /// With the udp transport: what the field service received.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub serve: Option<crate::serve::ServeCounters>,
+    /// CPU time the hypervisor took from this machine during a real-time
+    /// run, ms (Linux /proc/stat): stalls no pacing can avoid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steal_ms: Option<f64>,
 }
 
 impl Results {

@@ -38,6 +38,17 @@ pub fn monotonic_ns() -> i64 {
     ts.tv_sec * 1_000_000_000 + ts.tv_nsec
 }
 
+/// CPU time stolen by the hypervisor so far, ms, summed over CPUs (the
+/// `steal` column of /proc/stat); None where the kernel does not say.
+pub fn steal_ms() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let cpu = stat.lines().next()?;
+    let steal: f64 = cpu.split_whitespace().nth(8)?.parse().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    Some(steal * 1000.0 / hz.max(1.0))
+}
+
 /// Gives the calling thread SCHED_FIFO priority `prio` (1-99); false when
 /// not permitted (no root or CAP_SYS_NICE). Only for threads that sleep
 /// between bursts: a FIFO thread that spins starves its core.

@@ -271,6 +271,9 @@ pub fn print_summary(r: &Results) {
         }
     }
     println!("deadline misses: {}", r.deadline_misses);
+    if let Some(s) = r.steal_ms {
+        println!("hypervisor steal during the run: {s:.0} ms of CPU time");
+    }
     println!("landing RMSE (m), mean over shots    stage 1   stage 2   stage 3   stage 4");
     for (name, s) in [
         ("first bounce", &r.landing_rmse_m.first),

@@ -190,6 +190,7 @@ pub fn run_realtime(
     let n = &opts.network;
     let max_delay = n.latency_ns + n.reorder_delay_ns + 8 * n.jitter_ns + 1_000_000;
     let started = Instant::now();
+    let steal0 = ballrig_timing::pinning::steal_ms();
     let (mut engine, schedule, m, serve) = match transport {
         Transport::Inproc => {
             let (e, s, m) = realtime::run(schedule, engine, max_delay, rt, on_event, on_progress);
@@ -210,6 +211,9 @@ pub fn run_realtime(
     engine.finish();
     let mut r = results(opts, &engine, "realtime", &schedule);
     r.serve = serve;
+    r.steal_ms = steal0
+        .zip(ballrig_timing::pinning::steal_ms())
+        .map(|(a, b)| b - a);
     r.latency_us = LatencyBlock {
         compute: m.compute.percentiles().map(Into::into),
         end_to_end: m.end_to_end.percentiles().map(Into::into),
@@ -255,5 +259,6 @@ fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedul
         wall_s: 0.0,
         speed_x: 0.0,
         serve: None,
+        steal_ms: None,
     }
 }

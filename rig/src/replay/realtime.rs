@@ -242,6 +242,9 @@ pub fn run(
     let budget = rt.budget_ns;
     let tracker = std::thread::spawn(move || {
         let given = core_b.and_then(pin_current);
+        // It naps between deliveries and spins only near a due time, so FIFO
+        // priority cannot starve its core.
+        set_fifo_priority(10);
         let mut engine = engine;
         let mut m = Measured::default();
         let mut heap: BinaryHeap<Reverse<ByArrival>> = BinaryHeap::with_capacity(1 << 14);
@@ -437,6 +440,7 @@ pub fn run_udp(
     let budget = rt.budget_ns;
     let tracker = std::thread::spawn(move || -> std::io::Result<_> {
         let given = core_b.and_then(pin_current);
+        set_fifo_priority(10);
         let mut service = crate::serve::Service::new(engine, &cameras, None, Some(0));
         service.budget_ns = budget;
         let res = crate::serve::run(&socket, &mut service, &stop, &ds, |d, p, c| {
