@@ -57,6 +57,7 @@ fn opts(session: &Path) -> ReplayOptions {
         spin_prior: SpinPriorMode::Label,
         network: NetworkOptions::default(),
         fg: Default::default(),
+        baseline: Default::default(),
     }
 }
 

@@ -29,6 +29,7 @@ fn opts(spin: SpinPriorMode) -> ReplayOptions {
         spin_prior: spin,
         network: NetworkOptions::default(),
         fg: FgConfig::default(),
+        baseline: Default::default(),
     }
 }
 

@@ -1,6 +1,7 @@
 //! ballrig's estimators: the shared ball physics, cameras, the factor-graph
 //! tracker and (as they land) the EKF/AEKF baselines and the TCN spin prior.
 
+pub mod baseline;
 pub mod camera;
 pub mod fg;
 pub mod physics;

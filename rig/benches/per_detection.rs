@@ -87,7 +87,35 @@ fn bench(c: &mut Criterion) {
             t
         })
     });
+    let mut hists = Vec::new();
+    for (name, mut t) in [
+        (
+            "ekf",
+            Box::new(ballrig_estimator::baseline::ekf(&cams, Default::default()))
+                as Box<dyn Tracker>,
+        ),
+        (
+            "aekf",
+            Box::new(ballrig_estimator::baseline::aekf(&cams, Default::default())),
+        ),
+    ] {
+        let mut h = Latency::new();
+        g.bench_function(name, |b| {
+            b.iter_custom(|iters| {
+                let mut d = Duration::ZERO;
+                for _ in 0..iters {
+                    d += pass(t.as_mut(), &steps, &mut h) / n;
+                }
+                d
+            })
+        });
+        hists.push((name, h));
+    }
     g.finish();
+    for (name, h) in &hists {
+        let p = h.percentiles().unwrap();
+        println!("{name} per-detection compute over {} detections: p50 {:.1} us, p99 {:.1} us, max {:.1} us", h.len(), p.p50, p.p99, p.max);
+    }
     let p = hist.percentiles().unwrap();
     let q = hist.quantiles(&[0.999, 0.9999, 0.99999]);
     println!(

@@ -16,7 +16,9 @@ pub mod truth;
 pub use aero::{acceleration, acceleration_jacobians, AeroJacobians};
 pub use bounce::{bounce, bounce_jacobians, BounceJacobians};
 pub use params::BallParams;
-pub use predict::{predict_landings, predict_path, Landing, LandingPrediction, PredictOptions};
+pub use predict::{
+    predict_landings, predict_path, BounceModel, Landing, LandingPrediction, PredictOptions,
+};
 
 /// Three-vector in the world frame (m, m/s, rad/s).
 pub type Vec3 = nalgebra::Vector3<f64>;

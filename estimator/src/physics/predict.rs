@@ -26,12 +26,32 @@ pub struct LandingPrediction {
     pub second: Option<Landing>,
 }
 
+/// How a predicted flight bounces.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum BounceModel {
+    /// The paper's spin-coupled grip bounce ([`super::bounce`]).
+    Paper,
+    /// Per-axis restitution, V' = (e_x V_x, e_y V_y, -e_z V_z), spin
+    /// unchanged (the EKF's model, after ESTHER).
+    PerAxis([f64; 3]),
+}
+
+impl BounceModel {
+    pub fn apply(&self, v: &Vec3, w: &Vec3, params: &BallParams) -> (Vec3, Vec3) {
+        match self {
+            BounceModel::Paper => bounce(v, w, params),
+            BounceModel::PerAxis(e) => (Vec3::new(e[0] * v.x, e[1] * v.y, -e[2] * v.z), *w),
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 pub struct PredictOptions {
     /// RK4 step, s.
     pub dt: f64,
     /// Give up after this much flight time, s.
     pub horizon: f64,
+    pub bounce: BounceModel,
 }
 
 impl Default for PredictOptions {
@@ -39,6 +59,7 @@ impl Default for PredictOptions {
         Self {
             dt: 0.015,
             horizon: 6.0,
+            bounce: BounceModel::Paper,
         }
     }
 }
@@ -122,7 +143,7 @@ pub fn predict_landings(
                 return out;
             }
             landed += 1;
-            let (vb, wb) = bounce(&vc, &w, params);
+            let (vb, wb) = opts.bounce.apply(&vc, &w, params);
             p = pc;
             v = vb;
             w = wb;

@@ -30,6 +30,13 @@ pub struct Args {
     /// counted beyond it).
     #[arg(long, default_value = "5ms", value_parser = parse_duration_ns)]
     pub budget: i64,
+    /// What the EKF and AEKF are updated with: triangulated pairs of
+    /// detections (as published) or each pixel.
+    #[arg(long, value_enum, default_value_t = BaselineMeasurement::Pairs)]
+    pub baseline_measurement: BaselineMeasurement,
+    /// Two detections of different cameras pair within this window.
+    #[arg(long, default_value = "4ms", value_parser = parse_duration_ns)]
+    pub pairing_window: i64,
     /// How detections reach the tracker in real time.
     #[arg(long, value_enum, default_value_t = Transport::Inproc)]
     pub transport: Transport,
@@ -68,6 +75,12 @@ pub struct Args {
     /// model and cameras, for cross-checks.
     #[arg(long)]
     pub export_tracks: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum BaselineMeasurement {
+    Pairs,
+    Pixels,
 }
 
 /// "1ms", "250us", "2.5ms", "1s", "300ns" or plain ns.
@@ -136,6 +149,18 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             ..NetworkOptions::default()
         },
         fg: Default::default(),
+        baseline: ballrig_estimator::baseline::filter::FilterConfig {
+            measurement: match args.baseline_measurement {
+                BaselineMeasurement::Pairs => {
+                    ballrig_estimator::baseline::filter::Measurement::Pairs
+                }
+                BaselineMeasurement::Pixels => {
+                    ballrig_estimator::baseline::filter::Measurement::Pixels
+                }
+            },
+            pairing_window: args.pairing_window as f64 * 1e-9,
+            ..Default::default()
+        },
     };
     let mut trace = Vec::new();
     let want_trace = args.trace.is_some();

@@ -35,7 +35,15 @@ pub struct Args {
 
 pub fn run_cli(args: Args) -> anyhow::Result<i32> {
     let cams = read_cameras(&args.calibration)?;
-    let tracker = make_tracker(args.estimator, &cams, &Default::default())?;
+    let opts = crate::replay::ReplayOptions {
+        session: args.calibration.clone(),
+        estimator: args.estimator,
+        spin_prior: args.spin_prior,
+        network: Default::default(),
+        fg: Default::default(),
+        baseline: Default::default(),
+    };
+    let tracker = make_tracker(args.estimator, &cams, &opts)?;
     let engine = Engine::new(tracker, SessionTruth::default(), args.spin_prior);
     let socket =
         UdpSocket::bind(args.listen).map_err(|e| anyhow::anyhow!("{}: {e}", args.listen))?;

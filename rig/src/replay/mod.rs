@@ -48,18 +48,22 @@ pub struct ReplayOptions {
     pub spin_prior: SpinPriorMode,
     pub network: NetworkOptions,
     pub fg: FgConfig,
+    /// The EKF's and AEKF's configuration (measurement mode, pairing).
+    pub baseline: ballrig_estimator::baseline::filter::FilterConfig,
 }
 
 /// Builds the tracker for a session's cameras.
 pub fn make_tracker(
     kind: EstimatorKind,
     cams: &[Camera],
-    fg: &FgConfig,
+    opts: &ReplayOptions,
 ) -> anyhow::Result<Box<dyn Tracker + Send>> {
-    match kind {
-        EstimatorKind::Fg => Ok(Box::new(FgTracker::new(cams, *fg))),
-        other => anyhow::bail!("estimator `{}` is not available yet", other.name()),
-    }
+    use ballrig_estimator::baseline;
+    Ok(match kind {
+        EstimatorKind::Fg => Box::new(FgTracker::new(cams, opts.fg)),
+        EstimatorKind::Ekf => Box::new(baseline::ekf(cams, opts.baseline)),
+        EstimatorKind::Aekf => Box::new(baseline::aekf(cams, opts.baseline)),
+    })
 }
 
 /// Reads the calibration at the head of a session (everything before the
@@ -92,7 +96,7 @@ pub struct Event {
 /// Replays as fast as possible. `on_event` sees every processed delivery.
 pub fn run_fast(opts: &ReplayOptions, on_event: impl FnMut(&Event)) -> anyhow::Result<Results> {
     let cams = read_cameras(&opts.session)?;
-    let tracker = make_tracker(opts.estimator, &cams, &opts.fg)?;
+    let tracker = make_tracker(opts.estimator, &cams, opts)?;
     run_fast_with(opts, tracker, on_event).map(|(r, _)| r)
 }
 
@@ -180,7 +184,7 @@ pub fn run_realtime(
 ) -> anyhow::Result<(Results, realtime::Measured)> {
     let truth = SessionTruth::read(&opts.session)?;
     let cams = read_cameras(&opts.session)?;
-    let tracker = make_tracker(opts.estimator, &cams, &opts.fg)?;
+    let tracker = make_tracker(opts.estimator, &cams, opts)?;
     let engine = Engine::new(tracker, truth.clone(), opts.spin_prior);
     let schedule = Schedule::new(
         SessionReader::open(&opts.session)?,

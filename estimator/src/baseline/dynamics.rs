@@ -1,0 +1,185 @@
+//! The filters' motion models on the shared physics: ballistic [p, v]
+//! (gravity and drag, no spin: the EKF) and [p, v, w] with Magnus lift and
+//! the paper's spin-coupled bounce (the AEKF). Both integrate with RK4 and
+//! linearise with F = I + A dt + (A dt)^2 / 2, which is ample for the few ms
+//! between measurements.
+
+use crate::fg::factors::bounce::time_to_contact;
+use crate::physics::{
+    acceleration, acceleration_jacobians, bounce_jacobians, BallParams, BallState, BounceModel,
+    Mat3, Vec3,
+};
+use nalgebra::{SMatrix, SVector};
+
+pub trait Dynamics<const N: usize> {
+    fn params(&self) -> &BallParams;
+    /// Time derivative and its Jacobian A.
+    fn derivative(&self, x: &SVector<f64, N>) -> (SVector<f64, N>, SMatrix<f64, N, N>);
+    /// The state just after a bounce, and its Jacobian.
+    fn bounce(&self, x: &SVector<f64, N>) -> (SVector<f64, N>, SMatrix<f64, N, N>);
+    /// Process noise over dt.
+    fn process_noise(&self, dt: f64) -> SMatrix<f64, N, N>;
+    fn ball(&self, x: &SVector<f64, N>) -> BallState;
+    fn bounce_model(&self) -> BounceModel;
+}
+
+fn pv<const N: usize>(x: &SVector<f64, N>) -> (Vec3, Vec3) {
+    (
+        x.fixed_rows::<3>(0).into_owned(),
+        x.fixed_rows::<3>(3).into_owned(),
+    )
+}
+
+/// White-acceleration noise on [p, v] of std `q` m/s^2 (a block of Q).
+fn pv_noise<const N: usize>(q: f64, dt: f64) -> SMatrix<f64, N, N> {
+    let mut m = SMatrix::<f64, N, N>::zeros();
+    let q2 = q * q;
+    for k in 0..3 {
+        m[(k, k)] = q2 * dt.powi(3) / 3.0;
+        m[(k, k + 3)] = q2 * dt.powi(2) / 2.0;
+        m[(k + 3, k)] = q2 * dt.powi(2) / 2.0;
+        m[(k + 3, k + 3)] = q2 * dt;
+    }
+    m
+}
+
+/// Ballistic: gravity and drag only; bounce by per-axis restitution.
+#[derive(Clone, Copy, Debug)]
+pub struct Ballistic {
+    pub params: BallParams,
+    pub restitution: [f64; 3],
+    pub accel_sigma: f64,
+}
+
+impl Dynamics<6> for Ballistic {
+    fn params(&self) -> &BallParams {
+        &self.params
+    }
+    fn derivative(&self, x: &SVector<f64, 6>) -> (SVector<f64, 6>, SMatrix<f64, 6, 6>) {
+        let (_, v) = pv(x);
+        let a = acceleration(&v, &Vec3::zeros(), &self.params);
+        let j = acceleration_jacobians(&v, &Vec3::zeros(), &self.params);
+        let mut d = SVector::<f64, 6>::zeros();
+        d.fixed_rows_mut::<3>(0).copy_from(&v);
+        d.fixed_rows_mut::<3>(3).copy_from(&a);
+        let mut am = SMatrix::<f64, 6, 6>::zeros();
+        am.fixed_view_mut::<3, 3>(0, 3).copy_from(&Mat3::identity());
+        am.fixed_view_mut::<3, 3>(3, 3).copy_from(&j.d_v);
+        (d, am)
+    }
+    fn bounce(&self, x: &SVector<f64, 6>) -> (SVector<f64, 6>, SMatrix<f64, 6, 6>) {
+        let e = self.restitution;
+        let mut f = SMatrix::<f64, 6, 6>::identity();
+        f[(3, 3)] = e[0];
+        f[(4, 4)] = e[1];
+        f[(5, 5)] = -e[2];
+        (f * x, f)
+    }
+    fn process_noise(&self, dt: f64) -> SMatrix<f64, 6, 6> {
+        pv_noise(self.accel_sigma, dt)
+    }
+    fn ball(&self, x: &SVector<f64, 6>) -> BallState {
+        let (p, v) = pv(x);
+        BallState {
+            p,
+            v,
+            w: Vec3::zeros(),
+        }
+    }
+    fn bounce_model(&self) -> BounceModel {
+        BounceModel::PerAxis(self.restitution)
+    }
+}
+
+/// With spin as hidden state: Magnus lift and the paper's bounce; spin a
+/// random walk of std `spin_sigma` rad/s per sqrt(s).
+#[derive(Clone, Copy, Debug)]
+pub struct Spinning {
+    pub params: BallParams,
+    pub accel_sigma: f64,
+    pub spin_sigma: f64,
+}
+
+impl Dynamics<9> for Spinning {
+    fn params(&self) -> &BallParams {
+        &self.params
+    }
+    fn derivative(&self, x: &SVector<f64, 9>) -> (SVector<f64, 9>, SMatrix<f64, 9, 9>) {
+        let (_, v) = pv(x);
+        let w: Vec3 = x.fixed_rows::<3>(6).into_owned();
+        let a = acceleration(&v, &w, &self.params);
+        let j = acceleration_jacobians(&v, &w, &self.params);
+        let mut d = SVector::<f64, 9>::zeros();
+        d.fixed_rows_mut::<3>(0).copy_from(&v);
+        d.fixed_rows_mut::<3>(3).copy_from(&a);
+        let mut am = SMatrix::<f64, 9, 9>::zeros();
+        am.fixed_view_mut::<3, 3>(0, 3).copy_from(&Mat3::identity());
+        am.fixed_view_mut::<3, 3>(3, 3).copy_from(&j.d_v);
+        am.fixed_view_mut::<3, 3>(3, 6).copy_from(&j.d_w);
+        (d, am)
+    }
+    fn bounce(&self, x: &SVector<f64, 9>) -> (SVector<f64, 9>, SMatrix<f64, 9, 9>) {
+        let b = bounce_jacobians(&self.params);
+        let mut f = SMatrix::<f64, 9, 9>::zeros();
+        f.fixed_view_mut::<3, 3>(0, 0).copy_from(&Mat3::identity());
+        f.fixed_view_mut::<3, 3>(3, 3).copy_from(&b.dv_dv);
+        f.fixed_view_mut::<3, 3>(3, 6).copy_from(&b.dv_dw);
+        f.fixed_view_mut::<3, 3>(6, 3).copy_from(&b.dw_dv);
+        f.fixed_view_mut::<3, 3>(6, 6).copy_from(&b.dw_dw);
+        (f * x, f)
+    }
+    fn process_noise(&self, dt: f64) -> SMatrix<f64, 9, 9> {
+        let mut q = pv_noise::<9>(self.accel_sigma, dt);
+        for k in 6..9 {
+            q[(k, k)] = self.spin_sigma * self.spin_sigma * dt;
+        }
+        q
+    }
+    fn ball(&self, x: &SVector<f64, 9>) -> BallState {
+        let (p, v) = pv(x);
+        BallState {
+            p,
+            v,
+            w: x.fixed_rows::<3>(6).into_owned(),
+        }
+    }
+    fn bounce_model(&self) -> BounceModel {
+        BounceModel::Paper
+    }
+}
+
+fn step<const N: usize, D: Dynamics<N>>(
+    d: &D,
+    x: &SVector<f64, N>,
+    h: f64,
+) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+    let (k1, a) = d.derivative(x);
+    let (k2, _) = d.derivative(&(x + k1 * (h / 2.0)));
+    let (k3, _) = d.derivative(&(x + k2 * (h / 2.0)));
+    let (k4, _) = d.derivative(&(x + k3 * h));
+    let ah = a * h;
+    let f = SMatrix::<f64, N, N>::identity() + ah + ah * ah * 0.5;
+    (x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0), f)
+}
+
+/// Moves a state forward by dt, bouncing on the way if it crosses the
+/// court; returns the state, its Jacobian, and where it bounced.
+pub fn propagate<const N: usize, D: Dynamics<N>>(
+    d: &D,
+    x: &SVector<f64, N>,
+    dt: f64,
+) -> (SVector<f64, N>, SMatrix<f64, N, N>, Option<(f64, Vec3)>) {
+    let (x1, f1) = step(d, x, dt);
+    let contact = d.params().contact_z();
+    if dt > 0.0 && x1[2] < contact && x[5] < 0.0 {
+        let (l, v) = pv(x);
+        let tau = time_to_contact(&l, &v, dt, d.params());
+        let (xc, fa) = step(d, x, tau);
+        let (xb, fb) = d.bounce(&xc);
+        let (x2, fc) = step(d, &xb, dt - tau);
+        let mut at = xc.fixed_rows::<3>(0).into_owned();
+        at.z = contact;
+        return (x2, fc * fb * fa, Some((tau, at)));
+    }
+    (x1, f1, None)
+}
