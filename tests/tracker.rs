@@ -223,14 +223,37 @@ fn every_tracker_refuses_bad_detections_without_feeding_them() {
     for kind in [EstimatorKind::Fg, EstimatorKind::Ekf, EstimatorKind::Aekf] {
         let mut t = rig::replay::make_tracker(kind, &cams, &o).unwrap();
         let d = |camera: u8, px: [f64; 2]| Detection { camera, t: 1.0, px };
-        assert_eq!(t.feed(&d(0, [f64::NAN, 3.0])), Outcome::Refused(Refusal::NonFinite), "{kind:?}");
-        assert_eq!(t.feed(&d(0, [3.0, f64::INFINITY])), Outcome::Refused(Refusal::NonFinite));
-        assert_eq!(t.feed(&d(42, [3.0, 3.0])), Outcome::Refused(Refusal::UnknownCamera));
-        assert_eq!(t.feed(&d(0, [-5.0, 3.0])), Outcome::Refused(Refusal::OutsideImage));
-        assert_eq!(t.feed(&d(0, [3.0, 5000.0])), Outcome::Refused(Refusal::OutsideImage));
-        assert!(t.estimate().is_none(), "{kind:?}: nothing reached the estimator");
+        assert_eq!(
+            t.feed(&d(0, [f64::NAN, 3.0])),
+            Outcome::Refused(Refusal::NonFinite),
+            "{kind:?}"
+        );
+        assert_eq!(
+            t.feed(&d(0, [3.0, f64::INFINITY])),
+            Outcome::Refused(Refusal::NonFinite)
+        );
+        assert_eq!(
+            t.feed(&d(42, [3.0, 3.0])),
+            Outcome::Refused(Refusal::UnknownCamera)
+        );
+        assert_eq!(
+            t.feed(&d(0, [-5.0, 3.0])),
+            Outcome::Refused(Refusal::OutsideImage)
+        );
+        assert_eq!(
+            t.feed(&d(0, [3.0, 5000.0])),
+            Outcome::Refused(Refusal::OutsideImage)
+        );
+        assert!(
+            t.estimate().is_none(),
+            "{kind:?}: nothing reached the estimator"
+        );
         t.start_shot(2.0, SpinPrior::none());
-        assert_eq!(t.feed(&d(0, [700.0, 500.0])), Outcome::Late, "{kind:?}: before the shot");
+        assert_eq!(
+            t.feed(&d(0, [700.0, 500.0])),
+            Outcome::Late,
+            "{kind:?}: before the shot"
+        );
     }
 }
 
@@ -243,10 +266,19 @@ fn the_factor_graph_beats_both_baselines_on_the_second_landing_at_stages_2_to_4(
         };
         run_fast(&o, |_| {}).unwrap()
     };
-    let (fg, ekf, aekf) = (run(EstimatorKind::Fg), run(EstimatorKind::Ekf), run(EstimatorKind::Aekf));
+    let (fg, ekf, aekf) = (
+        run(EstimatorKind::Fg),
+        run(EstimatorKind::Ekf),
+        run(EstimatorKind::Aekf),
+    );
     for r in [&ekf, &aekf] {
         assert_eq!(r.shots, 20, "{}", r.estimator);
-        assert!(r.detections.used > 10_000, "{}: {:?}", r.estimator, r.detections);
+        assert!(
+            r.detections.used > 10_000,
+            "{}: {:?}",
+            r.estimator,
+            r.detections
+        );
     }
     for s in 1..4 {
         let f = fg.landing_rmse_m.second.mean[s].unwrap();
