@@ -5,6 +5,7 @@
 
 pub mod cli;
 pub mod datagram;
+pub mod gate;
 pub mod replay;
 pub mod results;
 pub mod scoring;

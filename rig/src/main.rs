@@ -28,6 +28,8 @@ enum Command {
     Replay(cli::replay::Args),
     /// Run the tracker as the field service on UDP datagrams.
     Serve(cli::serve::Args),
+    /// Replay what a budget file lists and check every limit (CI gates).
+    Gate(cli::gate::Args),
 }
 
 fn main() {
@@ -37,6 +39,7 @@ fn main() {
         Command::Info(a) => cli::info::run(a),
         Command::Replay(a) => cli::replay::run(a),
         Command::Serve(a) => cli::serve::run_cli(a),
+        Command::Gate(a) => cli::gate::run(a),
     };
     match result {
         Ok(code) => std::process::exit(code),

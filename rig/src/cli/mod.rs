@@ -1,5 +1,6 @@
 //! The subcommands of the `ballrig` binary, one file each.
 
+pub mod gate;
 pub mod info;
 pub mod replay;
 pub mod serve;

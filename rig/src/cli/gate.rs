@@ -1,0 +1,241 @@
+//! `ballrig gate`: replay what a budget file lists and check every limit.
+
+use crate::gate::{evaluate, junit, BudgetFile, Check};
+use crate::replay::engine::SpinPriorMode;
+use crate::replay::realtime::RealtimeOptions;
+use crate::replay::{run_fast, run_realtime, EstimatorKind, ReplayOptions, Transport};
+use crate::results::Results;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The budget file (TOML); `fixtures/budgets.toml` is the template.
+    #[arg(long)]
+    pub budgets: PathBuf,
+    /// Which profile's limits (default: the file's `default_profile`, else ci).
+    #[arg(long)]
+    pub profile: Option<String>,
+    /// Write JUnit XML here (one testcase per check).
+    #[arg(long)]
+    pub junit: Option<PathBuf>,
+    /// Write each run's results JSON into this folder (`<run>.json`).
+    #[arg(long)]
+    pub results: Option<PathBuf>,
+    /// Run only shard i of n (1-based), e.g. 2/4, for CI matrices.
+    #[arg(long, value_parser = parse_shard)]
+    pub shard: Option<(usize, usize)>,
+}
+
+pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let (i, n) = s.split_once('/').ok_or("expected i/n, e.g. 1/4")?;
+    let i: usize = i
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{i}` is not a number"))?;
+    let n: usize = n
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{n}` is not a number"))?;
+    if n == 0 || i == 0 || i > n {
+        return Err(format!("{s}: need 1 <= i <= n"));
+    }
+    Ok((i, n))
+}
+
+/// Exit codes of `ballrig gate`.
+pub const PASS: i32 = 0;
+pub const FAIL: i32 = 1;
+pub const COULD_NOT_RUN: i32 = 2;
+
+fn replay(spec: &crate::gate::RunSpec, session: &Path) -> anyhow::Result<Results> {
+    let estimator = match spec.estimator.as_str() {
+        "ekf" => EstimatorKind::Ekf,
+        "aekf" => EstimatorKind::Aekf,
+        _ => EstimatorKind::Fg,
+    };
+    let spin_prior = match spec.spin_prior.as_str() {
+        "label" => SpinPriorMode::Label,
+        "tcn" => SpinPriorMode::Tcn,
+        _ => SpinPriorMode::None,
+    };
+    let opts = ReplayOptions {
+        session: session.to_path_buf(),
+        estimator,
+        spin_prior,
+        network: Default::default(),
+        fg: Default::default(),
+        baseline: Default::default(),
+    };
+    if spec.mode == "fast" {
+        return run_fast(&opts, |_| {});
+    }
+    let rt = RealtimeOptions {
+        rate: spec.rate.unwrap_or(1.0),
+        cores: Some((0, 1)),
+        budget_ns: 5_000_000,
+        stop: Arc::new(AtomicBool::new(false)),
+    };
+    let transport = if spec.transport.as_deref() == Some("udp") {
+        Transport::Udp
+    } else {
+        Transport::Inproc
+    };
+    Ok(run_realtime(&opts, &rt, transport, |_| {}, |_| {})?.0)
+}
+
+/// Instructions per detection of a fast replay of `session`, by callgrind.
+fn instructions_per_detection(spec: &crate::gate::RunSpec, session: &Path) -> anyhow::Result<f64> {
+    let dir = std::env::temp_dir().join(format!("ballrig-gate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let out = dir.join(format!("{}.callgrind", spec.name));
+    let json = dir.join(format!("{}.json", spec.name));
+    let exe = std::env::current_exe()?;
+    let status = std::process::Command::new("valgrind")
+        .arg("--tool=callgrind")
+        .arg(format!("--callgrind-out-file={}", out.display()))
+        .arg(&exe)
+        .args([
+            "replay",
+            "--fast",
+            "--quiet",
+            "--estimator",
+            &spec.estimator,
+            "--spin-prior",
+            &spec.spin_prior,
+            "--json",
+        ])
+        .arg(&json)
+        .arg(session)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .map_err(|e| {
+            anyhow::anyhow!("valgrind: {e} (install valgrind for the instruction check)")
+        })?;
+    anyhow::ensure!(
+        status.success(),
+        "valgrind --tool=callgrind failed: {status}"
+    );
+    let text = std::fs::read_to_string(&out)?;
+    let total: f64 = text
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("summary:")
+                .or_else(|| l.strip_prefix("totals:"))
+        })
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .ok_or_else(|| anyhow::anyhow!("{}: no summary line", out.display()))?;
+    let r: Results = serde_json::from_str(&std::fs::read_to_string(&json)?)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(total / (r.detections.received.max(1) as f64))
+}
+
+pub fn run(args: Args) -> anyhow::Result<i32> {
+    let file = match BudgetFile::load(&args.budgets) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("ballrig gate: {e}");
+            return Ok(COULD_NOT_RUN);
+        }
+    };
+    let profile = args
+        .profile
+        .clone()
+        .or(file.default_profile.clone())
+        .unwrap_or_else(|| "ci".into());
+    if !file.runs.iter().any(|r| r.budgets.contains_key(&profile)) {
+        eprintln!(
+            "ballrig gate: {}: no run has limits for profile `{profile}`",
+            args.budgets.display()
+        );
+        return Ok(COULD_NOT_RUN);
+    }
+    let base = args
+        .budgets
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default();
+    if let Some(dir) = &args.results {
+        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+    }
+    let mut checks: Vec<Check> = Vec::new();
+    let mut errors: Vec<(String, String)> = Vec::new();
+    for (i, spec) in file.runs.iter().enumerate() {
+        if let Some((k, n)) = args.shard {
+            if i % n != k - 1 {
+                continue;
+            }
+        }
+        let Some(limits) = spec.budgets.get(&profile) else {
+            continue;
+        };
+        let session = base.join(&spec.session);
+        eprintln!(
+            "gate: run `{}` ({} {} {}, {})",
+            spec.name,
+            spec.estimator,
+            spec.spin_prior,
+            spec.mode,
+            session.display()
+        );
+        let r = match replay(spec, &session) {
+            Ok(r) => r,
+            Err(e) => {
+                errors.push((spec.name.clone(), format!("{e:#}")));
+                continue;
+            }
+        };
+        if let Some(dir) = &args.results {
+            r.write(&dir.join(format!("{}.json", spec.name)))?;
+        }
+        checks.extend(evaluate(&spec.name, limits, &r));
+        if let Some(limit) = limits.instructions_per_detection_max {
+            match instructions_per_detection(spec, &session) {
+                Ok(m) => checks.push(crate::gate::checks::instructions(&spec.name, limit, m)),
+                Err(e) => errors.push((spec.name.clone(), format!("instruction count: {e:#}"))),
+            }
+        }
+    }
+    println!(
+        "{:<22} {:<32} {:>14} {:>14}  verdict",
+        "run", "check", "limit", "measured"
+    );
+    for c in &checks {
+        let m = c
+            .measured
+            .map(|m| format!("{m:.4}"))
+            .unwrap_or_else(|| "-".into());
+        println!(
+            "{:<22} {:<32} {:>2} {:>11.4} {:>14}  {}",
+            c.run,
+            c.name,
+            c.op,
+            c.limit,
+            m,
+            if c.pass { "pass" } else { "FAIL" }
+        );
+    }
+    for (run, e) in &errors {
+        println!("{run:<22} could not run: {e}");
+    }
+    if let Some(p) = &args.junit {
+        std::fs::write(p, junit::render(&profile, &checks, &errors))
+            .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+    }
+    let failed = checks.iter().filter(|c| !c.pass).count();
+    println!(
+        "profile {profile}: {} checks, {failed} failed, {} runs could not run",
+        checks.len(),
+        errors.len()
+    );
+    Ok(if !errors.is_empty() {
+        COULD_NOT_RUN
+    } else if failed > 0 {
+        FAIL
+    } else {
+        PASS
+    })
+}

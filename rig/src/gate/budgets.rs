@@ -1,0 +1,179 @@
+//! The budget file (TOML): the runs a gate replays and, per profile, the
+//! limits each run's results must hold. `fixtures/budgets.toml` is the
+//! commented default and the template.
+
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BudgetFile {
+    /// Profile used when `--profile` is not given.
+    #[serde(default)]
+    pub default_profile: Option<String>,
+    #[serde(rename = "run", default)]
+    pub runs: Vec<RunSpec>,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSpec {
+    pub name: String,
+    /// Relative to the budget file's folder.
+    pub session: PathBuf,
+    #[serde(default = "fg")]
+    pub estimator: String,
+    #[serde(default = "none")]
+    pub spin_prior: String,
+    #[serde(default = "fast")]
+    pub mode: String,
+    #[serde(default)]
+    pub rate: Option<f64>,
+    #[serde(default)]
+    pub transport: Option<String>,
+    /// Limits per profile name.
+    #[serde(default)]
+    pub budgets: BTreeMap<String, Limits>,
+}
+
+fn fg() -> String {
+    "fg".into()
+}
+fn none() -> String {
+    "none".into()
+}
+fn fast() -> String {
+    "fast".into()
+}
+
+/// Every limit a run may be held to; unset ones are not checked.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    pub compute_p50_us: Option<f64>,
+    pub compute_p99_us: Option<f64>,
+    pub compute_max_us: Option<f64>,
+    pub end_to_end_p50_us: Option<f64>,
+    pub end_to_end_p99_us: Option<f64>,
+    pub end_to_end_max_us: Option<f64>,
+    pub pacing_p99_us: Option<f64>,
+    pub pacing_max_us: Option<f64>,
+    pub deadline_misses_max: Option<u64>,
+    pub late_max: Option<u64>,
+    pub rejected_max: Option<u64>,
+    /// Upper limits on the mean landing RMSE per stage, m.
+    pub landing_first_m: Option<[f64; 4]>,
+    pub landing_second_m: Option<[f64; 4]>,
+    pub spin_prior_rmse_hz: Option<f64>,
+    /// Lower limit on a fast replay's speed against real time.
+    pub speed_x_min: Option<f64>,
+    /// Upper limit on instructions per detection (valgrind's callgrind over
+    /// a fast replay of the run's session): deterministic, for shared
+    /// runners where wall-clock percentiles are noise.
+    pub instructions_per_detection_max: Option<f64>,
+}
+
+/// Why a budget file cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum BudgetError {
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("{path}: {message}")]
+    Invalid { path: String, message: String },
+}
+
+impl BudgetFile {
+    pub fn parse(path: &Path, text: &str) -> Result<Self, BudgetError> {
+        let p = path.display().to_string();
+        let f: BudgetFile = toml::from_str(text).map_err(|e| BudgetError::Parse {
+            path: p.clone(),
+            message: e.to_string().trim().replace('\n', " "),
+        })?;
+        let mut seen = std::collections::BTreeSet::new();
+        for r in &f.runs {
+            let bad = |m: String| BudgetError::Invalid {
+                path: p.clone(),
+                message: format!("run `{}`: {m}", r.name),
+            };
+            if !seen.insert(r.name.clone()) {
+                return Err(bad("the name is used twice".into()));
+            }
+            if !["fg", "ekf", "aekf"].contains(&r.estimator.as_str()) {
+                return Err(bad(format!(
+                    "estimator `{}` (fg, ekf or aekf)",
+                    r.estimator
+                )));
+            }
+            if !["none", "label", "tcn"].contains(&r.spin_prior.as_str()) {
+                return Err(bad(format!(
+                    "spin_prior `{}` (none, label or tcn)",
+                    r.spin_prior
+                )));
+            }
+            if !["fast", "realtime"].contains(&r.mode.as_str()) {
+                return Err(bad(format!("mode `{}` (fast or realtime)", r.mode)));
+            }
+            if let Some(t) = &r.transport {
+                if !["inproc", "udp"].contains(&t.as_str()) {
+                    return Err(bad(format!("transport `{t}` (inproc or udp)")));
+                }
+            }
+            if r.rate.is_some_and(|x| !(x > 0.0 && x.is_finite())) {
+                return Err(bad("rate must be positive".into()));
+            }
+        }
+        if f.runs.is_empty() {
+            return Err(BudgetError::Invalid {
+                path: p,
+                message: "no [[run]]".into(),
+            });
+        }
+        Ok(f)
+    }
+
+    pub fn load(path: &Path) -> Result<Self, BudgetError> {
+        let text = std::fs::read_to_string(path).map_err(|e| BudgetError::Io {
+            path: path.display().to_string(),
+            source: e,
+        })?;
+        Self::parse(path, &text)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_committed_template_parses_and_bad_files_name_the_problem() {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/budgets.toml");
+        let f = BudgetFile::load(&p).unwrap();
+        assert!(f
+            .runs
+            .iter()
+            .all(|r| r.budgets.contains_key("ci") && r.budgets.contains_key("rig")));
+        let e = BudgetFile::parse(
+            Path::new("b.toml"),
+            "[[run]]\nname='a'\nsession='x'\nestimator='kf'\n",
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string().contains("b.toml") && e.to_string().contains("estimator `kf`"),
+            "{e}"
+        );
+        let e = BudgetFile::parse(
+            Path::new("b.toml"),
+            "[[run]]\nname='a'\nsession='x'\n[run.budgets.ci]\ncompute_p99 = 3\n",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("compute_p99"), "{e}");
+        let e = BudgetFile::parse(Path::new("b.toml"), "[[run\n").unwrap_err();
+        assert!(matches!(e, BudgetError::Parse { .. }));
+    }
+}

@@ -1,0 +1,145 @@
+//! `ballrig gate` end to end: passes on the default fixture with the ci
+//! limits, fails with exit 1 naming the check when a limit is tightened
+//! below what was measured, exits 2 when it cannot run; JUnit has one
+//! testcase per check.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ballrig-gate-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn gate(budgets: &Path, junit: &Path, results: &Path) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .args(["gate", "--profile", "ci", "--budgets"])
+        .arg(budgets)
+        .arg("--junit")
+        .arg(junit)
+        .arg("--results")
+        .arg(results)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr),
+    )
+}
+
+fn budgets(extra: &str) -> PathBuf {
+    let fixtures = root().join("fixtures");
+    let text = format!(
+        r#"
+[[run]]
+name = "fg-fast"
+session = "{0}/default.mcap"
+estimator = "fg"
+mode = "fast"
+[run.budgets.ci]
+compute_p99_us = 400
+rejected_max = 0
+landing_first_m = [1.6, 0.08, 0.03, 0.03]
+landing_second_m = [1.5, 1.1, 0.45, {extra}]
+
+[[run]]
+name = "ekf-fast"
+session = "{0}/default.mcap"
+estimator = "ekf"
+mode = "fast"
+[run.budgets.ci]
+landing_second_m = [5.0, 4.0, 2.0, 0.5]
+"#,
+        fixtures.display()
+    );
+    let p = tmp(&format!("budgets-{}.toml", extra.replace('.', "_")));
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn passes_fails_on_a_tightened_limit_and_cannot_run_on_a_bad_file() {
+    let (junit, results) = (tmp("pass.xml"), tmp("results"));
+    let (code, out) = gate(&budgets("0.08"), &junit, &results);
+    assert_eq!(code, 0, "{out}");
+    let xml = std::fs::read_to_string(&junit).unwrap();
+    assert_eq!(xml.matches("<testcase ").count(), 2 + 8 + 4, "{xml}");
+    assert!(!xml.contains("<failure"));
+    assert!(results.join("fg-fast.json").exists() && results.join("ekf-fast.json").exists());
+
+    // Stage 4 of the second landing measured ~0.046 m: 0.01 must fail, and
+    // only that check.
+    let junit = tmp("fail.xml");
+    let (code, out) = gate(&budgets("0.01"), &junit, &results);
+    assert_eq!(code, 1, "{out}");
+    assert!(
+        out.lines()
+            .any(|l| l.contains("landing_second_stage4_m") && l.contains("FAIL")),
+        "{out}"
+    );
+    let xml = std::fs::read_to_string(&junit).unwrap();
+    assert_eq!(xml.matches("<failure").count(), 1, "{xml}");
+    assert!(
+        xml.contains("name=\"landing_second_stage4_m &lt;= 0.01\""),
+        "{xml}"
+    );
+
+    let bad = tmp("bad.toml");
+    std::fs::write(
+        &bad,
+        "[[run]]\nname = 'x'\nsession = 'missing.mcap'\nestimator = 'kalman'\n",
+    )
+    .unwrap();
+    let (code, out) = gate(&bad, &tmp("bad.xml"), &results);
+    assert_eq!(code, 2, "{out}");
+    assert!(out.contains("bad.toml") && out.contains("kalman"), "{out}");
+    let missing = tmp("missing.toml");
+    std::fs::write(
+        &missing,
+        "[[run]]\nname = 'x'\nsession = 'nope.mcap'\n[run.budgets.ci]\nrejected_max = 0\n",
+    )
+    .unwrap();
+    let (code, out) = gate(&missing, &tmp("missing.xml"), &results);
+    assert_eq!(code, 2, "{out}");
+    assert!(out.contains("nope.mcap"), "{out}");
+}
+
+#[test]
+fn the_instruction_count_gate_is_deterministic() {
+    if Command::new("valgrind").arg("--version").output().is_err() {
+        eprintln!("SKIP: valgrind is not installed (the instruction-count gate needs it)");
+        return;
+    }
+    let session = tmp("tiny.mcap");
+    assert!(Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .args(["simulate", "--shots", "1", "--seed", "4", "--out"])
+        .arg(&session)
+        .status()
+        .unwrap()
+        .success());
+    let b = tmp("instr.toml");
+    std::fs::write(&b, format!("[[run]]\nname = 'i'\nsession = '{}'\n[run.budgets.ci]\ninstructions_per_detection_max = 1e7\n", session.display())).unwrap();
+    let measure = || {
+        let (code, out) = gate(&b, &tmp("i.xml"), &tmp("iresults"));
+        assert_eq!(code, 0, "{out}");
+        let line = out
+            .lines()
+            .find(|l| l.contains("instructions_per_detection"))
+            .unwrap()
+            .to_string();
+        line.split_whitespace()
+            .nth(4)
+            .unwrap()
+            .parse::<f64>()
+            .unwrap()
+    };
+    let (a, b2) = (measure(), measure());
+    println!("instructions per detection: {a}, again {b2}");
+    assert!(a > 1e4);
+    assert!((a - b2).abs() / a < 0.01, "{a} vs {b2}");
+}
