@@ -7,6 +7,7 @@ pub mod cli;
 pub mod datagram;
 pub mod gate;
 pub mod replay;
+pub mod report;
 pub mod results;
 pub mod scoring;
 pub mod serve;

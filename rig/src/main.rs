@@ -30,6 +30,8 @@ enum Command {
     Serve(cli::serve::Args),
     /// Replay what a budget file lists and check every limit (CI gates).
     Gate(cli::gate::Args),
+    /// Markdown and HTML reports from results; regressions against a baseline.
+    Report(cli::report::Args),
 }
 
 fn main() {
@@ -40,6 +42,7 @@ fn main() {
         Command::Replay(a) => cli::replay::run(a),
         Command::Serve(a) => cli::serve::run_cli(a),
         Command::Gate(a) => cli::gate::run(a),
+        Command::Report(a) => cli::report::run(a),
     };
     match result {
         Ok(code) => std::process::exit(code),

@@ -108,6 +108,27 @@ pub struct Results {
     /// run, ms (Linux /proc/stat): stalls no pacing can avoid.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub steal_ms: Option<f64>,
+    /// Per shot, for reports: truth, stated landings by stage, error curves.
+    #[serde(default)]
+    pub shots_detail: Vec<crate::scoring::ShotDetail>,
+    /// Compute, end-to-end and pacing CDFs: (quantile, us).
+    #[serde(default)]
+    pub latency_cdf_us: std::collections::BTreeMap<String, Vec<(f64, f64)>>,
+}
+
+/// Quantiles at which CDFs are kept.
+pub const CDF_QUANTILES: [f64; 14] = [
+    0.01, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99, 0.999,
+];
+
+pub fn cdf(h: &ballrig_timing::histogram::Latency) -> Option<Vec<(f64, f64)>> {
+    (!h.is_empty()).then(|| {
+        CDF_QUANTILES
+            .iter()
+            .copied()
+            .zip(h.quantiles(&CDF_QUANTILES))
+            .collect()
+    })
 }
 
 impl Results {

@@ -28,14 +28,33 @@ fn horiz(a: &Vec3, b: &Vec3) -> f64 {
 #[derive(Clone, Debug, Default)]
 pub struct ShotScore {
     pub errs: Vec<[f32; 2]>,
+    /// Stated (x, y) of the first and second landing (NaN: none).
+    pub pos: Vec<[f32; 4]>,
     pub truth: [Option<Vec3>; 2],
+    pub id: u32,
+}
+
+/// What a report shows of one shot: the truth, where the tracker stated
+/// each landing at the end of each stage, and (for the first shots) the
+/// errors against the number of detections.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct ShotDetail {
+    pub shot: u32,
+    pub detections: usize,
+    pub truth: [Option<[f64; 2]>; 2],
+    /// [landing][stage] stated (x, y) after the stage's last detection.
+    pub stated_end_of_stage: [[Option<[f64; 2]>; 4]; 2],
+    /// (detections so far, first error, second error), at most 64 points.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub error_series: Vec<(usize, Option<f32>, Option<f32>)>,
 }
 
 /// A closed shot: RMSE per stage of each landing.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct ShotStages {
     pub stages: [[Option<f64>; 4]; 2],
     pub has_truth: bool,
+    pub detail: ShotDetail,
 }
 
 impl ShotScore {
@@ -46,6 +65,9 @@ impl ShotScore {
         };
         self.errs
             .push([e(st.first, self.truth[0]), e(st.second, self.truth[1])]);
+        let xy = |p: Option<Vec3>| p.map_or([f32::NAN; 2], |p| [p.x as f32, p.y as f32]);
+        let (a, b) = (xy(st.first), xy(st.second));
+        self.pos.push([a[0], a[1], b[0], b[1]]);
     }
 
     /// RMSE per stage for landing `which` (0 first, 1 second).
@@ -71,10 +93,41 @@ impl ShotScore {
         out
     }
 
-    pub fn close(&self) -> ShotStages {
+    /// Closes the shot; `series` keeps its error-vs-detections curve.
+    pub fn close(&self, series: bool) -> ShotStages {
+        let n = self.pos.len();
+        let opt = |x: f32| (!x.is_nan()).then_some(x);
+        let mut end = [[None; 4]; 2];
+        for (s, _) in [0; 4].iter().enumerate() {
+            let last = ((s + 1) * n / 4).checked_sub(1).filter(|&i| i < n);
+            if let Some(i) = last {
+                let p = self.pos[i];
+                for (w, k) in [(0, 0), (1, 2)] {
+                    if !p[k].is_nan() {
+                        end[w][s] = Some([p[k] as f64, p[k + 1] as f64]);
+                    }
+                }
+            }
+        }
+        let error_series = if series && n > 0 {
+            let step = n.div_ceil(64);
+            (0..n)
+                .step_by(step)
+                .map(|i| (i + 1, opt(self.errs[i][0]), opt(self.errs[i][1])))
+                .collect()
+        } else {
+            Vec::new()
+        };
         ShotStages {
             stages: [self.stage_rmse(0), self.stage_rmse(1)],
             has_truth: self.truth.iter().any(|t| t.is_some()),
+            detail: ShotDetail {
+                shot: self.id,
+                detections: n,
+                truth: self.truth.map(|t| t.map(|t| [t.x, t.y])),
+                stated_end_of_stage: end,
+                error_series,
+            },
         }
     }
 }
@@ -140,7 +193,12 @@ mod tests {
             (r[1].unwrap() - (0.2f64.powi(2) + 0.3f64.powi(2)).sqrt() / 2f64.sqrt()).abs() < 1e-6
         );
         assert_eq!(s.stage_rmse(1), [None; 4], "no truth for the second");
-        let agg = landing_rmse(&[s.close(), s.close()]);
+        let agg = landing_rmse(&[s.close(false), s.close(true)]);
+        assert_eq!(s.close(true).detail.stated_end_of_stage[0][0], None);
+        assert_eq!(
+            s.close(true).detail.stated_end_of_stage[0][3],
+            Some([5.7f32 as f64, 0.0])
+        );
         assert_eq!(agg.first.std[1], Some(0.0));
     }
 }

@@ -3,5 +3,6 @@
 pub mod gate;
 pub mod info;
 pub mod replay;
+pub mod report;
 pub mod serve;
 pub mod simulate;

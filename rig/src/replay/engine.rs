@@ -201,14 +201,16 @@ impl Engine {
                     break;
                 }
                 let s = self.open.remove(&old).expect("present");
-                self.scores.push(s.close());
+                self.scores.push(s.close(self.scores.len() < 4));
             }
         }
         self.open
             .entry(id)
             .or_insert_with(|| ShotScore {
                 errs: Vec::with_capacity(2048),
+                pos: Vec::with_capacity(2048),
                 truth: bounces,
+                id,
             })
             .push(&st);
     }
@@ -216,7 +218,10 @@ impl Engine {
     /// Ends the replay: the shots' scores, in shot order.
     pub fn finish(&mut self) {
         let open = std::mem::take(&mut self.open);
-        self.scores.extend(open.into_values().map(|s| s.close()));
+        for s in open.into_values() {
+            let series = self.scores.len() < 4;
+            self.scores.push(s.close(series));
+        }
     }
 
     pub fn spin_prior_rmse_hz(&self) -> Option<f64> {

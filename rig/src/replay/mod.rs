@@ -160,6 +160,9 @@ pub fn run_fast_with(
         end_to_end: None,
         pacing_error: None,
     };
+    if let Some(c) = crate::results::cdf(&compute) {
+        r.latency_cdf_us.insert("compute".into(), c);
+    }
     r.wall_s = wall;
     r.speed_x = (last_arrival as f64 * 1e-9) / wall.max(1e-9);
     Ok((r, engine.tracker))
@@ -224,6 +227,15 @@ pub fn run_realtime(
         pacing_error: m.pacing.percentiles().map(Into::into),
     };
     r.deadline_misses = m.deadline_misses;
+    for (name, h) in [
+        ("compute", &m.compute),
+        ("end_to_end", &m.end_to_end),
+        ("pacing_error", &m.pacing),
+    ] {
+        if let Some(c) = crate::results::cdf(h) {
+            r.latency_cdf_us.insert(name.into(), c);
+        }
+    }
     r.complete = !m.interrupted;
     r.wall_s = started.elapsed().as_secs_f64();
     r.speed_x = rt.rate;
@@ -264,5 +276,12 @@ fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedul
         speed_x: 0.0,
         serve: None,
         steal_ms: None,
+        shots_detail: engine
+            .scores
+            .iter()
+            .filter(|s| s.has_truth)
+            .map(|s| s.detail.clone())
+            .collect(),
+        latency_cdf_us: Default::default(),
     }
 }
