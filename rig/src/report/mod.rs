@@ -237,10 +237,13 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
             false,
         ));
     }
-    if let Some((name, r)) = runs
+    // The shot views show the factor graph's run when there is one.
+    let with_detail = |r: &Results| r.shots_detail.iter().any(|s| !s.error_series.is_empty());
+    let chosen = runs
         .iter()
-        .find(|(_, r)| r.shots_detail.iter().any(|s| !s.error_series.is_empty()))
-    {
+        .find(|(_, r)| r.estimator == "fg" && with_detail(r))
+        .or_else(|| runs.iter().find(|(_, r)| with_detail(r)));
+    if let Some((name, r)) = chosen {
         let mut series = Vec::new();
         for s in r
             .shots_detail
@@ -286,7 +289,7 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
         }
         body.push_str(&svg::court(
             &format!("Top view: landings, {name}"),
-            (-12.5, 25.0),
+            (-13.0, 19.0),
             (-7.0, 7.0),
             &sets,
         ));
