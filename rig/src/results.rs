@@ -108,6 +108,12 @@ pub struct Results {
     /// run, ms (Linux /proc/stat): stalls no pacing can avoid.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub steal_ms: Option<f64>,
+    /// Real time: the deepest the tracker's queue got, deliveries processed
+    /// out of their arrival order, and whether the replayer had FIFO priority.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub queue_depth_max: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub out_of_order: Option<u64>,
     /// Per shot, for reports: truth, stated landings by stage, error curves.
     #[serde(default)]
     pub shots_detail: Vec<crate::scoring::ShotDetail>,

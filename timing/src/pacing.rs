@@ -30,7 +30,7 @@ pub struct Pacer<'a, C: Clock + ?Sized, S: Sleeper> {
     pub sleeper: S,
     /// Stop sleeping this long before a deadline and spin the rest (the
     /// kernel's timer slack and wake-up latency: tens of us, with outliers
-    /// of a few hundred on a shared machine).
+    /// of several hundred on a shared VM, hence a whole ms).
     pub spin_ns: i64,
 }
 
@@ -39,7 +39,7 @@ impl<'a, C: Clock + ?Sized, S: Sleeper> Pacer<'a, C, S> {
         Self {
             clock,
             sleeper,
-            spin_ns: 400_000,
+            spin_ns: 1000000,
         }
     }
 
@@ -101,9 +101,9 @@ mod tests {
         let at = p.wait_until(6_000_000, &|| false).unwrap();
         assert_eq!(at, 6_000_000);
         let calls = fake.calls.borrow();
-        assert_eq!(calls[0], ('s', 5_000_000 - 400_000));
+        assert_eq!(calls[0], ('s', 5_000_000 - 1_000_000));
         assert!(calls[1..].iter().all(|c| c.0 == 'p'));
-        assert_eq!(calls.len(), 1 + 400);
+        assert_eq!(calls.len(), 1 + 1000);
     }
 
     #[test]

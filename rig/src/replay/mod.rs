@@ -227,6 +227,8 @@ pub fn run_realtime(
         pacing_error: m.pacing.percentiles().map(Into::into),
     };
     r.deadline_misses = m.deadline_misses;
+    r.queue_depth_max = Some(m.queue_depth_max);
+    r.out_of_order = Some(m.out_of_order);
     for (name, h) in [
         ("compute", &m.compute),
         ("end_to_end", &m.end_to_end),
@@ -276,6 +278,8 @@ fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedul
         speed_x: 0.0,
         serve: None,
         steal_ms: None,
+        queue_depth_max: None,
+        out_of_order: None,
         shots_detail: engine
             .scores
             .iter()

@@ -154,7 +154,8 @@ impl Reader {
             if stop.load(Ordering::Relaxed) {
                 return None;
             }
-            std::hint::spin_loop();
+            // Let the reader run (it may share this core).
+            std::thread::sleep(std::time::Duration::from_micros(50));
         }
     }
 }
@@ -314,8 +315,8 @@ pub fn run(
         (engine, m)
     });
 
-    // Main thread: outputs and progress, beside the replayer (which sleeps
-    // most of the time) rather than beside the spinning tracker.
+    // Main thread: outputs and progress, beside the replayer (which runs
+    // only near its deadlines) rather than beside the tracker.
     if let Some(a) = core_a {
         pin_current(a);
     }
