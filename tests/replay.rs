@@ -91,6 +91,7 @@ fn a_real_time_replay_with_nothing_late_gives_the_fast_estimates() {
             cores: Some((0, 1)),
             budget_ns: 5_000_000,
             stop: Arc::new(AtomicBool::new(false)),
+            external: None,
         };
         let (r, m) =
             run_realtime(&o, &ro, Transport::Inproc, |e| collect(e, &mut rt), |_| {}).unwrap();
@@ -119,6 +120,7 @@ fn the_udp_transport_delivers_every_datagram_to_the_service() {
         cores: Some((0, 1)),
         budget_ns: 5_000_000,
         stop: Arc::new(AtomicBool::new(false)),
+        external: None,
     };
     let (r, _) = run_realtime(&o, &ro, Transport::Udp, |_| {}, |_| {}).unwrap();
     let fast = run_fast(&o, |_| {}).unwrap();
@@ -315,4 +317,132 @@ fn a_30_minute_session_streams_with_flat_memory() {
     // Flat: the second half grows by less than 8 MB over the first quarter
     // (the per-shot scores kept for the results, ~0.1 MB per 10 shots).
     assert!(late < early + 8 * 1024, "{early} -> {late} kB");
+}
+
+/// Runs `cmd`, true when it succeeded.
+fn sh(args: &[&str]) -> bool {
+    Command::new(args[0])
+        .args(&args[1..])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+struct Netns(String, String);
+impl Drop for Netns {
+    fn drop(&mut self) {
+        sh(&["ip", "netns", "del", &self.0]);
+        sh(&["ip", "link", "del", &self.1]);
+    }
+}
+
+#[test]
+fn a_service_in_a_network_namespace_behind_a_veth_sees_the_1ms() {
+    let _one = serial();
+    let id = std::process::id() % 10_000;
+    let (ns, host, trk) = (format!("brg{id}"), format!("brh{id}"), format!("brt{id}"));
+    if !sh(&["ip", "netns", "add", &ns]) {
+        eprintln!("SKIP: cannot create a network namespace here (needs root and iproute2)");
+        return;
+    }
+    let _guard = Netns(ns.clone(), host.clone());
+    let subnet = 80 + (id % 100);
+    let (ha, ta) = (
+        format!("10.{subnet}.77.1/24"),
+        format!("10.{subnet}.77.2/24"),
+    );
+    let ok = sh(&[
+        "ip", "link", "add", &host, "type", "veth", "peer", "name", &trk,
+    ]) && sh(&["ip", "link", "set", &trk, "netns", &ns])
+        && sh(&["ip", "addr", "add", &ha, "dev", &host])
+        && sh(&["ip", "link", "set", &host, "up"])
+        && sh(&[
+            "ip", "netns", "exec", &ns, "ip", "addr", "add", &ta, "dev", &trk,
+        ])
+        && sh(&["ip", "netns", "exec", &ns, "ip", "link", "set", &trk, "up"]);
+    if !ok {
+        eprintln!("SKIP: no veth here");
+        return;
+    }
+    // netem delays the host's egress where the kernel has it; where it does
+    // not (this VM's kernel has no sch_netem), the replay injects the 1 ms
+    // at the sender and the datagrams still cross the veth.
+    let netem = sh(&[
+        "tc", "qdisc", "add", "dev", &host, "root", "netem", "delay", "1ms",
+    ]);
+    let latency = if netem { "0" } else { "1ms" };
+    eprintln!(
+        "netem {}",
+        if netem {
+            "on the veth"
+        } else {
+            "unavailable: 1 ms injected by the replay"
+        }
+    );
+    let addr = format!("10.{subnet}.77.2:9870");
+    let json = tmp("netns-serve.json");
+    let mut serve = Command::new("ip")
+        .args([
+            "netns",
+            "exec",
+            &ns,
+            bin(),
+            "serve",
+            "--session-time",
+            "--listen",
+            &addr,
+            "--json",
+        ])
+        .arg(&json)
+        .arg("--calibration")
+        .arg(short())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(serve.stdout.as_mut().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    assert!(line.starts_with("listening on"), "{line}");
+    let out = Command::new(bin())
+        .args([
+            "replay",
+            "--quiet",
+            "--transport",
+            "udp",
+            "--latency",
+            latency,
+            "--serve-addr",
+            &addr,
+        ])
+        .arg(short())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::thread::sleep(Duration::from_millis(200));
+    unsafe { libc::kill(serve.id() as i32, libc::SIGTERM) };
+    let status = serve.wait().unwrap();
+    assert!(status.success(), "serve: {status:?}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let fast = run_fast(&opts(short()), |_| {}).unwrap();
+    assert_eq!(
+        r["counters"]["valid"].as_u64().unwrap(),
+        fast.detections.received + 2,
+        "every datagram (and the 2 shot events) arrived: {r}"
+    );
+    let p50 = r["latency_us"]["end_to_end"]["p50"].as_f64().unwrap();
+    println!(
+        "through the namespace's veth, 1 ms delay: end-to-end p50 {p50} us, p99 {}",
+        r["latency_us"]["end_to_end"]["p99"]
+    );
+    assert!(
+        (1000.0..2000.0).contains(&p50),
+        "the 1 ms is in the end-to-end latency: {p50} us"
+    );
 }

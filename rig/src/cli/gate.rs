@@ -76,6 +76,7 @@ fn replay(spec: &crate::gate::RunSpec, session: &Path) -> anyhow::Result<Results
         cores: Some((0, 1)),
         budget_ns: 5_000_000,
         stop: Arc::new(AtomicBool::new(false)),
+        external: None,
     };
     let transport = if spec.transport.as_deref() == Some("udp") {
         Transport::Udp

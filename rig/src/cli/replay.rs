@@ -40,6 +40,12 @@ pub struct Args {
     /// How detections reach the tracker in real time.
     #[arg(long, value_enum, default_value_t = Transport::Inproc)]
     pub transport: Transport,
+    /// With `--transport udp`: send to this external `ballrig serve` (for
+    /// instance in a network namespace behind `tc netem`, see
+    /// scripts/netns-serve.sh) instead of the built-in service; the tracker's
+    /// figures are then in that service's report.
+    #[arg(long)]
+    pub serve_addr: Option<std::net::SocketAddr>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -208,7 +214,11 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             cores: Some(args.cores),
             budget_ns: args.budget,
             stop,
+            external: args.serve_addr,
         };
+        if args.serve_addr.is_some() && args.transport != Transport::Udp {
+            anyhow::bail!("--serve-addr needs --transport udp");
+        }
         let total = crate::truth::SessionTruth::read(&opts.session)?;
         let span_ns = total
             .shots

@@ -37,6 +37,9 @@ pub struct RealtimeOptions {
     /// Deadline for a detection's prediction, from its send, ns.
     pub budget_ns: i64,
     pub stop: Arc<AtomicBool>,
+    /// With the udp transport: send to this external `ballrig serve` (e.g.
+    /// in a network namespace behind netem) instead of the built-in one.
+    pub external: Option<std::net::SocketAddr>,
 }
 
 /// What the real-time run measured.
@@ -364,7 +367,8 @@ pub fn run_udp(
     use crate::replay::schedule::Kind;
     use std::net::UdpSocket;
     let socket = UdpSocket::bind("127.0.0.1:0")?;
-    let addr = socket.local_addr()?;
+    let external = rt.external;
+    let addr = external.unwrap_or(socket.local_addr()?);
     let (mut to_main, mut events) = spsc::channel::<Event>(1 << 16);
     let done_sending = Arc::new(AtomicBool::new(false));
     let done_tracking = Arc::new(AtomicBool::new(false));
@@ -381,7 +385,12 @@ pub fn run_udp(
         let given = core_a.and_then(pin_current);
         let fifo = set_fifo_priority(10);
         let mut socks: std::collections::HashMap<u8, UdpSocket> = std::collections::HashMap::new();
-        let rig = UdpSocket::bind("127.0.0.1:0")?;
+        let any = if addr.ip().is_loopback() {
+            "127.0.0.1:0"
+        } else {
+            "0.0.0.0:0"
+        };
+        let rig = UdpSocket::bind(any)?;
         let mut pacing = Latency::new();
         let clock = Mono;
         let pacer = Pacer::new(&clock, OsSleeper);
@@ -404,7 +413,7 @@ pub fn run_udp(
                     let s = match socks.entry(camera) {
                         std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
                         std::collections::hash_map::Entry::Vacant(e) => {
-                            e.insert(UdpSocket::bind("127.0.0.1:0")?)
+                            e.insert(UdpSocket::bind(any)?)
                         }
                     };
                     (
@@ -442,6 +451,17 @@ pub fn run_udp(
     let tracker = std::thread::spawn(move || -> std::io::Result<_> {
         let given = core_b.and_then(pin_current);
         set_fifo_priority(10);
+        if external.is_some() {
+            // The tracker runs elsewhere: nothing to receive here.
+            while !ds.load(Ordering::Acquire) && !stop.load(Ordering::Relaxed) {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+            dt.store(true, Ordering::Release);
+            return Ok((
+                crate::serve::Service::new(engine, &cameras, None, Some(0)),
+                given,
+            ));
+        }
         let mut service = crate::serve::Service::new(engine, &cameras, None, Some(0));
         service.budget_ns = budget;
         let res = crate::serve::run(&socket, &mut service, &stop, &ds, |d, p, c| {
