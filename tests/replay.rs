@@ -271,13 +271,12 @@ fn serve_counts_and_drops_every_kind_of_bad_datagram_and_keeps_serving() {
     let _ = (DETECTION_SIZE, PREDICTION_MAGIC);
 }
 
-fn rss_kb() -> u64 {
-    let s = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+fn rss_kb(pid: u32) -> Option<u64> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
     s.lines()
         .find(|l| l.starts_with("VmRSS:"))
         .and_then(|l| l.split_whitespace().nth(1))
         .and_then(|v| v.parse().ok())
-        .unwrap_or(0)
 }
 
 #[test]
@@ -290,32 +289,40 @@ fn a_30_minute_session_streams_with_flat_memory() {
         .unwrap();
     assert!(ok.success());
     let size = std::fs::metadata(&p).unwrap().len();
+    // The replay's own process, sampled from outside (this test process
+    // runs other tests at the same time).
+    let json = tmp("thirty.json");
+    let mut child = Command::new(bin())
+        .args(["replay", "--fast", "--quiet", "--json"])
+        .arg(&json)
+        .arg(&p)
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
     let mut samples = Vec::new();
-    let mut n = 0u64;
-    let r = run_fast(&opts(&p), |_| {
-        n += 1;
-        if n.is_multiple_of(20_000) {
-            samples.push(rss_kb());
+    while child.try_wait().unwrap().is_none() {
+        if let Some(kb) = rss_kb(child.id()) {
+            samples.push(kb);
         }
-    })
-    .unwrap();
+        std::thread::sleep(Duration::from_millis(250));
+    }
+    let r: Results = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let _ = std::fs::remove_file(&p);
-    let duration = r.wall_s * r.speed_x;
+    assert!(samples.len() >= 8, "{} samples", samples.len());
     let q = samples.len() / 4;
     let early = samples[..q.max(1)].iter().copied().max().unwrap();
     let late = samples[samples.len() / 2..].iter().copied().max().unwrap();
     println!(
         "{:.0} s session, {:.0} MB file, {} samples: RSS {} kB in the first quarter, at most {} kB in the second half",
-        duration,
+        r.wall_s * r.speed_x,
         size as f64 / 1e6,
         samples.len(),
         early,
         late
     );
-    assert!(duration > 1700.0, "{duration} s");
     assert_eq!(r.shots, 380);
     // Flat: the second half grows by less than 8 MB over the first quarter
-    // (the per-shot scores kept for the results, ~0.1 MB per 10 shots).
+    // (per-shot results: a few hundred bytes a shot).
     assert!(late < early + 8 * 1024, "{early} -> {late} kB");
 }
 

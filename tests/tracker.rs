@@ -288,3 +288,76 @@ fn the_factor_graph_beats_both_baselines_on_the_second_landing_at_stages_2_to_4(
         assert!(f < e && f < a, "stage {}: fg {f} ekf {e} aekf {a}", s + 1);
     }
 }
+
+#[test]
+fn a_session_without_truth_is_scored_against_hindsight_truth() {
+    use rig::session::{Payload, SessionWriter};
+    // The default fixture with its truth and shot events removed, as a
+    // field recording would be.
+    let bare = std::env::temp_dir().join(format!("ballrig-bare-{}.mcap", std::process::id()));
+    let mut r = SessionReader::open(&fixture()).unwrap();
+    let mut meta = std::collections::BTreeMap::new();
+    meta.insert("source".to_string(), "field".to_string());
+    let mut w = SessionWriter::create(&bare, &meta).unwrap();
+    while let Some(rec) = r.next() {
+        let (l, p) = (rec.log_time, rec.publish_time);
+        match &rec.payload {
+            Payload::Detection { camera, det } => w
+                .write(&format!("/camera_{camera}/ball"), l, p, det)
+                .unwrap(),
+            Payload::CameraInfo { camera, info } => w
+                .write(
+                    &format!("/camera_{camera}/camera_info"),
+                    l,
+                    p,
+                    info.as_ref(),
+                )
+                .unwrap(),
+            Payload::Tf(tf) => w.write("/tf_static", l, p, tf).unwrap(),
+            _ => {}
+        }
+    }
+    w.finish().unwrap();
+    let with_truth = run_fast(&opts(SpinPriorMode::None), |_| {}).unwrap();
+    let bare_opts = ReplayOptions {
+        session: bare.clone(),
+        ..opts(SpinPriorMode::None)
+    };
+    let hind = run_fast(&bare_opts, |_| {}).unwrap();
+    let (ht, kind) = rig::replay::truth_for(&bare_opts).unwrap();
+    let _ = std::fs::remove_file(&bare);
+    assert_eq!(
+        (with_truth.truth.as_str(), hind.truth.as_str(), kind),
+        ("session", "hindsight", "hindsight")
+    );
+    assert_eq!(hind.shots, 20, "every flight found without /shots");
+    // Hindsight bounces (the batch smoother's) against the real ones.
+    let real = SessionTruth::read(&fixture()).unwrap();
+    let mut d = Vec::new();
+    for (h, r) in ht.order.iter().zip(&real.order) {
+        for k in 0..2 {
+            if let (Some(a), Some(b)) = (ht.shots[h].bounces[k], real.shots[r].bounces[k]) {
+                d.push(((a - b).xy()).norm());
+            }
+        }
+    }
+    let mean = d.iter().sum::<f64>() / d.len() as f64;
+    let max = d.iter().copied().fold(0.0, f64::max);
+    println!(
+        "hindsight bounces vs truth over {} bounces: mean {:.3} m, max {:.3} m",
+        d.len(),
+        mean,
+        max
+    );
+    for s in 0..4 {
+        println!(
+            "second landing stage {}: against the session's truth {:.3} m, against hindsight {:.3} m",
+            s + 1,
+            with_truth.landing_rmse_m.second.mean[s].unwrap(),
+            hind.landing_rmse_m.second.mean[s].unwrap()
+        );
+    }
+    // Every first bounce; second bounces past x = 15 m end the track first.
+    assert!(d.len() >= 20, "{} bounces matched", d.len());
+    assert!(mean < 0.05 && max < 0.25, "mean {mean}, max {max}");
+}

@@ -32,6 +32,10 @@ pub struct ShotScore {
     pub pos: Vec<[f32; 4]>,
     pub truth: [Option<Vec3>; 2],
     pub id: u32,
+    /// Estimated positions after each detection.
+    pub track: Vec<[f32; 3]>,
+    /// The true path (from the session), for reports.
+    pub true_path: Vec<[f64; 3]>,
 }
 
 /// What a report shows of one shot: the truth, where the tracker stated
@@ -47,6 +51,12 @@ pub struct ShotDetail {
     /// (detections so far, first error, second error), at most 64 points.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub error_series: Vec<(usize, Option<f32>, Option<f32>)>,
+    /// The estimated and the true path (x, y, z), at most 64 points each,
+    /// for the side view (same shots as the error series).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub estimated_path: Vec<[f32; 3]>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub true_path: Vec<[f32; 3]>,
 }
 
 /// A closed shot: RMSE per stage of each landing.
@@ -58,6 +68,11 @@ pub struct ShotStages {
 }
 
 impl ShotScore {
+    pub fn push_position(&mut self, p: Option<Vec3>) {
+        self.track
+            .push(p.map_or([f32::NAN; 3], |p| [p.x as f32, p.y as f32, p.z as f32]));
+    }
+
     pub fn push(&mut self, st: &Stated) {
         let e = |p: Option<Vec3>, t: Option<Vec3>| match (p, t) {
             (Some(p), Some(t)) => horiz(&p, &t) as f32,
@@ -109,6 +124,24 @@ impl ShotScore {
                 }
             }
         }
+        let thin = |v: &[[f32; 3]]| -> Vec<[f32; 3]> {
+            let step = v.len().div_ceil(64).max(1);
+            v.iter()
+                .step_by(step)
+                .filter(|p| !p[0].is_nan())
+                .copied()
+                .collect()
+        };
+        let (estimated_path, true_path) = if series {
+            let t: Vec<[f32; 3]> = self
+                .true_path
+                .iter()
+                .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+                .collect();
+            (thin(&self.track), thin(&t))
+        } else {
+            (Vec::new(), Vec::new())
+        };
         let error_series = if series && n > 0 {
             let step = n.div_ceil(64);
             (0..n)
@@ -127,6 +160,8 @@ impl ShotScore {
                 truth: self.truth.map(|t| t.map(|t| [t.x, t.y])),
                 stated_end_of_stage: end,
                 error_series,
+                estimated_path,
+                true_path,
             },
         }
     }

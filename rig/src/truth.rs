@@ -18,6 +18,8 @@ pub struct ShotTruth {
     pub bounces: [Option<Vec3>; 2],
     /// Last /truth/ball stamp of the shot, ns.
     pub end_ns: Option<i64>,
+    /// The true path, one point per 20 ms (for the report's side view).
+    pub path: Vec<[f64; 3]>,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -61,6 +63,11 @@ impl SessionTruth {
                 }
                 Payload::TruthBall(b) => {
                     let e = t.shots.entry(b.shot_id).or_default();
+                    let due =
+                        (b.header.stamp_ns - e.contact_ns) / 20_000_000 >= e.path.len() as i64;
+                    if due && e.path.len() < 400 {
+                        e.path.push(b.position);
+                    }
                     e.end_ns = Some(
                         e.end_ns
                             .map_or(b.header.stamp_ns, |x| x.max(b.header.stamp_ns)),
@@ -76,6 +83,13 @@ impl SessionTruth {
         order.sort();
         t.order = order.into_iter().map(|(_, id)| id).collect();
         Ok(t)
+    }
+
+    /// Whether the session has bounce truth to score against.
+    pub fn has_bounces(&self) -> bool {
+        self.shots
+            .values()
+            .any(|s| s.bounces.iter().any(|b| b.is_some()))
     }
 
     /// Seconds on the replay's time axis.

@@ -190,6 +190,7 @@ impl Engine {
         let Some((id, bounces)) = self.truth.shot_at(abs).map(|s| (s.id, s.bounces)) else {
             return;
         };
+        let want_path = self.scores.len() + self.open.len() < 6;
         let st = Stated {
             first: est.and_then(|e| e.first.map(|l| l.p)),
             second: est.and_then(|e| e.second.map(|l| l.p)),
@@ -204,15 +205,23 @@ impl Engine {
                 self.scores.push(s.close(self.scores.len() < 4));
             }
         }
-        self.open
-            .entry(id)
-            .or_insert_with(|| ShotScore {
-                errs: Vec::with_capacity(2048),
-                pos: Vec::with_capacity(2048),
-                truth: bounces,
-                id,
-            })
-            .push(&st);
+        let score = self.open.entry(id).or_insert_with(|| ShotScore {
+            errs: Vec::with_capacity(2048),
+            pos: Vec::with_capacity(2048),
+            truth: bounces,
+            id,
+            track: Vec::new(),
+            true_path: Vec::new(),
+        });
+        if want_path && score.true_path.is_empty() {
+            if let Some(t) = self.truth.shots.get(&id) {
+                score.true_path = t.path.clone();
+            }
+        }
+        if want_path {
+            score.push_position(est.map(|e| e.state.p));
+        }
+        score.push(&st);
     }
 
     /// Ends the replay: the shots' scores, in shot order.

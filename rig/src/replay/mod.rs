@@ -124,13 +124,123 @@ pub fn collect_tracks(
     Ok((r, std::mem::take(&mut fg.finished), cams))
 }
 
+/// The truth to score against: the session's, or, when it has no bounce
+/// truth (a field recording), hindsight truth: each flight the factor
+/// graph tracked, smoothed in batch, its bounces taken as the truth.
+pub fn truth_for(opts: &ReplayOptions) -> anyhow::Result<(SessionTruth, &'static str)> {
+    let truth = SessionTruth::read(&opts.session)?;
+    if truth.has_bounces() {
+        return Ok((truth, "session"));
+    }
+    let fg_opts = ReplayOptions {
+        estimator: EstimatorKind::Fg,
+        ..opts.clone()
+    };
+    let (_, tracks, cams) = collect_tracks_with(&fg_opts, truth.clone())?;
+    Ok((hindsight(&truth, &tracks, &cams, &opts.fg), "hindsight"))
+}
+
+fn hindsight(
+    base: &SessionTruth,
+    tracks: &[ballrig_estimator::fg::TrackRecord],
+    cams: &[Camera],
+    fg: &FgConfig,
+) -> SessionTruth {
+    use ballrig_estimator::fg::batch::{self, BatchConfig};
+    use ballrig_estimator::fg::factors::bounce::time_to_contact;
+    let mut all = vec![None; 256];
+    for c in cams {
+        all[c.id as usize] = Some(*c);
+    }
+    let mut t = SessionTruth {
+        epoch_ns: base.epoch_ns,
+        ..Default::default()
+    };
+    let params = fg.model.params;
+    for tr in tracks.iter().filter(|tr| tr.nodes.len() >= 200) {
+        let Ok(b) = batch::solve(
+            &tr.nodes,
+            tr.spins,
+            &all,
+            &fg.model,
+            tr.spin_mean,
+            tr.spin_sigma,
+            &BatchConfig::default(),
+        ) else {
+            continue;
+        };
+        let mut bounces = [None; 2];
+        for w in b.nodes.windows(2) {
+            if w[1].seg > w[0].seg && (w[0].seg as usize) < 2 {
+                let tau = time_to_contact(&w[0].l(), &w[0].v(), w[1].t - w[0].t, &params);
+                let mut p = w[0].l() + w[0].v() * tau;
+                p.z = params.contact_z();
+                bounces[w[0].seg as usize] = Some(p);
+            }
+        }
+        if bounces[0].is_none() {
+            continue;
+        }
+        let id = t.shots.len() as u32;
+        let ns = |s: f64| base.epoch_ns + (s * 1e9).round() as i64;
+        t.shots.insert(
+            id,
+            crate::truth::ShotTruth {
+                id,
+                contact_ns: ns(b.nodes[0].t),
+                hitter: "hindsight".into(),
+                spin: Some(b.spins[0]),
+                bounces,
+                end_ns: Some(ns(b.nodes[b.nodes.len() - 1].t)),
+                path: Vec::new(),
+            },
+        );
+        t.order.push(id);
+    }
+    t
+}
+
+/// [`collect_tracks`] scored against the given truth.
+fn collect_tracks_with(
+    opts: &ReplayOptions,
+    truth: SessionTruth,
+) -> anyhow::Result<(
+    Results,
+    Vec<ballrig_estimator::fg::TrackRecord>,
+    Vec<Camera>,
+)> {
+    let cams = read_cameras(&opts.session)?;
+    let fg = FgConfig {
+        record_history: true,
+        ..opts.fg
+    };
+    let tracker: Box<dyn Tracker + Send> = Box::new(FgTracker::new(&cams, fg));
+    let (r, mut t) = run_fast_inner(opts, tracker, truth, "session", |_| {})?;
+    t.reset();
+    let fg = t
+        .as_any_mut()
+        .downcast_mut::<FgTracker>()
+        .expect("an FgTracker");
+    Ok((r, std::mem::take(&mut fg.finished), cams))
+}
+
 /// [`run_fast`] with a given tracker, which is handed back.
 pub fn run_fast_with(
     opts: &ReplayOptions,
     tracker: Box<dyn Tracker + Send>,
+    on_event: impl FnMut(&Event),
+) -> anyhow::Result<(Results, Box<dyn Tracker + Send>)> {
+    let (truth, kind) = truth_for(opts)?;
+    run_fast_inner(opts, tracker, truth, kind, on_event)
+}
+
+fn run_fast_inner(
+    opts: &ReplayOptions,
+    tracker: Box<dyn Tracker + Send>,
+    truth: SessionTruth,
+    truth_kind: &str,
     mut on_event: impl FnMut(&Event),
 ) -> anyhow::Result<(Results, Box<dyn Tracker + Send>)> {
-    let truth = SessionTruth::read(&opts.session)?;
     let mut engine = Engine::new(tracker, truth.clone(), opts.spin_prior);
     let reader = SessionReader::open(&opts.session)?;
     let mut schedule = Schedule::new(reader, truth.epoch_ns, opts.network);
@@ -165,6 +275,7 @@ pub fn run_fast_with(
     }
     r.wall_s = wall;
     r.speed_x = (last_arrival as f64 * 1e-9) / wall.max(1e-9);
+    r.truth = truth_kind.into();
     Ok((r, engine.tracker))
 }
 
@@ -185,7 +296,7 @@ pub fn run_realtime(
     on_event: impl FnMut(&Event),
     on_progress: impl FnMut(i64),
 ) -> anyhow::Result<(Results, realtime::Measured)> {
-    let truth = SessionTruth::read(&opts.session)?;
+    let (truth, truth_kind) = truth_for(opts)?;
     let cams = read_cameras(&opts.session)?;
     let tracker = make_tracker(opts.estimator, &cams, opts)?;
     let engine = Engine::new(tracker, truth.clone(), opts.spin_prior);
@@ -239,6 +350,7 @@ pub fn run_realtime(
         }
     }
     r.complete = !m.interrupted;
+    r.truth = truth_kind.into();
     r.wall_s = started.elapsed().as_secs_f64();
     r.speed_x = rt.rate;
     Ok((r, m))

@@ -293,6 +293,32 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
             (-7.0, 7.0),
             &sets,
         ));
+        let mut side = Vec::new();
+        for s in r
+            .shots_detail
+            .iter()
+            .filter(|s| !s.estimated_path.is_empty())
+            .take(2)
+        {
+            let xz = |v: &[[f32; 3]]| {
+                v.iter()
+                    .map(|p| (p[0] as f64, p[2] as f64))
+                    .collect::<Vec<_>>()
+            };
+            if !s.true_path.is_empty() {
+                side.push((format!("shot {} true", s.shot), xz(&s.true_path)));
+            }
+            side.push((format!("shot {} estimated", s.shot), xz(&s.estimated_path)));
+        }
+        if !side.is_empty() {
+            body.push_str(&svg::lines(
+                &format!("Side view: paths, {name}"),
+                "x along the court (m)",
+                "height z (m)",
+                &side,
+                false,
+            ));
+        }
     }
     body.push_str("</div>");
     format!(
