@@ -63,6 +63,35 @@ pub struct LandingEstimate {
     pub observed: bool,
 }
 
+/// The two landings a tracker states after `bounces_seen` bounces: the ones
+/// seen stand as estimated (`seen`), the rest come from the prediction
+/// from the newest state.
+pub fn landing_statement(
+    bounces_seen: usize,
+    seen: &[Option<(f64, Vec3)>; 2],
+    pred: &crate::physics::LandingPrediction,
+) -> (Option<LandingEstimate>, Option<LandingEstimate>) {
+    let seen_at = |b: Option<(f64, Vec3)>| {
+        b.map(|(t, p)| LandingEstimate {
+            t,
+            p,
+            observed: true,
+        })
+    };
+    let predicted = |l: Option<crate::physics::Landing>| {
+        l.map(|l| LandingEstimate {
+            t: l.t,
+            p: l.p,
+            observed: false,
+        })
+    };
+    match bounces_seen {
+        0 => (predicted(pred.first), predicted(pred.second)),
+        1 => (seen_at(seen[0]), predicted(pred.first)),
+        _ => (seen_at(seen[0]), seen_at(seen[1])),
+    }
+}
+
 /// The tracker's current belief.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Estimate {

@@ -7,7 +7,7 @@ use super::kalman::{mahalanobis2, positive_definite, update, CovarianceUpdate};
 use super::triangulate::triangulate;
 use crate::camera::Camera;
 use crate::physics::{predict_landings, PredictOptions, Vec3};
-use crate::tracker::{Detection, Estimate, LandingEstimate, Outcome, Refusal, SpinPrior, Tracker};
+use crate::tracker::{Detection, Estimate, Outcome, Refusal, SpinPrior, Tracker};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector2, Vector3};
 
 /// What the filter is updated with.
@@ -322,25 +322,7 @@ impl<const N: usize, D: Dynamics<N>> Filter<N, D> {
             ..self.cfg.predict
         };
         let pred = predict_landings(&ball, self.t, self.d.params(), &opts);
-        let seen = |b: Option<(f64, Vec3)>| {
-            b.map(|(t, p)| LandingEstimate {
-                t,
-                p,
-                observed: true,
-            })
-        };
-        let predicted = |l: Option<crate::physics::Landing>| {
-            l.map(|l| LandingEstimate {
-                t: l.t,
-                p: l.p,
-                observed: false,
-            })
-        };
-        let (first, second) = match self.nb {
-            0 => (predicted(pred.first), predicted(pred.second)),
-            1 => (seen(self.bounces[0]), predicted(pred.first)),
-            _ => (seen(self.bounces[0]), seen(self.bounces[1])),
-        };
+        let (first, second) = crate::tracker::landing_statement(self.nb, &self.bounces, &pred);
         self.est = Some(Estimate {
             t: self.t,
             state: ball,

@@ -6,7 +6,7 @@ use super::smoother::{propagate, Smoother};
 use super::system::{Model, Node, Spins};
 use crate::camera::Camera;
 use crate::physics::{predict_landings, BallState, PredictOptions, Vec3};
-use crate::tracker::{Detection, Estimate, LandingEstimate, Outcome, Refusal, SpinPrior, Tracker};
+use crate::tracker::{Detection, Estimate, Outcome, Refusal, SpinPrior, Tracker};
 use nalgebra::{Matrix2, Matrix3};
 
 #[derive(Clone, Copy, Debug)]
@@ -203,25 +203,7 @@ impl FgTracker {
             w: self.sm.spins[s],
         };
         let pred = predict_landings(&state, n.t, &self.cfg.model.params, &self.cfg.predict);
-        let seen = |b: Option<(f64, Vec3)>| {
-            b.map(|(t, p)| LandingEstimate {
-                t,
-                p,
-                observed: true,
-            })
-        };
-        let predicted = |l: Option<crate::physics::Landing>| {
-            l.map(|l| LandingEstimate {
-                t: l.t,
-                p: l.p,
-                observed: false,
-            })
-        };
-        let (first, second) = match s {
-            0 => (predicted(pred.first), predicted(pred.second)),
-            1 => (seen(self.sm.bounces[0]), predicted(pred.first)),
-            _ => (seen(self.sm.bounces[0]), seen(self.sm.bounces[1])),
-        };
+        let (first, second) = crate::tracker::landing_statement(s, &self.sm.bounces, &pred);
         self.est = Some(Estimate {
             t: n.t,
             state,

@@ -163,6 +163,34 @@ impl Reader {
     }
 }
 
+/// The main thread's part: hands the tracker's events to the outputs and
+/// the progress bar until the tracker is done.
+fn drain(
+    events: &mut spsc::Consumer<Event>,
+    done: &AtomicBool,
+    on_event: &mut impl FnMut(&Event),
+    on_progress: &mut impl FnMut(i64),
+) {
+    let mut last_progress = 0;
+    loop {
+        let mut any = false;
+        while let Some(e) = events.pop() {
+            on_event(&e);
+            any = true;
+            if e.delivery.arrival_ns - last_progress > 100_000_000 {
+                last_progress = e.delivery.arrival_ns;
+                on_progress(last_progress);
+            }
+        }
+        if done.load(Ordering::Acquire) && events.is_empty() {
+            break;
+        }
+        if !any {
+            std::thread::sleep(std::time::Duration::from_micros(500));
+        }
+    }
+}
+
 /// Runs the engine in real time; `on_event` runs on the calling thread.
 pub fn run(
     schedule: Schedule,
@@ -323,24 +351,7 @@ pub fn run(
     if let Some(a) = core_a {
         pin_current(a);
     }
-    let mut last_progress = 0;
-    loop {
-        let mut any = false;
-        while let Some(e) = events.pop() {
-            on_event(&e);
-            any = true;
-            if e.delivery.arrival_ns - last_progress > 100_000_000 {
-                last_progress = e.delivery.arrival_ns;
-                on_progress(last_progress);
-            }
-        }
-        if done_tracking.load(Ordering::Acquire) && events.is_empty() {
-            break;
-        }
-        if !any {
-            std::thread::sleep(std::time::Duration::from_micros(500));
-        }
-    }
+    drain(&mut events, &done_tracking, &mut on_event, &mut on_progress);
     let (schedule, pacing, given_a, backpressure, fifo) = replayer.join().expect("replayer thread");
     let (engine, mut m) = tracker.join().expect("tracker thread");
     m.pacing = pacing;
@@ -483,24 +494,7 @@ pub fn run_udp(
         res.map(|_| (service, given))
     });
 
-    let mut last_progress = 0;
-    loop {
-        let mut any = false;
-        while let Some(e) = events.pop() {
-            on_event(&e);
-            any = true;
-            if e.delivery.arrival_ns - last_progress > 100_000_000 {
-                last_progress = e.delivery.arrival_ns;
-                on_progress(last_progress);
-            }
-        }
-        if done_tracking.load(Ordering::Acquire) && events.is_empty() {
-            break;
-        }
-        if !any {
-            std::thread::sleep(std::time::Duration::from_micros(500));
-        }
-    }
+    drain(&mut events, &done_tracking, &mut on_event, &mut on_progress);
     let (schedule, pacing, given_a, fifo) = replayer.join().expect("replayer thread")?;
     let (service, given_b) = tracker.join().expect("tracker thread")?;
     let m = Measured {
