@@ -61,9 +61,12 @@ pub struct Args {
     /// Fraction of datagrams lost.
     #[arg(long, default_value_t = 0.0)]
     pub loss: f64,
-    /// Fraction of datagrams held back by 5 ms (reordered).
+    /// Fraction of datagrams held back by `--reorder-delay` (reordered).
     #[arg(long, default_value_t = 0.0)]
     pub reorder: f64,
+    /// How long a reordered datagram is held back.
+    #[arg(long, default_value = "5ms", value_parser = parse_duration_ns)]
+    pub reorder_delay: i64,
     /// Fraction of datagrams duplicated.
     #[arg(long, default_value_t = 0.0)]
     pub duplicate: f64,
@@ -150,6 +153,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             jitter_ns: args.jitter,
             loss: args.loss,
             reorder: args.reorder,
+            reorder_delay_ns: args.reorder_delay,
             duplicate: args.duplicate,
             seed: args.net_seed,
             ..NetworkOptions::default()
