@@ -156,7 +156,6 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             reorder_delay_ns: args.reorder_delay,
             duplicate: args.duplicate,
             seed: args.net_seed,
-            ..NetworkOptions::default()
         },
         fg: Default::default(),
         baseline: ballrig_estimator::baseline::filter::FilterConfig {
