@@ -85,3 +85,153 @@ fn network_faults_degrade_gracefully() {
     });
     within(&clean, &jitter, 0.05, 0.005, "2 ms jitter");
 }
+
+use rig::session::msgs::{BallDetection, Header};
+use rig::session::{Payload, SessionReader, SessionWriter};
+
+/// Rewrites the default fixture through `f` (which may drop, change or add
+/// records) into a temporary session.
+fn rewrite(
+    name: &str,
+    mut f: impl FnMut(rig::session::Record) -> Vec<rig::session::Record>,
+) -> PathBuf {
+    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap");
+    let dst =
+        std::env::temp_dir().join(format!("ballrig-fault-{}-{name}.mcap", std::process::id()));
+    let mut r = SessionReader::open(&src).unwrap();
+    let mut w = SessionWriter::create(&dst, &r.metadata.clone()).unwrap();
+    while let Some(rec) = r.next() {
+        for rec in f(rec) {
+            let (l, p) = (rec.log_time, rec.publish_time);
+            match &rec.payload {
+                Payload::Detection { camera, det } => {
+                    w.write(&format!("/camera_{camera}/ball"), l, p, det)
+                }
+                Payload::CameraInfo { camera, info } => w.write(
+                    &format!("/camera_{camera}/camera_info"),
+                    l,
+                    p,
+                    info.as_ref(),
+                ),
+                Payload::Tf(m) => w.write("/tf_static", l, p, m),
+                Payload::Pose(m) => w.write("/pose/keypoints", l, p, m),
+                Payload::Shot(m) => w.write("/shots", l, p, m),
+                Payload::TruthBall(m) => w.write("/truth/ball", l, p, m),
+                Payload::TruthBounce(m) => w.write("/truth/bounce", l, p, m),
+                Payload::TruthSpin(m) => w.write("/truth/spin", l, p, m),
+            }
+            .unwrap();
+        }
+    }
+    w.finish().unwrap()
+}
+
+fn replay(session: &PathBuf) -> Results {
+    let o = ReplayOptions {
+        session: session.clone(),
+        estimator: EstimatorKind::Fg,
+        spin_prior: SpinPriorMode::None,
+        network: Default::default(),
+        fg: Default::default(),
+        baseline: Default::default(),
+    };
+    let r = run_fast(&o, |_| {}).unwrap();
+    let _ = std::fs::remove_file(session);
+    r
+}
+
+const T0: u64 = 1_767_225_600_000_000_000;
+
+#[test]
+fn session_faults_degrade_gracefully() {
+    let clean = run(NetworkOptions::default());
+    // Camera 0 (the one with the most detections) dies 45 s in, mid-session.
+    let dead = replay(&rewrite("dead", |rec| match &rec.payload {
+        Payload::Detection { camera: 0, .. } if rec.log_time > T0 + 45_000_000_000 => vec![],
+        _ => vec![rec],
+    }));
+    // Measured +3/+20/+20 %: the busiest camera gone for half the session.
+    within(&clean, &dead, 0.30, 0.01, "camera 0 dies at 45 s");
+    // Camera 2's clock jumps by 2 ms at 30 s.
+    let jump = replay(&rewrite("jump", |mut rec| {
+        if let Payload::Detection { camera: 2, det } = &mut rec.payload {
+            if rec.log_time > T0 + 30_000_000_000 {
+                det.header.stamp_ns += 2_000_000;
+            }
+        }
+        vec![rec]
+    }));
+    // Measured +1/+7/+0 %: 2 ms is ~5 cm of flight, seen by one camera of six.
+    within(&clean, &jump, 0.12, 0.01, "camera 2 clock +2 ms");
+    // A burst of 10 false positives in 10 ms on camera 1, in every shot's
+    // flight (at each first truth bounce).
+    let burst = replay(&rewrite("burst", |rec| {
+        let mut out = vec![rec.clone()];
+        if let Payload::TruthBounce(b) = &rec.payload {
+            if b.index == 1 {
+                for k in 0..10u64 {
+                    let t = rec.log_time + k * 1_000_000;
+                    out.push(rig::session::Record {
+                        log_time: t + 5_000_000,
+                        publish_time: t + 4_000_000,
+                        payload: Payload::Detection {
+                            camera: 1,
+                            det: BallDetection {
+                                header: Header::new(t as i64, "camera_1"),
+                                frame: 900_000 + k as u32,
+                                u: 100.0 + 120.0 * k as f64,
+                                v: 80.0 + 90.0 * k as f64,
+                                radius: 4.0,
+                                confidence: 0.9,
+                            },
+                        },
+                    });
+                }
+            }
+        }
+        out
+    }));
+    assert!(
+        burst.detections.gated >= clean.detections.gated + 150,
+        "the burst is gated: {:?}",
+        burst.detections
+    );
+    // Measured +0/+4/+2 %.
+    within(
+        &clean,
+        &burst,
+        0.10,
+        0.01,
+        "10 false positives in 10 ms per shot",
+    );
+    // Camera 3's recorded calibration off by 2 degrees (about its optical axis).
+    let tilted =
+        replay(&rewrite("tilt", |mut rec| {
+            if let Payload::Tf(tf) = &mut rec.payload {
+                for t in tf
+                    .transforms
+                    .iter_mut()
+                    .filter(|t| t.child_frame_id == "camera_3")
+                {
+                    let [x, y, z, w] = t.rotation;
+                    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                        w, x, y, z,
+                    ));
+                    let q2 = q * nalgebra::UnitQuaternion::from_scaled_axis(
+                        nalgebra::Vector3::new(0.0, 0.0, 2f64.to_radians()),
+                    );
+                    t.rotation = [q2.i, q2.j, q2.k, q2.w];
+                }
+            }
+            vec![rec]
+        }));
+    // Measured +7/+27/+39 % (0.046 -> 0.064 m): the robust kernel bounds a
+    // bad camera's pull, it does not remove it (issue #8 names and excludes it).
+    within(
+        &clean,
+        &tilted,
+        0.40,
+        0.02,
+        "camera 3 calibration off by 2 deg",
+    );
+}
