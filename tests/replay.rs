@@ -92,6 +92,7 @@ fn a_real_time_replay_with_nothing_late_gives_the_fast_estimates() {
             budget_ns: 5_000_000,
             stop: Arc::new(AtomicBool::new(false)),
             external: None,
+            stall: None,
         };
         let (r, m) =
             run_realtime(&o, &ro, Transport::Inproc, |e| collect(e, &mut rt), |_| {}).unwrap();
@@ -121,6 +122,7 @@ fn the_udp_transport_delivers_every_datagram_to_the_service() {
         budget_ns: 5_000_000,
         stop: Arc::new(AtomicBool::new(false)),
         external: None,
+        stall: None,
     };
     let (r, _) = run_realtime(&o, &ro, Transport::Udp, |_| {}, |_| {}).unwrap();
     let fast = run_fast(&o, |_| {}).unwrap();
@@ -452,4 +454,39 @@ fn a_service_in_a_network_namespace_behind_a_veth_sees_the_1ms() {
         (1000.0..2000.0).contains(&p50),
         "the 1 ms is in the end-to-end latency: {p50} us"
     );
+}
+
+#[test]
+fn a_tracker_stall_of_50ms_is_reported_as_deadline_misses_and_recovered_from() {
+    let _one = serial();
+    let o = opts(short());
+    let mut fast = Trace::new();
+    let clean = run_fast(&o, |e| collect(e, &mut fast)).unwrap();
+    let ro = RealtimeOptions {
+        rate: 1.0,
+        cores: Some((0, 1)),
+        budget_ns: 5_000_000,
+        stop: Arc::new(AtomicBool::new(false)),
+        external: None,
+        stall: Some((3_000_000_000, 50_000_000)),
+    };
+    let (r, m) = run_realtime(&o, &ro, Transport::Inproc, |_| {}, |_| {}).unwrap();
+    println!(
+        "stall: {} deadline misses, max queue depth {}, e2e max {:?}",
+        r.deadline_misses,
+        m.queue_depth_max,
+        r.latency_us.end_to_end.map(|p| p.max)
+    );
+    // ~40 detections arrive during the stall: each misses its 5 ms deadline.
+    assert!(r.deadline_misses >= 20, "{}", r.deadline_misses);
+    assert!(r.latency_us.end_to_end.unwrap().max > 45_000.0);
+    assert!(m.queue_depth_max >= 20);
+    // Recovered: same shots, nothing lost, the same landing statements (the
+    // stall delays processing, it does not reorder it).
+    assert_eq!(r.shots, clean.shots);
+    assert_eq!(r.detections.received, clean.detections.received);
+    assert!(r.track_resets.is_empty());
+    if m.out_of_order == 0 {
+        assert_eq!(r.landing_rmse_m, clean.landing_rmse_m);
+    }
 }

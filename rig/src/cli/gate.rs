@@ -77,6 +77,7 @@ fn replay(spec: &crate::gate::RunSpec, session: &Path) -> anyhow::Result<Results
         budget_ns: 5_000_000,
         stop: Arc::new(AtomicBool::new(false)),
         external: None,
+        stall: None,
     };
     let transport = if spec.transport.as_deref() == Some("udp") {
         Transport::Udp

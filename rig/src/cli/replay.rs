@@ -46,6 +46,10 @@ pub struct Args {
     /// figures are then in that service's report.
     #[arg(long)]
     pub serve_addr: Option<std::net::SocketAddr>,
+    /// Fault injection: stall the tracker, e.g. `5s:50ms` stops it for 50 ms
+    /// at 5 s of session time (inproc).
+    #[arg(long, value_parser = parse_stall)]
+    pub inject_stall: Option<(i64, i64)>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -114,6 +118,13 @@ pub fn parse_duration_ns(s: &str) -> Result<i64, String> {
         return Err(format!("`{s}`: a duration is finite and not negative"));
     }
     Ok((v * mult).round() as i64)
+}
+
+fn parse_stall(s: &str) -> Result<(i64, i64), String> {
+    let (a, b) = s
+        .split_once(':')
+        .ok_or("expected AT:DURATION, e.g. 5s:50ms")?;
+    Ok((parse_duration_ns(a)?, parse_duration_ns(b)?))
 }
 
 fn parse_cores(s: &str) -> Result<(usize, usize), String> {
@@ -218,6 +229,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             budget_ns: args.budget,
             stop,
             external: args.serve_addr,
+            stall: args.inject_stall,
         };
         if args.serve_addr.is_some() && args.transport != Transport::Udp {
             anyhow::bail!("--serve-addr needs --transport udp");

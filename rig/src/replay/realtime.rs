@@ -40,6 +40,9 @@ pub struct RealtimeOptions {
     /// With the udp transport: send to this external `ballrig serve` (e.g.
     /// in a network namespace behind netem) instead of the built-in one.
     pub external: Option<std::net::SocketAddr>,
+    /// Fault injection: the tracker stalls for `.1` ns at the first delivery
+    /// due after session time `.0` ns (inproc).
+    pub stall: Option<(i64, i64)>,
 }
 
 /// What the real-time run measured.
@@ -272,6 +275,7 @@ pub fn run(
     let ds = done_sending.clone();
     let dt = done_tracking.clone();
     let budget = rt.budget_ns;
+    let mut stall = rt.stall;
     let tracker = std::thread::spawn(move || {
         let given = core_b.and_then(pin_current);
         // It naps between deliveries and spins only near a due time, so FIFO
@@ -311,6 +315,12 @@ pub fn run(
             }
             heap.pop();
             let s = next.3;
+            if let Some((at, dur)) = stall {
+                if s.d.arrival_ns >= at {
+                    stall = None;
+                    std::thread::sleep(std::time::Duration::from_nanos(dur as u64));
+                }
+            }
             let key = (next.0, next.1, next.2);
             if key < last_key {
                 m.out_of_order += 1;
