@@ -32,6 +32,8 @@ enum Command {
     Gate(cli::gate::Args),
     /// Markdown and HTML reports from results; regressions against a baseline.
     Report(cli::report::Args),
+    /// Turn other recordings into sessions.
+    Import(cli::import::Args),
 }
 
 fn main() {
@@ -43,6 +45,7 @@ fn main() {
         Command::Serve(a) => cli::serve::run_cli(a),
         Command::Gate(a) => cli::gate::run(a),
         Command::Report(a) => cli::report::run(a),
+        Command::Import(a) => cli::import::run(a),
     };
     match result {
         Ok(code) => std::process::exit(code),

@@ -175,9 +175,9 @@ pub fn try_start(
     }
     inliers.retain(|&i| reprojection(&fitted, &dets[i], cams) < cfg.inlier_px);
     let speed = fitted.v0.norm();
+    // Any court frame: within 40 m of its origin, above the floor.
     let plausible = (cfg.min_speed..cfg.max_speed).contains(&speed)
-        && fitted.p0.x.abs() < 25.0
-        && fitted.p0.y.abs() < 15.0
+        && fitted.p0.norm() < 40.0
         && (-0.5..12.0).contains(&fitted.p0.z);
     (plausible && inliers.len() >= cfg.min_inliers && distinct(inliers)).then_some(fitted)
 }

@@ -1,6 +1,7 @@
 //! The subcommands of the `ballrig` binary, one file each.
 
 pub mod gate;
+pub mod import;
 pub mod info;
 pub mod replay;
 pub mod report;

@@ -1,0 +1,284 @@
+//! `ballrig import csv`: detections from a CSV and a calibration into a
+//! session (session-format.md).
+//!
+//! Formats:
+//! - `mcf4ball`: rows `unix_time_s, camera, u, v` (no header), calibration
+//!   folder with `camera_param{i+1}_*.json` per camera i (K, d, R, t with
+//!   x_camera = R x_world + t); cameras 3-5 are mapped into the first tag's
+//!   frame as the authors' loader does (R <- R diag(-1,-1,1),
+//!   C <- diag(-1,-1,1) C + (0, -12.8, 0)); 1280 x 1024 images.
+//! - `generic`: rows `time_s,camera,u,v` (a header line is skipped), and
+//!   a JSON calibration file `{"cameras": [{"id", "width", "height", "K"
+//!   (9, row-major), "distortion_model", "d", "world_T_camera" (16,
+//!   row-major 4x4)}]}`.
+//!
+//! Times are as the rows give them, on one clock: stamp, log and publish
+//! time all equal the row's time. Rows are sorted by time (the recording's
+//! are not strictly ordered). A row that does not parse is counted, named
+//! by its line, and skipped.
+
+use crate::session::calibration::{camera_info_of, frame_name, transform_of};
+use crate::session::msgs::{BallDetection, Header, TfMessage};
+use crate::session::SessionWriter;
+use ballrig_estimator::camera::{Camera, Distortion, Intrinsics};
+use ballrig_estimator::physics::{Mat3, Vec3};
+use nalgebra::{Rotation3, UnitQuaternion};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CsvFormat {
+    Mcf4ball,
+    Generic,
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum What {
+    /// Ball detections from a CSV file.
+    Csv {
+        /// The detections.
+        detections: PathBuf,
+        /// Calibration: a folder (mcf4ball) or a JSON file (generic).
+        #[arg(long)]
+        calibration: PathBuf,
+        #[arg(long, value_enum, default_value_t = CsvFormat::Generic)]
+        format: CsvFormat,
+        #[arg(long)]
+        out: PathBuf,
+        /// Height of the court surface in the world frame, m (metadata).
+        #[arg(long, default_value_t = 0.0)]
+        ground_z: f64,
+    },
+}
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(subcommand)]
+    pub what: What,
+}
+
+fn f64s(v: &serde_json::Value, key: &str, n: usize, file: &Path) -> anyhow::Result<Vec<f64>> {
+    let a = v
+        .get(key)
+        .and_then(|x| x.as_array())
+        .ok_or_else(|| anyhow::anyhow!("{}: no array `{key}`", file.display()))?;
+    let out: Vec<f64> = a.iter().filter_map(|x| x.as_f64()).collect();
+    anyhow::ensure!(
+        out.len() == n && a.len() == n,
+        "{}: `{key}` has {} numbers, expected {n}",
+        file.display(),
+        a.len()
+    );
+    Ok(out)
+}
+
+fn camera(
+    id: u8,
+    width: u32,
+    height: u32,
+    k: &[f64],
+    d: &[f64],
+    world_r_cam: Mat3,
+    center: Vec3,
+) -> Camera {
+    let distortion = match d.len() {
+        5 => Distortion::PlumbBob([d[0], d[1], d[2], d[3], d[4]]),
+        8 => Distortion::Rational([d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]]),
+        _ => Distortion::None,
+    };
+    Camera {
+        id,
+        intrinsics: Intrinsics {
+            width,
+            height,
+            fx: k[0],
+            fy: k[4],
+            cx: k[2],
+            cy: k[5],
+            distortion,
+        },
+        rotation: UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&world_r_cam)),
+        center,
+    }
+}
+
+/// The mcf4ball rig's cameras from its calibration folder.
+pub fn mcf4ball_cameras(dir: &Path, ids: &[u8]) -> anyhow::Result<Vec<Camera>> {
+    let mut out = Vec::new();
+    for &i in ids {
+        let prefix = format!("camera_param{}_", i as u32 + 1);
+        let file = std::fs::read_dir(dir)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .find(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with(&prefix) && n.ends_with(".json"))
+            })
+            .ok_or_else(|| {
+                anyhow::anyhow!("{}: no {prefix}*.json for camera {i}", dir.display())
+            })?;
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&file)?)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+        let k = f64s(&v, "K", 9, &file)?;
+        let d = f64s(&v, "d", 5, &file)?;
+        let r = Mat3::from_row_slice(&f64s(&v, "R", 9, &file)?);
+        let t = Vec3::from_row_slice(&f64s(&v, "t", 3, &file)?);
+        let (mut r, mut c) = (r, -(r.transpose() * t));
+        if i >= 3 {
+            let flip = Mat3::from_diagonal(&Vec3::new(-1.0, -1.0, 1.0));
+            r *= flip;
+            c = flip * c + Vec3::new(0.0, -12.8, 0.0);
+        }
+        out.push(camera(i, 1280, 1024, &k, &d, r.transpose(), c));
+    }
+    Ok(out)
+}
+
+fn generic_cameras(file: &Path) -> anyhow::Result<Vec<Camera>> {
+    let v: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(file).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?,
+    )
+    .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    let cams = v
+        .get("cameras")
+        .and_then(|c| c.as_array())
+        .ok_or_else(|| anyhow::anyhow!("{}: no `cameras` array", file.display()))?;
+    cams.iter()
+        .map(|c| {
+            let id = c
+                .get("id")
+                .and_then(|x| x.as_u64())
+                .filter(|&x| x < 255)
+                .ok_or_else(|| {
+                    anyhow::anyhow!("{}: camera without an `id` below 255", file.display())
+                })? as u8;
+            let w = c.get("width").and_then(|x| x.as_u64()).unwrap_or(0) as u32;
+            let h = c.get("height").and_then(|x| x.as_u64()).unwrap_or(0) as u32;
+            anyhow::ensure!(
+                w > 0 && h > 0,
+                "{}: camera {id}: width and height",
+                file.display()
+            );
+            let k = f64s(c, "K", 9, file)?;
+            let d: Vec<f64> = c
+                .get("d")
+                .and_then(|x| x.as_array())
+                .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
+                .unwrap_or_default();
+            let m = f64s(c, "world_T_camera", 16, file)?;
+            let r = Mat3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
+            Ok(camera(id, w, h, &k, &d, r, Vec3::new(m[3], m[7], m[11])))
+        })
+        .collect()
+}
+
+pub fn run(args: Args) -> anyhow::Result<i32> {
+    let What::Csv {
+        detections,
+        calibration,
+        format,
+        out,
+        ground_z,
+    } = args.what;
+    let text = std::fs::read_to_string(&detections)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", detections.display()))?;
+    let mut rows: Vec<(i64, u8, f64, f64)> = Vec::new();
+    let mut bad = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        let parsed = (|| {
+            let t: f64 = f.first()?.parse().ok()?;
+            let c: u8 = f.get(1)?.parse().ok()?;
+            let u: f64 = f.get(2)?.parse().ok()?;
+            let v: f64 = f.get(3)?.parse().ok()?;
+            (t.is_finite() && u.is_finite() && v.is_finite()).then_some((
+                (t * 1e9).round() as i64,
+                c,
+                u,
+                v,
+            ))
+        })();
+        match parsed {
+            Some(r) => rows.push(r),
+            None if i == 0 && format == CsvFormat::Generic => {} // a header
+            None => bad.push(i + 1),
+        }
+    }
+    anyhow::ensure!(
+        !rows.is_empty(),
+        "{}: no detection rows",
+        detections.display()
+    );
+    rows.sort_by_key(|r| r.0);
+    let mut ids: Vec<u8> = rows.iter().map(|r| r.1).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    let cams = match format {
+        CsvFormat::Mcf4ball => mcf4ball_cameras(&calibration, &ids)?,
+        CsvFormat::Generic => generic_cameras(&calibration)?,
+    };
+    let mut meta = BTreeMap::new();
+    meta.insert("source".to_string(), "import".to_string());
+    meta.insert("ground_z".to_string(), ground_z.to_string());
+    meta.insert(
+        "imported_from".to_string(),
+        detections.display().to_string(),
+    );
+    meta.insert("calibration".to_string(), calibration.display().to_string());
+    let mut w = SessionWriter::create(&out, &meta)?;
+    let t0 = (rows[0].0 - 1_000_000) as u64;
+    w.write(
+        "/tf_static",
+        t0,
+        t0,
+        &TfMessage {
+            transforms: cams.iter().map(|c| transform_of(c, t0 as i64)).collect(),
+        },
+    )?;
+    for c in &cams {
+        w.write(
+            &format!("/{}/camera_info", frame_name(c.id)),
+            t0,
+            t0,
+            &camera_info_of(c, t0 as i64),
+        )?;
+    }
+    let mut frames: BTreeMap<u8, u32> = BTreeMap::new();
+    for &(t, c, u, v) in &rows {
+        let frame = frames.entry(c).or_insert(0);
+        let det = BallDetection {
+            header: Header::new(t, frame_name(c)),
+            frame: *frame,
+            u,
+            v,
+            radius: 0.0,
+            confidence: 1.0,
+        };
+        *frame += 1;
+        w.write(
+            &format!("/{}/ball", frame_name(c)),
+            t as u64,
+            t as u64,
+            &det,
+        )?;
+    }
+    w.finish()?;
+    println!(
+        "{}: {} detections from {} cameras, {:.1} s",
+        out.display(),
+        rows.len(),
+        cams.len(),
+        (rows[rows.len() - 1].0 - rows[0].0) as f64 * 1e-9
+    );
+    for line in bad.iter().take(10) {
+        eprintln!(
+            "{}: line {line}: not `time, camera, u, v`; skipped",
+            detections.display()
+        );
+    }
+    if !bad.is_empty() {
+        eprintln!("{}: {} rows skipped", detections.display(), bad.len());
+    }
+    Ok(0)
+}
