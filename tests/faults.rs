@@ -17,6 +17,7 @@ fn run(net: NetworkOptions) -> Results {
         network: net,
         fg: Default::default(),
         baseline: Default::default(),
+        exclude_cameras: Vec::new(),
     };
     run_fast(&o, |_| {}).unwrap()
 }
@@ -134,6 +135,7 @@ fn replay(session: &PathBuf) -> Results {
         network: Default::default(),
         fg: Default::default(),
         baseline: Default::default(),
+        exclude_cameras: Vec::new(),
     };
     let r = run_fast(&o, |_| {}).unwrap();
     let _ = std::fs::remove_file(session);
@@ -233,5 +235,22 @@ fn session_faults_degrade_gracefully() {
         0.40,
         0.02,
         "camera 3 calibration off by 2 deg",
+    );
+    println!(
+        "suspects: clean {:?}, tilted {:?}; camera 3 {:?}",
+        clean.suspect_cameras,
+        tilted.suspect_cameras,
+        tilted.camera_residuals_px.get("3")
+    );
+    assert!(
+        clean.suspect_cameras.is_empty(),
+        "{:?}",
+        clean.camera_residuals_px
+    );
+    assert_eq!(
+        tilted.suspect_cameras,
+        vec![3],
+        "the bad camera is named: {:?}",
+        tilted.camera_residuals_px
     );
 }

@@ -58,6 +58,7 @@ fn opts(session: &Path) -> ReplayOptions {
         network: NetworkOptions::default(),
         fg: Default::default(),
         baseline: Default::default(),
+        exclude_cameras: Vec::new(),
     }
 }
 

@@ -30,6 +30,7 @@ fn opts(spin: SpinPriorMode) -> ReplayOptions {
         network: NetworkOptions::default(),
         fg: FgConfig::default(),
         baseline: Default::default(),
+        exclude_cameras: Vec::new(),
     }
 }
 

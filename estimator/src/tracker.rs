@@ -104,6 +104,54 @@ pub struct Estimate {
     pub second: Option<LandingEstimate>,
 }
 
+/// Reprojection residuals of one camera's used detections against the
+/// track (px), in fixed bins: what calibration health is judged on.
+#[derive(Clone, Copy, Debug)]
+pub struct ResidualHistogram {
+    /// Bin k holds residuals in [k, k+1) * BIN px; the last, everything beyond.
+    pub bins: [u32; 64],
+}
+
+impl ResidualHistogram {
+    pub const BIN: f64 = 0.25;
+
+    pub fn new() -> Self {
+        Self { bins: [0; 64] }
+    }
+
+    pub fn record(&mut self, px: f64) {
+        let k = ((px / Self::BIN) as usize).min(63);
+        self.bins[k] += 1;
+    }
+
+    pub fn count(&self) -> u64 {
+        self.bins.iter().map(|&b| b as u64).sum()
+    }
+
+    /// The q-quantile (bin upper edge), px; None when empty.
+    pub fn quantile(&self, q: f64) -> Option<f64> {
+        let n = self.count();
+        if n == 0 {
+            return None;
+        }
+        let target = (q * n as f64).ceil().max(1.0) as u64;
+        let mut acc = 0;
+        for (k, &b) in self.bins.iter().enumerate() {
+            acc += b as u64;
+            if acc >= target {
+                return Some((k + 1) as f64 * Self::BIN);
+            }
+        }
+        Some(64.0 * Self::BIN)
+    }
+}
+
+impl Default for ResidualHistogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// A tracker: fed detections in arrival order, it keeps an estimate of the
 /// ball and its next two landings.
 pub trait Tracker {
@@ -121,6 +169,12 @@ pub trait Tracker {
     /// once.
     fn take_reset_reason(&mut self) -> Option<&'static str> {
         None
+    }
+    /// Per camera, the reprojection residuals of its used detections
+    /// against the track (the factor graph's post-fit ones); empty for
+    /// trackers that do not keep them.
+    fn camera_residuals(&self) -> &[ResidualHistogram] {
+        &[]
     }
     /// For callers that need the concrete tracker back (e.g. the factor
     /// graph's recorded tracks).

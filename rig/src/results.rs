@@ -3,6 +3,7 @@
 
 use crate::scoring::LandingRmse;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Pct {
@@ -95,7 +96,7 @@ pub struct Results {
     pub track_resets: Vec<String>,
     /// Problems the session reader found (counted, skipped).
     #[serde(default)]
-    pub session_problems: std::collections::BTreeMap<String, u64>,
+    pub session_problems: BTreeMap<String, u64>,
     /// Wall time of the replay, s, and its speed against the session.
     #[serde(default)]
     pub wall_s: f64,
@@ -114,12 +115,97 @@ pub struct Results {
     pub queue_depth_max: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub out_of_order: Option<u64>,
+    /// Calibration health: per camera, the post-fit reprojection residuals
+    /// of its detections against the track, and the cameras whose residuals
+    /// are far above the others' (or above 5 px at the median).
+    #[serde(default)]
+    pub camera_residuals_px: BTreeMap<String, CameraResidual>,
+    #[serde(default)]
+    pub suspect_cameras: Vec<u8>,
+    /// Detections dropped by `--exclude-camera`.
+    #[serde(default)]
+    pub excluded: u64,
     /// Per shot, for reports: truth, stated landings by stage, error curves.
     #[serde(default)]
     pub shots_detail: Vec<crate::scoring::ShotDetail>,
     /// Compute, end-to-end and pacing CDFs: (quantile, us).
     #[serde(default)]
     pub latency_cdf_us: std::collections::BTreeMap<String, Vec<(f64, f64)>>,
+}
+
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct CameraResidual {
+    pub n: u64,
+    /// None when none of the camera's detections was used.
+    pub median: Option<f64>,
+    pub p90: Option<f64>,
+    /// Detections received from the camera and used by the tracker.
+    #[serde(default)]
+    pub received: u64,
+    #[serde(default)]
+    pub used: u64,
+}
+
+/// Per-camera residual summaries and the suspects: a median above
+/// `limit_px`, or above three times the median of the cameras' medians, or
+/// a camera whose detections the tracker almost never uses (under a
+/// quarter of the typical camera's share).
+pub fn camera_health(
+    h: &[ballrig_estimator::tracker::ResidualHistogram],
+    per_camera: &[(u64, u64)],
+    limit_px: f64,
+) -> (BTreeMap<String, CameraResidual>, Vec<u8>) {
+    let mut out = BTreeMap::new();
+    for (id, &(received, used)) in per_camera.iter().enumerate() {
+        if received == 0 {
+            continue;
+        }
+        let hist = h.get(id);
+        let (m, p) = hist
+            .map(|x| (x.quantile(0.5), x.quantile(0.9)))
+            .unwrap_or((None, None));
+        out.insert(
+            id.to_string(),
+            CameraResidual {
+                n: hist.map(|x| x.count()).unwrap_or(0),
+                median: m,
+                p90: p,
+                received,
+                used,
+            },
+        );
+    }
+    let mut shares: Vec<f64> = out
+        .values()
+        .map(|c| c.used as f64 / c.received as f64)
+        .collect();
+    shares.sort_by(f64::total_cmp);
+    let typical_share = shares.get(shares.len() / 2).copied().unwrap_or(0.0);
+    let unused: Vec<u8> = out
+        .iter()
+        .filter(|(_, c)| {
+            c.received >= 100 && (c.used as f64 / c.received as f64) < 0.25 * typical_share
+        })
+        .filter_map(|(id, _)| id.parse().ok())
+        .collect();
+    let out: BTreeMap<String, CameraResidual> = out;
+    let mut medians: Vec<f64> = out.values().filter_map(|c| c.median).collect();
+    medians.sort_by(f64::total_cmp);
+    let typical = medians.get(medians.len() / 2).copied().unwrap_or(0.0);
+    let mut suspects: Vec<u8> = out
+        .iter()
+        .filter(|(_, c)| {
+            c.n >= 20
+                && c.median.is_some_and(|m| {
+                    m > limit_px || (medians.len() >= 3 && m > 3.0 * typical.max(0.25))
+                })
+        })
+        .filter_map(|(id, _)| id.parse().ok())
+        .collect();
+    suspects.extend(unused);
+    suspects.sort_unstable();
+    suspects.dedup();
+    (out, suspects)
 }
 
 /// Quantiles at which CDFs are kept.

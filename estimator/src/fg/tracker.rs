@@ -88,6 +88,7 @@ pub struct FgTracker {
     quiet_since: Option<f64>,
     current: Vec<Node>,
     pub finished: Vec<TrackRecord>,
+    residuals: Vec<crate::tracker::ResidualHistogram>,
 }
 
 const BUF_CAP: usize = 96;
@@ -116,6 +117,7 @@ impl FgTracker {
             quiet_since: None,
             current: Vec::new(),
             finished: Vec::new(),
+            residuals: vec![crate::tracker::ResidualHistogram::new(); 256],
         }
     }
 
@@ -284,6 +286,14 @@ impl FgTracker {
         while self.sm.nodes.len() > self.sm.window {
             match self.sm.marginalize(&self.cams, &self.cfg.model) {
                 Ok(Some(n)) => {
+                    // The state leaves the window with its best estimate:
+                    // its residual is the post-fit one.
+                    if let Some(cam) = self.cams[n.cam as usize].as_ref() {
+                        if let Some(px) = cam.project(&n.l()) {
+                            let r = ((px[0] - n.px[0]).powi(2) + (px[1] - n.px[1]).powi(2)).sqrt();
+                            self.residuals[n.cam as usize].record(r);
+                        }
+                    }
                     if self.cfg.record_history {
                         self.current.push(n);
                     }
@@ -383,6 +393,10 @@ impl Tracker for FgTracker {
 
     fn take_reset_reason(&mut self) -> Option<&'static str> {
         self.reason.take()
+    }
+
+    fn camera_residuals(&self) -> &[crate::tracker::ResidualHistogram] {
+        &self.residuals
     }
 
     fn as_any_mut(&mut self) -> &mut dyn std::any::Any {

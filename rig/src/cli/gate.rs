@@ -67,6 +67,7 @@ fn replay(spec: &crate::gate::RunSpec, session: &Path) -> anyhow::Result<Results
         network: Default::default(),
         fg: Default::default(),
         baseline: Default::default(),
+        exclude_cameras: Vec::new(),
     };
     if spec.mode == "fast" {
         return run_fast(&opts, |_| {});

@@ -50,6 +50,10 @@ pub struct Args {
     /// at 5 s of session time (inproc).
     #[arg(long, value_parser = parse_stall)]
     pub inject_stall: Option<(i64, i64)>,
+    /// Leave a camera's detections out (repeatable), e.g. one whose
+    /// calibration the summary names as suspect.
+    #[arg(long)]
+    pub exclude_camera: Vec<u8>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -181,6 +185,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             pairing_window: args.pairing_window as f64 * 1e-9,
             ..Default::default()
         },
+        exclude_cameras: args.exclude_camera.clone(),
     };
     let mut trace = Vec::new();
     let want_trace = args.trace.is_some();
@@ -321,6 +326,25 @@ pub fn print_summary(r: &Results) {
         }
     }
     println!("deadline misses: {}", r.deadline_misses);
+    if !r.camera_residuals_px.is_empty() {
+        println!("calibration health   residual px median   p90   detections used");
+        for (c, h) in &r.camera_residuals_px {
+            let f = |x: Option<f64>| x.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
+            println!(
+                "  camera_{c:<3} {:>22} {:>6} {:>11}/{}",
+                f(h.median),
+                f(h.p90),
+                h.used,
+                h.received
+            );
+        }
+        if !r.suspect_cameras.is_empty() {
+            println!("SUSPECT CALIBRATION: camera {:?} (residuals far above the others'; try --exclude-camera)", r.suspect_cameras);
+        }
+    }
+    if r.excluded > 0 {
+        println!("excluded: {} detections", r.excluded);
+    }
     if let Some(s) = r.steal_ms {
         println!("hypervisor steal during the run: {s:.0} ms of CPU time");
     }

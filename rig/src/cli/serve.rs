@@ -42,6 +42,7 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
         network: Default::default(),
         fg: Default::default(),
         baseline: Default::default(),
+        exclude_cameras: Vec::new(),
     };
     let tracker = make_tracker(args.estimator, &cams, &opts)?;
     let engine = Engine::new(tracker, SessionTruth::default(), args.spin_prior);

@@ -73,6 +73,10 @@ pub struct Engine {
     pub scores: Vec<ShotStages>,
     pub spin_errors_hz: Vec<f64>,
     pub resets: Vec<String>,
+    excluded_cams: [bool; 256],
+    pub excluded: u64,
+    /// Per camera: detections received and used by the tracker.
+    pub per_camera: Vec<(u64, u64)>,
 }
 
 /// What one delivery produced.
@@ -99,6 +103,16 @@ impl Engine {
             scores: Vec::new(),
             spin_errors_hz: Vec::new(),
             resets: Vec::new(),
+            excluded_cams: [false; 256],
+            excluded: 0,
+            per_camera: vec![(0, 0); 256],
+        }
+    }
+
+    /// Drops these cameras' detections before the tracker (counted).
+    pub fn exclude(&mut self, cams: &[u8]) {
+        for &c in cams {
+            self.excluded_cams[c as usize] = true;
         }
     }
 
@@ -152,6 +166,13 @@ impl Engine {
                 v,
             } => {
                 self.counts.received += 1;
+                if self.excluded_cams[camera as usize] {
+                    self.excluded += 1;
+                    return Processed {
+                        outcome: None,
+                        estimate: None,
+                    };
+                }
                 if self.dedup.seen(camera, frame, stamp_ns, u, v) {
                     self.counts.duplicates += 1;
                     return Processed {
@@ -165,6 +186,11 @@ impl Engine {
                     px: [u, v],
                 };
                 let outcome = self.tracker.feed(&det);
+                let pc = &mut self.per_camera[camera as usize];
+                pc.0 += 1;
+                if outcome == Outcome::Used {
+                    pc.1 += 1;
+                }
                 match outcome {
                     Outcome::Used => self.counts.used += 1,
                     Outcome::Buffered => self.counts.buffered += 1,

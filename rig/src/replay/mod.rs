@@ -50,6 +50,8 @@ pub struct ReplayOptions {
     pub fg: FgConfig,
     /// The EKF's and AEKF's configuration (measurement mode, pairing).
     pub baseline: ballrig_estimator::baseline::filter::FilterConfig,
+    /// Cameras whose detections are dropped before the tracker.
+    pub exclude_cameras: Vec<u8>,
 }
 
 /// Builds the tracker for a session's cameras.
@@ -242,6 +244,7 @@ fn run_fast_inner(
     mut on_event: impl FnMut(&Event),
 ) -> anyhow::Result<(Results, Box<dyn Tracker + Send>)> {
     let mut engine = Engine::new(tracker, truth.clone(), opts.spin_prior);
+    engine.exclude(&opts.exclude_cameras);
     let reader = SessionReader::open(&opts.session)?;
     let mut schedule = Schedule::new(reader, truth.epoch_ns, opts.network);
     let mut compute = Latency::new();
@@ -299,7 +302,8 @@ pub fn run_realtime(
     let (truth, truth_kind) = truth_for(opts)?;
     let cams = read_cameras(&opts.session)?;
     let tracker = make_tracker(opts.estimator, &cams, opts)?;
-    let engine = Engine::new(tracker, truth.clone(), opts.spin_prior);
+    let mut engine = Engine::new(tracker, truth.clone(), opts.spin_prior);
+    engine.exclude(&opts.exclude_cameras);
     let schedule = Schedule::new(
         SessionReader::open(&opts.session)?,
         truth.epoch_ns,
@@ -360,6 +364,8 @@ fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedul
     let mut counts = engine.counts;
     counts.lost_in_network = schedule.counts.lost;
     let landing = landing_rmse(&engine.scores);
+    let (camera_residuals_px, suspect_cameras) =
+        crate::results::camera_health(engine.tracker.camera_residuals(), &engine.per_camera, 5.0);
     Results {
         ballrig_results: 1,
         session: opts.session.display().to_string(),
@@ -392,6 +398,9 @@ fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedul
         steal_ms: None,
         queue_depth_max: None,
         out_of_order: None,
+        camera_residuals_px,
+        suspect_cameras,
+        excluded: engine.excluded,
         shots_detail: engine
             .scores
             .iter()

@@ -134,6 +134,26 @@ pub fn markdown(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
             r.deadline_misses
         );
     }
+    if runs.values().any(|r| !r.camera_residuals_px.is_empty()) {
+        s.push_str("\n## Calibration health (post-fit reprojection residual, px)\n\n| run | camera | median | p90 | used / received | |\n|---|---|---|---|---|---|\n");
+        for (name, r) in runs {
+            for (c, h) in &r.camera_residuals_px {
+                let flag = if r.suspect_cameras.iter().any(|&x| x.to_string() == *c) {
+                    "**SUSPECT**"
+                } else {
+                    ""
+                };
+                let _ = writeln!(
+                    s,
+                    "| {name} | {c} | {} | {} | {} / {} | {flag} |",
+                    f(h.median),
+                    f(h.p90),
+                    h.used,
+                    h.received
+                );
+            }
+        }
+    }
     if !deltas.is_empty() {
         let n = deltas.iter().filter(|d| d.regression).count();
         let _ = writeln!(s, "\n## Against the baseline: {n} regressions\n\n| run | metric | baseline | now | change | |\n|---|---|---|---|---|---|");
@@ -173,7 +193,9 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
                 let row: String = cells
                     .iter()
                     .map(|c| {
-                        let c = c.replace("**REGRESSION**", "<b class=reg>REGRESSION</b>");
+                        let c = c
+                            .replace("**REGRESSION**", "<b class=reg>REGRESSION</b>")
+                            .replace("**SUSPECT**", "<b class=reg>SUSPECT</b>");
                         format!("<{tag}>{c}</{tag}>")
                     })
                     .collect();
