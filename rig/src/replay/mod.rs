@@ -111,19 +111,8 @@ pub fn collect_tracks(
     Vec<ballrig_estimator::fg::TrackRecord>,
     Vec<Camera>,
 )> {
-    let cams = read_cameras(&opts.session)?;
-    let fg = FgConfig {
-        record_history: true,
-        ..opts.fg
-    };
-    let tracker: Box<dyn Tracker + Send> = Box::new(FgTracker::new(&cams, fg));
-    let (r, mut t) = run_fast_with(opts, tracker, |_| {})?;
-    t.reset();
-    let fg = t
-        .as_any_mut()
-        .downcast_mut::<FgTracker>()
-        .expect("an FgTracker");
-    Ok((r, std::mem::take(&mut fg.finished), cams))
+    let (truth, kind) = truth_for(opts)?;
+    collect_tracks_with(opts, truth, kind)
 }
 
 /// The truth to score against: the session's, or, when it has no bounce
@@ -138,7 +127,7 @@ pub fn truth_for(opts: &ReplayOptions) -> anyhow::Result<(SessionTruth, &'static
         estimator: EstimatorKind::Fg,
         ..opts.clone()
     };
-    let (_, tracks, cams) = collect_tracks_with(&fg_opts, truth.clone())?;
+    let (_, tracks, cams) = collect_tracks_with(&fg_opts, truth.clone(), "session")?;
     Ok((hindsight(&truth, &tracks, &cams, &opts.fg), "hindsight"))
 }
 
@@ -206,6 +195,7 @@ fn hindsight(
 fn collect_tracks_with(
     opts: &ReplayOptions,
     truth: SessionTruth,
+    truth_kind: &str,
 ) -> anyhow::Result<(
     Results,
     Vec<ballrig_estimator::fg::TrackRecord>,
@@ -217,7 +207,7 @@ fn collect_tracks_with(
         ..opts.fg
     };
     let tracker: Box<dyn Tracker + Send> = Box::new(FgTracker::new(&cams, fg));
-    let (r, mut t) = run_fast_inner(opts, tracker, truth, "session", |_| {})?;
+    let (r, mut t) = run_fast_inner(opts, tracker, truth, truth_kind, |_| {})?;
     t.reset();
     let fg = t
         .as_any_mut()
