@@ -64,10 +64,7 @@ static GLOBAL: Counting = Counting;
 /// smoother and the batch smoother over the fixture's tracks.
 fn agreement(spin: SpinPriorMode) -> (f64, f64, f64) {
     let (_, tracks, cams) = collect_tracks(&opts(spin)).unwrap();
-    let mut all = vec![None; 256];
-    for c in &cams {
-        all[c.id as usize] = Some(*c);
-    }
+    let all = ballrig_estimator::camera::by_id(&cams);
     let model = FgConfig::default().model;
     let mut worst = (0.0f64, 0.0f64, 0.0f64);
     let mut compared = 0;

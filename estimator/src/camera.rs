@@ -169,6 +169,15 @@ impl Camera {
     }
 }
 
+/// Cameras indexed by id (0-255), the lookup every tracker and solver uses.
+pub fn by_id(cameras: &[Camera]) -> Vec<Option<Camera>> {
+    let mut all = vec![None; 256];
+    for c in cameras {
+        all[c.id as usize] = Some(*c);
+    }
+    all
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

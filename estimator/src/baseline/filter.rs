@@ -104,10 +104,7 @@ pub struct Filter<const N: usize, D: Dynamics<N>> {
 
 impl<const N: usize, D: Dynamics<N>> Filter<N, D> {
     pub fn new(name: &'static str, d: D, cameras: &[Camera], cfg: FilterConfig) -> Self {
-        let mut cams = vec![None; 256];
-        for c in cameras {
-            cams[c.id as usize] = Some(*c);
-        }
+        let cams = crate::camera::by_id(cameras);
         Self {
             name,
             d,

@@ -95,10 +95,7 @@ const BUF_CAP: usize = 96;
 
 impl FgTracker {
     pub fn new(cameras: &[Camera], cfg: FgConfig) -> Self {
-        let mut cams = vec![None; 256];
-        for c in cameras {
-            cams[c.id as usize] = Some(*c);
-        }
+        let cams = crate::camera::by_id(cameras);
         Self {
             sm: Smoother::new(cfg.window),
             cfg,
@@ -266,19 +263,28 @@ impl FgTracker {
         self.tracking = true;
         self.gated_run = 0;
         self.buf.clear();
-        if let Err(e) = self
-            .sm
-            .solve(&self.cams, &self.cfg.model, self.cfg.init_iterations)
-        {
-            self.end_track(Some(e.reason()));
-            return Outcome::Used;
-        }
-        if let Err(e) = self.fold() {
-            self.end_track(Some(e));
-            return Outcome::Used;
-        }
-        self.refresh_estimate();
+        self.update(self.cfg.init_iterations);
         Outcome::Used
+    }
+
+    /// Solve, fold the window, refresh the statement; a failure ends the
+    /// track with its reason. Returns whether the track still stands.
+    fn update(&mut self, iterations: usize) -> bool {
+        let res = self
+            .sm
+            .solve(&self.cams, &self.cfg.model, iterations)
+            .map_err(|e| e.reason())
+            .and_then(|_| self.fold());
+        match res {
+            Ok(()) => {
+                self.refresh_estimate();
+                true
+            }
+            Err(reason) => {
+                self.end_track(Some(reason));
+                false
+            }
+        }
     }
 
     /// Marginalises down to the window.
@@ -355,18 +361,9 @@ impl Tracker for FgTracker {
                 self.end_track(None);
                 return Outcome::Used;
             }
-            if let Err(e) = self
-                .sm
-                .solve(&self.cams, &self.cfg.model, self.cfg.iterations)
-            {
-                self.end_track(Some(e.reason()));
+            if !self.update(self.cfg.iterations) {
                 return Outcome::Used;
             }
-            if let Err(e) = self.fold() {
-                self.end_track(Some(e));
-                return Outcome::Used;
-            }
-            self.refresh_estimate();
             // Past the second bounce and well on, or at the back wall: this
             // flight is done.
             let past_bounces = self.sm.bounces[1].is_some_and(|(tb, _)| d.t > tb + 0.3);

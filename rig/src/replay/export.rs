@@ -83,10 +83,7 @@ pub fn write_trace(path: &Path, lines: &[Value]) -> anyhow::Result<()> {
 /// Every track of a fast replay with its batch smoothing.
 pub fn export_tracks(opts: &ReplayOptions, path: &Path) -> anyhow::Result<()> {
     let (_, tracks, cams) = collect_tracks(opts)?;
-    let mut all = vec![None; 256];
-    for c in &cams {
-        all[c.id as usize] = Some(*c);
-    }
+    let all = ballrig_estimator::camera::by_id(&cams);
     let model = opts.fg.model;
     let v3 = |w: &ballrig_estimator::physics::Vec3| [w.x, w.y, w.z];
     let mut out = Vec::new();

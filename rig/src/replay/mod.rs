@@ -139,10 +139,7 @@ fn hindsight(
 ) -> SessionTruth {
     use ballrig_estimator::fg::batch::{self, BatchConfig};
     use ballrig_estimator::fg::factors::bounce::time_to_contact;
-    let mut all = vec![None; 256];
-    for c in cams {
-        all[c.id as usize] = Some(*c);
-    }
+    let all = ballrig_estimator::camera::by_id(cams);
     let mut t = SessionTruth {
         epoch_ns: base.epoch_ns,
         ..Default::default()
