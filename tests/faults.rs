@@ -18,6 +18,7 @@ fn run(net: NetworkOptions) -> Results {
         fg: Default::default(),
         baseline: Default::default(),
         exclude_cameras: Vec::new(),
+        tcn_model: None,
     };
     run_fast(&o, |_| {}).unwrap()
 }
@@ -136,6 +137,7 @@ fn replay(session: &PathBuf) -> Results {
         fg: Default::default(),
         baseline: Default::default(),
         exclude_cameras: Vec::new(),
+        tcn_model: None,
     };
     let r = run_fast(&o, |_| {}).unwrap();
     let _ = std::fs::remove_file(session);

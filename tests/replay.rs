@@ -59,6 +59,7 @@ fn opts(session: &Path) -> ReplayOptions {
         fg: Default::default(),
         baseline: Default::default(),
         exclude_cameras: Vec::new(),
+        tcn_model: None,
     }
 }
 

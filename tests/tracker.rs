@@ -31,6 +31,7 @@ fn opts(spin: SpinPriorMode) -> ReplayOptions {
         fg: FgConfig::default(),
         baseline: Default::default(),
         exclude_cameras: Vec::new(),
+        tcn_model: None,
     }
 }
 

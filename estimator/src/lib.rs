@@ -5,4 +5,5 @@ pub mod baseline;
 pub mod camera;
 pub mod fg;
 pub mod physics;
+pub mod tcn;
 pub mod tracker;

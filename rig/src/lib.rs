@@ -6,6 +6,7 @@
 pub mod cli;
 pub mod datagram;
 pub mod gate;
+pub mod label;
 pub mod replay;
 pub mod report;
 pub mod results;

@@ -34,6 +34,8 @@ enum Command {
     Report(cli::report::Args),
     /// Turn other recordings into sessions.
     Import(cli::import::Args),
+    /// Spin labels by iteration and the TCN's dataset (NPZ).
+    Label(cli::label::Args),
 }
 
 fn main() {
@@ -46,6 +48,7 @@ fn main() {
         Command::Gate(a) => cli::gate::run(a),
         Command::Report(a) => cli::report::run(a),
         Command::Import(a) => cli::import::run(a),
+        Command::Label(a) => cli::label::run(a),
     };
     match result {
         Ok(code) => std::process::exit(code),

@@ -68,6 +68,7 @@ fn replay(spec: &crate::gate::RunSpec, session: &Path) -> anyhow::Result<Results
         fg: Default::default(),
         baseline: Default::default(),
         exclude_cameras: Vec::new(),
+        tcn_model: None,
     };
     if spec.mode == "fast" {
         return run_fast(&opts, |_| {});

@@ -3,6 +3,7 @@
 pub mod gate;
 pub mod import;
 pub mod info;
+pub mod label;
 pub mod replay;
 pub mod report;
 pub mod serve;

@@ -17,6 +17,10 @@ pub struct Args {
     /// Where the spin prior on W_0 comes from.
     #[arg(long, value_enum, default_value_t = SpinPriorMode::None)]
     pub spin_prior: SpinPriorMode,
+    /// The TCN (ONNX, with its JSON beside it) for `--spin-prior tcn`;
+    /// the committed fixtures/models/spin_tcn.onnx, built in, by default.
+    #[arg(long)]
+    pub tcn_model: Option<PathBuf>,
     /// As fast as possible, deterministic.
     #[arg(long)]
     pub fast: bool,
@@ -186,6 +190,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             ..Default::default()
         },
         exclude_cameras: args.exclude_camera.clone(),
+        tcn_model: args.tcn_model.clone(),
     };
     let mut trace = Vec::new();
     let want_trace = args.trace.is_some();

@@ -43,6 +43,7 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
         fg: Default::default(),
         baseline: Default::default(),
         exclude_cameras: Vec::new(),
+        tcn_model: None,
     };
     let tracker = make_tracker(args.estimator, &cams, &opts)?;
     let engine = Engine::new(tracker, SessionTruth::default(), args.spin_prior);

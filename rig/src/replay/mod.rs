@@ -52,6 +52,24 @@ pub struct ReplayOptions {
     pub baseline: ballrig_estimator::baseline::filter::FilterConfig,
     /// Cameras whose detections are dropped before the tracker.
     pub exclude_cameras: Vec<u8>,
+    /// The TCN for `--spin-prior tcn`; `None` is the model built in.
+    pub tcn_model: Option<PathBuf>,
+}
+
+impl ReplayOptions {
+    /// The factor graph, no spin prior, the default network.
+    pub fn new(session: &Path) -> Self {
+        Self {
+            session: session.to_owned(),
+            estimator: EstimatorKind::Fg,
+            spin_prior: SpinPriorMode::None,
+            network: Default::default(),
+            fg: Default::default(),
+            baseline: Default::default(),
+            exclude_cameras: Vec::new(),
+            tcn_model: None,
+        }
+    }
 }
 
 /// Builds the tracker for a session's cameras.

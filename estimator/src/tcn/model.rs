@@ -1,0 +1,135 @@
+//! The TCN's inference: the committed ONNX model run by tract, loaded and
+//! optimised once; one window in, a spin prior out.
+
+use super::window::{Window, CHANNELS, WINDOW};
+use crate::physics::{Vec3, HZ};
+use crate::tracker::SpinPrior;
+use std::path::{Path, PathBuf};
+use tract_onnx::prelude::*;
+
+/// What the JSON beside the model says about it.
+#[derive(Clone, Debug, serde::Deserialize)]
+pub struct ModelMeta {
+    pub window: usize,
+    pub channels: usize,
+    /// Per-channel normalisation of the input, applied before the model.
+    pub input_mean: [f32; CHANNELS],
+    pub input_std: [f32; CHANNELS],
+    /// The model's output times this is the spin in Hz, world frame.
+    pub output_scale_hz: f32,
+    /// Validation RMSE of the spin vector, Hz: the prior's covariance.
+    pub validation_rmse_hz: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TcnError {
+    #[error("{path}: {what}")]
+    Meta { path: PathBuf, what: String },
+    #[error("{path}: tract could not load the model: {what}")]
+    Load { path: PathBuf, what: String },
+    #[error("TCN inference failed: {0}")]
+    Run(String),
+}
+
+type Plan = std::sync::Arc<TypedRunnableModel>;
+
+pub struct SpinTcn {
+    plan: Plan,
+    pub meta: ModelMeta,
+    pub path: PathBuf,
+}
+
+/// The JSON beside a model: same stem, `.json`.
+pub fn meta_path(model: &Path) -> PathBuf {
+    model.with_extension("json")
+}
+
+impl SpinTcn {
+    pub fn load(path: &Path) -> Result<Self, TcnError> {
+        let mp = meta_path(path);
+        let text = std::fs::read_to_string(&mp).map_err(|e| TcnError::Meta {
+            path: mp.clone(),
+            what: e.to_string(),
+        })?;
+        let meta: ModelMeta = serde_json::from_str(&text).map_err(|e| TcnError::Meta {
+            path: mp.clone(),
+            what: e.to_string(),
+        })?;
+        if meta.window != WINDOW || meta.channels != CHANNELS {
+            return Err(TcnError::Meta {
+                path: mp,
+                what: format!(
+                    "model takes {}x{} windows, ballrig builds {CHANNELS}x{WINDOW}",
+                    meta.channels, meta.window
+                ),
+            });
+        }
+        if !(meta.validation_rmse_hz.is_finite() && meta.validation_rmse_hz > 0.0)
+            || meta.input_std.iter().any(|s| !(*s > 0.0))
+        {
+            return Err(TcnError::Meta {
+                path: mp,
+                what: "validation_rmse_hz and input_std must be positive".into(),
+            });
+        }
+        let load = |e: TractError| TcnError::Load {
+            path: path.to_owned(),
+            what: format!("{e:#}"),
+        };
+        let plan = tract_onnx::onnx()
+            .model_for_path(path)
+            .map_err(load)?
+            .with_input_fact(0, f32::fact([1, CHANNELS, WINDOW]).into())
+            .map_err(load)?
+            .into_optimized()
+            .map_err(load)?
+            .into_runnable()
+            .map_err(load)?;
+        Ok(Self {
+            plan,
+            meta,
+            path: path.to_owned(),
+        })
+    }
+
+    /// The model's raw output for a window: spin, Hz, world frame.
+    pub fn infer_hz(&self, w: &Window) -> Result<[f32; 3], TcnError> {
+        let m = &self.meta;
+        let mut data = [0f32; CHANNELS * WINDOW];
+        for c in 0..CHANNELS {
+            for k in 0..WINDOW {
+                data[c * WINDOW + k] = (w[c][k] - m.input_mean[c]) / m.input_std[c];
+            }
+        }
+        let input = Tensor::from_shape(&[1, CHANNELS, WINDOW], &data).map_err(run)?;
+        let out = self.plan.run(tvec!(input.into())).map_err(run)?;
+        let v = out[0].to_plain_array_view::<f32>().map_err(run)?;
+        let v: Vec<f32> = v.iter().copied().collect();
+        if v.len() != 3 {
+            return Err(TcnError::Run(format!("{} outputs, expected 3", v.len())));
+        }
+        Ok([
+            v[0] * m.output_scale_hz,
+            v[1] * m.output_scale_hz,
+            v[2] * m.output_scale_hz,
+        ])
+    }
+
+    /// The prior on W_0: the network's spin (rad/s), and per component the
+    /// validation RMSE's share (RMSE of the vector over sqrt 3).
+    pub fn prior(&self, w: &Window) -> Result<SpinPrior, TcnError> {
+        let hz = self.infer_hz(w)?;
+        let mean = Vec3::new(hz[0] as f64, hz[1] as f64, hz[2] as f64) * HZ;
+        if !mean.iter().all(|x| x.is_finite()) {
+            return Err(TcnError::Run("non-finite output".into()));
+        }
+        Ok(SpinPrior {
+            mean,
+            sigma: self.meta.validation_rmse_hz / 3f64.sqrt() * HZ,
+        })
+    }
+}
+
+fn run(e: TractError) -> TcnError {
+    TcnError::Run(format!("{e:#}"))
+}
