@@ -104,25 +104,7 @@ fn rewrite(
     let mut w = SessionWriter::create(&dst, &r.metadata.clone()).unwrap();
     while let Some(rec) = r.next() {
         for rec in f(rec) {
-            let (l, p) = (rec.log_time, rec.publish_time);
-            match &rec.payload {
-                Payload::Detection { camera, det } => {
-                    w.write(&format!("/camera_{camera}/ball"), l, p, det)
-                }
-                Payload::CameraInfo { camera, info } => w.write(
-                    &format!("/camera_{camera}/camera_info"),
-                    l,
-                    p,
-                    info.as_ref(),
-                ),
-                Payload::Tf(m) => w.write("/tf_static", l, p, m),
-                Payload::Pose(m) => w.write("/pose/keypoints", l, p, m),
-                Payload::Shot(m) => w.write("/shots", l, p, m),
-                Payload::TruthBall(m) => w.write("/truth/ball", l, p, m),
-                Payload::TruthBounce(m) => w.write("/truth/bounce", l, p, m),
-                Payload::TruthSpin(m) => w.write("/truth/spin", l, p, m),
-            }
-            .unwrap();
+            w.write_record(&rec).unwrap();
         }
     }
     w.finish().unwrap()

@@ -66,10 +66,20 @@ def load(dirs):
     x = np.concatenate([p["windows"] for p in parts]).astype(np.float32)
     y = np.concatenate([p["labels_hz"] for p in parts]).astype(np.float32)
     truth = np.concatenate([p["truth_hz"] for p in parts]).astype(np.float32)
+    heading = np.concatenate([p["heading"] for p in parts]).astype(np.float32)
     profiles = []
     for p, m in zip(parts, metas):
         profiles += [m["profiles"][i] for i in p["profile"]]
-    return x, y, truth, np.array(profiles)
+    return x, y, truth, heading, np.array(profiles)
+
+
+def turn(v, heading):
+    """Rotates spin vectors about z by heading (shot frame -> world)."""
+    c, s = np.cos(heading), np.sin(heading)
+    out = v.copy()
+    out[:, 0] = c * v[:, 0] - s * v[:, 1]
+    out[:, 1] = s * v[:, 0] + c * v[:, 1]
+    return out
 
 
 def rmse(pred, y):
@@ -84,10 +94,13 @@ def pearson(pred, y):
     return float(np.corrcoef(pred.ravel(), y.ravel())[0, 1]), per
 
 
-def evaluate(model, x, y, norm, profiles):
+def evaluate(model, x, y, norm, profiles, heading):
+    """Metrics in the world frame: the shot-frame output turned by the
+    ball's heading, as the replay does with the track's."""
     model.eval()
     with torch.no_grad():
         pred = model(torch.from_numpy((x - norm[0]) / norm[1])).numpy() * norm[2]
+    pred = turn(pred, heading)
     out = {"n": int(len(x))}
     out["rmse_hz"], out["rmse_hz_per_component"] = rmse(pred, y)
     out["pearson_r"], out["pearson_r_per_component"] = pearson(pred, y)
@@ -108,26 +121,30 @@ def main():
     ap.add_argument("--epochs", type=int, default=200)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--width", type=int, default=32)
+    ap.add_argument("--lr", type=float, default=1e-3)
     args = ap.parse_args()
     torch.manual_seed(args.seed)
     torch.set_num_threads(2)
     started = time.time()
 
-    x, y, truth, profiles = load(args.data)
+    x, y, truth, heading, profiles = load(args.data)
+    # Targets in the shot's frame: the topspin axis turns with the shot's
+    # direction, which the hitter's pose does not show but the track does.
+    y_shot = turn(y, -heading)
     rng = np.random.default_rng(args.seed)
     order = rng.permutation(len(x))
     cut = int(0.8 * len(x))
     tr, va = order[:cut], order[cut:]
     mean = x[tr].mean(axis=(0, 2)).astype(np.float32)
     std = x[tr].std(axis=(0, 2)).astype(np.float32) + 1e-6
-    scale = float(np.sqrt((y[tr] ** 2).mean()))
+    scale = float(np.sqrt((y_shot[tr] ** 2).mean()))
     norm = (mean[None, :, None], std[None, :, None], scale)
 
     model = SpinTCN(width=args.width)
-    opt = torch.optim.AdamW(model.parameters(), lr=2e-3, weight_decay=1e-4)
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, args.epochs)
     xt = torch.from_numpy((x[tr] - norm[0]) / norm[1])
-    yt = torch.from_numpy(y[tr] / scale)
+    yt = torch.from_numpy(y_shot[tr] / scale)
     best, best_state = float("inf"), None
     for epoch in range(args.epochs):
         model.train()
@@ -139,19 +156,19 @@ def main():
             loss.backward()
             opt.step()
         sched.step()
-        val, _ = evaluate(model, x[va], y[va], norm, profiles[va])
+        val, _ = evaluate(model, x[va], y[va], norm, profiles[va], heading[va])
         if val["rmse_hz"] < best:
             best = val["rmse_hz"]
             best_state = {k: v.clone() for k, v in model.state_dict().items()}
         if epoch % 20 == 0 or epoch == args.epochs - 1:
             print(f"epoch {epoch}: validation RMSE {val['rmse_hz']:.2f} Hz", flush=True)
     model.load_state_dict(best_state)
-    train_m, _ = evaluate(model, x[tr], y[tr], norm, profiles[tr])
-    val_m, _ = evaluate(model, x[va], y[va], norm, profiles[va])
+    train_m, _ = evaluate(model, x[tr], y[tr], norm, profiles[tr], heading[tr])
+    val_m, _ = evaluate(model, x[va], y[va], norm, profiles[va], heading[va])
     report = {"train": train_m, "validation": val_m}
     if args.test:
-        tx, ty, ttruth, tp = load(args.test)
-        report["test_vs_labels"], pred = evaluate(model, tx, ty, norm, tp)
+        tx, ty, ttruth, th, tp = load(args.test)
+        report["test_vs_labels"], pred = evaluate(model, tx, ty, norm, tp, th)
         have = ~np.isnan(ttruth).any(1)
         if have.any():
             r, per = rmse(pred[have], ttruth[have])
@@ -178,6 +195,8 @@ def main():
         "input_std": std.tolist(),
         "output": "spin, Hz, world frame, times output_scale_hz",
         "output_scale_hz": scale,
+        "output_frame": "shot",
+        "default_heading_rad": float(np.arctan2(np.sin(heading[tr]).mean(), np.cos(heading[tr]).mean())),
         "validation_rmse_hz": val_m["rmse_hz"],
         "report": report,
         "training": {
@@ -186,6 +205,7 @@ def main():
             "epochs": args.epochs,
             "seed": args.seed,
             "width": args.width,
+            "lr": args.lr,
             "split": "80:20 by seed over the training shots",
             "seconds": round(time.time() - started, 1),
             "torch": torch.__version__,

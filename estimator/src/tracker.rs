@@ -159,6 +159,10 @@ pub trait Tracker {
     /// A new shot starts at `t` (a `/shots` event): end any track, use
     /// `prior` for the spin of the next one.
     fn start_shot(&mut self, t: f64, prior: SpinPrior);
+    /// A better prior on the current shot's spin arrived after the shot
+    /// started (the TCN's, once the pose window is complete): it replaces
+    /// the one given to `start_shot`. Trackers that cannot use it ignore it.
+    fn update_spin_prior(&mut self, _prior: SpinPrior) {}
     /// Feeds one detection.
     fn feed(&mut self, det: &Detection) -> Outcome;
     /// The current estimate, if a track stands.

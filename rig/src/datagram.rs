@@ -6,7 +6,7 @@
 //! |---|---|---|
 //! | 0 | magic `BRGD` | 4 bytes |
 //! | 4 | version (1) | u8 |
-//! | 5 | kind: 1 detection, 2 shot event | u8 |
+//! | 5 | kind: 1 detection, 2 shot event, 3 pose | u8 |
 //! | 6 | camera index | u8 |
 //! | 7 | copy (0, or 1 for a network duplicate; informative) | u8 |
 //! | 8 | sequence number | u64 |
@@ -21,6 +21,13 @@
 //! | 64 | reserved, 0 | u32 |
 //! | 68 | CRC-32 of bytes 0..68 | u32 |
 //!
+//! Pose datagrams (kind 3, 104 bytes; the pose camera's host sends one per
+//! person per frame, the keypoints the TCN needs): bytes 0..24 as above
+//! (camera: the pose camera's index), 24 capture time (ns, i64), 32
+//! AlphaPose track id (i32), 36 reserved (u32), 40 five keypoints as (u, v,
+//! score) f32 triples: left shoulder, right shoulder, right elbow, right
+//! wrist, hip centre; 100 CRC-32 of bytes 0..100.
+//!
 //! Predictions (`BRGP`, version 1, 132 bytes): magic, version, flags (bit 0
 //! first known, 1 first observed, 2 second known, 3 second observed),
 //! bounces seen, 1 reserved byte, sequence of the detection (u64), estimate
@@ -28,6 +35,9 @@
 //! (x, y, z, t), second landing (x, y, z, t), CRC-32 of all before it.
 
 pub const DETECTION_SIZE: usize = 72;
+pub const POSE_SIZE: usize = 104;
+/// The largest datagram of any kind.
+pub const MAX_SIZE: usize = POSE_SIZE;
 pub const PREDICTION_SIZE: usize = 132;
 pub const MAGIC: &[u8; 4] = b"BRGD";
 pub const PREDICTION_MAGIC: &[u8; 4] = b"BRGP";
@@ -48,6 +58,41 @@ pub enum Payload {
         id: u32,
         contact_ns: i64,
     },
+    Pose {
+        camera: u8,
+        stamp_ns: i64,
+        track: i32,
+        kp: [[f32; 3]; 5],
+    },
+}
+
+/// An encoded datagram: its bytes are `&enc[..]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Encoded {
+    buf: [u8; MAX_SIZE],
+    len: usize,
+}
+
+impl std::ops::Deref for Encoded {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        &self.buf[..self.len]
+    }
+}
+
+impl std::ops::DerefMut for Encoded {
+    fn deref_mut(&mut self) -> &mut [u8] {
+        &mut self.buf[..self.len]
+    }
+}
+
+/// Size of a datagram of this kind.
+fn size_of_kind(kind: u8) -> Option<usize> {
+    match kind {
+        1 | 2 => Some(DETECTION_SIZE),
+        3 => Some(POSE_SIZE),
+        _ => None,
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -61,10 +106,10 @@ pub struct Datagram {
 /// Why a datagram was dropped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum DatagramError {
-    #[error("{0} bytes: shorter than the {DETECTION_SIZE}-byte datagram")]
-    Truncated(usize),
-    #[error("{0} bytes: longer than the {DETECTION_SIZE}-byte datagram")]
-    Oversized(usize),
+    #[error("{got} bytes: shorter than the {want}-byte datagram")]
+    Truncated { got: usize, want: usize },
+    #[error("{got} bytes: longer than the {want}-byte datagram")]
+    Oversized { got: usize, want: usize },
     #[error("magic {0:02x?}, expected `BRGD`")]
     WrongMagic([u8; 4]),
     #[error("version {0}, expected {VERSION}")]
@@ -76,8 +121,8 @@ pub enum DatagramError {
 }
 
 impl Datagram {
-    pub fn encode(&self) -> [u8; DETECTION_SIZE] {
-        let mut b = [0u8; DETECTION_SIZE];
+    pub fn encode(&self) -> Encoded {
+        let mut b = [0u8; MAX_SIZE];
         b[0..4].copy_from_slice(MAGIC);
         b[4] = VERSION;
         b[7] = self.copy;
@@ -107,18 +152,34 @@ impl Datagram {
                 b[24..32].copy_from_slice(&contact_ns.to_le_bytes());
                 b[32..36].copy_from_slice(&id.to_le_bytes());
             }
+            Payload::Pose {
+                camera,
+                stamp_ns,
+                track,
+                kp,
+            } => {
+                b[5] = 3;
+                b[6] = camera;
+                b[24..32].copy_from_slice(&stamp_ns.to_le_bytes());
+                b[32..36].copy_from_slice(&track.to_le_bytes());
+                for (i, x) in kp.iter().flatten().enumerate() {
+                    b[40 + 4 * i..44 + 4 * i].copy_from_slice(&x.to_le_bytes());
+                }
+            }
         }
-        let crc = crc32fast::hash(&b[..68]);
-        b[68..72].copy_from_slice(&crc.to_le_bytes());
-        b
+        let len = size_of_kind(b[5]).expect("a known kind");
+        let crc = crc32fast::hash(&b[..len - 4]);
+        b[len - 4..len].copy_from_slice(&crc.to_le_bytes());
+        Encoded { buf: b, len }
     }
 
     pub fn decode(b: &[u8]) -> Result<Datagram, DatagramError> {
-        if b.len() < DETECTION_SIZE {
-            return Err(DatagramError::Truncated(b.len()));
-        }
-        if b.len() > DETECTION_SIZE {
-            return Err(DatagramError::Oversized(b.len()));
+        // Magic, version and kind first: the kind says how long it must be.
+        if b.len() < 6 {
+            return Err(DatagramError::Truncated {
+                got: b.len(),
+                want: DETECTION_SIZE,
+            });
         }
         let magic: [u8; 4] = b[0..4].try_into().unwrap();
         if &magic != MAGIC {
@@ -127,10 +188,17 @@ impl Datagram {
         if b[4] != VERSION {
             return Err(DatagramError::Version(b[4]));
         }
-        let got = u32::from_le_bytes(b[68..72].try_into().unwrap());
-        let want = crc32fast::hash(&b[..68]);
-        if got != want {
-            return Err(DatagramError::Checksum { got, want });
+        let want = size_of_kind(b[5]).ok_or(DatagramError::Kind(b[5]))?;
+        if b.len() < want {
+            return Err(DatagramError::Truncated { got: b.len(), want });
+        }
+        if b.len() > want {
+            return Err(DatagramError::Oversized { got: b.len(), want });
+        }
+        let got = u32::from_le_bytes(b[want - 4..want].try_into().unwrap());
+        let crc = crc32fast::hash(&b[..want - 4]);
+        if got != crc {
+            return Err(DatagramError::Checksum { got, want: crc });
         }
         let i64_at = |o: usize| i64::from_le_bytes(b[o..o + 8].try_into().unwrap());
         let u32_at = |o: usize| u32::from_le_bytes(b[o..o + 4].try_into().unwrap());
@@ -150,6 +218,18 @@ impl Datagram {
                 id: u32_at(32),
                 contact_ns: i64_at(24),
             },
+            3 => {
+                let mut kp = [[0f32; 3]; 5];
+                for (i, x) in kp.iter_mut().flatten().enumerate() {
+                    *x = f32_at(40 + 4 * i);
+                }
+                Payload::Pose {
+                    camera: b[6],
+                    stamp_ns: i64_at(24),
+                    track: u32_at(32) as i32,
+                    kp,
+                }
+            }
             k => return Err(DatagramError::Kind(k)),
         };
         Ok(Datagram {
@@ -227,11 +307,21 @@ mod tests {
         assert_eq!(Datagram::decode(&b), Ok(d));
         assert_eq!(
             Datagram::decode(&b[..40]),
-            Err(DatagramError::Truncated(40))
+            Err(DatagramError::Truncated { got: 40, want: 72 })
+        );
+        assert_eq!(
+            Datagram::decode(&b[..3]),
+            Err(DatagramError::Truncated { got: 3, want: 72 })
         );
         let mut long = b.to_vec();
         long.push(0);
-        assert_eq!(Datagram::decode(&long), Err(DatagramError::Oversized(73)));
+        assert_eq!(
+            Datagram::decode(&long),
+            Err(DatagramError::Oversized { got: 73, want: 72 })
+        );
+        let mut k = b;
+        k[5] = 9;
+        assert_eq!(Datagram::decode(&k), Err(DatagramError::Kind(9)));
         let mut m = b;
         m[0] = b'X';
         assert!(matches!(
@@ -255,5 +345,22 @@ mod tests {
             ..d
         };
         assert_eq!(Datagram::decode(&s.encode()), Ok(s));
+        let p = Datagram {
+            payload: Payload::Pose {
+                camera: 6,
+                stamp_ns: 1_000_000_007,
+                track: -1,
+                kp: [[1.5, 2.5, 0.9]; 5],
+            },
+            ..d
+        };
+        let pb = p.encode();
+        assert_eq!(pb.len(), POSE_SIZE);
+        assert_eq!(Datagram::decode(&pb), Ok(p));
+        // A pose cut to a detection's length is a truncated pose.
+        assert_eq!(
+            Datagram::decode(&pb[..72]),
+            Err(DatagramError::Truncated { got: 72, want: 104 })
+        );
     }
 }

@@ -131,6 +131,23 @@ pub struct Results {
     /// Compute, end-to-end and pacing CDFs: (quantile, us).
     #[serde(default)]
     pub latency_cdf_us: std::collections::BTreeMap<String, Vec<(f64, f64)>>,
+    /// With `--spin-prior tcn`: what the network did.
+    #[serde(default)]
+    pub tcn: Option<TcnBlock>,
+}
+
+/// The TCN spin prior's part of a replay.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct TcnBlock {
+    pub model: String,
+    /// Shots the network gave a prior to.
+    pub priors: u64,
+    /// Shots it could not (and why): they kept the `none` prior.
+    pub failures: Vec<String>,
+    /// Window and inference time per shot, us (median and max).
+    pub inference_us_p50: Option<f64>,
+    pub inference_us_max: Option<f64>,
+    pub pose_frames: u64,
 }
 
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]

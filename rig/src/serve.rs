@@ -69,8 +69,8 @@ impl Service {
     fn count(&mut self, e: DatagramError) {
         let c = &mut self.counters;
         match e {
-            DatagramError::Truncated(_) => c.truncated += 1,
-            DatagramError::Oversized(_) => c.oversized += 1,
+            DatagramError::Truncated { .. } => c.truncated += 1,
+            DatagramError::Oversized { .. } => c.oversized += 1,
             DatagramError::WrongMagic(_) => c.wrong_magic += 1,
             DatagramError::Version(_) => c.bad_version += 1,
             DatagramError::Checksum { .. } => c.bad_checksum += 1,
@@ -89,7 +89,7 @@ impl Service {
             }
         };
         let stamp = match d.payload {
-            Payload::Detection { stamp_ns, .. } => stamp_ns,
+            Payload::Detection { stamp_ns, .. } | Payload::Pose { stamp_ns, .. } => stamp_ns,
             Payload::Shot { contact_ns, .. } => contact_ns,
         };
         let epoch = *self
@@ -119,6 +119,19 @@ impl Service {
             Payload::Shot { id, contact_ns } => Kind::Shot {
                 id,
                 contact_ns: contact_ns - epoch,
+            },
+            Payload::Pose {
+                camera,
+                stamp_ns,
+                track,
+                kp,
+            } => Kind::Pose {
+                camera,
+                sample: ballrig_estimator::tcn::PoseSample {
+                    t: (stamp_ns - epoch) as f64 * 1e-9,
+                    track,
+                    kp,
+                },
             },
         };
         self.counters.valid += 1;

@@ -325,6 +325,17 @@ impl Tracker for FgTracker {
         self.quiet_since = None;
     }
 
+    fn update_spin_prior(&mut self, prior: SpinPrior) {
+        // The spin prior is a unary factor on W_0 that marginalisation never
+        // folds in (system.rs builds it anew each solve), so replacing it is
+        // exact; the next update's solve takes it.
+        self.prior = prior;
+        if self.tracking {
+            self.sm.spin_mean = prior.mean;
+            self.sm.spin_sigma = prior.sigma;
+        }
+    }
+
     fn feed(&mut self, d: &Detection) -> Outcome {
         let cam = match self.validate(d) {
             Ok(c) => *c,

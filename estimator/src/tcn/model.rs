@@ -19,6 +19,18 @@ pub struct ModelMeta {
     pub output_scale_hz: f32,
     /// Validation RMSE of the spin vector, Hz: the prior's covariance.
     pub validation_rmse_hz: f64,
+    /// `shot`: the output is in the shot's frame (x along the ball's
+    /// horizontal heading, z up) and is turned into the world by the
+    /// heading; `world`: it is in the world frame already.
+    #[serde(default = "world")]
+    pub output_frame: String,
+    /// The heading used when none is known yet (rad, atan2(vy, vx)).
+    #[serde(default)]
+    pub default_heading_rad: f64,
+}
+
+fn world() -> String {
+    "world".into()
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -45,16 +57,33 @@ pub fn meta_path(model: &Path) -> PathBuf {
 }
 
 impl SpinTcn {
+    /// Loads `path` and the JSON beside it.
     pub fn load(path: &Path) -> Result<Self, TcnError> {
         let mp = meta_path(path);
         let text = std::fs::read_to_string(&mp).map_err(|e| TcnError::Meta {
             path: mp.clone(),
             what: e.to_string(),
         })?;
-        let meta: ModelMeta = serde_json::from_str(&text).map_err(|e| TcnError::Meta {
+        let onnx = std::fs::read(path).map_err(|e| TcnError::Load {
+            path: path.to_owned(),
+            what: e.to_string(),
+        })?;
+        Self::from_bytes(&onnx, &text, path)
+    }
+
+    /// A model from its bytes and its JSON; `path` names it in errors.
+    pub fn from_bytes(onnx: &[u8], meta_json: &str, path: &Path) -> Result<Self, TcnError> {
+        let mp = meta_path(path);
+        let meta: ModelMeta = serde_json::from_str(meta_json).map_err(|e| TcnError::Meta {
             path: mp.clone(),
             what: e.to_string(),
         })?;
+        if meta.output_frame != "shot" && meta.output_frame != "world" {
+            return Err(TcnError::Meta {
+                path: mp,
+                what: format!("output_frame `{}`: shot or world", meta.output_frame),
+            });
+        }
         if meta.window != WINDOW || meta.channels != CHANNELS {
             return Err(TcnError::Meta {
                 path: mp,
@@ -77,7 +106,7 @@ impl SpinTcn {
             what: format!("{e:#}"),
         };
         let plan = tract_onnx::onnx()
-            .model_for_path(path)
+            .model_for_read(&mut std::io::Cursor::new(onnx))
             .map_err(load)?
             .with_input_fact(0, f32::fact([1, CHANNELS, WINDOW]).into())
             .map_err(load)?
@@ -115,11 +144,18 @@ impl SpinTcn {
         ])
     }
 
-    /// The prior on W_0: the network's spin (rad/s), and per component the
-    /// validation RMSE's share (RMSE of the vector over sqrt 3).
-    pub fn prior(&self, w: &Window) -> Result<SpinPrior, TcnError> {
+    /// The prior on W_0: the network's spin (rad/s, world frame; a
+    /// shot-frame model's output turned by `heading`, the ball's
+    /// atan2(vy, vx), or the model's default heading when it is not known),
+    /// and per component the validation RMSE's share (RMSE of the vector
+    /// over sqrt 3).
+    pub fn prior(&self, w: &Window, heading: Option<f64>) -> Result<SpinPrior, TcnError> {
         let hz = self.infer_hz(w)?;
-        let mean = Vec3::new(hz[0] as f64, hz[1] as f64, hz[2] as f64) * HZ;
+        let mut mean = Vec3::new(hz[0] as f64, hz[1] as f64, hz[2] as f64) * HZ;
+        if self.meta.output_frame == "shot" {
+            let (s, c) = heading.unwrap_or(self.meta.default_heading_rad).sin_cos();
+            mean = Vec3::new(c * mean.x - s * mean.y, s * mean.x + c * mean.y, mean.z);
+        }
         if !mean.iter().all(|x| x.is_finite()) {
             return Err(TcnError::Run("non-finite output".into()));
         }

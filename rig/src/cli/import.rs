@@ -49,6 +49,92 @@ pub enum What {
         #[arg(long, default_value_t = 0.0)]
         ground_z: f64,
     },
+    /// AlphaPose's result file into a session's /pose/keypoints.
+    Alphapose {
+        /// AlphaPose's output (alphapose-results.json).
+        results: PathBuf,
+        /// Frame times: `image_id,time_s` lines, or one time per line for
+        /// frames named by number; seconds on the session's clock.
+        #[arg(long)]
+        times: PathBuf,
+        /// The camera the poses were seen in (its index).
+        #[arg(long)]
+        camera: u8,
+        /// The session to add them to (rewritten; this camera's earlier pose
+        /// frames are replaced).
+        #[arg(long)]
+        into: PathBuf,
+        /// Write the merged session here instead of over `--into`.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Delay from capture to the pose reaching the tracker (log and
+        /// publish time = capture + this), e.g. 40ms.
+        #[arg(long, default_value = "0ms", value_parser = crate::cli::replay::parse_duration_ns)]
+        latency: i64,
+    },
+}
+
+fn import_alphapose(
+    results: &Path,
+    times: &Path,
+    camera: u8,
+    into: &Path,
+    out: &Path,
+    latency_ns: i64,
+) -> anyhow::Result<i32> {
+    use crate::session::{alphapose, Payload, SessionReader};
+    let read = |p: &Path| {
+        std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
+    };
+    let ft = alphapose::FrameTimes::parse(&read(times)?, &times.display().to_string())?;
+    let (poses, refused) =
+        alphapose::parse(&read(results)?, &results.display().to_string(), &ft, camera)?;
+    for r in &refused {
+        eprintln!("{}: entry {}: {} (refused)", results.display(), r.index, r.why);
+    }
+    anyhow::ensure!(
+        !poses.is_empty(),
+        "{}: no usable entry ({} refused)",
+        results.display(),
+        refused.len()
+    );
+    let mut r = SessionReader::open(into)?;
+    let mut w = crate::session::SessionWriter::create(out, &r.metadata.clone())?;
+    let frame = format!("camera_{camera}");
+    let mut pending = poses.iter().peekable();
+    let (mut replaced, mut kept) = (0u64, 0u64);
+    let time = |p: &crate::session::msgs::PoseKeypoints| (p.header.stamp_ns + latency_ns) as u64;
+    while let Some(rec) = r.next() {
+        while let Some((_, p)) = pending.next_if(|(_, p)| time(p) <= rec.log_time) {
+            w.write("/pose/keypoints", time(p), time(p), p)?;
+        }
+        if let Payload::Pose(p) = &rec.payload {
+            if p.header.frame_id == frame {
+                replaced += 1;
+                continue;
+            }
+        }
+        kept += 1;
+        w.write_record(&rec)?;
+    }
+    for (_, p) in pending {
+        w.write("/pose/keypoints", time(p), time(p), p)?;
+    }
+    let problems = r.problems.total();
+    let path = w.finish()?;
+    println!(
+        "{}: {} pose frames from {} ({} entries refused), {} kept records, {} earlier pose frames of {frame} replaced",
+        path.display(),
+        poses.len(),
+        results.display(),
+        refused.len(),
+        kept,
+        replaced
+    );
+    if problems > 0 {
+        eprintln!("{}: {problems} problems while reading (see `ballrig info`)", into.display());
+    }
+    Ok(0)
 }
 
 #[derive(clap::Args, Debug)]
@@ -174,13 +260,26 @@ fn generic_cameras(file: &Path) -> anyhow::Result<Vec<Camera>> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<i32> {
-    let What::Csv {
-        detections,
-        calibration,
-        format,
-        out,
-        ground_z,
-    } = args.what;
+    let (detections, calibration, format, out, ground_z) = match args.what {
+        What::Csv {
+            detections,
+            calibration,
+            format,
+            out,
+            ground_z,
+        } => (detections, calibration, format, out, ground_z),
+        What::Alphapose {
+            results,
+            times,
+            camera,
+            into,
+            out,
+            latency,
+        } => {
+            let out = out.unwrap_or_else(|| into.clone());
+            return import_alphapose(&results, &times, camera, &into, &out, latency);
+        }
+    };
     let text = std::fs::read_to_string(&detections)
         .map_err(|e| anyhow::anyhow!("{}: {e}", detections.display()))?;
     let mut rows: Vec<(i64, u8, f64, f64)> = Vec::new();

@@ -6,6 +6,8 @@
 //! - `labels_hz` f32 (N, 3): the iterated batch smoother's spin, Hz, world;
 //! - `truth_hz` f32 (N, 3): the session's /truth/spin, NaN where none;
 //! - `profile` i32 (N): index into dataset.json's `profiles`;
+//! - `heading` f32 (N): atan2(vy, vx) of the ball just after the hit, rad
+//!   (the TCN learns the spin in the shot's frame, rotated by it);
 //! - `session` i32 (N), `shot_id` i32 (N), `iterations` i32 (N).
 //!
 //! Shots without a window (no pose, too few frames) keep their label in
@@ -27,6 +29,11 @@ pub struct Args {
     /// moves furthest before the contact).
     #[arg(long)]
     pub hitter_track: Option<i32>,
+    /// Also run this TCN (ONNX) on every window with tract and store its
+    /// raw output as `tcn_raw` (N, 3) and its spin as `tcn_hz` (N, 3, the
+    /// model's frame): for cross-checks against other runtimes.
+    #[arg(long)]
+    pub predict: Option<PathBuf>,
 }
 
 #[derive(serde::Serialize)]
@@ -71,6 +78,12 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     let (mut windows, mut labels, mut truths) = (Vec::new(), Vec::new(), Vec::new());
     let (mut profile_ix, mut session_ix, mut shot_ix, mut iters) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut headings = Vec::new();
+    let tcn = match &args.predict {
+        Some(p) => Some(ballrig_estimator::tcn::SpinTcn::load(p)?),
+        None => None,
+    };
+    let (mut raw, mut pred_hz) = (Vec::new(), Vec::new());
     let mut errs: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     for (si, path) in args.sessions.iter().enumerate() {
         let l = label_session(path, args.hitter_track)?;
@@ -105,6 +118,12 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
                 session_ix.push(si as i32);
                 shot_ix.push(s.shot_id as i32);
                 iters.push(s.iterations as i32);
+                headings.push(s.heading as f32);
+                if let Some(m) = &tcn {
+                    let hz = m.infer_hz(w)?;
+                    raw.extend(hz.iter().map(|h| h / m.meta.output_scale_hz));
+                    pred_hz.extend(hz);
+                }
             }
             ds.shots.push(ShotMeta {
                 session: si,
@@ -140,18 +159,21 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     let tmp = args.out.join("dataset.npz.partial");
     {
         let f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
-        npz::write(
-            f,
-            &[
+        let mut arrays = vec![
                 npz::Array::F32("windows", vec![n, 6, 100], &windows),
                 npz::Array::F32("labels_hz", vec![n, 3], &labels),
                 npz::Array::F32("truth_hz", vec![n, 3], &truths),
+                npz::Array::F32("heading", vec![n], &headings),
                 npz::Array::I32("profile", vec![n], &profile_ix),
                 npz::Array::I32("session", vec![n], &session_ix),
                 npz::Array::I32("shot_id", vec![n], &shot_ix),
                 npz::Array::I32("iterations", vec![n], &iters),
-            ],
-        )?;
+        ];
+        if tcn.is_some() {
+            arrays.push(npz::Array::F32("tcn_raw", vec![n, 3], &raw));
+            arrays.push(npz::Array::F32("tcn_hz", vec![n, 3], &pred_hz));
+        }
+        npz::write(f, &arrays)?;
     }
     std::fs::rename(&tmp, &npz_path)?;
     std::fs::write(

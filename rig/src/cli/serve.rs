@@ -1,6 +1,6 @@
 //! `ballrig serve`: the tracker as the field service.
 
-use crate::replay::engine::{Engine, SpinPriorMode};
+use crate::replay::engine::SpinPriorMode;
 use crate::replay::{make_tracker, read_cameras, EstimatorKind};
 use crate::serve::{run, Service};
 use crate::truth::SessionTruth;
@@ -28,6 +28,9 @@ pub struct Args {
     /// Stamps are already on the session's time axis (no epoch subtracted).
     #[arg(long)]
     pub session_time: bool,
+    /// The TCN for `--spin-prior tcn` (default: the built-in model).
+    #[arg(long)]
+    pub tcn_model: Option<PathBuf>,
     /// Write the counters and latencies as JSON here on exit.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -43,10 +46,10 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
         fg: Default::default(),
         baseline: Default::default(),
         exclude_cameras: Vec::new(),
-        tcn_model: None,
+        tcn_model: args.tcn_model.clone(),
     };
     let tracker = make_tracker(args.estimator, &cams, &opts)?;
-    let engine = Engine::new(tracker, SessionTruth::default(), args.spin_prior);
+    let engine = crate::replay::engine_for(&opts, tracker, SessionTruth::default())?;
     let socket =
         UdpSocket::bind(args.listen).map_err(|e| anyhow::anyhow!("{}: {e}", args.listen))?;
     let predictions = match args.predictions_to {

@@ -35,6 +35,9 @@ pub struct Labelled {
     /// The session's /truth/spin, Hz, where it has one.
     pub truth_hz: Option<Vec3>,
     pub iterations: usize,
+    /// Heading of the ball's horizontal velocity just after the hit, rad
+    /// (atan2(vy, vx)): the TCN learns the spin in the shot's frame.
+    pub heading: f64,
     pub window: Result<Window, WindowError>,
 }
 
@@ -80,18 +83,20 @@ pub fn window_at(
 }
 
 /// Iterates the batch smoother's spin on one track; returns (label rad/s,
-/// iterations).
+/// iterations, heading of the first state's velocity).
 pub fn iterate_label(
     track: &TrackRecord,
     cams: &[ballrig_estimator::camera::Camera],
     opts: &ReplayOptions,
-) -> Option<(Vec3, usize)> {
+) -> Option<(Vec3, usize, f64)> {
     let all = by_id(cams);
     let cfg = BatchConfig::default();
     let none = ballrig_estimator::tracker::SpinPrior::none();
     let (mut mean, mut sigma) = (none.mean, none.sigma);
     let (mut nodes, mut spins) = (track.nodes.clone(), track.spins);
-    for it in 1..=MAX_ITERATIONS {
+    let mut iterations = 0;
+    while iterations < MAX_ITERATIONS {
+        iterations += 1;
         let b = batch::solve(&nodes, spins, &all, &opts.fg.model, mean, sigma, &cfg).ok()?;
         let w = b.spins[0];
         let moved = (w - mean).norm() / HZ;
@@ -99,11 +104,12 @@ pub fn iterate_label(
         spins = b.spins;
         mean = w;
         sigma = LABEL_SIGMA_HZ * HZ;
-        if it > 1 && moved < CONVERGED_HZ {
-            return Some((w, it));
+        if iterations > 1 && moved < CONVERGED_HZ {
+            break;
         }
     }
-    Some((mean, MAX_ITERATIONS))
+    let v = nodes[0].v();
+    Some((mean, iterations, v.y.atan2(v.x)))
 }
 
 /// Labels every shot of a session that has `/shots` events.
@@ -142,7 +148,7 @@ pub fn label_session(path: &Path, hitter: Option<i32>) -> anyhow::Result<Session
             unlabelled.push((*id, "no track of 100 states or more".into()));
             continue;
         };
-        let Some((w, iterations)) = iterate_label(track, &cams, &opts) else {
+        let Some((w, iterations, heading)) = iterate_label(track, &cams, &opts) else {
             unlabelled.push((*id, "the batch smoother failed".into()));
             continue;
         };
@@ -152,6 +158,7 @@ pub fn label_session(path: &Path, hitter: Option<i32>) -> anyhow::Result<Session
             label_hz: w / HZ,
             truth_hz: s.spin.map(|w| w / HZ),
             iterations,
+            heading,
             window: window_at(&poses, contact, hitter),
         });
     }

@@ -7,7 +7,14 @@ use crate::results::DetectionCounts;
 use crate::scoring::{ShotScore, ShotStages, Stated};
 use crate::truth::SessionTruth;
 use ballrig_estimator::physics::{Vec3, HZ};
+use ballrig_estimator::tcn::{PoseHistory, SpinTcn};
 use ballrig_estimator::tracker::{Detection, Estimate, Outcome, Refusal, SpinPrior, Tracker};
+use std::sync::Arc;
+
+/// How long after the contact the TCN waits for the pose window to
+/// complete (the pose frame after the contact) before it runs on what it
+/// has, s.
+const POSE_WAIT_S: f64 = 0.1;
 
 /// Where the spin prior of each shot comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -77,6 +84,18 @@ pub struct Engine {
     pub excluded: u64,
     /// Per camera: detections received and used by the tracker.
     pub per_camera: Vec<(u64, u64)>,
+    /// Recent pose frames, for the TCN's windows.
+    pose: PoseHistory,
+    tcn: Option<Arc<SpinTcn>>,
+    /// The shot (id, contact s) whose TCN prior is still to come.
+    pending_tcn: Option<(u32, f64)>,
+    /// The hitter's AlphaPose track id, if known.
+    pub hitter_track: Option<i32>,
+    /// Per shot: why the TCN gave no prior (the shot kept `none`).
+    pub tcn_failures: Vec<String>,
+    /// TCN window and inference time per shot, ns.
+    pub tcn_ns: Vec<i64>,
+    pub pose_frames: u64,
 }
 
 /// What one delivery produced.
@@ -106,6 +125,58 @@ impl Engine {
             excluded_cams: [false; 256],
             excluded: 0,
             per_camera: vec![(0, 0); 256],
+            pose: PoseHistory::new(),
+            tcn: None,
+            pending_tcn: None,
+            hitter_track: None,
+            tcn_failures: Vec::new(),
+            tcn_ns: Vec::new(),
+            pose_frames: 0,
+        }
+    }
+
+    /// The network for `--spin-prior tcn`.
+    pub fn with_tcn(mut self, tcn: Arc<SpinTcn>) -> Self {
+        self.tcn = Some(tcn);
+        self
+    }
+
+    /// Runs the TCN for the pending shot once its window is complete (a
+    /// pose frame after the contact has arrived) and a track gives the
+    /// ball's heading, or once the wait is over.
+    fn run_tcn_if_due(&mut self, now: f64) {
+        let Some((shot, contact)) = self.pending_tcn else {
+            return;
+        };
+        let est = self.tracker.estimate();
+        if !(self.pose.newest > contact && est.is_some()) && now <= contact + POSE_WAIT_S {
+            return;
+        }
+        let heading = est.map(|e| e.state.v.y.atan2(e.state.v.x));
+        self.pending_tcn = None;
+        let Some(tcn) = self.tcn.clone() else {
+            return;
+        };
+        let t0 = std::time::Instant::now();
+        let prior = self
+            .pose
+            .window(contact, self.hitter_track)
+            .map_err(|e| e.to_string())
+            .and_then(|w| tcn.prior(&w, heading).map_err(|e| e.to_string()));
+        self.tcn_ns.push(t0.elapsed().as_nanos() as i64);
+        let truth = self.truth.shots.get(&shot).and_then(|s| s.spin);
+        let used = match prior {
+            Ok(p) => {
+                self.tracker.update_spin_prior(p);
+                p.mean
+            }
+            Err(why) => {
+                self.tcn_failures.push(format!("shot {shot}: {why}"));
+                Vec3::zeros()
+            }
+        };
+        if let Some(w) = truth {
+            self.spin_errors_hz.push((used - w).norm() / HZ);
         }
     }
 
@@ -133,13 +204,13 @@ impl Engine {
                     sigma: self.none_sigma_hz * HZ,
                 },
             },
-            // The TCN joins with its issue; until then it is the none prior.
+            // The TCN's prior replaces this once the pose window is in.
             SpinPriorMode::None | SpinPriorMode::Tcn => SpinPrior {
                 mean: Vec3::zeros(),
                 sigma: self.none_sigma_hz * HZ,
             },
         };
-        if self.spin_mode != SpinPriorMode::None {
+        if self.spin_mode == SpinPriorMode::Label {
             if let Some(w) = truth {
                 self.spin_errors_hz.push((prior.mean - w).norm() / HZ);
             }
@@ -152,7 +223,19 @@ impl Engine {
         match d.kind {
             Kind::Shot { id, contact_ns } => {
                 let prior = self.prior_for(id);
-                self.tracker.start_shot(contact_ns as f64 * 1e-9, prior);
+                let contact = contact_ns as f64 * 1e-9;
+                self.tracker.start_shot(contact, prior);
+                if self.spin_mode == SpinPriorMode::Tcn {
+                    self.pending_tcn = Some((id, contact));
+                }
+                Processed {
+                    outcome: None,
+                    estimate: None,
+                }
+            }
+            Kind::Pose { sample, .. } => {
+                self.pose_frames += 1;
+                self.pose.push(sample);
                 Processed {
                     outcome: None,
                     estimate: None,
@@ -185,6 +268,8 @@ impl Engine {
                     t: stamp_ns as f64 * 1e-9,
                     px: [u, v],
                 };
+                // The TCN's time counts in this detection's latency.
+                self.run_tcn_if_due(det.t);
                 let outcome = self.tracker.feed(&det);
                 let pc = &mut self.per_camera[camera as usize];
                 pc.0 += 1;

@@ -15,6 +15,7 @@ use crate::session::SessionReader;
 use crate::truth::SessionTruth;
 use ballrig_estimator::camera::Camera;
 use ballrig_estimator::fg::{FgConfig, FgTracker};
+use ballrig_estimator::tcn::SpinTcn;
 use ballrig_estimator::tracker::{Estimate, Tracker};
 use ballrig_timing::histogram::Latency;
 use engine::{Engine, SpinPriorMode};
@@ -248,8 +249,7 @@ fn run_fast_inner(
     truth_kind: &str,
     mut on_event: impl FnMut(&Event),
 ) -> anyhow::Result<(Results, Box<dyn Tracker + Send>)> {
-    let mut engine = Engine::new(tracker, truth.clone(), opts.spin_prior);
-    engine.exclude(&opts.exclude_cameras);
+    let mut engine = engine_for(opts, tracker, truth.clone())?;
     let reader = SessionReader::open(&opts.session)?;
     let mut schedule = Schedule::new(reader, truth.epoch_ns, opts.network);
     let mut compute = Latency::new();
@@ -307,8 +307,7 @@ pub fn run_realtime(
     let (truth, truth_kind) = truth_for(opts)?;
     let cams = read_cameras(&opts.session)?;
     let tracker = make_tracker(opts.estimator, &cams, opts)?;
-    let mut engine = Engine::new(tracker, truth.clone(), opts.spin_prior);
-    engine.exclude(&opts.exclude_cameras);
+    let engine = engine_for(opts, tracker, truth.clone())?;
     let schedule = Schedule::new(
         SessionReader::open(&opts.session)?,
         truth.epoch_ns,
@@ -413,5 +412,61 @@ fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedul
             .map(|s| s.detail.clone())
             .collect(),
         latency_cdf_us: Default::default(),
+        tcn: (opts.spin_prior == SpinPriorMode::Tcn).then(|| {
+            let mut ns = engine.tcn_ns.clone();
+            ns.sort_unstable();
+            crate::results::TcnBlock {
+                model: opts
+                    .tcn_model
+                    .as_ref()
+                    .map(|p| p.display().to_string())
+                    .unwrap_or_else(|| "built-in fixtures/models/spin_tcn.onnx".into()),
+                priors: (ns.len() - engine.tcn_failures.len()) as u64,
+                failures: engine.tcn_failures.clone(),
+                inference_us_p50: ns.get(ns.len() / 2).map(|v| *v as f64 / 1e3),
+                inference_us_max: ns.last().map(|v| *v as f64 / 1e3),
+                pose_frames: engine.pose_frames,
+            }
+        }),
     }
+}
+
+/// The committed TCN, built into the binary so `--spin-prior tcn` works
+/// anywhere.
+const BUILTIN_TCN: &[u8] = include_bytes!("../../../fixtures/models/spin_tcn.onnx");
+const BUILTIN_TCN_META: &str = include_str!("../../../fixtures/models/spin_tcn.json");
+
+/// The TCN at `path`, or the built-in one (loaded and optimised once per
+/// process).
+pub fn load_tcn(path: Option<&Path>) -> anyhow::Result<std::sync::Arc<SpinTcn>> {
+    static BUILTIN: std::sync::OnceLock<std::sync::Arc<SpinTcn>> = std::sync::OnceLock::new();
+    match path {
+        Some(p) => Ok(std::sync::Arc::new(SpinTcn::load(p)?)),
+        None => {
+            if let Some(m) = BUILTIN.get() {
+                return Ok(m.clone());
+            }
+            let m = std::sync::Arc::new(SpinTcn::from_bytes(
+                BUILTIN_TCN,
+                BUILTIN_TCN_META,
+                Path::new("fixtures/models/spin_tcn.onnx"),
+            )?);
+            Ok(BUILTIN.get_or_init(|| m).clone())
+        }
+    }
+}
+
+/// The engine a replay drives: its tracker, truth, exclusions and, for
+/// `--spin-prior tcn`, the network.
+pub fn engine_for(
+    opts: &ReplayOptions,
+    tracker: Box<dyn Tracker + Send>,
+    truth: SessionTruth,
+) -> anyhow::Result<Engine> {
+    let mut e = Engine::new(tracker, truth, opts.spin_prior);
+    e.exclude(&opts.exclude_cameras);
+    if opts.spin_prior == SpinPriorMode::Tcn {
+        e = e.with_tcn(load_tcn(opts.tcn_model.as_deref())?);
+    }
+    Ok(e)
 }

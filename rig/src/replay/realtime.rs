@@ -451,6 +451,15 @@ pub fn run_udp(
                     )
                 }
                 Kind::Shot { id, contact_ns } => (Payload::Shot { id, contact_ns }, &rig),
+                Kind::Pose { camera, sample } => (
+                    Payload::Pose {
+                        camera,
+                        stamp_ns: (sample.t * 1e9).round() as i64,
+                        track: sample.track,
+                        kp: sample.kp,
+                    },
+                    &rig,
+                ),
             };
             let dg = Datagram {
                 seq: d.seq,

@@ -8,6 +8,7 @@
 //! heap restores arrival order without reading the session ahead further.
 
 use super::network::{fate, NetworkOptions};
+use ballrig_estimator::tcn::{Layout, PoseSample};
 use crate::session::{Payload, SessionReader};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -26,6 +27,9 @@ pub enum Kind {
         id: u32,
         contact_ns: i64,
     },
+    /// One person in one pose frame (the keypoints the TCN reads); `t` of
+    /// the sample is s from the session epoch.
+    Pose { camera: u8, sample: PoseSample },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -127,6 +131,36 @@ impl Schedule {
                 };
                 self.seq += 1;
                 self.heap.push(Reverse(Keyed(d.arrival_ns, d.seq, 0, d)));
+                return;
+            }
+            Payload::Pose(p) => {
+                // Pose frames cross the same Ethernet, with its latency but
+                // outside the detections' sequence (their loss, jitter and
+                // duplication stay what they were without poses).
+                let Some(layout) = Layout::parse(&p.layout) else {
+                    return;
+                };
+                let t = (p.header.stamp_ns - self.epoch_ns) as f64 * 1e-9;
+                let Some(sample) =
+                    PoseSample::from_keypoints(t, p.track_id, layout, &p.x, &p.y, &p.score)
+                else {
+                    return;
+                };
+                let camera = p
+                    .header
+                    .frame_id
+                    .strip_prefix("camera_")
+                    .and_then(|n| n.parse().ok())
+                    .unwrap_or(255);
+                let send = rec.publish_time as i64 - self.epoch_ns;
+                let d = Delivery {
+                    seq: self.seq,
+                    send_ns: send,
+                    arrival_ns: send + self.net.latency_ns,
+                    copy: 0,
+                    kind: Kind::Pose { camera, sample },
+                };
+                self.heap.push(Reverse(Keyed(d.arrival_ns, d.seq, 2, d)));
                 return;
             }
             _ => return,

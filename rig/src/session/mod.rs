@@ -1,5 +1,6 @@
 //! Sessions on disk (session-format.md): CDR messages in ROS 2 MCAP.
 
+pub mod alphapose;
 pub mod calibration;
 pub mod cdr;
 pub mod msgdef;

@@ -101,6 +101,29 @@ impl SessionWriter {
         Ok(())
     }
 
+    /// Writes a record as read from a session, to its topic, with its times.
+    pub fn write_record(&mut self, rec: &super::Record) -> anyhow::Result<()> {
+        use super::Payload;
+        let (l, p) = (rec.log_time, rec.publish_time);
+        match &rec.payload {
+            Payload::Detection { camera, det } => {
+                self.write(&format!("/camera_{camera}/ball"), l, p, det)
+            }
+            Payload::CameraInfo { camera, info } => self.write(
+                &format!("/camera_{camera}/camera_info"),
+                l,
+                p,
+                info.as_ref(),
+            ),
+            Payload::Tf(m) => self.write("/tf_static", l, p, m),
+            Payload::Pose(m) => self.write("/pose/keypoints", l, p, m),
+            Payload::Shot(m) => self.write("/shots", l, p, m),
+            Payload::TruthBall(m) => self.write("/truth/ball", l, p, m),
+            Payload::TruthBounce(m) => self.write("/truth/bounce", l, p, m),
+            Payload::TruthSpin(m) => self.write("/truth/spin", l, p, m),
+        }
+    }
+
     /// Adds a metadata record (e.g. a replay's completion).
     pub fn write_metadata(
         &mut self,

@@ -1,0 +1,220 @@
+//! AlphaPose's result file, as its demo writes it (`--format` default):
+//! a JSON list of people, one entry per person per image:
+//! `{"image_id": "123.jpg", "category_id": 1, "keypoints": [x, y, c, ...],
+//! "score": 2.7, "box": [x, y, w, h], "idx": 3}`. `keypoints` holds 26
+//! triples (`halpe26`) or 17 (`coco17`); `idx` is the track id when
+//! AlphaPose tracked (`--pose_track`), and may be missing, a number or a
+//! one-element list.
+//!
+//! Frame times come from a separate file, since AlphaPose knows only image
+//! names: lines `image_id,time_s` (a header line is allowed), or one time
+//! per line for images named by their frame number (`0.jpg`, `000001.png`:
+//! line k is frame k).
+
+use super::msgs::{Header, PoseKeypoints};
+use ballrig_estimator::tcn::Layout;
+use std::collections::HashMap;
+
+/// An entry refused, with its index in the list.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Refused {
+    pub index: usize,
+    pub why: String,
+}
+
+/// Frame times by image.
+#[derive(Clone, Debug, Default)]
+pub struct FrameTimes {
+    by_name: HashMap<String, f64>,
+    by_number: Vec<f64>,
+}
+
+fn stem(name: &str) -> &str {
+    let base = name.rsplit('/').next().unwrap_or(name);
+    base.rsplit_once('.').map(|(s, _)| s).unwrap_or(base)
+}
+
+impl FrameTimes {
+    /// Parses the times file; a bad line is an error naming it.
+    pub fn parse(text: &str, file: &str) -> anyhow::Result<Self> {
+        let mut t = FrameTimes::default();
+        for (i, line) in text.lines().enumerate() {
+            let line = line.trim();
+            if line.is_empty() || line.starts_with('#') {
+                continue;
+            }
+            match line.split_once(',') {
+                Some((name, time)) => match time.trim().parse::<f64>() {
+                    Ok(s) if s.is_finite() => {
+                        t.by_name.insert(stem(name.trim()).to_string(), s);
+                    }
+                    _ if i == 0 => {} // a header
+                    _ => anyhow::bail!("{file}: line {}: `{line}` is not image_id,time_s", i + 1),
+                },
+                None => match line.parse::<f64>() {
+                    Ok(s) if s.is_finite() => t.by_number.push(s),
+                    _ => anyhow::bail!("{file}: line {}: `{line}` is not a time in seconds", i + 1),
+                },
+            }
+        }
+        anyhow::ensure!(
+            !(t.by_name.is_empty() && t.by_number.is_empty()),
+            "{file}: no frame times"
+        );
+        Ok(t)
+    }
+
+    pub fn get(&self, image_id: &str) -> Option<f64> {
+        let s = stem(image_id);
+        if let Some(t) = self.by_name.get(s) {
+            return Some(*t);
+        }
+        let n: usize = s.parse().ok()?;
+        self.by_number.get(n).copied()
+    }
+}
+
+fn entry(
+    e: &serde_json::Value,
+    times: &FrameTimes,
+    frame_id: &str,
+) -> Result<(f64, PoseKeypoints), String> {
+    let o = e.as_object().ok_or("not an object")?;
+    let image = match o.get("image_id") {
+        Some(serde_json::Value::String(s)) => s.clone(),
+        Some(serde_json::Value::Number(n)) => n.to_string(),
+        _ => return Err("no image_id".into()),
+    };
+    if let Some(c) = o.get("category_id") {
+        if c.as_i64() != Some(1) {
+            return Err(format!("category_id {c}, expected 1 (person)"));
+        }
+    }
+    let kp = o
+        .get("keypoints")
+        .and_then(|k| k.as_array())
+        .ok_or("no keypoints list")?;
+    let layout = match kp.len() {
+        78 => Layout::Halpe26,
+        51 => Layout::Coco17,
+        n => {
+            return Err(format!(
+                "keypoints has {n} values, expected 78 (halpe26) or 51 (coco17)"
+            ))
+        }
+    };
+    let mut vals = Vec::with_capacity(kp.len());
+    for (i, v) in kp.iter().enumerate() {
+        match v.as_f64() {
+            Some(x) if x.is_finite() => vals.push(x as f32),
+            _ => return Err(format!("keypoints[{i}] is not a finite number")),
+        }
+    }
+    let score = match o.get("score") {
+        None => 1.0,
+        Some(s) => s.as_f64().ok_or("score is not a number")? as f32,
+    };
+    let track = match o.get("idx") {
+        None | Some(serde_json::Value::Null) => -1,
+        Some(serde_json::Value::Number(n)) => n.as_f64().map(|x| x as i32).unwrap_or(-1),
+        Some(serde_json::Value::Array(a)) => match a.first().and_then(|x| x.as_f64()) {
+            Some(x) if a.len() == 1 => x as i32,
+            _ => return Err("idx is a list, but not of one number".into()),
+        },
+        Some(other) => return Err(format!("idx {other} is not a track id")),
+    };
+    let t = times
+        .get(&image)
+        .ok_or_else(|| format!("image_id `{image}` has no time in the frame times"))?;
+    let ns = (t * 1e9).round() as i64;
+    let mut msg = PoseKeypoints {
+        header: Header::new(ns, frame_id.to_string()),
+        layout: layout.name().into(),
+        track_id: track,
+        box_score: score,
+        ..Default::default()
+    };
+    for k in vals.chunks_exact(3) {
+        msg.x.push(k[0]);
+        msg.y.push(k[1]);
+        msg.score.push(k[2]);
+    }
+    Ok((t, msg))
+}
+
+/// Parses AlphaPose's result file into pose messages (sorted by time) and
+/// the entries refused. A file that is not a JSON list is an error.
+pub fn parse(
+    text: &str,
+    file: &str,
+    times: &FrameTimes,
+    camera: u8,
+) -> anyhow::Result<(Vec<(f64, PoseKeypoints)>, Vec<Refused>)> {
+    let v: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| anyhow::anyhow!("{file}: not JSON: {e}"))?;
+    let list = v
+        .as_array()
+        .ok_or_else(|| anyhow::anyhow!("{file}: not a JSON list of people (AlphaPose's format)"))?;
+    let frame_id = format!("camera_{camera}");
+    let (mut ok, mut refused) = (Vec::new(), Vec::new());
+    for (index, e) in list.iter().enumerate() {
+        match entry(e, times, &frame_id) {
+            Ok(m) => ok.push(m),
+            Err(why) => refused.push(Refused { index, why }),
+        }
+    }
+    ok.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok((ok, refused))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn person(image: &str, n: usize, idx: serde_json::Value) -> serde_json::Value {
+        let kp: Vec<f64> = (0..n).flat_map(|i| [i as f64, 2.0 * i as f64, 0.9]).collect();
+        serde_json::json!({"image_id": image, "category_id": 1, "keypoints": kp,
+            "score": 2.5, "box": [1, 2, 3, 4], "idx": idx})
+    }
+
+    #[test]
+    fn both_layouts_and_every_idx_spelling_read() {
+        let times = FrameTimes::parse("0.5\n0.6\n", "t.txt").unwrap();
+        let text = serde_json::json!([
+            person("1.jpg", 26, serde_json::json!(3)),
+            person("0.jpg", 17, serde_json::json!([4.0])),
+        ])
+        .to_string();
+        let (ok, bad) = parse(&text, "a.json", &times, 6).unwrap();
+        assert!(bad.is_empty(), "{bad:?}");
+        assert_eq!(ok[0].0, 0.5);
+        assert_eq!(ok[0].1.layout, "coco17");
+        assert_eq!(ok[0].1.track_id, 4);
+        assert_eq!(ok[1].1.x.len(), 26);
+        assert_eq!(ok[1].1.y[5], 10.0);
+        assert_eq!(ok[1].1.header.frame_id, "camera_6");
+    }
+
+    #[test]
+    fn bad_entries_are_refused_by_index() {
+        let times = FrameTimes::parse("image_id,time\nf0.png,1.0\n", "t.csv").unwrap();
+        let mut short = person("f0.png", 26, serde_json::json!(1));
+        short["keypoints"].as_array_mut().unwrap().pop();
+        let text = serde_json::json!([
+            person("f0.png", 26, serde_json::json!(1)),
+            short,
+            person("f9.png", 26, serde_json::json!(1)),
+            serde_json::json!({"image_id": "f0.png", "category_id": 2, "keypoints": []}),
+            serde_json::json!("x"),
+        ])
+        .to_string();
+        let (ok, bad) = parse(&text, "a.json", &times, 6).unwrap();
+        assert_eq!(ok.len(), 1);
+        let idx: Vec<usize> = bad.iter().map(|r| r.index).collect();
+        assert_eq!(idx, vec![1, 2, 3, 4]);
+        assert!(bad[0].why.contains("77 values"), "{}", bad[0].why);
+        assert!(bad[1].why.contains("f9.png"), "{}", bad[1].why);
+        assert!(parse("{}", "a.json", &times, 6).is_err());
+        assert!(FrameTimes::parse("0.1\nabc\n", "t.txt").unwrap_err().to_string().contains("line 2"));
+    }
+}
