@@ -81,7 +81,12 @@ fn collect(e: &rig::replay::Event, v: &mut Trace) {
 #[test]
 fn a_real_time_replay_with_nothing_late_gives_the_fast_estimates() {
     let _one = serial();
-    let o = opts(short());
+    // With the TCN prior: its timing (pose window complete, track standing)
+    // follows arrival order, which real time must reproduce too.
+    let o = ReplayOptions {
+        spin_prior: SpinPriorMode::Tcn,
+        ..opts(short())
+    };
     let mut fast = Trace::new();
     run_fast(&o, |e| collect(e, &mut fast)).unwrap();
     // A shared machine can delay the replayer past the 1 ms margin; such a
@@ -126,6 +131,10 @@ fn the_udp_transport_delivers_every_datagram_to_the_service() {
         external: None,
         stall: None,
     };
+    let o = ReplayOptions {
+        spin_prior: SpinPriorMode::Tcn,
+        ..o
+    };
     let (r, _) = run_realtime(&o, &ro, Transport::Udp, |_| {}, |_| {}).unwrap();
     let fast = run_fast(&o, |_| {}).unwrap();
     let s = r.serve.expect("serve counters");
@@ -135,6 +144,11 @@ fn the_udp_transport_delivers_every_datagram_to_the_service() {
         "no datagram lost on loopback"
     );
     assert!(r.detections.used > 1000);
+    // Pose frames cross as kind-3 datagrams and give the TCN its windows.
+    let (t, f) = (r.tcn.expect("tcn block"), fast.tcn.expect("tcn block"));
+    assert_eq!(t.pose_frames, f.pose_frames);
+    assert!(f.pose_frames > 200, "{}", f.pose_frames);
+    assert_eq!((t.priors, f.priors), (2, 2), "{:?}", t.failures);
 }
 
 fn stop_with(sig: i32, name: &str) {

@@ -180,6 +180,7 @@ fn the_per_detection_path_allocates_nothing_once_a_shot_is_under_way() {
                 },
             )),
             Kind::Shot { contact_ns, .. } => shots.push((dets.len(), contact_ns as f64 * 1e-9)),
+            Kind::Pose { .. } => {}
         }
     }
     let mut tr = FgTracker::new(&cams, FgConfig::default());

@@ -33,6 +33,9 @@ fn load() -> (Vec<ballrig_estimator::camera::Camera>, Vec<Step>) {
     );
     let mut steps = Vec::new();
     while let Some(d) = s.next() {
+        if matches!(d.kind, Kind::Pose { .. }) {
+            continue;
+        }
         steps.push(match d.kind {
             Kind::Shot { contact_ns, .. } => Step::Shot(contact_ns as f64 * 1e-9),
             Kind::Detection {
@@ -46,6 +49,7 @@ fn load() -> (Vec<ballrig_estimator::camera::Camera>, Vec<Step>) {
                 t: stamp_ns as f64 * 1e-9,
                 px: [u, v],
             }),
+            Kind::Pose { .. } => unreachable!(),
         });
     }
     (cams, steps)
