@@ -51,7 +51,10 @@ fn the_tcn_prior_reaches_every_shot_and_no_stage_gets_worse() {
     .enumerate()
     {
         let (a, b) = (a.expect("stage scored"), b.expect("stage scored"));
-        assert!(b <= a * 1.02 + 1e-3, "stage {stage}: tcn {b:.4} m vs none {a:.4} m");
+        assert!(
+            b <= a * 1.02 + 1e-3,
+            "stage {stage}: tcn {b:.4} m vs none {a:.4} m"
+        );
     }
 }
 
@@ -69,7 +72,11 @@ fn a_model_without_its_json_or_with_a_wrong_shape_is_refused_by_name() {
     let e = run_fast(&opts, |_| {}).unwrap_err().to_string();
     assert!(e.contains("m.json"), "{e}");
     let meta = std::fs::read_to_string(fixture("models/spin_tcn.json")).unwrap();
-    std::fs::write(dir.join("m.json"), meta.replace("\"window\": 100", "\"window\": 50")).unwrap();
+    std::fs::write(
+        dir.join("m.json"),
+        meta.replace("\"window\": 100", "\"window\": 50"),
+    )
+    .unwrap();
     let e = run_fast(&opts, |_| {}).unwrap_err().to_string();
     assert!(e.contains("m.json") && e.contains("6x50"), "{e}");
     std::fs::write(dir.join("m.json"), &meta).unwrap();
@@ -119,7 +126,10 @@ fn alphapose_results_import_into_a_session_and_bad_entries_are_named() {
         "{err}"
     );
     let after = poses(&out);
-    let mine: Vec<_> = after.iter().filter(|p| p.header.frame_id == "camera_9").collect();
+    let mine: Vec<_> = after
+        .iter()
+        .filter(|p| p.header.frame_id == "camera_9")
+        .collect();
     assert_eq!(mine.len(), 6);
     assert_eq!(after.len(), before.len() + 6, "the simulator's poses kept");
     assert_eq!(mine[0].layout, "halpe26");

@@ -48,7 +48,10 @@ fn bench(c: &mut Criterion) {
             worst = worst.max(t0.elapsed().as_secs_f64() * 1e6);
         }
     }
-    println!("tcn inference max over {} runs: {worst:.1} us", 20 * windows.len());
+    println!(
+        "tcn inference max over {} runs: {worst:.1} us",
+        20 * windows.len()
+    );
 }
 
 criterion_group! {

@@ -24,6 +24,38 @@ pub struct ServeCounters {
     pub unknown_kind: u64,
     pub unknown_camera: u64,
     pub predictions_sent: u64,
+    /// Valid detections dropped unprocessed because they were already
+    /// older than the shedding age when read (the service is behind).
+    #[serde(default)]
+    pub shed_stale: u64,
+    /// Datagrams the kernel dropped at this socket (its receive buffer
+    /// full), from /proc/net/udp.
+    #[serde(default)]
+    pub kernel_drops: u64,
+}
+
+/// The kernel's drop count for a UDP socket (/proc/net/udp, matched by the
+/// socket's inode); `None` where that cannot be read.
+pub fn kernel_drops(socket: &UdpSocket) -> Option<u64> {
+    use std::os::fd::AsRawFd;
+    let link = std::fs::read_link(format!("/proc/self/fd/{}", socket.as_raw_fd())).ok()?;
+    let inode = link
+        .to_str()?
+        .strip_prefix("socket:[")?
+        .strip_suffix(']')?
+        .to_string();
+    for table in ["/proc/net/udp", "/proc/net/udp6"] {
+        let Ok(text) = std::fs::read_to_string(table) else {
+            continue;
+        };
+        for line in text.lines().skip(1) {
+            let f: Vec<&str> = line.split_whitespace().collect();
+            if f.len() >= 13 && f[9] == inode {
+                return f[12].parse().ok();
+            }
+        }
+    }
+    None
 }
 
 pub struct Service {
@@ -38,6 +70,10 @@ pub struct Service {
     pub end_to_end: Latency,
     pub budget_ns: i64,
     pub deadline_misses: u64,
+    /// Shed detections older than this when read (ns since they entered
+    /// the network); `None` processes everything (the rig's replays do, to
+    /// measure).
+    pub shed_after_ns: Option<i64>,
 }
 
 impl Service {
@@ -63,6 +99,7 @@ impl Service {
             end_to_end: Latency::new(),
             budget_ns: 5_000_000,
             deadline_misses: 0,
+            shed_after_ns: None,
         }
     }
 
@@ -95,6 +132,13 @@ impl Service {
         let epoch = *self
             .epoch_ns
             .get_or_insert(stamp.div_euclid(1_000_000_000) * 1_000_000_000);
+        if let (Some(limit), Payload::Detection { .. }) = (self.shed_after_ns, d.payload) {
+            if d.wire_ns > 0 && monotonic_ns() - d.wire_ns > limit {
+                self.counters.valid += 1;
+                self.counters.shed_stale += 1;
+                return None;
+            }
+        }
         let kind = match d.payload {
             Payload::Detection {
                 camera,

@@ -371,7 +371,9 @@ mod tests {
 
     #[test]
     fn window_is_hip_centred_scaled_and_y_up() {
-        let frames: Vec<_> = (0..100).map(|i| sample(i as f64 / 60.0, 1, 500.0, 0.0)).collect();
+        let frames: Vec<_> = (0..100)
+            .map(|i| sample(i as f64 / 60.0, 1, 500.0, 0.0))
+            .collect();
         let w = build(&frames).unwrap();
         // Right shoulder: 20 px left of the hip, 100 px above: (-0.2, 1.0).
         assert!((w[0][0] + 0.2).abs() < 1e-6 && (w[1][50] - 1.0).abs() < 1e-6);
@@ -397,7 +399,9 @@ mod tests {
 
     #[test]
     fn dropped_frames_and_missed_keypoints_are_bridged() {
-        let full: Vec<_> = (0..100).map(|i| sample(i as f64 / 60.0, 1, 500.0, 50.0)).collect();
+        let full: Vec<_> = (0..100)
+            .map(|i| sample(i as f64 / 60.0, 1, 500.0, 50.0))
+            .collect();
         let mut holed: Vec<_> = full.clone();
         holed.remove(40); // a dropped frame
         holed[60].kp[R_WRIST][2] = 0.05; // a missed wrist
@@ -437,7 +441,9 @@ mod tests {
 
     #[test]
     fn a_keypoint_never_seen_is_refused() {
-        let mut frames: Vec<_> = (0..100).map(|i| sample(i as f64 / 60.0, 1, 500.0, 0.0)).collect();
+        let mut frames: Vec<_> = (0..100)
+            .map(|i| sample(i as f64 / 60.0, 1, 500.0, 0.0))
+            .collect();
         for f in &mut frames {
             f.kp[R_ELBOW][2] = 0.0;
         }

@@ -83,14 +83,18 @@ fn import_alphapose(
     latency_ns: i64,
 ) -> anyhow::Result<i32> {
     use crate::session::{alphapose, Payload, SessionReader};
-    let read = |p: &Path| {
-        std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
-    };
+    let read =
+        |p: &Path| std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()));
     let ft = alphapose::FrameTimes::parse(&read(times)?, &times.display().to_string())?;
     let (poses, refused) =
         alphapose::parse(&read(results)?, &results.display().to_string(), &ft, camera)?;
     for r in &refused {
-        eprintln!("{}: entry {}: {} (refused)", results.display(), r.index, r.why);
+        eprintln!(
+            "{}: entry {}: {} (refused)",
+            results.display(),
+            r.index,
+            r.why
+        );
     }
     anyhow::ensure!(
         !poses.is_empty(),
@@ -132,7 +136,10 @@ fn import_alphapose(
         replaced
     );
     if problems > 0 {
-        eprintln!("{}: {problems} problems while reading (see `ballrig info`)", into.display());
+        eprintln!(
+            "{}: {problems} problems while reading (see `ballrig info`)",
+            into.display()
+        );
     }
     Ok(0)
 }

@@ -89,7 +89,10 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         let l = label_session(path, args.hitter_track)?;
         let mut meta = l.metadata.clone();
         meta.insert("path".into(), path.display().to_string());
-        let profile = meta.get("profile").cloned().unwrap_or_else(|| "unknown".into());
+        let profile = meta
+            .get("profile")
+            .cloned()
+            .unwrap_or_else(|| "unknown".into());
         let pi = match ds.profiles.iter().position(|p| *p == profile) {
             Some(i) => i,
             None => {
@@ -160,14 +163,14 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     {
         let f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
         let mut arrays = vec![
-                npz::Array::F32("windows", vec![n, 6, 100], &windows),
-                npz::Array::F32("labels_hz", vec![n, 3], &labels),
-                npz::Array::F32("truth_hz", vec![n, 3], &truths),
-                npz::Array::F32("heading", vec![n], &headings),
-                npz::Array::I32("profile", vec![n], &profile_ix),
-                npz::Array::I32("session", vec![n], &session_ix),
-                npz::Array::I32("shot_id", vec![n], &shot_ix),
-                npz::Array::I32("iterations", vec![n], &iters),
+            npz::Array::F32("windows", vec![n, 6, 100], &windows),
+            npz::Array::F32("labels_hz", vec![n, 3], &labels),
+            npz::Array::F32("truth_hz", vec![n, 3], &truths),
+            npz::Array::F32("heading", vec![n], &headings),
+            npz::Array::I32("profile", vec![n], &profile_ix),
+            npz::Array::I32("session", vec![n], &session_ix),
+            npz::Array::I32("shot_id", vec![n], &shot_ix),
+            npz::Array::I32("iterations", vec![n], &iters),
         ];
         if tcn.is_some() {
             arrays.push(npz::Array::F32("tcn_raw", vec![n, 3], &raw));

@@ -28,6 +28,14 @@ pub struct Args {
     /// Stamps are already on the session's time axis (no epoch subtracted).
     #[arg(long)]
     pub session_time: bool,
+    /// Under overload, drop detections already older than this when read
+    /// (counted `shed_stale`) so the tracker stays current; 0 never sheds.
+    #[arg(long, default_value = "50ms", value_parser = crate::cli::replay::parse_duration_ns)]
+    pub shed_after: i64,
+    /// Receive buffer of the socket, bytes (the kernel's queue when the
+    /// service is behind; what overflows it is counted `kernel_drops`).
+    #[arg(long, default_value_t = 4 << 20)]
+    pub recv_buffer: usize,
     /// The TCN for `--spin-prior tcn` (default: the built-in model).
     #[arg(long)]
     pub tcn_model: Option<PathBuf>,
@@ -57,7 +65,9 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
         None => None,
     };
     let ids: Vec<u8> = cams.iter().map(|c| c.id).collect();
+    set_recv_buffer(&socket, args.recv_buffer);
     let mut service = Service::new(engine, &ids, predictions, args.session_time.then_some(0));
+    service.shed_after_ns = (args.shed_after > 0).then_some(args.shed_after);
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, stop.clone())?;
@@ -67,6 +77,7 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
     std::io::stdout().flush()?;
     let never = AtomicBool::new(false);
     run(&socket, &mut service, &stop, &never, |_, _, _| {})?;
+    service.counters.kernel_drops = crate::serve::kernel_drops(&socket).unwrap_or(0);
     let pct =
         |l: &ballrig_timing::histogram::Latency| l.percentiles().map(crate::results::Pct::from);
     let report = serde_json::json!({
@@ -74,6 +85,7 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
         "detections": service.engine.counts,
         "latency_us": { "compute": pct(&service.compute), "end_to_end": pct(&service.end_to_end) },
         "deadline_misses": service.deadline_misses,
+        "max_rss_kb": max_rss_kb(),
     });
     println!("{}", serde_json::to_string_pretty(&report)?);
     if let Some(p) = &args.json {
@@ -81,4 +93,31 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
             .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
     }
     Ok(0)
+}
+
+/// SO_RCVBUF (the kernel doubles it and caps it at net.core.rmem_max).
+fn set_recv_buffer(socket: &UdpSocket, bytes: usize) {
+    use std::os::fd::AsRawFd;
+    let v = bytes.min(i32::MAX as usize) as libc::c_int;
+    // SAFETY: a valid socket fd and a c_int option value of the right size.
+    unsafe {
+        libc::setsockopt(
+            socket.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            &v as *const libc::c_int as *const libc::c_void,
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        );
+    }
+}
+
+/// Peak resident memory of this process, kB (VmHWM).
+fn max_rss_kb() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    s.lines()
+        .find(|l| l.starts_with("VmHWM:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()
 }

@@ -59,8 +59,7 @@ pub fn read_poses(path: &Path, epoch_ns: i64) -> anyhow::Result<Vec<PoseSample>>
                 continue; // counted by the reader's validation
             };
             let t = (p.header.stamp_ns - epoch_ns) as f64 * 1e-9;
-            if let Some(s) =
-                PoseSample::from_keypoints(t, p.track_id, layout, &p.x, &p.y, &p.score)
+            if let Some(s) = PoseSample::from_keypoints(t, p.track_id, layout, &p.x, &p.y, &p.score)
             {
                 out.push(s);
             }
@@ -76,7 +75,10 @@ pub fn window_at(
     hitter: Option<i32>,
 ) -> Result<Window, WindowError> {
     let mut h = PoseHistory::new();
-    for s in poses.iter().filter(|s| s.t <= contact && s.t > contact - 4.0) {
+    for s in poses
+        .iter()
+        .filter(|s| s.t <= contact && s.t > contact - 4.0)
+    {
         h.push(*s);
     }
     h.window(contact, hitter)

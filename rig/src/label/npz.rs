@@ -16,8 +16,7 @@ fn npy(descr: &str, shape: &[usize], data: &[u8]) -> Vec<u8> {
         1 => format!("({},)", dims[0]),
         _ => format!("({})", dims.join(", ")),
     };
-    let mut header =
-        format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+    let mut header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
     // Magic (6) + version (2) + length (2) + header + '\n', a multiple of 64.
     let unpadded = 10 + header.len() + 1;
     header.push_str(&" ".repeat((64 - unpadded % 64) % 64));
@@ -105,7 +104,9 @@ mod tests {
         assert!(h.contains("'shape': (3,)"), "{h}");
         let b = npy("<i4", &[2, 6, 100], &[]);
         let hlen = u16::from_le_bytes([b[8], b[9]]) as usize;
-        assert!(std::str::from_utf8(&b[10..10 + hlen]).unwrap().contains("(2, 6, 100)"));
+        assert!(std::str::from_utf8(&b[10..10 + hlen])
+            .unwrap()
+            .contains("(2, 6, 100)"));
     }
 
     #[test]

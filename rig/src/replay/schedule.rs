@@ -8,8 +8,8 @@
 //! heap restores arrival order without reading the session ahead further.
 
 use super::network::{fate, NetworkOptions};
-use ballrig_estimator::tcn::{Layout, PoseSample};
 use crate::session::{Payload, SessionReader};
+use ballrig_estimator::tcn::{Layout, PoseSample};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
@@ -29,7 +29,10 @@ pub enum Kind {
     },
     /// One person in one pose frame (the keypoints the TCN reads); `t` of
     /// the sample is s from the session epoch.
-    Pose { camera: u8, sample: PoseSample },
+    Pose {
+        camera: u8,
+        sample: PoseSample,
+    },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]

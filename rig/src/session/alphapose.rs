@@ -172,7 +172,9 @@ mod tests {
     use super::*;
 
     fn person(image: &str, n: usize, idx: serde_json::Value) -> serde_json::Value {
-        let kp: Vec<f64> = (0..n).flat_map(|i| [i as f64, 2.0 * i as f64, 0.9]).collect();
+        let kp: Vec<f64> = (0..n)
+            .flat_map(|i| [i as f64, 2.0 * i as f64, 0.9])
+            .collect();
         serde_json::json!({"image_id": image, "category_id": 1, "keypoints": kp,
             "score": 2.5, "box": [1, 2, 3, 4], "idx": idx})
     }
@@ -215,6 +217,9 @@ mod tests {
         assert!(bad[0].why.contains("77 values"), "{}", bad[0].why);
         assert!(bad[1].why.contains("f9.png"), "{}", bad[1].why);
         assert!(parse("{}", "a.json", &times, 6).is_err());
-        assert!(FrameTimes::parse("0.1\nabc\n", "t.txt").unwrap_err().to_string().contains("line 2"));
+        assert!(FrameTimes::parse("0.1\nabc\n", "t.txt")
+            .unwrap_err()
+            .to_string()
+            .contains("line 2"));
     }
 }
