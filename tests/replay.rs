@@ -190,6 +190,140 @@ fn stop_with(sig: i32, name: &str) {
     assert!(n > 10, "{name}: {n} messages");
 }
 
+/// Messages on /estimate/ topics in an estimates MCAP, complete or cut.
+fn estimate_messages(path: &Path) -> (u64, bool) {
+    let mut reader = SessionReader::open(path).unwrap();
+    while reader.next().is_some() {}
+    let n = reader
+        .channels
+        .values()
+        .filter(|c| c.topic.starts_with("/estimate/"))
+        .map(|c| c.messages)
+        .sum();
+    (n, reader.problems.count(ProblemKind::Truncated) > 0)
+}
+
+#[test]
+fn a_replay_killed_at_random_moments_leaves_outputs_that_read() {
+    let _one = serial();
+    // Seeded from the clock: each run of the suite kills at other moments;
+    // the moments are printed so a failure can be repeated.
+    let mut seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .subsec_nanos() as u64;
+    for k in 0..5 {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let at_ms = 150 + (seed >> 33) % 2200;
+        let sig = [
+            libc::SIGKILL,
+            libc::SIGINT,
+            libc::SIGKILL,
+            libc::SIGTERM,
+            libc::SIGKILL,
+        ][k];
+        eprintln!("kill {k}: signal {sig} at {at_ms} ms");
+        let json = tmp(&format!("kill{k}.json"));
+        let out = tmp(&format!("kill{k}.mcap"));
+        let mut child = Command::new(bin())
+            .args(["replay", "--quiet", "--rate", "4", "--json"])
+            .arg(&json)
+            .arg("--out")
+            .arg(&out)
+            .arg(short())
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(at_ms));
+        // SAFETY: a signal to our own child.
+        unsafe { libc::kill(child.id() as i32, sig) };
+        child.wait().unwrap();
+        // The results JSON always reads, with every key of the format.
+        let text = std::fs::read_to_string(&json).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        for key in [
+            "ballrig_results",
+            "detections",
+            "latency_us",
+            "landing_rmse_m",
+            "complete",
+        ] {
+            assert!(v.get(key).is_some(), "kill {k}: no `{key}`");
+        }
+        let complete = v["complete"].as_bool().unwrap();
+        if sig == libc::SIGKILL {
+            // Unless it finished first, a killed run's file is the latest
+            // provisional one: marked incomplete, with its progress.
+            if !complete {
+                assert_eq!(v["provisional"], true, "kill {k}");
+                assert!(v["progress"]["detections_received"].is_u64());
+            }
+            // The estimates: finished, or the partial file, which reads up
+            // to where the run was killed.
+            let partial = out.with_extension("mcap.partial");
+            let path = if partial.exists() {
+                partial
+            } else {
+                out.clone()
+            };
+            let (_, cut) = estimate_messages(&path);
+            assert!(complete || cut || path == out, "kill {k}");
+        } else {
+            assert!(!complete || at_ms > 2000, "kill {k}: marked interrupted");
+            let (n, cut) = estimate_messages(&out);
+            assert!(!cut && n > 0, "kill {k}: {n} messages, cut {cut}");
+        }
+    }
+}
+
+#[test]
+fn a_full_disk_leaves_complete_results_and_estimates_that_read() {
+    let dir = tmp("small-disk");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mounted = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=2m", "tmpfs"])
+        .arg(&dir)
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
+    if !mounted {
+        eprintln!("SKIPPED: cannot mount a 2 MB tmpfs here (needs root); the full-disk case is not tested");
+        return;
+    }
+    let json = dir.join("r.json");
+    let out = dir.join("est.mcap");
+    let o = Command::new(bin())
+        .args(["replay", "--fast", "--quiet", "--json"])
+        .arg(&json)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    let r: Result<Results, _> = std::fs::read_to_string(&json)
+        .map_err(|e| e.to_string())
+        .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()));
+    let partial = out.with_extension("mcap.partial");
+    let estimates = estimate_messages(&partial);
+    let _ = Command::new("umount").arg(&dir).status();
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("No space left on device"), "{err}");
+    let r = r.unwrap();
+    assert!(!r.complete);
+    assert!(r
+        .incomplete
+        .as_deref()
+        .unwrap_or("")
+        .contains("estimates MCAP"));
+    // The replay itself ran to the end: every detection is counted.
+    assert_eq!(r.detections.received, 25903);
+    assert!(r.landing_rmse_m.second.mean[3].is_some());
+    let (n, cut) = estimates;
+    assert!(cut && n > 100, "{n} estimates before the disk filled");
+}
+
 #[test]
 fn sigint_and_sigterm_leave_complete_outputs_marked_interrupted() {
     let _one = serial();

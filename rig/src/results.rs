@@ -134,6 +134,10 @@ pub struct Results {
     /// With `--spin-prior tcn`: what the network did.
     #[serde(default)]
     pub tcn: Option<TcnBlock>,
+    /// Why the run's outputs are not complete (e.g. the estimates MCAP hit
+    /// a full disk), where they are not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub incomplete: Option<String>,
 }
 
 /// The TCN spin prior's part of a replay.
@@ -237,6 +241,91 @@ pub fn cdf(h: &ballrig_timing::histogram::Latency) -> Option<Vec<(f64, f64)>> {
             .copied()
             .zip(h.quantiles(&CDF_QUANTILES))
             .collect()
+    })
+}
+
+/// Bytes claimed for a results file when a run starts.
+pub const RESERVE: usize = 1 << 20;
+
+/// A results file claimed when a run starts: a provisional results JSON
+/// (`"complete": false`, counts so far) padded with spaces to [`RESERVE`]
+/// bytes. Later versions overwrite it in place, so a run killed at any
+/// moment leaves a file that reads, and the final write needs no new disk
+/// space (a full disk cannot cost the results).
+pub struct ReservedResults {
+    path: std::path::PathBuf,
+    file: std::fs::File,
+}
+
+impl ReservedResults {
+    pub fn create(path: &std::path::Path, provisional: &serde_json::Value) -> anyhow::Result<Self> {
+        let file = std::fs::File::create(path)
+            .map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", path.display()))?;
+        let mut me = Self {
+            path: path.to_owned(),
+            file,
+        };
+        me.put(&(serde_json::to_string_pretty(provisional)? + "\n"))?;
+        me.file
+            .sync_all()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        Ok(me)
+    }
+
+    fn put(&mut self, text: &str) -> anyhow::Result<()> {
+        use std::os::unix::fs::FileExt;
+        let err = |e: std::io::Error| anyhow::anyhow!("{}: {e}", self.path.display());
+        if text.len() > RESERVE {
+            // Larger than claimed: grow it (this may need disk space).
+            self.file.write_all_at(text.as_bytes(), 0).map_err(err)?;
+            return self.file.set_len(text.len() as u64).map_err(err);
+        }
+        let mut buf = vec![b' '; RESERVE];
+        buf[..text.len()].copy_from_slice(text.as_bytes());
+        buf[RESERVE - 1] = b'\n';
+        self.file.write_all_at(&buf, 0).map_err(err)
+    }
+
+    /// Overwrites the file with a newer provisional or the final results.
+    pub fn update(&mut self, v: &impl serde::Serialize) -> anyhow::Result<()> {
+        let text = serde_json::to_string_pretty(v)? + "\n";
+        self.put(&text)?;
+        self.file
+            .sync_data()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", self.path.display()))
+    }
+}
+
+/// A results JSON for a run that has only begun (or was killed before it
+/// could write more): every key of results-format.md, nothing measured yet,
+/// `"complete": false`, and `progress` with what was processed so far.
+pub fn provisional(
+    session: &str,
+    estimator: &str,
+    spin_prior: &str,
+    mode: &str,
+    received: u64,
+    used: u64,
+    session_time_s: f64,
+) -> serde_json::Value {
+    let stage =
+        serde_json::json!({"mean": [null, null, null, null], "std": [null, null, null, null]});
+    serde_json::json!({
+        "ballrig_results": 1,
+        "session": session,
+        "estimator": estimator,
+        "spin_prior": spin_prior,
+        "mode": mode,
+        "shots": 0,
+        "detections": {"received": received, "used": used, "rejected": 0, "late": 0},
+        "latency_us": {"compute": null, "end_to_end": null, "pacing_error": null},
+        "deadline_misses": 0,
+        "landing_rmse_m": {"first": stage, "second": stage},
+        "spin_prior_rmse_hz": null,
+        "truth": "session",
+        "complete": false,
+        "provisional": true,
+        "progress": {"detections_received": received, "detections_used": used, "session_time_s": session_time_s},
     })
 }
 

@@ -3,7 +3,8 @@
 //! From each AlphaPose frame only five keypoints are kept (both shoulders,
 //! the right elbow and wrist, the hip centre); a window is the hitter's
 //! last [`WINDOW`] frames up to the contact, resampled onto a regular grid
-//! at the pose rate, with the right shoulder, elbow and wrist relative to
+//! at the pose rate that ends at the contact itself (so the swing's timing
+//! relative to the contact does not jitter with the frame phase), with the right shoulder, elbow and wrist relative to
 //! the hip centre and divided by the torso length (hip centre to the
 //! shoulders' midpoint, median over the window), so distance to the camera
 //! does not matter. Image y points down; the window's y points up.
@@ -253,7 +254,7 @@ impl PoseHistory {
             return Err(WindowError::TooFewFrames(span.len()));
         }
         let frames: Vec<PoseSample> = span.map(|i| *person.get(i)).collect();
-        build(&frames)
+        build(&frames, contact)
     }
 }
 
@@ -295,8 +296,8 @@ fn torso_length<'a>(frames: impl Iterator<Item = &'a PoseSample>) -> Option<f64>
 }
 
 /// Builds the window from one person's frames (oldest first, at most
-/// [`WINDOW`], the last at or before the contact).
-pub fn build(frames: &[PoseSample]) -> Result<Window, WindowError> {
+/// [`WINDOW`], the last at or before the contact at `t_end`).
+pub fn build(frames: &[PoseSample], t_end: f64) -> Result<Window, WindowError> {
     if frames.is_empty() {
         return Err(WindowError::NoFrames);
     }
@@ -305,11 +306,10 @@ pub fn build(frames: &[PoseSample]) -> Result<Window, WindowError> {
         return Err(WindowError::Degenerate);
     }
     // The grid: WINDOW slots at the median frame interval, ending at the
-    // newest frame.
+    // contact (the last slots hold the newest frame).
     let mut dts: Vec<f64> = frames.windows(2).map(|w| w[1].t - w[0].t).collect();
     dts.sort_by(f64::total_cmp);
     let dt = dts.get(dts.len() / 2).copied().unwrap_or(0.0);
-    let t_end = frames[frames.len() - 1].t;
     let grid = |k: usize| t_end - (WINDOW - 1 - k) as f64 * dt;
     let mut series = [[[0f32; 2]; WINDOW]; KEPT];
     for (j, out) in series.iter_mut().enumerate() {
@@ -374,7 +374,7 @@ mod tests {
         let frames: Vec<_> = (0..100)
             .map(|i| sample(i as f64 / 60.0, 1, 500.0, 0.0))
             .collect();
-        let w = build(&frames).unwrap();
+        let w = build(&frames, 99.0 / 60.0).unwrap();
         // Right shoulder: 20 px left of the hip, 100 px above: (-0.2, 1.0).
         assert!((w[0][0] + 0.2).abs() < 1e-6 && (w[1][50] - 1.0).abs() < 1e-6);
         // Same person twice as close: same window.
@@ -389,7 +389,7 @@ mod tests {
                 g
             })
             .collect();
-        let w2 = build(&near).unwrap();
+        let w2 = build(&near, 99.0 / 60.0).unwrap();
         for c in 0..CHANNELS {
             for k in 0..WINDOW {
                 assert!((w[c][k] - w2[c][k]).abs() < 1e-5);
@@ -406,7 +406,10 @@ mod tests {
         holed.remove(40); // a dropped frame
         holed[60].kp[R_WRIST][2] = 0.05; // a missed wrist
         holed[60].kp[R_WRIST][0] += 300.0;
-        let (a, b) = (build(&full).unwrap(), build(&holed).unwrap());
+        let (a, b) = (
+            build(&full, 99.0 / 60.0).unwrap(),
+            build(&holed, 99.0 / 60.0).unwrap(),
+        );
         for c in 0..CHANNELS {
             for k in 0..WINDOW {
                 // Linear interpolation over one 1/60 s gap of a 6 rad/s arc.
@@ -430,7 +433,7 @@ mod tests {
             .filter(|s| s.t <= contact)
             .collect();
         let n = mine.len();
-        assert_eq!(w, build(&mine[n - WINDOW..]).unwrap());
+        assert_eq!(w, build(&mine[n - WINDOW..], contact).unwrap());
         assert_ne!(w, h.window(contact, Some(7)).unwrap());
         assert_eq!(
             h.window(0.5, None),
@@ -447,7 +450,10 @@ mod tests {
         for f in &mut frames {
             f.kp[R_ELBOW][2] = 0.0;
         }
-        assert_eq!(build(&frames), Err(WindowError::KeypointMissing(R_ELBOW)));
+        assert_eq!(
+            build(&frames, 2.0),
+            Err(WindowError::KeypointMissing(R_ELBOW))
+        );
     }
 
     #[test]

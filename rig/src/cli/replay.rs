@@ -208,8 +208,49 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         }
         None => None,
     };
+    let mode = if args.fast { "fast" } else { "realtime" };
+    let session_name = opts.session.display().to_string();
+    let mut reserved = match &args.json {
+        Some(p) => Some(crate::results::ReservedResults::create(
+            p,
+            &crate::results::provisional(
+                &session_name,
+                opts.estimator.name(),
+                opts.spin_prior.name(),
+                mode,
+                0,
+                0,
+                0.0,
+            ),
+        )?),
+        None => None,
+    };
+    let (mut received, mut used) = (0u64, 0u64);
+    let mut last_checkpoint = std::time::Instant::now();
     let mut write_error: Option<anyhow::Error> = None;
     let mut record = |e: &crate::replay::Event| {
+        if let Some(o) = e.outcome {
+            received += 1;
+            if o == ballrig_estimator::tracker::Outcome::Used {
+                used += 1;
+            }
+        }
+        // Once a second, the provisional results say how far the run got.
+        if let Some(r) = reserved.as_mut() {
+            if last_checkpoint.elapsed() >= std::time::Duration::from_secs(1) {
+                last_checkpoint = std::time::Instant::now();
+                let v = crate::results::provisional(
+                    &session_name,
+                    opts.estimator.name(),
+                    opts.spin_prior.name(),
+                    mode,
+                    received,
+                    used,
+                    e.delivery.arrival_ns as f64 * 1e-9,
+                );
+                let _ = r.update(&v);
+            }
+        }
         if want_trace {
             if let Some(l) = crate::replay::export::trace_line(e) {
                 trace.push(l);
@@ -292,14 +333,25 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     if let Some(p) = &args.export_tracks {
         crate::replay::export::export_tracks(&opts, p)?;
     }
+    let mut results = results;
     if let Some(w) = estimates.take() {
-        w.finish(results.complete)?;
+        // After a failed write (a full disk) the estimates stay in
+        // FILE.partial, which reads up to the failure.
+        if write_error.is_none() {
+            if let Err(e) = w.finish(results.complete) {
+                write_error = Some(e);
+            }
+        }
+    }
+    if let Some(e) = &write_error {
+        results.complete = false;
+        results.incomplete = Some(format!("estimates MCAP: {e:#}"));
+    }
+    if let Some(r) = reserved.as_mut() {
+        r.update(&results)?;
     }
     if let Some(e) = write_error {
         return Err(e.context("writing the estimates"));
-    }
-    if let Some(p) = &args.json {
-        results.write(p)?;
     }
     print_summary(&results);
     Ok(0)

@@ -412,6 +412,7 @@ fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedul
             .map(|s| s.detail.clone())
             .collect(),
         latency_cdf_us: Default::default(),
+        incomplete: None,
         tcn: (opts.spin_prior == SpinPriorMode::Tcn).then(|| {
             let mut ns = engine.tcn_ns.clone();
             ns.sort_unstable();
