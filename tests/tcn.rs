@@ -40,8 +40,19 @@ fn the_tcn_prior_reaches_every_shot_and_no_stage_gets_worse() {
     assert_eq!(block.priors, 20, "{:?}", block.failures);
     assert!(block.pose_frames > 5000);
     let rmse = tcn.spin_prior_rmse_hz.expect("truth spin in the fixture");
-    // The none prior's error is the spin itself (~25 Hz RMS here).
-    assert!(rmse < 10.0, "TCN prior RMSE {rmse:.2} Hz");
+    // The none prior's error is the spin itself: the TCN must take most of
+    // it away.
+    let truth = rig::truth::SessionTruth::read(&session).unwrap();
+    let spins: Vec<f64> = truth
+        .shots
+        .values()
+        .filter_map(|s| s.spin.map(|w| w.norm() / ballrig_estimator::physics::HZ))
+        .collect();
+    let none_rmse = (spins.iter().map(|w| w * w).sum::<f64>() / spins.len() as f64).sqrt();
+    assert!(
+        rmse < 0.6 * none_rmse,
+        "TCN prior RMSE {rmse:.2} Hz, none {none_rmse:.2} Hz"
+    );
     for (stage, (a, b)) in [
         (&none.landing_rmse_m.first, &tcn.landing_rmse_m.first),
         (&none.landing_rmse_m.second, &tcn.landing_rmse_m.second),

@@ -47,7 +47,7 @@ class Block(nn.Module):
 
 
 class SpinTCN(nn.Module):
-    def __init__(self, width=32, levels=5, dropout=0.1):
+    def __init__(self, width=32, levels=5, dropout=0.2):
         super().__init__()
         blocks, cin = [], CHANNELS
         for i in range(levels):
@@ -122,6 +122,8 @@ def main():
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--width", type=int, default=32)
     ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--noise", type=float, default=0.05)
+    ap.add_argument("--weight-decay", type=float, default=1e-3)
     args = ap.parse_args()
     torch.manual_seed(args.seed)
     torch.set_num_threads(2)
@@ -141,7 +143,7 @@ def main():
     norm = (mean[None, :, None], std[None, :, None], scale)
 
     model = SpinTCN(width=args.width)
-    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, args.epochs)
     xt = torch.from_numpy((x[tr] - norm[0]) / norm[1])
     yt = torch.from_numpy(y_shot[tr] / scale)
@@ -151,7 +153,11 @@ def main():
         perm = torch.randperm(len(xt))
         for i in range(0, len(xt), 64):
             b = perm[i : i + 64]
-            loss = nn.functional.mse_loss(model(xt[b]), yt[b])
+            xb = xt[b]
+            if args.noise > 0:
+                # Keypoint noise on top of AlphaPose's (in normalised units).
+                xb = xb + args.noise * torch.randn_like(xb)
+            loss = nn.functional.mse_loss(model(xb), yt[b])
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -198,6 +204,7 @@ def main():
         "output_frame": "shot",
         "default_heading_rad": float(np.arctan2(np.sin(heading[tr]).mean(), np.cos(heading[tr]).mean())),
         "validation_rmse_hz": val_m["rmse_hz"],
+        "validation_rmse_hz_per_component": val_m["rmse_hz_per_component"],
         "report": report,
         "training": {
             "data": args.data,
@@ -206,6 +213,8 @@ def main():
             "seed": args.seed,
             "width": args.width,
             "lr": args.lr,
+            "noise": args.noise,
+            "weight_decay": args.weight_decay,
             "split": "80:20 by seed over the training shots",
             "seconds": round(time.time() - started, 1),
             "torch": torch.__version__,

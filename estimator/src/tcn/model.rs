@@ -17,8 +17,13 @@ pub struct ModelMeta {
     pub input_std: [f32; CHANNELS],
     /// The model's output times this is the spin in Hz, world frame.
     pub output_scale_hz: f32,
-    /// Validation RMSE of the spin vector, Hz: the prior's covariance.
+    /// Validation RMSE of the spin vector, Hz.
     pub validation_rmse_hz: f64,
+    /// Validation RMSE per component (x, y, z of the model's frame), Hz:
+    /// the prior's std is the largest (the prior is isotropic, and the
+    /// topspin axis carries most of the error).
+    #[serde(default)]
+    pub validation_rmse_hz_per_component: Option<[f64; 3]>,
     /// `shot`: the output is in the shot's frame (x along the ball's
     /// horizontal heading, z up) and is turned into the world by the
     /// heading; `world`: it is in the world frame already.
@@ -147,8 +152,8 @@ impl SpinTcn {
     /// The prior on W_0: the network's spin (rad/s, world frame; a
     /// shot-frame model's output turned by `heading`, the ball's
     /// atan2(vy, vx), or the model's default heading when it is not known),
-    /// and per component the validation RMSE's share (RMSE of the vector
-    /// over sqrt 3).
+    /// and, per component, the largest per-component validation RMSE (or
+    /// the vector's over sqrt 3 where the JSON does not give them).
     pub fn prior(&self, w: &Window, heading: Option<f64>) -> Result<SpinPrior, TcnError> {
         let hz = self.infer_hz(w)?;
         let mut mean = Vec3::new(hz[0] as f64, hz[1] as f64, hz[2] as f64) * HZ;
@@ -159,9 +164,13 @@ impl SpinTcn {
         if !mean.iter().all(|x| x.is_finite()) {
             return Err(TcnError::Run("non-finite output".into()));
         }
+        let sigma_hz = match self.meta.validation_rmse_hz_per_component {
+            Some(c) => c[0].max(c[1]).max(c[2]),
+            None => self.meta.validation_rmse_hz / 3f64.sqrt(),
+        };
         Ok(SpinPrior {
             mean,
-            sigma: self.meta.validation_rmse_hz / 3f64.sqrt() * HZ,
+            sigma: sigma_hz * HZ,
         })
     }
 }
