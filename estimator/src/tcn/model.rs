@@ -98,9 +98,10 @@ impl SpinTcn {
                 ),
             });
         }
-        if !(meta.validation_rmse_hz.is_finite() && meta.validation_rmse_hz > 0.0)
-            || meta.input_std.iter().any(|s| !(*s > 0.0))
-        {
+        let positive = |x: f64| x.is_finite() && x > 0.0;
+        let sound =
+            positive(meta.validation_rmse_hz) && meta.input_std.iter().all(|s| positive(*s as f64));
+        if !sound {
             return Err(TcnError::Meta {
                 path: mp,
                 what: "validation_rmse_hz and input_std must be positive".into(),

@@ -60,7 +60,8 @@ impl Layout {
             _ => None,
         }
     }
-    pub fn len(self) -> usize {
+    /// Keypoints in the layout.
+    pub fn keypoints(self) -> usize {
         match self {
             Layout::Halpe26 => 26,
             Layout::Coco17 => 17,
@@ -94,7 +95,7 @@ impl PoseSample {
         y: &[f32],
         score: &[f32],
     ) -> Option<Self> {
-        let n = layout.len();
+        let n = layout.keypoints();
         if x.len() != n || y.len() != n || score.len() != n {
             return None;
         }

@@ -142,6 +142,9 @@ fn entry(
     Ok((t, msg))
 }
 
+/// Pose messages with their capture time (s), sorted by time.
+pub type Poses = Vec<(f64, PoseKeypoints)>;
+
 /// Parses AlphaPose's result file into pose messages (sorted by time) and
 /// the entries refused. A file that is not a JSON list is an error.
 pub fn parse(
@@ -149,7 +152,7 @@ pub fn parse(
     file: &str,
     times: &FrameTimes,
     camera: u8,
-) -> anyhow::Result<(Vec<(f64, PoseKeypoints)>, Vec<Refused>)> {
+) -> anyhow::Result<(Poses, Vec<Refused>)> {
     let v: serde_json::Value =
         serde_json::from_str(text).map_err(|e| anyhow::anyhow!("{file}: not JSON: {e}"))?;
     let list = v
