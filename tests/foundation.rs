@@ -385,3 +385,36 @@ fn simulate_is_deterministic_and_seed_sensitive() {
     assert_ne!(std::fs::read(&a).unwrap(), std::fs::read(&c).unwrap());
     assert!(!PathBuf::from(format!("{}.partial", a.display())).exists());
 }
+
+/// Every input the fuzzers found a crash with (fuzz/regressions/, named
+/// TARGET-what) is handled: an error or a problem, never a panic or an
+/// unbounded allocation.
+#[test]
+fn inputs_the_fuzzers_crashed_on_are_handled() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fuzz/regressions");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let path = e.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        let bytes = std::fs::read(&path).unwrap();
+        if name.starts_with("session_file-") {
+            let mut r = rig::session::SessionReader::open(&path).unwrap();
+            while r.next().is_some() {}
+            assert!(r.problems.total() > 0, "{name}: its damage is reported");
+        } else if name.starts_with("datagram-") {
+            assert!(rig::datagram::Datagram::decode(&bytes).is_err(), "{name}");
+        } else if name.starts_with("alphapose-") {
+            let text = String::from_utf8_lossy(&bytes);
+            let (times, results) = text.split_once('\0').unwrap_or(("0\n", &text));
+            if let Ok(ft) = rig::session::alphapose::FrameTimes::parse(times, "t") {
+                let _ = rig::session::alphapose::parse(results, "r.json", &ft, 6);
+            }
+        } else if name.starts_with("budgets-") {
+            let _ = rig::gate::budgets::BudgetFile::parse(&path, &String::from_utf8_lossy(&bytes));
+        } else {
+            panic!("{name}: which target?");
+        }
+        n += 1;
+    }
+    assert!(n >= 1);
+}

@@ -400,12 +400,19 @@ impl SessionReader {
                         return Some(header);
                     }
                     Some(Ok(IndexedReadEvent::ReadChunkRequest { offset, length })) => {
-                        self.chunk_buf.resize(length, 0);
-                        let res = self
-                            .file
-                            .seek(SeekFrom::Start(offset))
-                            .and_then(|_| self.file.read_exact(&mut self.chunk_buf));
-                        let res = res.map_err(|e| e.to_string()).and_then(|_| {
+                        // A damaged index can claim any length: no chunk is
+                        // longer than the file (found by fuzzing).
+                        let file_len = self.file.metadata().map(|m| m.len()).unwrap_or(0);
+                        let res = if offset.saturating_add(length as u64) > file_len {
+                            Err(format!("it would end past the file's {file_len} bytes"))
+                        } else {
+                            self.chunk_buf.resize(length, 0);
+                            self.file
+                                .seek(SeekFrom::Start(offset))
+                                .and_then(|_| self.file.read_exact(&mut self.chunk_buf))
+                                .map_err(|e| e.to_string())
+                        };
+                        let res = res.and_then(|_| {
                             reader
                                 .insert_chunk_record_data(offset, &self.chunk_buf)
                                 .map_err(|e| e.to_string())
@@ -460,7 +467,13 @@ impl SessionReader {
             };
             match event {
                 LinearReadEvent::ReadRequest(n) => {
-                    let got = self.file.read(reader.insert(n)).unwrap_or_default();
+                    // A damaged record can claim any length: never ask for
+                    // more than the file has left (found by fuzzing: a
+                    // 5.8e18-byte request). Reading 0 ends the scan.
+                    let pos = self.file.stream_position().unwrap_or(0);
+                    let len = self.file.metadata().map(|m| m.len()).unwrap_or(0);
+                    let left = len.saturating_sub(pos).min(n as u64) as usize;
+                    let got = self.file.read(reader.insert(left)).unwrap_or_default();
                     reader.notify_read(got);
                 }
                 LinearReadEvent::Record { data, opcode } => {
