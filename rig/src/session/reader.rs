@@ -169,6 +169,11 @@ pub enum OpenError {
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
+/// The largest record (or decompressed chunk) the reader accepts: a
+/// damaged length field must not make it allocate what it claims (found
+/// by fuzzing). ballrig writes 512 KiB chunks; other writers' are a few MiB.
+const RECORD_LIMIT: usize = 64 << 20;
+
 impl SessionReader {
     pub fn open(path: &Path) -> Result<Self, OpenError> {
         let name = path.display().to_string();
@@ -215,7 +220,10 @@ impl SessionReader {
                 );
                 me.file.seek(SeekFrom::Start(0)).map_err(io)?;
                 me.source = Source::Linear {
-                    reader: Box::new(LinearReader::new()),
+                    reader: Box::new(LinearReader::new_with_options(
+                        mcap::sans_io::linear_reader::LinearReaderOptions::default()
+                            .with_record_length_limit(RECORD_LIMIT),
+                    )),
                     schemas: HashMap::new(),
                 };
             }
@@ -228,7 +236,10 @@ impl SessionReader {
     }
 
     fn read_summary(&mut self) -> mcap::McapResult<Option<mcap::Summary>> {
-        let mut reader = SummaryReader::new();
+        let mut reader = SummaryReader::new_with_options(
+            mcap::sans_io::summary_reader::SummaryReaderOptions::default()
+                .with_record_length_limit(RECORD_LIMIT),
+        );
         while let Some(event) = reader.next_event() {
             match event? {
                 SummaryReadEvent::ReadRequest(n) => {
@@ -261,7 +272,11 @@ impl SessionReader {
             };
             self.add_channel(ch.id, &ch.topic, &ch.message_encoding, &schema, &enc, &data);
         }
-        match IndexedReader::new(&summary) {
+        let options = mcap::sans_io::indexed_reader::IndexedReaderOptions {
+            record_length_limit: Some(RECORD_LIMIT),
+            ..Default::default()
+        };
+        match IndexedReader::new_with_options(&summary, options) {
             Ok(reader) => {
                 self.source = Source::Indexed {
                     reader: Box::new(reader),
