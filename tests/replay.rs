@@ -272,8 +272,13 @@ fn a_replay_killed_at_random_moments_leaves_outputs_that_read() {
             assert!(complete || cut || path == out, "kill {k}");
         } else {
             assert!(!complete || at_ms > 2000, "kill {k}: marked interrupted");
+            // Complete (closed cleanly); the first estimates come after the
+            // 2 s pose lead, 0.5 s into a 4x replay.
             let (n, cut) = estimate_messages(&out);
-            assert!(!cut && n > 0, "kill {k}: {n} messages, cut {cut}");
+            assert!(
+                !cut && (n > 0 || at_ms < 1000),
+                "kill {k}: {n} messages, cut {cut}"
+            );
         }
     }
 }
@@ -591,9 +596,14 @@ fn a_service_in_a_network_namespace_behind_a_veth_sees_the_1ms() {
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let fast = run_fast(&opts(short()), |_| {}).unwrap();
     assert_eq!(
+        r["detections"]["received"].as_u64().unwrap(),
+        fast.detections.received,
+        "every detection datagram arrived: {r}"
+    );
+    assert_eq!(
         r["counters"]["valid"].as_u64().unwrap(),
-        fast.detections.received + 2,
-        "every datagram (and the 2 shot events) arrived: {r}"
+        r["counters"]["datagrams"].as_u64().unwrap(),
+        "nothing damaged (detections, 2 shot events, pose frames): {r}"
     );
     let p50 = r["latency_us"]["end_to_end"]["p50"].as_f64().unwrap();
     println!(
