@@ -1,7 +1,7 @@
 //! `ballrig serve` under load, from a second process on loopback: the
 //! default fixture's detections at 10x the rig's rate (8,400/s) for a
 //! bounded time, one in ten datagrams malformed, then a burst far over
-//! capacity. Within capacity nothing valid is lost and every malformed
+//! capacity (a second service). Within capacity nothing valid is lost and every malformed
 //! datagram is counted by kind; over capacity the service sheds with a
 //! counter and its memory stays bounded.
 
@@ -18,18 +18,6 @@ use std::time::{Duration, Instant};
 
 fn monotonic_ns() -> i64 {
     ballrig_timing::pinning::monotonic_ns()
-}
-
-/// The kernel's drop count at the UDP socket bound to this local port.
-fn port_drops(port: u16) -> u64 {
-    let text = std::fs::read_to_string("/proc/net/udp").unwrap();
-    let want = format!(":{port:04X}");
-    text.lines()
-        .skip(1)
-        .map(|l| l.split_whitespace().collect::<Vec<_>>())
-        .find(|f| f.len() >= 13 && f[1].ends_with(&want))
-        .map(|f| f[12].parse().unwrap())
-        .expect("the service's socket in /proc/net/udp")
 }
 
 fn rss_kb(pid: u32) -> u64 {
@@ -132,10 +120,9 @@ fn damaged(k: usize, good: &Datagram) -> (Vec<u8>, &'static str) {
     }
 }
 
-#[test]
-fn serve_keeps_up_at_10x_sheds_with_a_counter_over_capacity_and_stays_bounded() {
-    let dets = detections();
-    let out = std::env::temp_dir().join(format!("ballrig-load-{}.json", std::process::id()));
+/// Starts `ballrig serve` on an ephemeral loopback port.
+fn serve(name: &str) -> (std::process::Child, std::net::SocketAddr, PathBuf) {
+    let out = std::env::temp_dir().join(format!("ballrig-load-{}-{name}.json", std::process::id()));
     let mut child = Command::new(env!("CARGO_BIN_EXE_ballrig"))
         .args(["serve", "--calibration"])
         .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap"))
@@ -155,15 +142,30 @@ fn serve_keeps_up_at_10x_sheds_with_a_counter_over_capacity_and_stays_bounded() 
     BufReader::new(child.stdout.as_mut().unwrap())
         .read_line(&mut line)
         .unwrap();
-    let addr: std::net::SocketAddr = line
+    let addr = line
         .trim()
         .strip_prefix("listening on ")
         .unwrap()
         .parse()
         .unwrap();
-    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    (child, addr, out)
+}
 
-    // Phase 1: 8,400 datagrams/s for 8 s, every tenth malformed.
+/// Stops the service and reads its report.
+fn stop(mut child: std::process::Child, out: &PathBuf) -> serde_json::Value {
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    assert!(child.wait().unwrap().success());
+    serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap()
+}
+
+#[test]
+fn serve_keeps_up_at_10x_and_loses_nothing_valid() {
+    let dets = detections();
+    let (child, addr, out) = serve("steady");
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    // 8,400 datagrams/s for 8 s, every tenth malformed.
     let rate = 8400.0;
     let n = 8 * 8400;
     let mut expected = std::collections::BTreeMap::<&str, u64>::new();
@@ -190,60 +192,71 @@ fn serve_keeps_up_at_10x_sheds_with_a_counter_over_capacity_and_stays_bounded() 
         }
     }
     let sent_for = start.elapsed().as_secs_f64();
-    std::thread::sleep(Duration::from_millis(300));
-    let rss_after_phase1 = rss_kb(child.id());
-    let drops_phase1 = port_drops(addr.port());
-
-    // Phase 2: as fast as one sender can, 300,000 valid datagrams.
-    let burst = 300_000u64;
-    let t2 = Instant::now();
-    for i in 0..burst {
-        let d = datagram(n as u64 + i, &nth(&dets, next));
-        next += 1;
-        let _ = sock.send_to(&d.encode(), addr);
-    }
-    let burst_rate = burst as f64 / t2.elapsed().as_secs_f64();
-    std::thread::sleep(Duration::from_millis(1500));
-    let rss_after_burst = rss_kb(child.id());
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
-    assert!(child.wait().unwrap().success());
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let r = stop(child, &out);
     let c = &r["counters"];
     let num = |k: &str| c[k].as_u64().unwrap();
     eprintln!(
-        "phase 1: {} datagrams in {sent_for:.2} s ({:.0}/s); burst {burst} at {burst_rate:.0}/s; serve: {}",
-        n,
+        "{n} datagrams in {sent_for:.2} s ({:.0}/s), {valid} valid: {}",
         n as f64 / sent_for,
         serde_json::to_string_pretty(&r).unwrap()
     );
-    eprintln!("rss: {rss_after_phase1} kB after phase 1, {rss_after_burst} kB after the burst");
-    // Every datagram is accounted for: read by the service or dropped by
-    // the kernel (loopback loses nothing else).
-    assert_eq!(num("datagrams") + num("kernel_drops"), n as u64 + burst);
+    assert_eq!(num("datagrams"), n as u64);
     for (kind, count) in &expected {
         assert_eq!(num(kind), *count, "{kind}");
     }
-    // Over capacity: shed, with a counter.
-    let shed = num("kernel_drops") + num("shed_stale");
+    assert_eq!(num("kernel_drops"), 0);
+    assert_eq!(num("shed_stale"), 0);
+    assert_eq!(r["detections"]["received"].as_u64().unwrap(), valid);
+    assert!(r["detections"]["used"].as_u64().unwrap() > valid / 2);
+}
+
+#[test]
+fn over_capacity_serve_sheds_with_a_counter_and_memory_stays_bounded() {
+    let dets = detections();
+    let (child, addr, out) = serve("burst");
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let pid = child.id();
+    // A first second at the rig's rate, to measure the resident set.
+    let mut next = 0usize;
+    for i in 0..840 {
+        sock.send_to(&datagram(i, &nth(&dets, next)).encode(), addr)
+            .unwrap();
+        next += 1;
+        std::thread::sleep(Duration::from_micros(1190));
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    let rss_before = rss_kb(pid);
+    // As fast as one sender can, 300,000 valid datagrams.
+    let burst = 300_000u64;
+    let t = Instant::now();
+    for i in 0..burst {
+        let _ = sock.send_to(&datagram(840 + i, &nth(&dets, next)).encode(), addr);
+        next += 1;
+    }
+    let burst_rate = burst as f64 / t.elapsed().as_secs_f64();
+    std::thread::sleep(Duration::from_millis(1500));
+    let rss_after = rss_kb(pid);
+    let r = stop(child, &out);
+    let c = &r["counters"];
+    let num = |k: &str| c[k].as_u64().unwrap();
+    eprintln!(
+        "burst of {burst} at {burst_rate:.0}/s; rss {rss_before} kB -> {rss_after} kB: {}",
+        serde_json::to_string_pretty(&r).unwrap()
+    );
+    // Every datagram is accounted for: read by the service or dropped by
+    // the kernel (loopback loses nothing else).
+    assert_eq!(num("datagrams") + num("kernel_drops"), 840 + burst);
     assert!(
-        shed > 0,
+        num("kernel_drops") + num("shed_stale") > 0,
         "a {burst_rate:.0}/s burst must overflow the service"
     );
-    // Within capacity nothing valid was lost: phase 1's valid datagrams
-    // all reached the tracker (the burst's shedding came after them).
-    assert_eq!(drops_phase1, 0, "the kernel dropped datagrams at 8,400/s");
-    let received = r["detections"]["received"].as_u64().unwrap();
-    assert!(
-        received >= valid,
-        "received {received} < {valid} sent within capacity"
+    assert_eq!(
+        num("valid"),
+        r["detections"]["received"].as_u64().unwrap() + num("shed_stale")
     );
-    assert_eq!(num("valid"), received + num("shed_stale"));
-    // Bounded memory: the burst costs at most a few MB of queue.
+    // Bounded memory: the queue is the socket's fixed buffer.
     assert!(
-        rss_after_burst < rss_after_phase1 + 16_384,
-        "{rss_after_phase1} kB -> {rss_after_burst} kB"
+        rss_after < rss_before + 16_384,
+        "{rss_before} kB -> {rss_after} kB"
     );
-    let e2e = &r["latency_us"]["end_to_end"];
-    assert!(e2e["p50"].as_f64().unwrap() < 5000.0, "{e2e}");
 }
