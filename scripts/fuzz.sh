@@ -23,6 +23,6 @@ for t in "${targets[@]}"; do
   # flags any input that takes over 10 s (a hang).
   cargo fuzz run -O "$t" "corpus-work/$t" "corpus/$t" -- \
     -max_total_time="$secs" -rss_limit_mb=2048 -timeout=10 -print_final_stats=1 \
-    >"logs/$t.log" 2>&1 || { echo "$t: FAILED, see fuzz/logs/$t.log and fuzz/artifacts/$t"; tail -30 "logs/$t.log"; exit 1; }
+    >"logs/$t.log" 2>&1 || { echo "$t: FAILED, see fuzz/logs/$t.log and fuzz/artifacts/$t"; grep -E "ERROR|SUMMARY|panicked|out-of-memory|Slowest|in rig::|in ballrig" "logs/$t.log" | cut -c1-200 | head -20; exit 1; }
   grep -E "stat::number_of_executed_units|stat::peak_rss_mb" "logs/$t.log" | sed "s/^/$t: /"
 done

@@ -169,6 +169,59 @@ pub enum OpenError {
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
+/// Whether every length-prefixed string and map inside a Schema, Channel,
+/// Metadata or Header record fits in the record. The mcap crate allocates
+/// a string's claimed length before reading it, so a damaged length made
+/// it allocate 3.8 GB (found by fuzzing); such records are refused here.
+pub fn record_fits(opcode: u8, data: &[u8]) -> bool {
+    struct Cur<'a>(&'a [u8]);
+    impl Cur<'_> {
+        fn skip(&mut self, n: usize) -> Option<()> {
+            self.0 = self.0.get(n..)?;
+            Some(())
+        }
+        fn u32(&mut self) -> Option<usize> {
+            let v = u32::from_le_bytes(self.0.get(..4)?.try_into().ok()?);
+            self.0 = &self.0[4..];
+            Some(v as usize)
+        }
+        fn string(&mut self) -> Option<()> {
+            let n = self.u32()?;
+            self.skip(n)
+        }
+        fn map(&mut self) -> Option<()> {
+            let n = self.u32()?;
+            let mut inner = Cur(self.0.get(..n)?);
+            while !inner.0.is_empty() {
+                inner.string()?;
+                inner.string()?;
+            }
+            self.skip(n)
+        }
+    }
+    let mut c = Cur(data);
+    let ok = match opcode {
+        // Header: profile, library.
+        0x01 => c.string().and_then(|_| c.string()),
+        // Schema: id, name, encoding, data (u32-prefixed bytes).
+        0x03 => c
+            .skip(2)
+            .and_then(|_| c.string())
+            .and_then(|_| c.string())
+            .and_then(|_| c.string()),
+        // Channel: id, schema id, topic, encoding, metadata.
+        0x04 => c
+            .skip(4)
+            .and_then(|_| c.string())
+            .and_then(|_| c.string())
+            .and_then(|_| c.map()),
+        // Metadata: name, metadata.
+        0x0C => c.string().and_then(|_| c.map()),
+        _ => Some(()),
+    };
+    ok.is_some()
+}
+
 /// The largest record (or decompressed chunk) the reader accepts: a
 /// damaged length field must not make it allocate what it claims (found
 /// by fuzzing). ballrig writes 512 KiB chunks; other writers' are a few MiB.
@@ -208,7 +261,14 @@ impl SessionReader {
             chunk_buf: Vec::new(),
             msg_buf: Vec::new(),
         };
-        match me.read_summary() {
+        // A summary whose records do not hold together is not trusted: the
+        // file is then read in file order, record by record.
+        let summary = if me.summary_fits() {
+            me.read_summary()
+        } else {
+            Ok(None)
+        };
+        match summary {
             Ok(Some(summary)) => me.start_indexed(summary),
             Ok(None) | Err(_) => {
                 let len = me.file.metadata().map(|m| m.len()).unwrap_or(0);
@@ -233,6 +293,55 @@ impl SessionReader {
 
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// Walks the summary section (from the footer's summary_start) and
+    /// checks that each record lies inside it and passes [`record_fits`].
+    fn summary_fits(&mut self) -> bool {
+        let walk = |file: &mut File| -> std::io::Result<bool> {
+            let len = file.metadata()?.len();
+            if len < 8 + 37 {
+                return Ok(true); // too short for a footer: the reader says so
+            }
+            let mut foot = [0u8; 37];
+            file.seek(SeekFrom::Start(len - 8 - 37))?;
+            file.read_exact(&mut foot)?;
+            if foot[0] != 0x02 {
+                return Ok(true);
+            }
+            let start = u64::from_le_bytes(foot[9..17].try_into().unwrap());
+            let end = len - 8 - 37;
+            if start == 0 {
+                return Ok(true);
+            }
+            if start > end || end - start > 256 << 20 {
+                return Ok(false);
+            }
+            let mut buf = vec![0u8; (end - start) as usize];
+            file.seek(SeekFrom::Start(start))?;
+            file.read_exact(&mut buf)?;
+            let mut at = 0usize;
+            while at < buf.len() {
+                let Some(head) = buf.get(at..at + 9) else {
+                    return Ok(false);
+                };
+                let n = u64::from_le_bytes(head[1..9].try_into().unwrap());
+                let Some(body) = usize::try_from(n)
+                    .ok()
+                    .and_then(|n| buf.get(at + 9..(at + 9).checked_add(n)?))
+                else {
+                    return Ok(false);
+                };
+                if !record_fits(head[0], body) {
+                    return Ok(false);
+                }
+                at += 9 + body.len();
+            }
+            Ok(true)
+        };
+        let ok = walk(&mut self.file).unwrap_or(false);
+        let _ = self.file.seek(SeekFrom::Start(0));
+        ok
     }
 
     fn read_summary(&mut self) -> mcap::McapResult<Option<mcap::Summary>> {
@@ -307,6 +416,11 @@ impl SessionReader {
             .map_err(|e| format!("metadata at offset {offset}: {e}"))?;
         if buf.len() < 9 {
             return Err(format!("metadata record at offset {offset} is too short"));
+        }
+        if !record_fits(buf[0], &buf[9..]) {
+            return Err(format!(
+                "metadata at offset {offset}: a length inside it runs past the record"
+            ));
         }
         match mcap::parse_record(buf[0], &buf[9..]) {
             Ok(McapRecord::Metadata(m)) => Ok(m.metadata),
@@ -492,7 +606,12 @@ impl SessionReader {
                     reader.notify_read(got);
                 }
                 LinearReadEvent::Record { data, opcode } => {
-                    let rec = match mcap::parse_record(opcode, data) {
+                    let parsed = if record_fits(opcode, data) {
+                        mcap::parse_record(opcode, data).map_err(|e| e.to_string())
+                    } else {
+                        Err("a length inside it runs past the record".into())
+                    };
+                    let rec = match parsed {
                         Ok(r) => r,
                         Err(e) => {
                             self.problems.add(
@@ -695,9 +814,41 @@ fn read_header(file: &mut File) -> Result<(String, String), String> {
     let mut body = vec![0u8; len as usize];
     file.read_exact(&mut body)
         .map_err(|e| format!("header record cut short: {e}"))?;
+    if !record_fits(0x01, &body) {
+        return Err("header record: a length inside it runs past the record".into());
+    }
     match mcap::parse_record(0x01, &body) {
         Ok(McapRecord::Header(h)) => Ok((h.profile, h.library)),
         Ok(_) => Err("first record is not a header".into()),
         Err(e) => Err(format!("header record: {e}")),
+    }
+}
+
+#[cfg(test)]
+mod fits_tests {
+    use super::record_fits;
+
+    fn string(s: &[u8]) -> Vec<u8> {
+        let mut v = (s.len() as u32).to_le_bytes().to_vec();
+        v.extend_from_slice(s);
+        v
+    }
+
+    #[test]
+    fn a_string_longer_than_its_record_is_refused() {
+        let mut meta = string(b"ballrig.session");
+        let mut map = string(b"k");
+        map.extend(string(b"v"));
+        meta.extend((map.len() as u32).to_le_bytes());
+        meta.extend(&map);
+        assert!(record_fits(0x0C, &meta));
+        let mut bad = meta.clone();
+        bad[0..4].copy_from_slice(&0xE220_0000u32.to_le_bytes());
+        assert!(!record_fits(0x0C, &bad));
+        let mut cut = meta.clone();
+        cut.truncate(meta.len() - 1);
+        assert!(!record_fits(0x0C, &cut));
+        // Opcodes without strings are not looked into.
+        assert!(record_fits(0x05, &[1, 2, 3]));
     }
 }
