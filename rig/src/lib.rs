@@ -3,6 +3,7 @@
 //! Data flow: session (read / simulated) -> replay (pacer, injected network,
 //! tracker) -> events -> scoring -> gates and reports.
 
+pub mod calibrate;
 pub mod cli;
 pub mod datagram;
 pub mod gate;

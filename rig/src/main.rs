@@ -36,6 +36,8 @@ enum Command {
     Import(cli::import::Args),
     /// Spin labels by iteration and the TCN's dataset (NPZ).
     Label(cli::label::Args),
+    /// Refine camera poses from the ball's flights; level to the court.
+    Calibrate(cli::calibrate::Args),
 }
 
 fn main() {
@@ -49,6 +51,7 @@ fn main() {
         Command::Report(a) => cli::report::run(a),
         Command::Import(a) => cli::import::run(a),
         Command::Label(a) => cli::label::run(a),
+        Command::Calibrate(a) => cli::calibrate::run(a),
     };
     match result {
         Ok(code) => std::process::exit(code),

@@ -300,17 +300,19 @@ impl SessionReader {
     fn summary_fits(&mut self) -> bool {
         let walk = |file: &mut File| -> std::io::Result<bool> {
             let len = file.metadata()?.len();
-            if len < 8 + 37 {
+            // Footer: opcode, length, summary_start, summary_offset_start,
+            // summary_crc (29 bytes), then the magic.
+            if len < 8 + 29 {
                 return Ok(true); // too short for a footer: the reader says so
             }
-            let mut foot = [0u8; 37];
-            file.seek(SeekFrom::Start(len - 8 - 37))?;
+            let mut foot = [0u8; 29];
+            file.seek(SeekFrom::Start(len - 8 - 29))?;
             file.read_exact(&mut foot)?;
             if foot[0] != 0x02 {
                 return Ok(true);
             }
             let start = u64::from_le_bytes(foot[9..17].try_into().unwrap());
-            let end = len - 8 - 37;
+            let end = len - 8 - 29;
             if start == 0 {
                 return Ok(true);
             }

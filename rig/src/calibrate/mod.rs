@@ -1,0 +1,440 @@
+//! `ballrig calibrate`: the ball as a moving landmark. Each flight the
+//! factor graph tracks (smoothed in batch) says where the ball was at every
+//! stamp; each camera's detections during the flights against those
+//! positions refine its pose (and, optionally, its clock offset) by robust
+//! resection anchored to the recorded calibration; the flights are then
+//! tracked again with the refined cameras, a few rounds. The bounces, found
+//! from the detections' rays alone (two ballistic arcs meeting), give the
+//! court plane, and the world is levelled so the court is z = 0, z up.
+//!
+//! Why resection rounds rather than one joint adjustment of cameras and
+//! ball states: the ball's states are already the batch smoother's optimum
+//! for given cameras, and the cameras decouple given the ball, so each
+//! round is exact block-coordinate descent on the same robust objective,
+//! with 7x7 systems instead of one sparse system over every state.
+
+pub mod geometry;
+pub mod resection;
+
+use crate::replay::{collect_tracks, ReplayOptions};
+use crate::session::{Payload, SessionReader, SessionWriter};
+use crate::truth::SessionTruth;
+use ballrig_estimator::camera::{by_id, Camera};
+use ballrig_estimator::fg::batch::{self, BatchConfig};
+use ballrig_estimator::fg::system::Node;
+use ballrig_estimator::physics::{BallParams, Vec3};
+use geometry::{fit_ballistic, ray, Ray};
+use nalgebra::UnitQuaternion;
+use resection::{median_residual, ransac, refine, Correspondence, Priors};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug)]
+pub struct Options {
+    pub time_offsets: bool,
+    pub rounds: usize,
+    pub level: bool,
+    pub priors: Priors,
+}
+
+/// Leave-one-out residual of a camera: median and p90 (px), and how many.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct Loo {
+    pub median: Option<f64>,
+    pub p90: Option<f64>,
+    pub n: usize,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Flight {
+    pub launch_t: f64,
+    pub launch: [f64; 3],
+    pub first_bounce_t: Option<f64>,
+    pub first_bounce: Option<[f64; 3]>,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct CameraReport {
+    pub before: Loo,
+    pub after: Loo,
+    pub correspondences: usize,
+    pub reinitialised: bool,
+    pub rotation_change_deg: f64,
+    pub center_change_m: f64,
+    pub clock_offset_ms: f64,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Report {
+    pub cameras: BTreeMap<String, CameraReport>,
+    pub flights: Vec<Flight>,
+    pub bounce_points: Vec<[f64; 3]>,
+    /// Court plane fit over the bounces: RMS (m) and tilt (deg) in the
+    /// recorded frame, and its height under the recorded origin (m).
+    pub plane_rms_m: Option<f64>,
+    pub plane_tilt_deg: Option<f64>,
+    pub plane_height_m: Option<f64>,
+}
+
+/// Each flight's states, smoothed in batch with these cameras.
+fn flights(session: &Path) -> anyhow::Result<(Vec<Vec<Node>>, Vec<Camera>)> {
+    let opts = ReplayOptions::new(session);
+    let (_, tracks, cams) = collect_tracks(&opts)?;
+    let all = by_id(&cams);
+    let mut out = Vec::new();
+    for tr in tracks.iter().filter(|t| t.nodes.len() >= 100) {
+        if let Ok(b) = batch::solve(
+            &tr.nodes,
+            tr.spins,
+            &all,
+            &opts.fg.model,
+            tr.spin_mean,
+            tr.spin_sigma,
+            &BatchConfig::default(),
+        ) {
+            out.push(b.nodes);
+        }
+    }
+    Ok((out, cams))
+}
+
+/// Every detection of the session: (camera, t from epoch, pixel).
+fn detections(session: &Path, epoch_ns: i64) -> anyhow::Result<Vec<(u8, f64, [f64; 2])>> {
+    let mut r = SessionReader::open(session)?;
+    let mut out = Vec::new();
+    while let Some(rec) = r.next() {
+        if let Payload::Detection { camera, det } = rec.payload {
+            out.push((
+                camera,
+                (det.header.stamp_ns - epoch_ns) as f64 * 1e-9,
+                [det.u, det.v],
+            ));
+        }
+    }
+    Ok(out)
+}
+
+/// The ball at `t` from the flight's nearest state (ballistic over the gap).
+fn ball_at(f: &[Node], t: f64, g: f64) -> Option<(Vec3, Vec3)> {
+    let (t0, t1) = (f.first()?.t, f.last()?.t);
+    if t < t0 || t > t1 {
+        return None;
+    }
+    let i = f.partition_point(|n| n.t <= t);
+    let n = [i.saturating_sub(1), i.min(f.len() - 1)]
+        .into_iter()
+        .map(|k| &f[k])
+        .min_by(|a, b| (a.t - t).abs().total_cmp(&(b.t - t).abs()))?;
+    let dt = t - n.t;
+    let a = Vec3::new(0.0, 0.0, -g);
+    Some((n.l() + n.v() * dt + a * (0.5 * dt * dt), n.v() + a * dt))
+}
+
+fn quantile(v: &mut [f64], q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[((v.len() - 1) as f64 * q).round() as usize])
+}
+
+/// Leave-one-out residuals: each detection of a camera during a flight,
+/// against the ball fitted (ballistic, +-20 ms) to the other cameras' rays
+/// of that flight, reprojected into the camera.
+fn loo(
+    cams: &[Camera],
+    fl: &[Vec<Node>],
+    dets: &[(u8, f64, [f64; 2])],
+    g: f64,
+) -> BTreeMap<u8, Loo> {
+    let all = by_id(cams);
+    let rays: Vec<Vec<Ray>> = fl
+        .iter()
+        .map(|f| {
+            f.iter()
+                .filter_map(|n| all[n.cam as usize].as_ref().map(|c| ray(c, &n.px, n.t)))
+                .collect()
+        })
+        .collect();
+    let mut res: BTreeMap<u8, Vec<f64>> = BTreeMap::new();
+    for &(cam, t, px) in dets {
+        let Some(c) = all[cam as usize].as_ref() else {
+            continue;
+        };
+        let Some(k) = fl.iter().position(|f| t >= f[0].t && t <= f[f.len() - 1].t) else {
+            continue;
+        };
+        let near: Vec<Ray> = rays[k]
+            .iter()
+            .filter(|r| r.cam != cam && (r.t - t).abs() <= 0.02)
+            .copied()
+            .collect();
+        let Some((l0, _)) = fit_ballistic(&near, t, g) else {
+            continue;
+        };
+        if let Some(p) = c.project(&l0) {
+            res.entry(cam)
+                .or_default()
+                .push((p[0] - px[0]).hypot(p[1] - px[1]));
+        }
+    }
+    cams.iter()
+        .map(|c| {
+            let mut v = res.remove(&c.id).unwrap_or_default();
+            let n = v.len();
+            (
+                c.id,
+                Loo {
+                    median: quantile(&mut v, 0.5),
+                    p90: quantile(&mut v, 0.9),
+                    n,
+                },
+            )
+        })
+        .collect()
+}
+
+/// Bounce points from the rays: ballistic arcs fitted 5-60 ms before and
+/// after each segment change of a flight, meeting at the contact.
+fn bounces(cams: &[Camera], fl: &[Vec<Node>], g: f64) -> Vec<(usize, f64, Vec3)> {
+    let all = by_id(cams);
+    let mut out = Vec::new();
+    for (k, f) in fl.iter().enumerate() {
+        for w in f.windows(2) {
+            if w[1].seg == w[0].seg {
+                continue;
+            }
+            let tb = 0.5 * (w[0].t + w[1].t);
+            let arc = |seg: u8, lo: f64, hi: f64| {
+                let rays: Vec<Ray> = f
+                    .iter()
+                    .filter(|n| n.seg == seg && n.t >= lo && n.t <= hi)
+                    .filter_map(|n| all[n.cam as usize].as_ref().map(|c| ray(c, &n.px, n.t)))
+                    .collect();
+                let t0 = 0.5 * (lo + hi);
+                fit_ballistic(&rays, t0, g).map(|(l, v)| (l, v, t0))
+            };
+            let (Some(a), Some(b)) = (
+                arc(w[0].seg, tb - 0.06, tb - 0.004),
+                arc(w[1].seg, tb + 0.004, tb + 0.06),
+            ) else {
+                continue;
+            };
+            if let Some(p) = geometry::contact(a, b, g) {
+                out.push((k, tb, p));
+            }
+        }
+    }
+    out
+}
+
+/// Writes `session` with `cams` as its calibration (stamps shifted by each
+/// camera's clock offset, positions moved by `frame`), the old calibration
+/// kept in the metadata.
+fn write_session(
+    session: &Path,
+    out: &Path,
+    cams: &[Camera],
+    offsets: &BTreeMap<u8, f64>,
+    frame: &(UnitQuaternion<f64>, Vec3),
+    note: &str,
+) -> anyhow::Result<PathBuf> {
+    use crate::session::calibration::transform_of;
+    let mut r = SessionReader::open(session)?;
+    // Metadata comes first: read the old calibration up front.
+    let old = crate::replay::read_cameras(session)?;
+    let mut meta = r.metadata.clone();
+    let previous: BTreeMap<String, serde_json::Value> = old
+        .iter()
+        .map(|c| {
+            let q = c.rotation.quaternion();
+            (
+                format!("camera_{}", c.id),
+                serde_json::json!({"center": [c.center.x, c.center.y, c.center.z], "rotation_xyzw": [q.i, q.j, q.k, q.w]}),
+            )
+        })
+        .collect();
+    meta.insert(
+        "calibration_previous".into(),
+        serde_json::to_string(&previous)?,
+    );
+    meta.insert("calibrated".into(), note.into());
+    meta.insert("ground_z".into(), "0".into());
+    let mut w = SessionWriter::create(out, &meta)?;
+    let (q, o) = frame;
+    let moved = |p: [f64; 3]| {
+        let v = q * (Vec3::from(p) - o);
+        [v.x, v.y, v.z]
+    };
+    let turned = |p: [f64; 3]| {
+        let v = q * Vec3::from(p);
+        [v.x, v.y, v.z]
+    };
+    while let Some(mut rec) = r.next() {
+        match &mut rec.payload {
+            Payload::Tf(tf) => {
+                for t in &mut tf.transforms {
+                    let id = t
+                        .child_frame_id
+                        .strip_prefix("camera_")
+                        .and_then(|n| n.parse::<u8>().ok());
+                    if let Some(c) = id.and_then(|id| cams.iter().find(|c| c.id == id)) {
+                        *t = transform_of(c, t.header.stamp_ns);
+                    }
+                }
+            }
+            Payload::Detection { camera, det } => {
+                if let Some(off) = offsets.get(camera) {
+                    det.header.stamp_ns -= (off * 1e9).round() as i64;
+                }
+            }
+            Payload::TruthBall(b) => {
+                b.position = moved(b.position);
+                b.velocity = turned(b.velocity);
+                b.spin = turned(b.spin);
+            }
+            Payload::TruthBounce(b) => b.position = moved(b.position),
+            Payload::TruthSpin(s) => s.spin = turned(s.spin),
+            _ => {}
+        }
+        w.write_record(&rec)?;
+    }
+    w.finish()
+}
+
+/// Calibrates `session` into `out`.
+pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<Report> {
+    let g = BallParams::default().gravity;
+    let epoch = SessionTruth::read(session)?.epoch_ns;
+    let dets = detections(session, epoch)?;
+    let recorded = crate::replay::read_cameras(session)?;
+    let (fl0, _) = flights(session)?;
+    anyhow::ensure!(
+        !fl0.is_empty(),
+        "{}: no flight tracked with the recorded calibration: nothing to calibrate against",
+        session.display()
+    );
+    let before = loo(&recorded, &fl0, &dets, g);
+    let mut cams = recorded.clone();
+    let mut offsets: BTreeMap<u8, f64> = BTreeMap::new();
+    let mut anchors = recorded.clone();
+    let mut reinit = vec![false; cams.len()];
+    let mut counts = vec![0usize; cams.len()];
+    let tmp = out.with_extension("round.mcap");
+    let mut fl = fl0.clone();
+    let identity = (UnitQuaternion::identity(), Vec3::zeros());
+    for round in 0..opts.rounds {
+        for (i, cam) in cams.iter_mut().enumerate() {
+            let off = offsets.get(&cam.id).copied().unwrap_or(0.0);
+            let cs: Vec<Correspondence> = dets
+                .iter()
+                .filter(|d| d.0 == cam.id)
+                .filter_map(|&(_, t, px)| {
+                    fl.iter()
+                        .find_map(|f| ball_at(f, t - off, g))
+                        .map(|(l, v)| Correspondence { px, l, v })
+                })
+                .collect();
+            counts[i] = cs.len();
+            if cs.len() < 20 {
+                continue;
+            }
+            let mut start = *cam;
+            if round == 0 && median_residual(cam, &cs, 0.0) > 15.0 {
+                // The recorded pose explains too little: start afresh, and
+                // anchor to the fresh start.
+                if let Some(c) = ransac(cam, &cs, 8.0, 7 + cam.id as u64) {
+                    if median_residual(&c, &cs, 0.0) < median_residual(cam, &cs, 0.0) {
+                        start = c;
+                        anchors[i] = c;
+                        reinit[i] = true;
+                    }
+                }
+            }
+            let (c, o) = refine(&start, &anchors[i], &cs, opts.time_offsets, &opts.priors);
+            *cam = c;
+            offsets.insert(cam.id, off + o);
+        }
+        write_session(session, &tmp, &cams, &offsets, &identity, "round")?;
+        fl = flights(&tmp)?.0;
+        anyhow::ensure!(!fl.is_empty(), "round {round}: no flight tracked");
+    }
+    let after = loo(&cams, &fl, &dets_shifted(&dets, &offsets), g);
+    let bps = bounces(&cams, &fl, g);
+    let pts: Vec<Vec3> = bps.iter().map(|b| b.2).collect();
+    let plane = geometry::fit_plane(&pts);
+    let radius = BallParams::default().radius;
+    let frame = match (opts.level, plane) {
+        (true, Some((a, b, c, _))) => {
+            let n = Vec3::new(-a, -b, 1.0).normalize();
+            let q = UnitQuaternion::rotation_between(&n, &Vec3::z())
+                .unwrap_or_else(UnitQuaternion::identity);
+            // The court lies R below the contact plane, along its normal.
+            let o = Vec3::new(0.0, 0.0, c) - n * radius;
+            (q, o)
+        }
+        _ => identity,
+    };
+    let levelled: Vec<Camera> = cams
+        .iter()
+        .map(|c| Camera {
+            rotation: frame.0 * c.rotation,
+            center: frame.0 * (c.center - frame.1),
+            ..*c
+        })
+        .collect();
+    let note = format!(
+        "ballrig calibrate: {} rounds, time offsets {}, levelled {}",
+        opts.rounds,
+        opts.time_offsets,
+        opts.level && plane.is_some()
+    );
+    write_session(session, out, &levelled, &offsets, &frame, &note)?;
+    let _ = std::fs::remove_file(&tmp);
+    let mut cameras = BTreeMap::new();
+    for (i, c) in cams.iter().enumerate() {
+        let r0 = &recorded[i];
+        cameras.insert(
+            format!("camera_{}", c.id),
+            CameraReport {
+                before: before.get(&c.id).copied().unwrap_or_default(),
+                after: after.get(&c.id).copied().unwrap_or_default(),
+                correspondences: counts[i],
+                reinitialised: reinit[i],
+                rotation_change_deg: r0.rotation.angle_to(&c.rotation).to_degrees(),
+                center_change_m: (c.center - r0.center).norm(),
+                clock_offset_ms: offsets.get(&c.id).copied().unwrap_or(0.0) * 1e3,
+            },
+        );
+    }
+    let flights_out = fl
+        .iter()
+        .enumerate()
+        .map(|(k, f)| {
+            let b = bps.iter().find(|b| b.0 == k);
+            Flight {
+                launch_t: f[0].t,
+                launch: f[0].l().into(),
+                first_bounce_t: b.map(|b| b.1),
+                first_bounce: b.map(|b| b.2.into()),
+            }
+        })
+        .collect();
+    Ok(Report {
+        cameras,
+        flights: flights_out,
+        bounce_points: pts.iter().map(|p| (*p).into()).collect(),
+        plane_rms_m: plane.map(|p| p.3),
+        plane_tilt_deg: plane.map(|(a, b, _, _)| (a * a + b * b).sqrt().atan().to_degrees()),
+        plane_height_m: plane.map(|p| p.2 - radius),
+    })
+}
+
+fn dets_shifted(
+    dets: &[(u8, f64, [f64; 2])],
+    offsets: &BTreeMap<u8, f64>,
+) -> Vec<(u8, f64, [f64; 2])> {
+    dets.iter()
+        .map(|&(c, t, px)| (c, t - offsets.get(&c).copied().unwrap_or(0.0), px))
+        .collect()
+}

@@ -1,0 +1,101 @@
+//! `ballrig calibrate SESSION --out SESSION2`: refines the cameras from the
+//! ball's flights, finds the court plane, levels the world; prints each
+//! camera's leave-one-out residual before and after.
+
+use crate::calibrate::{calibrate, resection::Priors, Loo, Options};
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    pub session: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also estimate a clock offset per camera (applied to its stamps).
+    #[arg(long)]
+    pub time_offsets: bool,
+    /// Rounds of resection and re-tracking.
+    #[arg(long, default_value_t = 3)]
+    pub rounds: usize,
+    /// Keep the recorded world frame (do not level it to the court).
+    #[arg(long)]
+    pub no_level: bool,
+    /// Weak priors anchoring each camera: rotation (deg), centre (m).
+    #[arg(long, default_value_t = 5.0)]
+    pub prior_rotation_deg: f64,
+    #[arg(long, default_value_t = 0.5)]
+    pub prior_center_m: f64,
+    /// Write the report (per camera, flights, plane) as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+fn loo(l: &Loo) -> String {
+    match (l.median, l.p90) {
+        (Some(m), Some(p)) => format!("{m:8.2} {p:8.2} {:6}", l.n),
+        _ => format!("{:>8} {:>8} {:6}", "-", "-", l.n),
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<i32> {
+    let opts = Options {
+        time_offsets: args.time_offsets,
+        rounds: args.rounds.max(1),
+        level: !args.no_level,
+        priors: Priors {
+            rotation_rad: args.prior_rotation_deg.to_radians(),
+            center_m: args.prior_center_m,
+            ..Priors::default()
+        },
+    };
+    let r = calibrate(&args.session, &args.out, &opts)?;
+    println!("leave-one-out residual (px)   before: median      p90      n   after: median      p90      n   moved deg / m   clock ms");
+    for (name, c) in &r.cameras {
+        println!(
+            "  {name:<12}                {}           {}   {:6.2} / {:5.2}   {:7.2}{}",
+            loo(&c.before),
+            loo(&c.after),
+            c.rotation_change_deg,
+            c.center_change_m,
+            c.clock_offset_ms,
+            if c.reinitialised {
+                "  (re-initialised by RANSAC)"
+            } else {
+                ""
+            }
+        );
+    }
+    println!("flights: {}", r.flights.len());
+    for f in &r.flights {
+        let b = match (f.first_bounce_t, f.first_bounce) {
+            (Some(t), Some(p)) => format!(
+                "first bounce {t:.3} s at ({:.2}, {:.2}, {:.3})",
+                p[0], p[1], p[2]
+            ),
+            _ => "no bounce found".into(),
+        };
+        println!(
+            "  launch {:.3} s at ({:.2}, {:.2}, {:.2}); {b}",
+            f.launch_t, f.launch[0], f.launch[1], f.launch[2]
+        );
+    }
+    match (r.plane_rms_m, r.plane_tilt_deg, r.plane_height_m) {
+        (Some(rms), Some(tilt), Some(h)) => println!(
+            "court plane over {} bounces: fit RMS {:.1} mm, tilt {:.2} deg, {:.3} m at the recorded origin{}",
+            r.bounce_points.len(),
+            rms * 1e3,
+            tilt,
+            h,
+            if args.no_level { "" } else { "; world levelled to it (z = 0, z up)" }
+        ),
+        _ => println!("court plane: fewer than 3 bounces found; world not levelled"),
+    }
+    println!(
+        "{}: calibration written (the previous one in its metadata)",
+        args.out.display()
+    );
+    if let Some(p) = &args.json {
+        std::fs::write(p, serde_json::to_string_pretty(&r)? + "\n")
+            .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+    }
+    Ok(0)
+}

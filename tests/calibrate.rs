@@ -1,0 +1,115 @@
+//! `ballrig calibrate` on a simulated session whose recorded calibration
+//! is off: camera 3 turned 2 degrees about its optical axis and camera 1
+//! moved 15 cm. The refined session's cameras are back near the truth, the
+//! leave-one-out residuals drop to the pixel noise, the court plane is
+//! found level at z = 0, and the landing error with the refined
+//! calibration is no worse than with the true one by more than a little.
+
+use rig::replay::{read_cameras, run_fast, ReplayOptions};
+use rig::session::{Payload, SessionReader, SessionWriter};
+use std::path::PathBuf;
+use std::process::Command;
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ballrig-calibrate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn a_miscalibrated_session_is_refined_back_to_its_truth() {
+    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap");
+    let bad = tmp("bad.mcap");
+    let mut r = SessionReader::open(&src).unwrap();
+    let mut w = SessionWriter::create(&bad, &r.metadata.clone()).unwrap();
+    while let Some(mut rec) = r.next() {
+        if let Payload::Tf(tf) = &mut rec.payload {
+            for t in &mut tf.transforms {
+                if t.child_frame_id == "camera_3" {
+                    let [x, y, z, w] = t.rotation;
+                    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                        w, x, y, z,
+                    ));
+                    let q2 = q * nalgebra::UnitQuaternion::from_scaled_axis(
+                        nalgebra::Vector3::new(0.0, 0.0, 2f64.to_radians()),
+                    );
+                    t.rotation = [q2.i, q2.j, q2.k, q2.w];
+                }
+                if t.child_frame_id == "camera_1" {
+                    t.translation[0] += 0.15;
+                }
+            }
+        }
+        w.write_record(&rec).unwrap();
+    }
+    w.finish().unwrap();
+    let out = tmp("refined.mcap");
+    let json = tmp("report.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .args(["calibrate"])
+        .arg(&bad)
+        .arg("--out")
+        .arg(&out)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    println!("{}", String::from_utf8_lossy(&o.stdout));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for (name, c) in rep["cameras"].as_object().unwrap() {
+        if c["after"]["n"] == 0 {
+            continue; // the pose camera sees no ball
+        }
+        let after = c["after"]["median"].as_f64().unwrap();
+        assert!(
+            after <= 2.0,
+            "{name}: leave-one-out median {after} px after"
+        );
+    }
+    let before3 = rep["cameras"]["camera_3"]["before"]["median"]
+        .as_f64()
+        .unwrap();
+    assert!(before3 > 5.0, "the 2 degrees show: {before3} px");
+    // The simulated court is z = 0: the plane is found level, at 0.
+    assert!(
+        rep["plane_tilt_deg"].as_f64().unwrap() < 0.2,
+        "{}",
+        rep["plane_tilt_deg"]
+    );
+    assert!(
+        rep["plane_height_m"].as_f64().unwrap().abs() < 0.02,
+        "{}",
+        rep["plane_height_m"]
+    );
+    // Cameras back near the truth (the simulator's calibration).
+    let truth = read_cameras(&src).unwrap();
+    let refined = read_cameras(&out).unwrap();
+    for (t, c) in truth.iter().zip(&refined).filter(|(t, _)| t.id < 6) {
+        let deg = t.rotation.angle_to(&c.rotation).to_degrees();
+        let m = (t.center - c.center).norm();
+        // Levelling to the fitted court (0.06 deg, 6 mm here) is included,
+        // and the weak priors are all that hold the gauge: centimetres at
+        // 15-30 m (a fifth of a pixel).
+        assert!(
+            deg < 0.2 && m < 0.1,
+            "camera {}: {deg:.3} deg, {m:.3} m from the truth",
+            c.id
+        );
+    }
+    // The old calibration is kept in the metadata.
+    let meta = SessionReader::open(&out).unwrap().metadata;
+    assert!(meta["calibration_previous"].contains("camera_3"));
+    // And the tracker is as good with it as with the truth.
+    let clean = run_fast(&ReplayOptions::new(&src), |_| {}).unwrap();
+    let fixed = run_fast(&ReplayOptions::new(&out), |_| {}).unwrap();
+    let (a, b) = (
+        clean.landing_rmse_m.second.mean[2].unwrap(),
+        fixed.landing_rmse_m.second.mean[2].unwrap(),
+    );
+    assert!(
+        b < a * 1.15 + 0.01,
+        "second landing stage 3: {b:.3} vs {a:.3} m"
+    );
+}
