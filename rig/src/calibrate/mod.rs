@@ -29,6 +29,9 @@ use resection::{median_residual, ransac, refine, Correspondence, Priors};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+/// Bounce points needed to fit and level to the court plane.
+pub const MIN_BOUNCES: usize = 5;
+
 #[derive(Clone, Debug)]
 pub struct Options {
     pub time_offsets: bool,
@@ -362,7 +365,12 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
     let after = loo(&cams, &fl, &dets_shifted(&dets, &offsets), g);
     let bps = bounces(&cams, &fl, g);
     let pts: Vec<Vec3> = bps.iter().map(|b| b.2).collect();
-    let plane = geometry::fit_plane(&pts);
+    // Fewer than five bounces fit any plane too well to be trusted.
+    let plane = if pts.len() >= MIN_BOUNCES {
+        geometry::fit_plane(&pts)
+    } else {
+        None
+    };
     let radius = BallParams::default().radius;
     let frame = match (opts.level, plane) {
         (true, Some((a, b, c, _))) => {

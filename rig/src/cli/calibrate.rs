@@ -87,7 +87,11 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             h,
             if args.no_level { "" } else { "; world levelled to it (z = 0, z up)" }
         ),
-        _ => println!("court plane: fewer than 3 bounces found; world not levelled"),
+        _ => println!(
+            "court plane: {} bounces found, fewer than {}; world not levelled",
+            r.bounce_points.len(),
+            crate::calibrate::MIN_BOUNCES
+        ),
     }
     println!(
         "{}: calibration written (the previous one in its metadata)",
@@ -96,6 +100,24 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     if let Some(p) = &args.json {
         std::fs::write(p, serde_json::to_string_pretty(&r)? + "\n")
             .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+    }
+    // A refinement that made a camera worse is a failure, not a result.
+    let worse: Vec<&String> = r
+        .cameras
+        .iter()
+        .filter(|(_, c)| match (c.before.median, c.after.median) {
+            (Some(b), Some(a)) => a > b * 1.1,
+            (None, Some(a)) => a > 5.0,
+            _ => false,
+        })
+        .map(|(n, _)| n)
+        .collect();
+    if !worse.is_empty() {
+        eprintln!(
+            "ballrig calibrate: the refinement did not converge: leave-one-out residuals grew for {worse:?}; do not use {}",
+            args.out.display()
+        );
+        return Ok(1);
     }
     Ok(0)
 }
