@@ -169,8 +169,8 @@ pub enum OpenError {
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
-/// Whether every length-prefixed string and map inside a Schema, Channel,
-/// Metadata or Header record fits in the record. The mcap crate allocates
+/// Whether every length-prefixed string, map and array inside a record fits
+/// in the record (MCAP's record layouts). The mcap crate allocates
 /// a string's claimed length before reading it, so a damaged length made
 /// it allocate 3.8 GB (found by fuzzing); such records are refused here.
 pub fn record_fits(opcode: u8, data: &[u8]) -> bool {
@@ -185,9 +185,16 @@ pub fn record_fits(opcode: u8, data: &[u8]) -> bool {
             self.0 = &self.0[4..];
             Some(v as usize)
         }
+        /// u32-prefixed bytes (a string, or an array given in bytes).
         fn string(&mut self) -> Option<()> {
             let n = self.u32()?;
             self.skip(n)
+        }
+        /// u64-prefixed bytes.
+        fn u64_bytes(&mut self) -> Option<()> {
+            let n = u64::from_le_bytes(self.0.get(..8)?.try_into().ok()?);
+            self.0 = &self.0[8..];
+            self.skip(usize::try_from(n).ok()?)
         }
         fn map(&mut self) -> Option<()> {
             let n = self.u32()?;
@@ -215,8 +222,35 @@ pub fn record_fits(opcode: u8, data: &[u8]) -> bool {
             .and_then(|_| c.string())
             .and_then(|_| c.string())
             .and_then(|_| c.map()),
+        // Chunk: times, uncompressed size, crc, compression, records (u64).
+        0x06 => c
+            .skip(28)
+            .and_then(|_| c.string())
+            .and_then(|_| c.u64_bytes()),
+        // MessageIndex: channel, records (u32-prefixed array).
+        0x07 => c.skip(2).and_then(|_| c.string()),
+        // ChunkIndex: times, offset, length, message index offsets (u32-
+        // prefixed), message index length, compression, sizes.
+        0x08 => c
+            .skip(32)
+            .and_then(|_| c.string())
+            .and_then(|_| c.skip(8))
+            .and_then(|_| c.string())
+            .and_then(|_| c.skip(16)),
+        // Attachment: times, name, media type, data (u64), crc.
+        0x09 => c
+            .skip(16)
+            .and_then(|_| c.string())
+            .and_then(|_| c.string())
+            .and_then(|_| c.u64_bytes()),
+        // AttachmentIndex: offset, length, times, size, name, media type.
+        0x0A => c.skip(40).and_then(|_| c.string()).and_then(|_| c.string()),
+        // Statistics: counts and times, channel message counts (u32-prefixed).
+        0x0B => c.skip(42).and_then(|_| c.string()),
         // Metadata: name, metadata.
         0x0C => c.string().and_then(|_| c.map()),
+        // MetadataIndex: offset, length, name.
+        0x0D => c.skip(16).and_then(|_| c.string()),
         _ => Some(()),
     };
     ok.is_some()
@@ -852,5 +886,31 @@ mod fits_tests {
         assert!(!record_fits(0x0C, &cut));
         // Opcodes without strings are not looked into.
         assert!(record_fits(0x05, &[1, 2, 3]));
+    }
+}
+
+#[cfg(test)]
+mod fits_index_tests {
+    use super::record_fits;
+
+    #[test]
+    fn chunk_index_and_statistics_are_checked_too() {
+        // ChunkIndex: 4 x u64, empty offsets map, u64, "zstd", 2 x u64.
+        let mut ci = vec![0u8; 32];
+        ci.extend(0u32.to_le_bytes());
+        ci.extend([0u8; 8]);
+        ci.extend(4u32.to_le_bytes());
+        ci.extend(b"zstd");
+        ci.extend([0u8; 16]);
+        assert!(record_fits(0x08, &ci));
+        let mut bad = ci.clone();
+        bad[44..48].copy_from_slice(&0x8E8A_0000u32.to_le_bytes());
+        assert!(!record_fits(0x08, &bad));
+        // Statistics: 42 bytes of counts and times, an empty map.
+        let mut st = vec![0u8; 42];
+        st.extend(0u32.to_le_bytes());
+        assert!(record_fits(0x0B, &st));
+        st[42] = 9;
+        assert!(!record_fits(0x0B, &st));
     }
 }
