@@ -94,6 +94,50 @@ pub fn fit_plane(points: &[Vec3]) -> Option<(f64, f64, f64, f64)> {
     Some((x[0], x[1], x[2], rms))
 }
 
+/// [`fit_plane`], unless the points lie near a line (minor horizontal
+/// spread under `min_spread` m): then only the slope along the line is
+/// observable, and the plane is fitted with none across it. Returns the
+/// plane and whether it was fitted along a line.
+pub fn fit_plane_or_line(points: &[Vec3], min_spread: f64) -> Option<((f64, f64, f64, f64), bool)> {
+    if points.len() < 3 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let m = points.iter().fold(Vec3::zeros(), |a, p| a + p) / n;
+    let mut cov = nalgebra::Matrix2::<f64>::zeros();
+    for p in points {
+        let d = nalgebra::Vector2::new(p.x - m.x, p.y - m.y);
+        cov += d * d.transpose() / n;
+    }
+    let eig = cov.symmetric_eigen();
+    let (i_max, i_min) = if eig.eigenvalues[0] >= eig.eigenvalues[1] {
+        (0, 1)
+    } else {
+        (1, 0)
+    };
+    if eig.eigenvalues[i_min].max(0.0).sqrt() >= min_spread {
+        return fit_plane(points).map(|p| (p, false));
+    }
+    // z = c + s u, u along the line through the mean.
+    let dir = eig.eigenvectors.column(i_max).into_owned();
+    let (mut suu, mut suz) = (0.0, 0.0);
+    for p in points {
+        let u = dir.x * (p.x - m.x) + dir.y * (p.y - m.y);
+        suu += u * u;
+        suz += u * (p.z - m.z);
+    }
+    let slope = if suu > 0.0 { suz / suu } else { 0.0 };
+    let (a, b) = (slope * dir.x, slope * dir.y);
+    let c = m.z - a * m.x - b * m.y;
+    let rms = (points
+        .iter()
+        .map(|p| (p.z - (a * p.x + b * p.y + c)).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    Some(((a, b, c, rms), true))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -134,5 +178,20 @@ mod tests {
         ])
         .unwrap();
         assert!((a - 0.01).abs() < 1e-9 && b.abs() < 1e-9 && (c - 0.1).abs() < 1e-9 && rms < 1e-9);
+        // Bounces along one line: no slope across it is made up.
+        let line: Vec<Vec3> = (0..5)
+            .map(|i| {
+                Vec3::new(
+                    -1.5 + 0.01 * (i % 2) as f64,
+                    i as f64 * 3.0,
+                    0.1 + 0.02 * i as f64,
+                )
+            })
+            .collect();
+        let ((a, b, _, _), along) = fit_plane_or_line(&line, 0.5).unwrap();
+        assert!(
+            along && a.abs() < 1e-3 && (b - 0.02 / 3.0).abs() < 1e-6,
+            "{a} {b}"
+        );
     }
 }

@@ -77,6 +77,8 @@ pub struct Report {
     pub plane_rms_m: Option<f64>,
     pub plane_tilt_deg: Option<f64>,
     pub plane_height_m: Option<f64>,
+    /// The bounces lie near a line: only the tilt along it was fitted.
+    pub plane_along_a_line: bool,
 }
 
 /// Each flight's states, smoothed in batch with these cameras.
@@ -197,8 +199,28 @@ fn loo(
         .collect()
 }
 
-/// Bounce points from the rays: ballistic arcs fitted 5-60 ms before and
-/// after each segment change of a flight, meeting at the contact.
+/// A ballistic arc fitted to the rays of `nodes` within [lo, hi] (s),
+/// referred to the middle of that span.
+fn arc<'a>(
+    all: &[Option<Camera>],
+    nodes: impl Iterator<Item = &'a Node>,
+    lo: f64,
+    hi: f64,
+    g: f64,
+) -> Option<(Vec3, Vec3, f64)> {
+    let rays: Vec<Ray> = nodes
+        .filter(|n| n.t >= lo && n.t <= hi)
+        .filter_map(|n| all[n.cam as usize].as_ref().map(|c| ray(c, &n.px, n.t)))
+        .collect();
+    let t0 = 0.5 * (lo + hi);
+    fit_ballistic(&rays, t0, g).map(|(l, v)| (l, v, t0))
+}
+
+/// Bounce points from the rays: ballistic arcs fitted 4-60 ms before and
+/// after each bounce, meeting at the contact. A bounce is a segment change
+/// inside a flight, or, where the tracker's ground was wrong and it lost
+/// the ball at the bounce, the end of one flight falling and the start of
+/// the next rising within 150 ms and a metre of where the first would be.
 fn bounces(cams: &[Camera], fl: &[Vec<Node>], g: f64) -> Vec<(usize, f64, Vec3)> {
     let all = by_id(cams);
     let mut out = Vec::new();
@@ -208,18 +230,21 @@ fn bounces(cams: &[Camera], fl: &[Vec<Node>], g: f64) -> Vec<(usize, f64, Vec3)>
                 continue;
             }
             let tb = 0.5 * (w[0].t + w[1].t);
-            let arc = |seg: u8, lo: f64, hi: f64| {
-                let rays: Vec<Ray> = f
-                    .iter()
-                    .filter(|n| n.seg == seg && n.t >= lo && n.t <= hi)
-                    .filter_map(|n| all[n.cam as usize].as_ref().map(|c| ray(c, &n.px, n.t)))
-                    .collect();
-                let t0 = 0.5 * (lo + hi);
-                fit_ballistic(&rays, t0, g).map(|(l, v)| (l, v, t0))
-            };
             let (Some(a), Some(b)) = (
-                arc(w[0].seg, tb - 0.06, tb - 0.004),
-                arc(w[1].seg, tb + 0.004, tb + 0.06),
+                arc(
+                    &all,
+                    f.iter().filter(|n| n.seg == w[0].seg),
+                    tb - 0.06,
+                    tb - 0.004,
+                    g,
+                ),
+                arc(
+                    &all,
+                    f.iter().filter(|n| n.seg == w[1].seg),
+                    tb + 0.004,
+                    tb + 0.06,
+                    g,
+                ),
             ) else {
                 continue;
             };
@@ -228,6 +253,29 @@ fn bounces(cams: &[Camera], fl: &[Vec<Node>], g: f64) -> Vec<(usize, f64, Vec3)>
             }
         }
     }
+    for (k, pair) in fl.windows(2).enumerate() {
+        let (a, b) = (pair[0].last(), pair[1].first());
+        let (Some(a), Some(b)) = (a, b) else {
+            continue;
+        };
+        // Where the first flight, carried on horizontally, would be.
+        let gap = b.t - a.t;
+        let near = ((a.l() + a.v() * gap).xy() - b.l().xy()).norm() < 1.0;
+        if !(gap > 0.0 && gap < 0.15 && a.v().z < 0.0 && b.v().z > 0.0 && near) {
+            continue;
+        }
+        let tb = 0.5 * (a.t + b.t);
+        let (Some(pa), Some(pb)) = (
+            arc(&all, pair[0].iter(), a.t - 0.06, a.t, g),
+            arc(&all, pair[1].iter(), b.t, b.t + 0.06, g),
+        ) else {
+            continue;
+        };
+        if let Some(p) = geometry::contact(pa, pb, g) {
+            out.push((k, tb, p));
+        }
+    }
+    out.sort_by(|x, y| x.1.total_cmp(&y.1));
     out
 }
 
@@ -366,11 +414,12 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
     let bps = bounces(&cams, &fl, g);
     let pts: Vec<Vec3> = bps.iter().map(|b| b.2).collect();
     // Fewer than five bounces fit any plane too well to be trusted.
-    let plane = if pts.len() >= MIN_BOUNCES {
-        geometry::fit_plane(&pts)
+    let fitted = if pts.len() >= MIN_BOUNCES {
+        geometry::fit_plane_or_line(&pts, 0.5)
     } else {
         None
     };
+    let plane = fitted.map(|f| f.0);
     let radius = BallParams::default().radius;
     let frame = match (opts.level, plane) {
         (true, Some((a, b, c, _))) => {
@@ -435,6 +484,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         plane_rms_m: plane.map(|p| p.3),
         plane_tilt_deg: plane.map(|(a, b, _, _)| (a * a + b * b).sqrt().atan().to_degrees()),
         plane_height_m: plane.map(|p| p.2 - radius),
+        plane_along_a_line: fitted.is_some_and(|f| f.1),
     })
 }
 

@@ -93,6 +93,11 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             crate::calibrate::MIN_BOUNCES
         ),
     }
+    if r.plane_along_a_line {
+        println!(
+            "  (the bounces lie near one line: the tilt across it is not observable and is taken as 0)"
+        );
+    }
     println!(
         "{}: calibration written (the previous one in its metadata)",
         args.out.display()
