@@ -67,5 +67,79 @@ fn the_real_recording_imports_reads_and_replays_against_hindsight_truth() {
         "flights found: {}",
         res["shots"]
     );
+    // Calibrate twice (the second pass on the levelled world, where the
+    // bounces survive tracking), then replay with every estimator.
+    let mut input = session.clone();
+    let mut reports = Vec::new();
+    for (pass, rounds) in [(1, "6"), (2, "4")] {
+        let out = dir.join(format!("cal{pass}.mcap"));
+        let rep = dir.join(format!("cal{pass}.json"));
+        let c = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+            .arg("calibrate")
+            .arg(&input)
+            .arg("--out")
+            .arg(&out)
+            .args(["--rounds", rounds, "--json"])
+            .arg(&rep)
+            .output()
+            .unwrap();
+        println!("{}", String::from_utf8_lossy(&c.stdout));
+        assert!(
+            c.status.success(),
+            "pass {pass}: {}",
+            String::from_utf8_lossy(&c.stderr)
+        );
+        reports.push(
+            serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&rep).unwrap())
+                .unwrap(),
+        );
+        input = out;
+    }
+    // Measured: cameras 2-5 from 53-89 px to 2.7-7.2 px; every camera
+    // under 8 px after (the 2 px is not reached yet).
+    for cam in 0..6 {
+        let name = format!("camera_{cam}");
+        let after = reports[1]["cameras"][&name]["after"]["median"]
+            .as_f64()
+            .unwrap();
+        assert!(after < 8.0, "{name}: {after} px after calibration");
+        if cam >= 2 {
+            let before = reports[0]["cameras"][&name]["before"]["median"]
+                .as_f64()
+                .unwrap();
+            assert!(after < before / 5.0, "{name}: {before} -> {after} px");
+        }
+    }
+    assert!(reports[1]["bounce_points"].as_array().unwrap().len() >= 8);
+    assert!(reports[1]["plane_rms_m"].as_f64().unwrap() < 0.03);
+    let used = |path: &std::path::Path, est: &str| {
+        let j = dir.join(format!("{est}.json"));
+        let r = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+            .args(["replay", "--fast", "--quiet", "--estimator", est, "--json"])
+            .arg(&j)
+            .arg(path)
+            .output()
+            .unwrap();
+        assert!(
+            r.status.success(),
+            "{est}: {}",
+            String::from_utf8_lossy(&r.stderr)
+        );
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
+        println!("{est} on {}: {}", path.display(), v["landing_rmse_m"]);
+        v
+    };
+    let (before, after) = (used(&session, "fg"), used(&input, "fg"));
+    assert!(
+        after["detections"]["used"].as_u64().unwrap()
+            > 2 * before["detections"]["used"].as_u64().unwrap(),
+        "the refined calibration lets the tracker use more of the recording"
+    );
+    assert!(after["suspect_cameras"].as_array().unwrap().is_empty());
+    for est in ["ekf", "aekf"] {
+        let v = used(&input, est);
+        assert!(v["shots"].as_u64().unwrap() >= 3);
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
