@@ -3,22 +3,17 @@
 //! (Issue #9 adds the session-level faults: a camera dying, a clock jump,
 //! false-positive bursts, a bad calibration, a stalled tracker.)
 
-use rig::replay::engine::SpinPriorMode;
 use rig::replay::network::NetworkOptions;
-use rig::replay::{run_fast, EstimatorKind, ReplayOptions};
+use rig::replay::{run_fast, ReplayOptions};
 use rig::results::Results;
 use std::path::PathBuf;
 
 fn run(net: NetworkOptions) -> Results {
     let o = ReplayOptions {
-        session: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap"),
-        estimator: EstimatorKind::Fg,
-        spin_prior: SpinPriorMode::None,
         network: net,
-        fg: Default::default(),
-        baseline: Default::default(),
-        exclude_cameras: Vec::new(),
-        tcn_model: None,
+        ..ReplayOptions::new(
+            &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap"),
+        )
     };
     run_fast(&o, |_| {}).unwrap()
 }
@@ -111,16 +106,7 @@ fn rewrite(
 }
 
 fn replay(session: &PathBuf) -> Results {
-    let o = ReplayOptions {
-        session: session.clone(),
-        estimator: EstimatorKind::Fg,
-        spin_prior: SpinPriorMode::None,
-        network: Default::default(),
-        fg: Default::default(),
-        baseline: Default::default(),
-        exclude_cameras: Vec::new(),
-        tcn_model: None,
-    };
+    let o = ReplayOptions::new(session);
     let r = run_fast(&o, |_| {}).unwrap();
     let _ = std::fs::remove_file(session);
     r

@@ -6,9 +6,8 @@
 
 use rig::datagram::{Datagram, Payload, DETECTION_SIZE, PREDICTION_MAGIC};
 use rig::replay::engine::SpinPriorMode;
-use rig::replay::network::NetworkOptions;
 use rig::replay::realtime::RealtimeOptions;
-use rig::replay::{run_fast, run_realtime, EstimatorKind, ReplayOptions, Transport};
+use rig::replay::{run_fast, run_realtime, ReplayOptions, Transport};
 use rig::results::Results;
 use rig::session::{ProblemKind, SessionReader};
 use std::io::{BufRead, BufReader};
@@ -52,14 +51,8 @@ fn short() -> &'static Path {
 
 fn opts(session: &Path) -> ReplayOptions {
     ReplayOptions {
-        session: session.to_path_buf(),
-        estimator: EstimatorKind::Fg,
         spin_prior: SpinPriorMode::Label,
-        network: NetworkOptions::default(),
-        fg: Default::default(),
-        baseline: Default::default(),
-        exclude_cameras: Vec::new(),
-        tcn_model: None,
+        ..ReplayOptions::new(session)
     }
 }
 

@@ -24,14 +24,8 @@ fn fixture() -> PathBuf {
 
 fn opts(spin: SpinPriorMode) -> ReplayOptions {
     ReplayOptions {
-        session: fixture(),
-        estimator: EstimatorKind::Fg,
         spin_prior: spin,
-        network: NetworkOptions::default(),
-        fg: FgConfig::default(),
-        baseline: Default::default(),
-        exclude_cameras: Vec::new(),
-        tcn_model: None,
+        ..ReplayOptions::new(&fixture())
     }
 }
 

@@ -61,14 +61,9 @@ fn replay(spec: &crate::gate::RunSpec, session: &Path) -> anyhow::Result<Results
         _ => SpinPriorMode::None,
     };
     let opts = ReplayOptions {
-        session: session.to_path_buf(),
         estimator,
         spin_prior,
-        network: Default::default(),
-        fg: Default::default(),
-        baseline: Default::default(),
-        exclude_cameras: Vec::new(),
-        tcn_model: None,
+        ..ReplayOptions::new(session)
     };
     if spec.mode == "fast" {
         return run_fast(&opts, |_| {});

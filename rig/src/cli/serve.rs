@@ -47,14 +47,10 @@ pub struct Args {
 pub fn run_cli(args: Args) -> anyhow::Result<i32> {
     let cams = read_cameras(&args.calibration)?;
     let opts = crate::replay::ReplayOptions {
-        session: args.calibration.clone(),
         estimator: args.estimator,
         spin_prior: args.spin_prior,
-        network: Default::default(),
-        fg: Default::default(),
-        baseline: Default::default(),
-        exclude_cameras: Vec::new(),
         tcn_model: args.tcn_model.clone(),
+        ..crate::replay::ReplayOptions::new(&args.calibration)
     };
     let tracker = make_tracker(args.estimator, &cams, &opts)?;
     let engine = crate::replay::engine_for(&opts, tracker, SessionTruth::default())?;

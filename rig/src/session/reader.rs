@@ -153,6 +153,8 @@ pub struct SessionReader {
     pub problems: Problems,
     chunk_buf: Vec<u8>,
     msg_buf: Vec<u8>,
+    /// The file's length when opened: no read may go past it.
+    file_len: u64,
 }
 
 /// Why a file could not be opened as a session at all.
@@ -282,9 +284,11 @@ impl SessionReader {
                 format!("header profile `{profile}`, expected `ros2`"),
             );
         }
+        let file_len = file.metadata().map(|m| m.len()).unwrap_or(0);
         let mut me = Self {
             path: path.to_path_buf(),
             file,
+            file_len,
             source: Source::Done,
             profile,
             library,
@@ -305,7 +309,7 @@ impl SessionReader {
         match summary {
             Ok(Some(summary)) => me.start_indexed(summary),
             Ok(None) | Err(_) => {
-                let len = me.file.metadata().map(|m| m.len()).unwrap_or(0);
+                let len = me.file_len;
                 me.problems.add(
                     ProblemKind::Truncated,
                     None,
@@ -567,7 +571,7 @@ impl SessionReader {
                     Some(Ok(IndexedReadEvent::ReadChunkRequest { offset, length })) => {
                         // A damaged index can claim any length: no chunk is
                         // longer than the file (found by fuzzing).
-                        let file_len = self.file.metadata().map(|m| m.len()).unwrap_or(0);
+                        let file_len = self.file_len;
                         let res = if offset.saturating_add(length as u64) > file_len {
                             Err(format!("it would end past the file's {file_len} bytes"))
                         } else {
@@ -636,8 +640,7 @@ impl SessionReader {
                     // more than the file has left (found by fuzzing: a
                     // 5.8e18-byte request). Reading 0 ends the scan.
                     let pos = self.file.stream_position().unwrap_or(0);
-                    let len = self.file.metadata().map(|m| m.len()).unwrap_or(0);
-                    let left = len.saturating_sub(pos).min(n as u64) as usize;
+                    let left = self.file_len.saturating_sub(pos).min(n as u64) as usize;
                     let got = self.file.read(reader.insert(left)).unwrap_or_default();
                     reader.notify_read(got);
                 }
