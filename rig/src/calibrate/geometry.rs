@@ -3,6 +3,7 @@
 //! plane through the bounces.
 
 use ballrig_estimator::camera::Camera;
+use ballrig_estimator::fg::system::Node;
 use ballrig_estimator::physics::{Mat3, Vec3};
 use nalgebra::{SMatrix, SVector};
 
@@ -22,6 +23,17 @@ pub fn ray(cam: &Camera, px: &[f64; 2], t: f64) -> Ray {
         t,
         cam: cam.id,
     }
+}
+
+/// Each flight's detections as rays (cameras without a calibration left out).
+pub fn flight_rays(cams: &[Option<Camera>], fl: &[Vec<Node>]) -> Vec<Vec<Ray>> {
+    fl.iter()
+        .map(|f| {
+            f.iter()
+                .filter_map(|n| cams[n.cam as usize].as_ref().map(|c| ray(c, &n.px, n.t)))
+                .collect()
+        })
+        .collect()
 }
 
 /// Fits L(tau) = l0 + v tau - g tau^2 / 2 z (tau = t - t0) to rays: each

@@ -1,11 +1,13 @@
 //! `ballrig calibrate`: the ball as a moving landmark. Each flight the
 //! factor graph tracks (smoothed in batch) says where the ball was at every
 //! stamp; each camera's detections during the flights against those
-//! positions refine its pose (and, optionally, its clock offset) by robust
+//! positions refine its pose (and, optionally, its focal length) by robust
 //! resection anchored to the recorded calibration; the flights are then
 //! tracked again with the refined cameras, a few rounds. The bounces, found
 //! from the detections' rays alone (two ballistic arcs meeting), give the
 //! court plane, and the world is levelled so the court is z = 0, z up.
+//! Clock offsets, when asked for, are searched first in each round
+//! (`clock`), against the other cameras' rays.
 //!
 //! Why resection rounds rather than one joint adjustment of cameras and
 //! ball states: the ball's states are already the batch smoother's optimum
@@ -13,6 +15,7 @@
 //! round is exact block-coordinate descent on the same robust objective,
 //! with 7x7 systems instead of one sparse system over every state.
 
+pub mod clock;
 pub mod geometry;
 pub mod resection;
 
@@ -65,6 +68,8 @@ pub struct CameraReport {
     pub rotation_change_deg: f64,
     pub center_change_m: f64,
     pub clock_offset_ms: f64,
+    /// Focal length change from the recorded one, %.
+    pub focal_change_pct: f64,
 }
 
 #[derive(Clone, Debug, serde::Serialize)]
@@ -153,14 +158,7 @@ fn loo(
     g: f64,
 ) -> BTreeMap<u8, Loo> {
     let all = by_id(cams);
-    let rays: Vec<Vec<Ray>> = fl
-        .iter()
-        .map(|f| {
-            f.iter()
-                .filter_map(|n| all[n.cam as usize].as_ref().map(|c| ray(c, &n.px, n.t)))
-                .collect()
-        })
-        .collect();
+    let rays = geometry::flight_rays(&all, fl);
     let mut res: BTreeMap<u8, Vec<f64>> = BTreeMap::new();
     for &(cam, t, px) in dets {
         let Some(c) = all[cam as usize].as_ref() else {
@@ -334,6 +332,16 @@ fn write_session(
                     }
                 }
             }
+            Payload::CameraInfo { camera, info } => {
+                if let Some(c) = cams.iter().find(|c| c.id == *camera) {
+                    // The intrinsics as refined (the focal length, with
+                    // `--focal`); everything else as recorded.
+                    let fresh =
+                        crate::session::calibration::camera_info_of(c, info.header.stamp_ns);
+                    info.k = fresh.k;
+                    info.p = fresh.p;
+                }
+            }
             Payload::Detection { camera, det } => {
                 if let Some(off) = offsets.get(camera) {
                     det.header.stamp_ns -= (off * 1e9).round() as i64;
@@ -374,7 +382,24 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
     let tmp = out.with_extension("round.mcap");
     let mut fl = fl0.clone();
     let identity = (UnitQuaternion::identity(), Vec3::zeros());
+    // The clocks' reference: the camera the flights lean on most.
+    let reference = cams
+        .iter()
+        .map(|c| c.id)
+        .max_by_key(|id| fl0.iter().flatten().filter(|n| n.cam == *id).count())
+        .unwrap_or(0);
     for round in 0..opts.rounds {
+        if opts.time_offsets {
+            offsets = clock::search(
+                &cams,
+                &fl,
+                &dets,
+                &offsets,
+                reference,
+                g,
+                &clock::Search::default(),
+            );
+        }
         for (i, cam) in cams.iter_mut().enumerate() {
             let off = offsets.get(&cam.id).copied().unwrap_or(0.0);
             let cs: Vec<Correspondence> = dets
@@ -402,9 +427,8 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
                     }
                 }
             }
-            let (c, o) = refine(&start, &anchors[i], &cs, opts.time_offsets, &opts.priors);
+            let (c, _) = refine(&start, &anchors[i], &cs, false, &opts.priors);
             *cam = c;
-            offsets.insert(cam.id, off + o);
         }
         write_session(session, &tmp, &cams, &offsets, &identity, "round")?;
         fl = flights(&tmp)?.0;
@@ -461,6 +485,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
                 rotation_change_deg: r0.rotation.angle_to(&c.rotation).to_degrees(),
                 center_change_m: (c.center - r0.center).norm(),
                 clock_offset_ms: offsets.get(&c.id).copied().unwrap_or(0.0) * 1e3,
+                focal_change_pct: (c.intrinsics.fx / r0.intrinsics.fx - 1.0) * 100.0,
             },
         );
     }

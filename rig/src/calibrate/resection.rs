@@ -22,6 +22,8 @@ pub struct Priors {
     pub rotation_rad: f64,
     pub center_m: f64,
     pub offset_s: f64,
+    /// Relative std of the focal length; None holds it fixed.
+    pub focal_rel: Option<f64>,
 }
 
 impl Default for Priors {
@@ -30,33 +32,42 @@ impl Default for Priors {
             rotation_rad: 5f64.to_radians(),
             center_m: 0.5,
             offset_s: 0.005,
+            focal_rel: None,
         }
     }
 }
 
 const CAUCHY_PX: f64 = 2.0;
 
+/// Parameters: rotation (3), centre (3), clock offset, focal scale.
+const NP: usize = 8;
+
 fn skew(v: &Vec3) -> Mat3 {
     Mat3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
 /// Pixel residual and its Jacobian w.r.t. (rotation perturbation in the
-/// camera frame, centre, clock offset).
+/// camera frame, centre, clock offset, relative focal-length change).
 fn residual(
     cam: &Camera,
     c: &Correspondence,
     offset: f64,
-) -> Option<([f64; 2], SMatrix<f64, 2, 7>)> {
+) -> Option<([f64; 2], SMatrix<f64, 2, NP>)> {
     let l = c.l + c.v * offset;
     let (px, j_world) = cam.project_with_jacobian(&l)?;
     let r = cam.rotation.to_rotation_matrix().into_inner();
     // d px / d p_camera = (d px / d p_world) R.
     let j_c: Matrix2x3<f64> = j_world * r;
     let pc = cam.to_camera(&l);
-    let mut j = SMatrix::<f64, 2, 7>::zeros();
+    let mut j = SMatrix::<f64, 2, NP>::zeros();
     j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(j_c * skew(&pc)));
     j.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-j_world));
     j.fixed_view_mut::<2, 1>(0, 6).copy_from(&(j_world * c.v));
+    // px = f x_d + c: scaling both focal lengths by (1 + s) moves a pixel
+    // away from the principal point in proportion.
+    let k = &cam.intrinsics;
+    j[(0, 7)] = px[0] - k.cx;
+    j[(1, 7)] = px[1] - k.cy;
     Some(([px[0] - c.px[0], px[1] - c.px[1]], j))
 }
 
@@ -97,8 +108,8 @@ pub fn refine(
     };
     let mut current = cost(&cam, offset);
     for _ in 0..50 {
-        let mut h = SMatrix::<f64, 7, 7>::zeros();
-        let mut g = SVector::<f64, 7>::zeros();
+        let mut h = SMatrix::<f64, NP, NP>::zeros();
+        let mut g = SVector::<f64, NP>::zeros();
         for c in cs {
             let Some((r, j)) = residual(&cam, c, offset) else {
                 continue;
@@ -121,10 +132,19 @@ pub fn refine(
         let wo = priors.offset_s.powi(-2);
         h[(6, 6)] += if with_offset { wo } else { 1e12 };
         g[6] += wo * offset;
+        // The focal prior is on the change from the anchor's focal length.
+        let df = cam.intrinsics.fx / anchor.intrinsics.fx - 1.0;
+        match priors.focal_rel {
+            Some(sf) => {
+                h[(7, 7)] += sf.powi(-2);
+                g[7] += sf.powi(-2) * df;
+            }
+            None => h[(7, 7)] += 1e12,
+        }
         let mut improved = false;
         for _ in 0..8 {
             let mut hl = h;
-            for k in 0..7 {
+            for k in 0..NP {
                 hl[(k, k)] *= 1.0 + lambda;
             }
             let Some(step) = hl.cholesky().map(|c| -c.solve(&g)) else {
@@ -152,11 +172,15 @@ pub fn refine(
     (cam, offset)
 }
 
-fn apply(cam: &Camera, step: &SVector<f64, 7>) -> Camera {
+fn apply(cam: &Camera, step: &SVector<f64, NP>) -> Camera {
     let w = Vec3::new(step[0], step[1], step[2]);
+    let mut k = cam.intrinsics;
+    k.fx *= 1.0 + step[7];
+    k.fy *= 1.0 + step[7];
     Camera {
         rotation: cam.rotation * UnitQuaternion::from_scaled_axis(w),
         center: cam.center + Vec3::new(step[3], step[4], step[5]),
+        intrinsics: k,
         ..*cam
     }
 }
@@ -169,9 +193,11 @@ fn delta(cam: &Camera, anchor: &Camera) -> (Vec3, Vec3) {
 
 fn prior_cost(cam: &Camera, anchor: &Camera, offset: f64, p: &Priors) -> f64 {
     let (dw, dc) = delta(cam, anchor);
+    let df = cam.intrinsics.fx / anchor.intrinsics.fx - 1.0;
     dw.norm_squared() / p.rotation_rad.powi(2)
         + dc.norm_squared() / p.center_m.powi(2)
         + (offset / p.offset_s).powi(2)
+        + p.focal_rel.map_or(0.0, |s| (df / s).powi(2))
 }
 
 /// Camera-frame normalised coordinates of a pixel (distortion removed).
@@ -322,6 +348,31 @@ mod tests {
             median_residual(&fit, &cs, offset)
         );
         assert!((offset - 0.002).abs() < 2e-4, "{offset}");
+        assert!((fit.center - truth.center).norm() < 0.05);
+    }
+
+    #[test]
+    fn a_focal_length_8_percent_short_is_recovered_with_the_pose() {
+        let truth = camera();
+        let cs = points(&truth, 0.0);
+        let mut short = truth;
+        short.intrinsics.fx *= 0.92;
+        short.intrinsics.fy *= 0.92;
+        short.center += Vec3::new(0.1, 0.05, -0.05);
+        assert!(median_residual(&short, &cs, 0.0) > 10.0);
+        let held = refine(&short, &short, &cs, false, &Priors::default()).0;
+        let priors = Priors {
+            focal_rel: Some(0.2),
+            ..Priors::default()
+        };
+        let (fit, _) = refine(&short, &short, &cs, false, &priors);
+        let r = median_residual(&fit, &cs, 0.0);
+        assert!(r < 0.05, "{r} px with the focal length free");
+        assert!(
+            median_residual(&held, &cs, 0.0) > 5.0 * r,
+            "the pose alone cannot absorb it"
+        );
+        assert!((fit.intrinsics.fx / truth.intrinsics.fx - 1.0).abs() < 2e-3);
         assert!((fit.center - truth.center).norm() < 0.05);
     }
 

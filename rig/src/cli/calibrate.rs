@@ -24,6 +24,12 @@ pub struct Args {
     pub prior_rotation_deg: f64,
     #[arg(long, default_value_t = 0.5)]
     pub prior_center_m: f64,
+    /// Also refine each camera's focal length (fx and fy by one factor).
+    #[arg(long)]
+    pub focal: bool,
+    /// Weak prior on the focal length: relative std.
+    #[arg(long, default_value_t = 0.05)]
+    pub prior_focal: f64,
     /// Write the report (per camera, flights, plane) as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -44,6 +50,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         priors: Priors {
             rotation_rad: args.prior_rotation_deg.to_radians(),
             center_m: args.prior_center_m,
+            focal_rel: args.focal.then_some(args.prior_focal),
             ..Priors::default()
         },
     };
