@@ -217,7 +217,7 @@ def main():
             out.append(sum(v) / len(v) if v else None)
         return out
 
-    f = lambda x: "-" if x is None else f"{x:.3f}"
+    f = lambda x: "-" if x is None else f"{x:.4f}"
     print(f"\n{a.session}, first {a.shots} shots; one run, this machine")
     print(f"{'':10} {'median us':>10} {'p99 us':>10} {'max us':>10}")
     lat = {}

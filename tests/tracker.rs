@@ -100,17 +100,15 @@ fn agreement(spin: SpinPriorMode) -> (f64, f64, f64) {
 
 #[test]
 fn incremental_smoother_agrees_with_the_batch_smoother() {
-    // With a label prior W is linearised near its value from the start:
-    // everything agrees within 1 cm, 5 cm/s and 1 Hz.
+    // Final L, V within 1 cm and 5 cm/s, W within 1 Hz, with either prior.
     let (dl, dv, dw) = agreement(SpinPriorMode::Label);
     assert!(dl < 0.01 && dv < 0.05 && dw < 1.0, "{dl} {dv} {dw}");
-    // With no prior, the first states are marginalised while W is still
-    // near zero, where the lift's 1/(1+2S) is twice its value at 50 Hz: the
-    // marginal prior keeps that linearisation, and W_0 differs from the
-    // batch's by up to ~3 Hz (both are 1-7 Hz from the truth, which decays
-    // in flight). L and V still agree.
+    // With no prior the first states are marginalised while W is still
+    // near zero, where the lift's 1/(1+2S) is twice its value at 50 Hz;
+    // without re-folding them at the current spin (smoother.rs, Refold)
+    // W_0 ends up to 2.9 Hz from the batch's.
     let (dl, dv, dw) = agreement(SpinPriorMode::None);
-    assert!(dl < 0.01 && dv < 0.05 && dw < 3.5, "{dl} {dv} {dw}");
+    assert!(dl < 0.01 && dv < 0.05 && dw < 1.0, "{dl} {dv} {dw}");
 }
 
 #[test]

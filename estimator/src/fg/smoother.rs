@@ -11,6 +11,7 @@ use super::system::{build, build_first, stack, Context, Model, Node, Prior, Spin
 use crate::camera::Camera;
 use crate::physics::{acceleration, bounce, BallParams, Vec3};
 use nalgebra::{SMatrix, SVector};
+use std::collections::VecDeque;
 
 /// Why a solve failed; the track is then reset.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -79,6 +80,53 @@ pub struct Smoother {
     pub bounces: [Option<(f64, Vec3)>; 2],
     pub spin_mean: Vec3,
     pub spin_sigma: f64,
+    /// The newest marginalised states (at most `refold.history`) and the
+    /// prior on the oldest of them: what the window's prior is folded from,
+    /// kept so it can be folded again at the current spins.
+    hist: VecDeque<Node>,
+    base: Prior,
+    /// Spins the window's prior was last folded around.
+    w_ref: Spins,
+    since_refold: usize,
+    /// A re-fold under way: the prior so far and the next kept state.
+    job: Option<(Prior, usize)>,
+    pub refold: Refold,
+    /// Re-folds done since the track started (diagnostics).
+    pub refolds: usize,
+}
+
+/// When to fold the marginalised states again.
+///
+/// A state is folded into the prior with the motion factor's Jacobians at
+/// the spin estimate of the moment. Early in a flight, with no spin prior,
+/// that estimate is near zero, where the lift's 1/(1+2S) is about twice its
+/// value at 50 Hz, so the prior overstates what those states say about the
+/// spin and holds it back (GTSAM's iSAM2, which relinearises everything,
+/// was 7 mm better at stage 2 of the first landing for it). Once the spin
+/// has moved by `spin_hz` since the last fold, and at most every `min_gap`
+/// detections, the newest `history` marginalised states are folded again,
+/// oldest first, at the current spins, `chunk` of them per detection
+/// (about 0.5 us each) so no detection pays for all; the window's prior is
+/// replaced when the re-fold has caught up. States older than `history`
+/// stay folded as they were, which keeps memory and the cost bounded.
+#[derive(Clone, Copy, Debug)]
+pub struct Refold {
+    pub history: usize,
+    pub spin_hz: f64,
+    pub min_gap: usize,
+    /// Kept states re-folded per detection.
+    pub chunk: usize,
+}
+
+impl Default for Refold {
+    fn default() -> Self {
+        Self {
+            history: 256,
+            spin_hz: 0.5,
+            min_gap: 100,
+            chunk: 16,
+        }
+    }
 }
 
 impl Smoother {
@@ -97,7 +145,25 @@ impl Smoother {
             bounces: [None; 2],
             spin_mean: Vec3::zeros(),
             spin_sigma: 1.0,
+            hist: VecDeque::with_capacity(Refold::default().history + 1),
+            base: Prior {
+                h: SMatrix::zeros(),
+                b: SVector::zeros(),
+                lin: SVector::zeros(),
+            },
+            w_ref: [Vec3::zeros(); 3],
+            since_refold: 0,
+            job: None,
+            refold: Refold::default(),
+            refolds: 0,
         }
+    }
+
+    /// Sets the re-fold policy; sizes the history once (not per track).
+    pub fn with_refold(mut self, refold: Refold) -> Self {
+        self.hist = VecDeque::with_capacity(refold.history + 1);
+        self.refold = refold;
+        self
     }
 
     /// Starts a track from initialised nodes (sorted by time), with a prior
@@ -127,6 +193,12 @@ impl Smoother {
             b: SVector::zeros(),
             lin: stack(&nodes[0].x, &spins),
         };
+        self.base = self.prior;
+        self.hist.clear();
+        self.w_ref = spins;
+        self.since_refold = 0;
+        self.job = None;
+        self.refolds = 0;
     }
 
     pub fn newest(&self) -> &Node {
@@ -285,41 +357,112 @@ impl Smoother {
         if self.nodes.len() <= self.window {
             return Ok(None);
         }
+        let (pair, prior) = ([self.nodes[0], self.nodes[1]], self.prior);
+        self.prior = self.fold(&prior, &pair, cams, model)?;
+        let gone = self.nodes.remove(0);
+        self.hist.push_back(gone);
+        if self.hist.len() > self.refold.history {
+            // The oldest kept state leaves for good: into the base prior.
+            let (pair, base) = ([self.hist[0], self.hist[1]], self.base);
+            self.base = self.fold(&base, &pair, cams, model)?;
+            self.hist.pop_front();
+            // A re-fold under way has either not reached that state (it
+            // then starts from the new base) or has it folded already.
+            self.job = self.job.map(|(p, k)| match k {
+                0 => (self.base, 0),
+                k => (p, k - 1),
+            });
+        }
+        Ok(Some(gone))
+    }
+
+    /// The prior on (pair[1], spins) left by eliminating pair[0] under
+    /// `prior`, linearised at the current estimates.
+    fn fold(
+        &mut self,
+        prior: &Prior,
+        pair: &[Node; 2],
+        cams: &[Option<Camera>],
+        model: &Model,
+    ) -> Result<Prior, SolveError> {
         let cx = Context {
             cams,
             model,
-            prior: Some(&self.prior),
+            prior: Some(prior),
             spin_mean: self.spin_mean,
             spin_sigma: self.spin_sigma,
             anchor: None,
         };
         let marg = &mut self.marg;
-        let r = build_first(marg, &self.nodes, &self.spins, &cx);
-        let res = match r {
-            None => Err(SolveError::BehindCamera),
-            Some(()) => marg
-                .eliminate_first()
-                .map_err(|_| SolveError::NotPositiveDefinite),
-        };
-        if res.is_ok() {
-            let mut h = SMatrix::<f64, NL, NL>::zeros();
-            h.fixed_view_mut::<6, 6>(0, 0).copy_from(&marg.d[1]);
-            h.fixed_view_mut::<6, NB>(0, 6).copy_from(&marg.b[1]);
-            h.fixed_view_mut::<NB, 6>(6, 0)
-                .copy_from(&marg.b[1].transpose());
-            h.fixed_view_mut::<NB, NB>(6, 6).copy_from(&marg.e);
-            // Symmetrise: elimination round-off would otherwise accumulate.
-            h = (h + h.transpose()) * 0.5;
-            let mut b = SVector::<f64, NL>::zeros();
-            b.fixed_rows_mut::<6>(0).copy_from(&(-marg.g[1]));
-            b.fixed_rows_mut::<NB>(6).copy_from(&(-marg.ge));
-            self.prior = Prior {
-                h,
-                b,
-                lin: stack(&self.nodes[1].x, &self.spins),
-            };
+        build_first(marg, pair, &self.spins, &cx).ok_or(SolveError::BehindCamera)?;
+        marg.eliminate_first()
+            .map_err(|_| SolveError::NotPositiveDefinite)?;
+        let mut h = SMatrix::<f64, NL, NL>::zeros();
+        h.fixed_view_mut::<6, 6>(0, 0).copy_from(&marg.d[1]);
+        h.fixed_view_mut::<6, NB>(0, 6).copy_from(&marg.b[1]);
+        h.fixed_view_mut::<NB, 6>(6, 0)
+            .copy_from(&marg.b[1].transpose());
+        h.fixed_view_mut::<NB, NB>(6, 6).copy_from(&marg.e);
+        // Symmetrise: elimination round-off would otherwise accumulate.
+        h = (h + h.transpose()) * 0.5;
+        let mut b = SVector::<f64, NL>::zeros();
+        b.fixed_rows_mut::<6>(0).copy_from(&(-marg.g[1]));
+        b.fixed_rows_mut::<NB>(6).copy_from(&(-marg.ge));
+        Ok(Prior {
+            h,
+            b,
+            lin: stack(&pair[1].x, &self.spins),
+        })
+    }
+
+    /// Folds the kept states again at the current spins when the spins
+    /// have moved since the last fold (see [`Refold`]), `chunk` states per
+    /// call so no single detection pays for all of them; the window's prior
+    /// is replaced once the re-fold has caught up with it. Returns whether
+    /// a re-fold completed.
+    pub fn maybe_refold(
+        &mut self,
+        cams: &[Option<Camera>],
+        model: &Model,
+    ) -> Result<bool, SolveError> {
+        self.since_refold += 1;
+        if self.job.is_none() {
+            let moved = self
+                .spins
+                .iter()
+                .zip(&self.w_ref)
+                .map(|(a, b)| (a - b).norm())
+                .fold(0.0, f64::max);
+            if self.hist.is_empty()
+                || self.since_refold < self.refold.min_gap
+                || moved < self.refold.spin_hz * crate::physics::HZ
+            {
+                return Ok(false);
+            }
+            self.job = Some((self.base, 0));
+            self.w_ref = self.spins;
+            self.since_refold = 0;
         }
-        res?;
-        Ok(Some(self.nodes.remove(0)))
+        let Some((mut p, mut k)) = self.job else {
+            return Ok(false);
+        };
+        let end = (k + self.refold.chunk).min(self.hist.len());
+        while k < end {
+            let next = if k + 1 < self.hist.len() {
+                self.hist[k + 1]
+            } else {
+                self.nodes[0]
+            };
+            p = self.fold(&p, &[self.hist[k], next], cams, model)?;
+            k += 1;
+        }
+        if k == self.hist.len() {
+            self.prior = p;
+            self.job = None;
+            self.refolds += 1;
+            return Ok(true);
+        }
+        self.job = Some((p, k));
+        Ok(false)
     }
 }

@@ -2,7 +2,7 @@
 //! tracks by RANSAC, runs the fixed-lag smoother, predicts the landings.
 
 use super::init::{try_start, InitConfig};
-use super::smoother::{propagate, Smoother};
+use super::smoother::{propagate, Refold, Smoother};
 use super::system::{Model, Node, Spins};
 use crate::camera::Camera;
 use crate::physics::{predict_landings, BallState, PredictOptions, Vec3};
@@ -14,6 +14,8 @@ pub struct FgConfig {
     pub model: Model,
     /// States kept in the smoother (N).
     pub window: usize,
+    /// When marginalised states are folded again at the current spins.
+    pub refold: Refold,
     /// Gauss-Newton iterations per detection.
     pub iterations: usize,
     /// Iterations when a track starts.
@@ -44,6 +46,7 @@ impl Default for FgConfig {
         Self {
             model: Model::default(),
             window: 10,
+            refold: Refold::default(),
             iterations: 2,
             init_iterations: 8,
             reorder_window: 0.010,
@@ -97,7 +100,7 @@ impl FgTracker {
     pub fn new(cameras: &[Camera], cfg: FgConfig) -> Self {
         let cams = crate::camera::by_id(cameras);
         Self {
-            sm: Smoother::new(cfg.window),
+            sm: Smoother::new(cfg.window).with_refold(cfg.refold),
             cfg,
             cams,
             tracking: false,
@@ -274,7 +277,13 @@ impl FgTracker {
             .sm
             .solve(&self.cams, &self.cfg.model, iterations)
             .map_err(|e| e.reason())
-            .and_then(|_| self.fold());
+            .and_then(|_| self.fold())
+            .and_then(|_| {
+                self.sm
+                    .maybe_refold(&self.cams, &self.cfg.model)
+                    .map(|_| ())
+                    .map_err(|e| e.reason())
+            });
         match res {
             Ok(()) => {
                 self.refresh_estimate();
