@@ -139,24 +139,29 @@ def projection_factor(m, cam, cal, u, v, k):
     return gtsam.GenericProjectionFactorCal3DS2(np.array([u, v]), noise, X(cam["id"]), L(k), cal)
 
 
-def add_cameras(graph, values, cams):
-    """Camera pose variables held by tight priors (1 um, 1 urad)."""
+def add_cameras(graph, values, cams, rotation_rad=1e-6, center_m=1e-6):
+    """Camera pose variables, each held by a prior on its calibration (by
+    default tight, 1 urad and 1 um: ballrig's online tracker holds them
+    fixed)."""
     cals = {}
+    sigmas = np.array([rotation_rad] * 3 + [center_m] * 3)
     for c in cams:
         pose = camera_pose(c)
-        graph.add(gtsam.PriorFactorPose3(X(c["id"]), pose, gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
+        graph.add(gtsam.PriorFactorPose3(X(c["id"]), pose, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
         values.insert(X(c["id"]), pose)
         cals[c["id"]] = calibration(c)
     return cals
 
 
-def batch_graph(model, cams, track):
-    """The whole-track graph of ballrig's batch smoother, and its initial values."""
+def batch_graph(model, cams, track, pose_priors=None):
+    """The whole-track graph of ballrig's batch smoother, and its initial
+    values; with pose_priors (rotation_rad, center_m) the camera poses are
+    variables under those priors."""
     m = Model(model)
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
     by_id = {c["id"]: c for c in cams}
-    cals = add_cameras(graph, values, cams)
+    cals = add_cameras(graph, values, cams, *(pose_priors or (1e-6, 1e-6)))
     nodes = track["nodes"]
     for k, n in enumerate(nodes):
         x = np.array(n["x"])

@@ -1,18 +1,37 @@
 """One fixture shot solved in batch by GTSAM's Levenberg-Marquardt and by
 ballrig's batch smoother, from the same start with the same factors and
-noise: they must agree (L within 1 mm, V within 1 cm/s, W within 0.1 Hz)."""
+noise: they must agree (L within 1 mm, V within 1 cm/s, W within 0.1 Hz),
+with the camera poses held and with them as variables under priors."""
 import json
 import subprocess
 import sys
 
 import numpy as np
 import gtsam
-from gtsam.symbol_shorthand import L, V, W
+from gtsam.symbol_shorthand import L, V, W, X
 
 from conftest import ROOT
 
 sys.path.insert(0, str(ROOT / "bench"))
 from ballgraph import HZ, batch_graph  # noqa: E402
+
+
+def lm(graph, values, iterations):
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(iterations)
+    params.setRelativeErrorTol(1e-14)
+    params.setAbsoluteErrorTol(1e-14)
+    return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+
+
+def differences(result, ours, track):
+    """Largest |dL| (m), |dV| (m/s), |dW| (Hz) between GTSAM's result and
+    ballrig's, and the track's number of segments."""
+    dl = max(np.linalg.norm(result.atPoint3(L(k)) - np.array(x[:3])) for k, x in enumerate(ours["x"]))
+    dv = max(np.linalg.norm(result.atPoint3(V(k)) - np.array(x[3:])) for k, x in enumerate(ours["x"]))
+    segs = track["nodes"][-1]["seg"] + 1
+    dw = max(np.linalg.norm(result.atPoint3(W(s)) - np.array(ours["spins"][s])) / HZ for s in range(segs))
+    return dl, dv, dw, segs
 
 
 def test_gtsam_lm_agrees_with_ballrig_batch(ballrig, root, tmp_path):
@@ -26,17 +45,31 @@ def test_gtsam_lm_agrees_with_ballrig_batch(ballrig, root, tmp_path):
     # The shortest long track keeps the Python factors quick.
     track = min(tracks, key=lambda t: len(t["nodes"]))
     graph, values, m = batch_graph(doc["model"], doc["cameras"], track)
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(200)
-    params.setRelativeErrorTol(1e-14)
-    params.setAbsoluteErrorTol(1e-14)
-    result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
-
+    result = lm(graph, values, 200)
     ours = track["batch"]
-    dl = max(np.linalg.norm(result.atPoint3(L(k)) - np.array(x[:3])) for k, x in enumerate(ours["x"]))
-    dv = max(np.linalg.norm(result.atPoint3(V(k)) - np.array(x[3:])) for k, x in enumerate(ours["x"]))
-    segs = track["nodes"][-1]["seg"] + 1
-    dw = max(np.linalg.norm(result.atPoint3(W(s)) - np.array(ours["spins"][s])) / HZ for s in range(segs))
+    dl, dv, dw, segs = differences(result, ours, track)
     print(f"{len(track['nodes'])} states, {segs} segments: max |dL| {dl*1e3:.4f} mm, |dV| {dv*1e2:.4f} cm/s, |dW| {dw:.5f} Hz;"
           f" GTSAM error {graph.error(result):.3f}, ballrig cost {ours['cost']:.3f}")
     assert dl < 1e-3 and dv < 1e-2 and dw < 0.1
+
+
+def test_gtsam_lm_agrees_with_ballrig_batch_with_camera_poses_as_variables(ballrig, root, tmp_path):
+    rot, ctr = 1e-3, 5e-3
+    export = tmp_path / "tracks.json"
+    out = subprocess.run([ballrig, "replay", str(root / "fixtures/default.mcap"), "--fast", "--export-tracks", str(export),
+                          "--batch-poses", f"{rot},{ctr}"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(export.read_text())
+    assert doc["pose_priors"] == {"rotation_rad": rot, "center_m": ctr}
+    tracks = [t for t in doc["tracks"] if len(t["nodes"]) > 200 and t["batch_poses"]]
+    track = min(tracks, key=lambda t: len(t["nodes"]))
+    graph, values, m = batch_graph(doc["model"], doc["cameras"], track, (rot, ctr))
+    result = lm(graph, values, 300)
+    ours = track["batch_poses"]
+    dl, dv, dw, segs = differences(result, ours, track)
+    dc = max(np.linalg.norm(result.atPose3(X(c["id"])).translation() - np.array(c["center"])) for c in ours["cameras"])
+    moved = max(np.linalg.norm(np.array(c["center"]) - np.array(r["center"])) for c, r in zip(ours["cameras"], doc["cameras"]))
+    print(f"{len(track['nodes'])} states, poses free: max |dL| {dl*1e3:.4f} mm, |dV| {dv*1e2:.4f} cm/s, |dW| {dw:.5f} Hz,"
+          f" camera centres {dc*1e3:.4f} mm apart (moved up to {moved*1e3:.2f} mm); GTSAM error {graph.error(result):.3f}, ballrig cost {ours['cost']:.3f}")
+    assert moved > 1e-3, "the poses moved: the test would not see them held"
+    assert dl < 1e-3 and dv < 1e-2 and dw < 0.1 and dc < 1e-4

@@ -97,16 +97,7 @@ fn solve_stage(
 ) -> Result<BatchResult, SolveError> {
     let mut nodes = nodes.to_vec();
     let mut spins = spins;
-    let mut h = SMatrix::<f64, 15, 15>::zeros();
-    for k in 0..3 {
-        h[(k, k)] = 1.0 / cfg.first_sigma_l.powi(2);
-        h[(k + 3, k + 3)] = 1.0 / cfg.first_sigma_v.powi(2);
-    }
-    let prior = Prior {
-        h,
-        b: SVector::zeros(),
-        lin: stack(first, &spins),
-    };
+    let prior = first_prior(first, &spins, cfg);
     let cx = Context {
         cams,
         model,
@@ -136,23 +127,21 @@ fn solve_stage(
             *w += ar.dw.fixed_rows::<3>(3 * k);
         }
         let step = ar.dx.iter().map(|d| d.amax()).fold(ar.dw.amax(), f64::max);
-        match build(&mut ar, &trial, &tw, &cx) {
-            Some(c) if c.is_finite() && c <= cost => {
+        match judge(
+            build(&mut ar, &trial, &tw, &cx),
+            step,
+            &mut cost,
+            &mut lambda,
+        ) {
+            Step::Accepted { done } => {
                 nodes = trial;
                 spins = tw;
-                let done = (cost - c) < 1e-9 * cost.max(1.0) || step < 1e-7;
-                cost = c;
-                lambda = (lambda * 0.3).max(1e-9);
                 if done {
                     break;
                 }
             }
-            _ => {
-                lambda *= 10.0;
-                if lambda > 1e8 {
-                    break;
-                }
-            }
+            Step::Rejected { give_up: true } => break,
+            Step::Rejected { give_up: false } => {}
         }
     }
     if !cost.is_finite() {
@@ -164,4 +153,44 @@ fn solve_stage(
         cost,
         iterations,
     })
+}
+
+/// What a Levenberg-Marquardt trial step came to.
+pub(super) enum Step {
+    Accepted { done: bool },
+    Rejected { give_up: bool },
+}
+
+/// Accepts a trial whose cost did not grow (and relaxes the damping) or
+/// rejects it (and stiffens it); `done` once the step or the decrease is
+/// negligible, `give_up` once the damping is beyond use.
+pub(super) fn judge(trial: Option<f64>, step: f64, cost: &mut f64, lambda: &mut f64) -> Step {
+    match trial {
+        Some(c) if c.is_finite() && c <= *cost => {
+            let done = (*cost - c) < 1e-9 * cost.max(1.0) || step < 1e-7;
+            *cost = c;
+            *lambda = (*lambda * 0.3).max(1e-9);
+            Step::Accepted { done }
+        }
+        _ => {
+            *lambda *= 10.0;
+            Step::Rejected {
+                give_up: *lambda > 1e8,
+            }
+        }
+    }
+}
+
+/// The weak prior on the first state, centred on `first`.
+pub(super) fn first_prior(first: &super::arrow::Vec6, spins: &Spins, cfg: &BatchConfig) -> Prior {
+    let mut h = SMatrix::<f64, 15, 15>::zeros();
+    for k in 0..3 {
+        h[(k, k)] = 1.0 / cfg.first_sigma_l.powi(2);
+        h[(k + 3, k + 3)] = 1.0 / cfg.first_sigma_v.powi(2);
+    }
+    Prior {
+        h,
+        b: SVector::zeros(),
+        lin: stack(first, spins),
+    }
 }

@@ -25,6 +25,7 @@ pub mod batch;
 pub mod dense;
 pub mod factors;
 pub mod init;
+pub mod poses;
 pub mod robust;
 pub mod smoother;
 pub mod system;

@@ -96,6 +96,28 @@ pub struct Args {
     /// model and cameras, for cross-checks.
     #[arg(long)]
     pub export_tracks: Option<PathBuf>,
+    /// With --export-tracks, also solve each track in batch with the camera
+    /// poses as variables, priors ROTATION_RAD,CENTER_M on the calibration
+    /// (e.g. 0.001,0.005).
+    #[arg(long, value_name = "ROTATION_RAD,CENTER_M", value_parser = parse_pose_priors)]
+    pub batch_poses: Option<ballrig_estimator::fg::poses::PosePriors>,
+}
+
+fn parse_pose_priors(s: &str) -> Result<ballrig_estimator::fg::poses::PosePriors, String> {
+    let (r, c) = s
+        .split_once(',')
+        .ok_or_else(|| format!("{s:?}: expected ROTATION_RAD,CENTER_M"))?;
+    let num = |x: &str| {
+        x.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite() && *v > 0.0)
+            .ok_or_else(|| format!("{x:?}: expected a positive number"))
+    };
+    Ok(ballrig_estimator::fg::poses::PosePriors {
+        rotation_rad: num(r)?,
+        center_m: num(c)?,
+    })
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -331,7 +353,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         crate::replay::export::write_trace(p, &trace)?;
     }
     if let Some(p) = &args.export_tracks {
-        crate::replay::export::export_tracks(&opts, p)?;
+        crate::replay::export::export_tracks(&opts, p, args.batch_poses)?;
     }
     let mut results = results;
     if let Some(w) = estimates.take() {

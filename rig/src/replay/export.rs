@@ -6,7 +6,8 @@
 use super::schedule::Kind;
 use super::{collect_tracks, Event, ReplayOptions};
 use ballrig_estimator::camera::{Camera, Distortion};
-use ballrig_estimator::fg::batch::{self, BatchConfig};
+use ballrig_estimator::fg::batch::{self, BatchConfig, BatchResult};
+use ballrig_estimator::fg::poses::{self, PosePriors};
 use ballrig_estimator::fg::system::Model;
 use ballrig_estimator::tracker::Outcome;
 use serde_json::{json, Value};
@@ -80,8 +81,23 @@ pub fn write_trace(path: &Path, lines: &[Value]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Every track of a fast replay with its batch smoothing.
-pub fn export_tracks(opts: &ReplayOptions, path: &Path) -> anyhow::Result<()> {
+fn batch_json(b: &BatchResult) -> Value {
+    let v3 = |w: &ballrig_estimator::physics::Vec3| [w.x, w.y, w.z];
+    json!({
+        "x": b.nodes.iter().map(|n| n.x.as_slice().to_vec()).collect::<Vec<_>>(),
+        "spins": b.spins.iter().map(v3).collect::<Vec<_>>(),
+        "cost": b.cost, "iterations": b.iterations,
+    })
+}
+
+/// Every track of a fast replay with its batch smoothing (and, with
+/// `poses`, its batch smoothing with the camera poses as variables under
+/// those priors).
+pub fn export_tracks(
+    opts: &ReplayOptions,
+    path: &Path,
+    poses: Option<PosePriors>,
+) -> anyhow::Result<()> {
     let (_, tracks, cams) = collect_tracks(opts)?;
     let all = ballrig_estimator::camera::by_id(&cams);
     let model = opts.fg.model;
@@ -98,16 +114,30 @@ pub fn export_tracks(opts: &ReplayOptions, path: &Path) -> anyhow::Result<()> {
             &BatchConfig::default(),
         )
         .ok();
+        let posed = poses.and_then(|pr| {
+            poses::solve(
+                &t.nodes,
+                t.spins,
+                &all,
+                &model,
+                t.spin_mean,
+                t.spin_sigma,
+                &pr,
+                &BatchConfig::default(),
+            )
+            .ok()
+        });
         out.push(json!({
             "spin_mean": v3(&t.spin_mean), "spin_sigma": t.spin_sigma,
             "first_sigma_l": BatchConfig::default().first_sigma_l, "first_sigma_v": BatchConfig::default().first_sigma_v,
             "nodes": t.nodes.iter().map(|n| json!({"t": n.t, "cam": n.cam, "u": n.px[0], "v": n.px[1], "seg": n.seg, "x": n.x.as_slice()})).collect::<Vec<_>>(),
             "spins": t.spins.iter().map(v3).collect::<Vec<_>>(),
-            "batch": b.map(|b| json!({
-                "x": b.nodes.iter().map(|n| n.x.as_slice().to_vec()).collect::<Vec<_>>(),
-                "spins": b.spins.iter().map(v3).collect::<Vec<_>>(),
-                "cost": b.cost, "iterations": b.iterations,
-            })),
+            "batch": b.map(|b| batch_json(&b)),
+            "batch_poses": posed.map(|p| {
+                let mut j = batch_json(&p.batch);
+                j["cameras"] = p.cameras.iter().flatten().map(camera_json).collect();
+                j
+            }),
         }));
     }
     let epoch = crate::truth::SessionTruth::read(&opts.session)?.epoch_ns;
@@ -116,6 +146,7 @@ pub fn export_tracks(opts: &ReplayOptions, path: &Path) -> anyhow::Result<()> {
         "epoch_ns": epoch,
         "model": model_json(&model),
         "cameras": cams.iter().map(camera_json).collect::<Vec<_>>(),
+        "pose_priors": poses.map(|p| json!({"rotation_rad": p.rotation_rad, "center_m": p.center_m})),
         "tracks": out,
     });
     std::fs::write(path, serde_json::to_string(&doc)?)
