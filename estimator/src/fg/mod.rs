@@ -13,11 +13,13 @@
 //! `robust` (kernels), `system` (noise, whitening, assembly), `arrow` (the
 //! block-tridiagonal-plus-border solver), `smoother` (fixed-lag window with
 //! Schur marginalisation), `init` (RANSAC start), `batch` (Levenberg-
-//! Marquardt over a whole shot), `tracker` (the [`crate::tracker::Tracker`]).
+//! Marquardt over a whole shot), `poses` (the same with the camera poses
+//! X_i as variables under priors on their calibration), `tracker` (the
+//! [`crate::tracker::Tracker`]).
 //!
 //! Camera poses are held fixed at their calibration in the online tracker
-//! (their priors are tight: a few mm); `ballrig calibrate` refines them
-//! offline. Per-camera clock offsets (~0.2 ms, i.e. ~0.3 px at 30 m/s) are
+//! (their priors are tight: a few mm; as variables they would widen the
+//! border from 9 to 45); `ballrig calibrate` refines them offline. Per-camera clock offsets (~0.2 ms, i.e. ~0.3 px at 30 m/s) are
 //! applied from the session's calibration where known, not estimated online.
 
 pub mod arrow;
