@@ -110,7 +110,7 @@ pub fn fit_plane(points: &[Vec3]) -> Option<(f64, f64, f64, f64)> {
 /// spread under `min_spread` m): then only the slope along the line is
 /// observable, and the plane is fitted with none across it. Returns the
 /// plane and whether it was fitted along a line.
-pub fn fit_plane_or_line(points: &[Vec3], min_spread: f64) -> Option<((f64, f64, f64, f64), bool)> {
+pub fn fit_plane_or_line(points: &[Vec3], min_spread: f64) -> Option<PlaneFit> {
     if points.len() < 3 {
         return None;
     }
@@ -150,9 +150,83 @@ pub fn fit_plane_or_line(points: &[Vec3], min_spread: f64) -> Option<((f64, f64,
     Some(((a, b, c, rms), true))
 }
 
+/// A plane z = a x + b y + c with its fit RMS (m), and whether it was
+/// fitted along a line.
+pub type PlaneFit = ((f64, f64, f64, f64), bool);
+
+/// [`fit_plane_or_line`] with outliers left out: a bounce point misplaced by
+/// a bad arc would tilt the court. Refits on the points within
+/// max(3 robust sigma, `floor` m) of the plane until that set settles.
+/// Returns the fit and which points it kept; None with fewer than `min`
+/// kept.
+pub fn fit_plane_robust(
+    points: &[Vec3],
+    min_spread: f64,
+    floor: f64,
+    min: usize,
+) -> Option<(PlaneFit, Vec<bool>)> {
+    let mut keep = vec![true; points.len()];
+    for _ in 0..10 {
+        let kept: Vec<Vec3> = points
+            .iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(p, _)| *p)
+            .collect();
+        if kept.len() < min.max(3) {
+            return None;
+        }
+        let fit = fit_plane_or_line(&kept, min_spread)?;
+        let (a, b, c, _) = fit.0;
+        let r: Vec<f64> = points
+            .iter()
+            .map(|p| (p.z - (a * p.x + b * p.y + c)).abs())
+            .collect();
+        let mut kr: Vec<f64> = r
+            .iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(r, _)| *r)
+            .collect();
+        kr.sort_by(f64::total_cmp);
+        let sigma = 1.4826 * kr[kr.len() / 2];
+        let limit = (3.0 * sigma).max(floor);
+        let next: Vec<bool> = r.iter().map(|r| *r <= limit).collect();
+        if next == keep {
+            return Some((fit, keep));
+        }
+        keep = next;
+    }
+    None
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn one_misplaced_bounce_does_not_tilt_the_court() {
+        // Ten bounces on z = 0.03 + 0.01 x (tilted 0.57 deg), with 3 mm of
+        // noise, and one 40 cm too high.
+        let mut pts: Vec<Vec3> = (0..10)
+            .map(|i| {
+                let (x, y) = (i as f64 * 1.1 - 4.0, (i * 7 % 5) as f64 - 2.0);
+                let noise = 0.003 * (((i * 37) % 7) as f64 / 3.0 - 1.0);
+                Vec3::new(x, y, 0.03 + 0.01 * x + noise)
+            })
+            .collect();
+        pts.push(Vec3::new(2.0, 1.0, 0.45));
+        let plain = fit_plane(&pts).unwrap();
+        assert!(plain.3 > 0.1, "the outlier spoils a plain fit: {plain:?}");
+        let ((p, line), keep) = fit_plane_robust(&pts, 0.5, 0.02, 5).unwrap();
+        assert!(!line);
+        assert_eq!(keep.iter().filter(|k| !**k).count(), 1);
+        assert!(!keep[10]);
+        assert!(
+            (p.0 - 0.01).abs() < 1e-3 && p.1.abs() < 1e-3 && p.3 < 0.004,
+            "{p:?}"
+        );
+    }
 
     #[test]
     fn a_ballistic_arc_is_fitted_from_two_cameras_rays_and_bounces_meet_at_the_contact() {

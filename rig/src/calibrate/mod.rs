@@ -84,6 +84,8 @@ pub struct Report {
     pub plane_height_m: Option<f64>,
     /// The bounces lie near a line: only the tilt along it was fitted.
     pub plane_along_a_line: bool,
+    /// Bounce points left out of the plane fit as outliers.
+    pub plane_outliers: usize,
 }
 
 /// Each flight's states, smoothed in batch with these cameras.
@@ -437,12 +439,13 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
     let after = loo(&cams, &fl, &dets_shifted(&dets, &offsets), g);
     let bps = bounces(&cams, &fl, g);
     let pts: Vec<Vec3> = bps.iter().map(|b| b.2).collect();
-    // Fewer than five bounces fit any plane too well to be trusted.
-    let fitted = if pts.len() >= MIN_BOUNCES {
-        geometry::fit_plane_or_line(&pts, 0.5)
-    } else {
-        None
-    };
+    // Fewer than five bounces fit any plane too well to be trusted; a
+    // bounce more than max(3 sigma, 2 cm) off the others' plane is left out.
+    let robust = geometry::fit_plane_robust(&pts, 0.5, 0.02, MIN_BOUNCES);
+    let fitted = robust.as_ref().map(|r| r.0);
+    let plane_outliers = robust
+        .as_ref()
+        .map_or(0, |r| r.1.iter().filter(|k| !**k).count());
     let plane = fitted.map(|f| f.0);
     let radius = BallParams::default().radius;
     let frame = match (opts.level, plane) {
@@ -510,6 +513,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         plane_tilt_deg: plane.map(|(a, b, _, _)| (a * a + b * b).sqrt().atan().to_degrees()),
         plane_height_m: plane.map(|p| p.2 - radius),
         plane_along_a_line: fitted.is_some_and(|f| f.1),
+        plane_outliers,
     })
 }
 

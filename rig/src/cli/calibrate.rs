@@ -87,8 +87,13 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     }
     match (r.plane_rms_m, r.plane_tilt_deg, r.plane_height_m) {
         (Some(rms), Some(tilt), Some(h)) => println!(
-            "court plane over {} bounces: fit RMS {:.1} mm, tilt {:.2} deg, {:.3} m at the recorded origin{}",
-            r.bounce_points.len(),
+            "court plane over {} bounces{}: fit RMS {:.1} mm, tilt {:.2} deg, {:.3} m at the recorded origin{}",
+            r.bounce_points.len() - r.plane_outliers,
+            if r.plane_outliers > 0 {
+                format!(" ({} more left out as outliers)", r.plane_outliers)
+            } else {
+                String::new()
+            },
             rms * 1e3,
             tilt,
             h,
