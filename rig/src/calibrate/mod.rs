@@ -410,7 +410,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
                 .filter_map(|&(_, t, px)| {
                     fl.iter()
                         .find_map(|f| ball_at(f, t - off, g))
-                        .map(|(l, v)| Correspondence { px, l, v })
+                        .map(|(l, _)| Correspondence { px, l })
                 })
                 .collect();
             counts[i] = cs.len();
@@ -418,19 +418,18 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
                 continue;
             }
             let mut start = *cam;
-            if round == 0 && median_residual(cam, &cs, 0.0) > 15.0 {
+            if round == 0 && median_residual(cam, &cs) > 15.0 {
                 // The recorded pose explains too little: start afresh, and
                 // anchor to the fresh start.
                 if let Some(c) = ransac(cam, &cs, 8.0, 7 + cam.id as u64) {
-                    if median_residual(&c, &cs, 0.0) < median_residual(cam, &cs, 0.0) {
+                    if median_residual(&c, &cs) < median_residual(cam, &cs) {
                         start = c;
                         anchors[i] = c;
                         reinit[i] = true;
                     }
                 }
             }
-            let (c, _) = refine(&start, &anchors[i], &cs, false, &opts.priors);
-            *cam = c;
+            *cam = refine(&start, &anchors[i], &cs, &opts.priors);
         }
         write_session(session, &tmp, &cams, &offsets, &identity, "round")?;
         fl = flights(&tmp)?.0;

@@ -1,27 +1,26 @@
-//! One camera's pose (and clock offset) from 2D-3D correspondences: the
+//! One camera's pose (and focal length) from 2D-3D correspondences: the
 //! camera's detections during tracked flights against where the track put
 //! the ball at their stamps. Robust Levenberg-Marquardt (Cauchy, 2 px)
 //! anchored to the recorded pose by weak priors; when the recorded pose
 //! explains too little, a RANSAC of 6-point DLTs starts it instead.
 
 use ballrig_estimator::camera::Camera;
+use ballrig_estimator::fg::factors::projection;
 use ballrig_estimator::physics::{Mat3, Vec3};
-use nalgebra::{DMatrix, Matrix2x3, Rotation3, SMatrix, SVector, UnitQuaternion};
+use nalgebra::{DMatrix, Rotation3, SMatrix, SVector, UnitQuaternion};
 
 /// A detection of this camera and the track's ball at its stamp.
 #[derive(Clone, Copy, Debug)]
 pub struct Correspondence {
     pub px: [f64; 2],
-    /// Ball centre at the stamp, and its velocity (for the clock offset).
+    /// Ball centre at the stamp.
     pub l: Vec3,
-    pub v: Vec3,
 }
 
 #[derive(Clone, Copy, Debug)]
 pub struct Priors {
     pub rotation_rad: f64,
     pub center_m: f64,
-    pub offset_s: f64,
     /// Relative std of the focal length; None holds it fixed.
     pub focal_rel: Option<f64>,
 }
@@ -31,7 +30,6 @@ impl Default for Priors {
         Self {
             rotation_rad: 5f64.to_radians(),
             center_m: 0.5,
-            offset_s: 0.005,
             focal_rel: None,
         }
     }
@@ -39,43 +37,29 @@ impl Default for Priors {
 
 const CAUCHY_PX: f64 = 2.0;
 
-/// Parameters: rotation (3), centre (3), clock offset, focal scale.
-const NP: usize = 8;
-
-fn skew(v: &Vec3) -> Mat3 {
-    Mat3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
-}
+/// Parameters: rotation (3), centre (3), focal scale.
+const NP: usize = 7;
 
 /// Pixel residual and its Jacobian w.r.t. (rotation perturbation in the
-/// camera frame, centre, clock offset, relative focal-length change).
-fn residual(
-    cam: &Camera,
-    c: &Correspondence,
-    offset: f64,
-) -> Option<([f64; 2], SMatrix<f64, 2, NP>)> {
-    let l = c.l + c.v * offset;
-    let (px, j_world) = cam.project_with_jacobian(&l)?;
-    let r = cam.rotation.to_rotation_matrix().into_inner();
-    // d px / d p_camera = (d px / d p_world) R.
-    let j_c: Matrix2x3<f64> = j_world * r;
-    let pc = cam.to_camera(&l);
+/// camera frame, centre, relative focal-length change).
+fn residual(cam: &Camera, c: &Correspondence) -> Option<([f64; 2], SMatrix<f64, 2, NP>)> {
+    let (px, j_world) = cam.project_with_jacobian(&c.l)?;
     let mut j = SMatrix::<f64, 2, NP>::zeros();
-    j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(j_c * skew(&pc)));
-    j.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-j_world));
-    j.fixed_view_mut::<2, 1>(0, 6).copy_from(&(j_world * c.v));
+    j.fixed_view_mut::<2, 6>(0, 0)
+        .copy_from(&projection::pose_jacobian(cam, &c.l, &j_world));
     // px = f x_d + c: scaling both focal lengths by (1 + s) moves a pixel
     // away from the principal point in proportion.
     let k = &cam.intrinsics;
-    j[(0, 7)] = px[0] - k.cx;
-    j[(1, 7)] = px[1] - k.cy;
+    j[(0, 6)] = px[0] - k.cx;
+    j[(1, 6)] = px[1] - k.cy;
     Some(([px[0] - c.px[0], px[1] - c.px[1]], j))
 }
 
 /// Median pixel residual of the correspondences through `cam`.
-pub fn median_residual(cam: &Camera, cs: &[Correspondence], offset: f64) -> f64 {
+pub fn median_residual(cam: &Camera, cs: &[Correspondence]) -> f64 {
     let mut r: Vec<f64> = cs
         .iter()
-        .filter_map(|c| residual(cam, c, offset).map(|(r, _)| r[0].hypot(r[1])))
+        .filter_map(|c| residual(cam, c).map(|(r, _)| r[0].hypot(r[1])))
         .collect();
     if r.is_empty() {
         return f64::INFINITY;
@@ -84,34 +68,28 @@ pub fn median_residual(cam: &Camera, cs: &[Correspondence], offset: f64) -> f64 
     r[r.len() / 2]
 }
 
-/// Refines `start` (and the offset if `with_offset`) against `cs`, with
-/// priors centred on `anchor`.
-pub fn refine(
-    start: &Camera,
-    anchor: &Camera,
-    cs: &[Correspondence],
-    with_offset: bool,
-    priors: &Priors,
-) -> (Camera, f64) {
+/// Refines `start` against `cs`, with priors centred on `anchor`. (Clock
+/// offsets are searched separately, `super::clock`: with the pose free an
+/// offset and a shift along the flights explain the same pixels.)
+pub fn refine(start: &Camera, anchor: &Camera, cs: &[Correspondence], priors: &Priors) -> Camera {
     let mut cam = *start;
-    let mut offset = 0.0;
     let mut lambda = 1e-3;
-    let cost = |cam: &Camera, offset: f64| -> f64 {
+    let cost = |cam: &Camera| -> f64 {
         let mut s = 0.0;
         for c in cs {
-            if let Some((r, _)) = residual(cam, c, offset) {
+            if let Some((r, _)) = residual(cam, c) {
                 let e2 = (r[0] * r[0] + r[1] * r[1]) / (CAUCHY_PX * CAUCHY_PX);
                 s += (1.0 + e2).ln();
             }
         }
-        s * CAUCHY_PX * CAUCHY_PX + prior_cost(cam, anchor, offset, priors)
+        s * CAUCHY_PX * CAUCHY_PX + prior_cost(cam, anchor, priors)
     };
-    let mut current = cost(&cam, offset);
+    let mut current = cost(&cam);
     for _ in 0..50 {
         let mut h = SMatrix::<f64, NP, NP>::zeros();
         let mut g = SVector::<f64, NP>::zeros();
         for c in cs {
-            let Some((r, j)) = residual(&cam, c, offset) else {
+            let Some((r, j)) = residual(&cam, c) else {
                 continue;
             };
             let e2 = (r[0] * r[0] + r[1] * r[1]) / (CAUCHY_PX * CAUCHY_PX);
@@ -129,17 +107,14 @@ pub fn refine(
             h[(k + 3, k + 3)] += wc;
             g[k + 3] += wc * dc[k];
         }
-        let wo = priors.offset_s.powi(-2);
-        h[(6, 6)] += if with_offset { wo } else { 1e12 };
-        g[6] += wo * offset;
         // The focal prior is on the change from the anchor's focal length.
         let df = cam.intrinsics.fx / anchor.intrinsics.fx - 1.0;
         match priors.focal_rel {
             Some(sf) => {
-                h[(7, 7)] += sf.powi(-2);
-                g[7] += sf.powi(-2) * df;
+                h[(6, 6)] += sf.powi(-2);
+                g[6] += sf.powi(-2) * df;
             }
-            None => h[(7, 7)] += 1e12,
+            None => h[(6, 6)] += 1e12,
         }
         let mut improved = false;
         for _ in 0..8 {
@@ -152,11 +127,9 @@ pub fn refine(
                 continue;
             };
             let trial = apply(&cam, &step);
-            let trial_offset = if with_offset { offset + step[6] } else { 0.0 };
-            let c2 = cost(&trial, trial_offset);
+            let c2 = cost(&trial);
             if c2 < current {
                 cam = trial;
-                offset = trial_offset;
                 let done = current - c2 < 1e-9 * current.max(1.0);
                 current = c2;
                 lambda = (lambda * 0.3).max(1e-9);
@@ -169,14 +142,14 @@ pub fn refine(
             break;
         }
     }
-    (cam, offset)
+    cam
 }
 
 fn apply(cam: &Camera, step: &SVector<f64, NP>) -> Camera {
     let w = Vec3::new(step[0], step[1], step[2]);
     let mut k = cam.intrinsics;
-    k.fx *= 1.0 + step[7];
-    k.fy *= 1.0 + step[7];
+    k.fx *= 1.0 + step[6];
+    k.fy *= 1.0 + step[6];
     Camera {
         rotation: cam.rotation * UnitQuaternion::from_scaled_axis(w),
         center: cam.center + Vec3::new(step[3], step[4], step[5]),
@@ -191,12 +164,11 @@ fn delta(cam: &Camera, anchor: &Camera) -> (Vec3, Vec3) {
     (rel.scaled_axis(), cam.center - anchor.center)
 }
 
-fn prior_cost(cam: &Camera, anchor: &Camera, offset: f64, p: &Priors) -> f64 {
+fn prior_cost(cam: &Camera, anchor: &Camera, p: &Priors) -> f64 {
     let (dw, dc) = delta(cam, anchor);
     let df = cam.intrinsics.fx / anchor.intrinsics.fx - 1.0;
     dw.norm_squared() / p.rotation_rad.powi(2)
         + dc.norm_squared() / p.center_m.powi(2)
-        + (offset / p.offset_s).powi(2)
         + p.focal_rel.map_or(0.0, |s| (df / s).powi(2))
 }
 
@@ -274,7 +246,7 @@ pub fn ransac(cam: &Camera, cs: &[Correspondence], inlier_px: f64, seed: u64) ->
         };
         let inliers = cs
             .iter()
-            .filter(|x| residual(&c, x, 0.0).is_some_and(|(r, _)| r[0].hypot(r[1]) < inlier_px))
+            .filter(|x| residual(&c, x).is_some_and(|(r, _)| r[0].hypot(r[1]) < inlier_px))
             .count();
         if best.as_ref().is_none_or(|b| inliers > b.0) {
             best = Some((inliers, c));
@@ -283,7 +255,7 @@ pub fn ransac(cam: &Camera, cs: &[Correspondence], inlier_px: f64, seed: u64) ->
     let (_, c) = best?;
     let inl: Vec<&Correspondence> = cs
         .iter()
-        .filter(|x| residual(&c, x, 0.0).is_some_and(|(r, _)| r[0].hypot(r[1]) < inlier_px))
+        .filter(|x| residual(&c, x).is_some_and(|(r, _)| r[0].hypot(r[1]) < inlier_px))
         .collect();
     dlt(cam, &inl).or(Some(c))
 }
@@ -306,9 +278,8 @@ mod tests {
         Camera::looking_at(0, k, Vec3::new(-14.0, 4.0, 5.5), Vec3::new(0.0, 0.0, 1.0))
     }
 
-    fn points(cam: &Camera, offset: f64) -> Vec<Correspondence> {
-        // Balls flying across the court both ways, seen with a clock offset
-        // (one direction alone cannot tell an offset from a pose change).
+    fn points(cam: &Camera) -> Vec<Correspondence> {
+        // Balls flying across the court both ways.
         let flights = [
             (Vec3::new(-10.0, -1.0, 1.0), Vec3::new(25.0, 2.0, 6.0)),
             (Vec3::new(10.0, 2.0, 1.2), Vec3::new(-18.0, -3.0, 8.0)),
@@ -320,56 +291,55 @@ mod tests {
                 (0..100).map(move |i| {
                     let t = i as f64 * 0.007;
                     let a = Vec3::new(0.0, 0.0, -9.8);
-                    (l0 + v0 * t + a * (0.5 * t * t), v0 + a * t)
+                    l0 + v0 * t + a * (0.5 * t * t)
                 })
             })
-            .map(|(l, v)| {
-                let px = cam.project(&(l + v * offset)).unwrap();
-                Correspondence { px, l, v }
+            .map(|l| {
+                let px = cam.project(&l).unwrap();
+                Correspondence { px, l }
             })
             .collect()
     }
 
     #[test]
-    fn a_pose_off_by_a_degree_and_20_cm_is_recovered_with_the_clock_offset() {
+    fn a_pose_off_by_a_degree_and_20_cm_is_recovered() {
         let truth = camera();
-        let cs = points(&truth, 0.002);
+        let cs = points(&truth);
         let off = Camera {
             rotation: truth.rotation
                 * UnitQuaternion::from_scaled_axis(Vec3::new(0.015, -0.01, 0.005)),
             center: truth.center + Vec3::new(0.2, -0.1, 0.1),
             ..truth
         };
-        assert!(median_residual(&off, &cs, 0.0) > 10.0);
-        let (fit, offset) = refine(&off, &off, &cs, true, &Priors::default());
+        assert!(median_residual(&off, &cs) > 10.0);
+        let fit = refine(&off, &off, &cs, &Priors::default());
         assert!(
-            median_residual(&fit, &cs, offset) < 0.05,
+            median_residual(&fit, &cs) < 0.05,
             "{}",
-            median_residual(&fit, &cs, offset)
+            median_residual(&fit, &cs)
         );
-        assert!((offset - 0.002).abs() < 2e-4, "{offset}");
         assert!((fit.center - truth.center).norm() < 0.05);
     }
 
     #[test]
     fn a_focal_length_8_percent_short_is_recovered_with_the_pose() {
         let truth = camera();
-        let cs = points(&truth, 0.0);
+        let cs = points(&truth);
         let mut short = truth;
         short.intrinsics.fx *= 0.92;
         short.intrinsics.fy *= 0.92;
         short.center += Vec3::new(0.1, 0.05, -0.05);
-        assert!(median_residual(&short, &cs, 0.0) > 10.0);
-        let held = refine(&short, &short, &cs, false, &Priors::default()).0;
+        assert!(median_residual(&short, &cs) > 10.0);
+        let held = refine(&short, &short, &cs, &Priors::default());
         let priors = Priors {
             focal_rel: Some(0.2),
             ..Priors::default()
         };
-        let (fit, _) = refine(&short, &short, &cs, false, &priors);
-        let r = median_residual(&fit, &cs, 0.0);
+        let fit = refine(&short, &short, &cs, &priors);
+        let r = median_residual(&fit, &cs);
         assert!(r < 0.05, "{r} px with the focal length free");
         assert!(
-            median_residual(&held, &cs, 0.0) > 5.0 * r,
+            median_residual(&held, &cs) > 5.0 * r,
             "the pose alone cannot absorb it"
         );
         assert!((fit.intrinsics.fx / truth.intrinsics.fx - 1.0).abs() < 2e-3);
@@ -379,7 +349,7 @@ mod tests {
     #[test]
     fn ransac_finds_a_pose_far_from_the_recorded_one_despite_outliers() {
         let truth = camera();
-        let mut cs = points(&truth, 0.0);
+        let mut cs = points(&truth);
         for (i, c) in cs.iter_mut().enumerate().filter(|(i, _)| i % 4 == 0) {
             c.px = [100.0 + (i * 37 % 900) as f64, 50.0 + (i * 53 % 800) as f64];
         }
@@ -389,7 +359,7 @@ mod tests {
             ..truth
         };
         let start = ransac(&wrong, &cs, 5.0, 1).unwrap();
-        let (fit, _) = refine(&start, &start, &cs, false, &Priors::default());
+        let fit = refine(&start, &start, &cs, &Priors::default());
         assert!(
             (fit.center - truth.center).norm() < 0.05,
             "{:?}",

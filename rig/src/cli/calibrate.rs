@@ -51,7 +51,6 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             rotation_rad: args.prior_rotation_deg.to_radians(),
             center_m: args.prior_center_m,
             focal_rel: args.focal.then_some(args.prior_focal),
-            ..Priors::default()
         },
     };
     let r = calibrate(&args.session, &args.out, &opts)?;
