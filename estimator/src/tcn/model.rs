@@ -24,6 +24,12 @@ pub struct ModelMeta {
     /// topspin axis carries most of the error).
     #[serde(default)]
     pub validation_rmse_hz_per_component: Option<[f64; 3]>,
+    /// The prior's std is the validation RMSE times this: the validation
+    /// set's labels are the smoother's, not the spin the flight's model
+    /// sees (which decays, and which the model holds constant), so a prior
+    /// at the bare RMSE is overconfident. Chosen on held-out sessions.
+    #[serde(default = "one")]
+    pub prior_sigma_scale: f64,
     /// `shot`: the output is in the shot's frame (x along the ball's
     /// horizontal heading, z up) and is turned into the world by the
     /// heading; `world`: it is in the world frame already.
@@ -36,6 +42,10 @@ pub struct ModelMeta {
 
 fn world() -> String {
     "world".into()
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -99,12 +109,13 @@ impl SpinTcn {
             });
         }
         let positive = |x: f64| x.is_finite() && x > 0.0;
-        let sound =
-            positive(meta.validation_rmse_hz) && meta.input_std.iter().all(|s| positive(*s as f64));
+        let sound = positive(meta.validation_rmse_hz)
+            && positive(meta.prior_sigma_scale)
+            && meta.input_std.iter().all(|s| positive(*s as f64));
         if !sound {
             return Err(TcnError::Meta {
                 path: mp,
-                what: "validation_rmse_hz and input_std must be positive".into(),
+                what: "validation_rmse_hz, prior_sigma_scale and input_std must be positive".into(),
             });
         }
         let load = |e: TractError| TcnError::Load {
@@ -171,7 +182,7 @@ impl SpinTcn {
         };
         Ok(SpinPrior {
             mean,
-            sigma: sigma_hz * HZ,
+            sigma: sigma_hz * self.meta.prior_sigma_scale * HZ,
         })
     }
 }
