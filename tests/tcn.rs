@@ -90,6 +90,16 @@ fn a_model_without_its_json_or_with_a_wrong_shape_is_refused_by_name() {
     .unwrap();
     let e = run_fast(&opts, |_| {}).unwrap_err().to_string();
     assert!(e.contains("m.json") && e.contains("6x50"), "{e}");
+    std::fs::write(
+        dir.join("m.json"),
+        meta.replace("\"prior_sigma_scale\": 1.5", "\"prior_sigma_scale\": 0.0"),
+    )
+    .unwrap();
+    let e = run_fast(&opts, |_| {}).unwrap_err().to_string();
+    assert!(
+        e.contains("m.json") && e.contains("prior_sigma_scale"),
+        "{e}"
+    );
     std::fs::write(dir.join("m.json"), &meta).unwrap();
     std::fs::write(&onnx, b"not a model").unwrap();
     let e = run_fast(&opts, |_| {}).unwrap_err().to_string();
