@@ -13,7 +13,9 @@ landing RMSE by stage, first and second bounce, for both.
 
 GTSAM's time per detection is isam.update() plus the estimate of the newest
 L, V, W (its landing prediction, in Python, is not counted); ballrig's is its
-whole update including the landing prediction.
+whole update including the landing prediction. The Python landing
+prediction is first checked against ballrig's own on ballrig's states (the
+trace carries them), so the comparison measures the estimators.
 """
 import argparse
 import json
@@ -185,6 +187,12 @@ def main():
     trace = [json.loads(l) for l in open(tmp / "trace.jsonl")]
     doc = json.load(open(tmp / "tracks.json"))
     m = Model(doc["model"])
+    # The Python port of the landing prediction must say what ballrig said
+    # from the same state, or the comparison would measure the port.
+    port = [math.dist(predict(m, np.array(l["p"]), np.array(l["v"]), np.array(l["w"]))[0], l["first"])
+            for l in trace if l.get("first") is not None and l.get("bounces") == 0 and l.get("v") is not None
+            and predict(m, np.array(l["p"]), np.array(l["v"]), np.array(l["w"]))[0] is not None]
+    print(f"landing prediction port vs ballrig's own, same states: max {max(port) * 1e3:.3f} mm over {len(port)}")
     shots, bounces, ends = truth_of(a.session)
     epoch = doc["epoch_ns"]  # trace times are seconds from the session's first log time
     tracks = [t for t in doc["tracks"] if len(t["nodes"]) > 200]

@@ -67,6 +67,9 @@ pub fn trace_line(e: &Event) -> Option<Value> {
         "compute_ns": e.compute_ns,
         "first": est.and_then(|e| xy(e.first)), "second": est.and_then(|e| xy(e.second)),
         "p": est.map(|e| [e.state.p.x, e.state.p.y, e.state.p.z]),
+        "v": est.map(|e| [e.state.v.x, e.state.v.y, e.state.v.z]),
+        "w": est.map(|e| [e.state.w.x, e.state.w.y, e.state.w.z]),
+        "bounces": est.map(|e| e.bounces),
     }))
 }
 
