@@ -73,13 +73,11 @@ fn prior_cost(cams: &[Option<Camera>], anchors: &[Option<Camera>], p: &PosePrior
         .sum()
 }
 
-/// Solves the shot with poses fixed (`batch::solve`, for consistent
-/// states), then with poses, states and spins together by
-/// Levenberg-Marquardt.
-#[allow(clippy::too_many_arguments)] // the batch smoother's arguments and the priors
+/// From the shot solved with poses fixed (`batch::solve`, whose states
+/// are consistent with each other), solves poses, states and spins together
+/// by Levenberg-Marquardt.
 pub fn solve(
-    nodes: &[Node],
-    spins: Spins,
+    fixed: &BatchResult,
     cams: &[Option<Camera>],
     model: &Model,
     spin_mean: Vec3,
@@ -87,7 +85,6 @@ pub fn solve(
     priors: &PosePriors,
     cfg: &BatchConfig,
 ) -> Result<PosedResult, SolveError> {
-    let fixed = batch::solve(nodes, spins, cams, model, spin_mean, spin_sigma, cfg)?;
     // Pose blocks: one per camera that has a calibration.
     let index: Vec<Option<usize>> = {
         let mut k = 0;
@@ -115,7 +112,7 @@ pub fn solve(
         build(ar, nodes, w, &cx)
     };
     let anchors = cams.to_vec();
-    let (mut nodes, mut spins, mut cur) = (fixed.nodes, fixed.spins, cams.to_vec());
+    let (mut nodes, mut spins, mut cur) = (fixed.nodes.clone(), fixed.spins, cams.to_vec());
     let mut ar = Arrow::with_capacity(nodes.len());
     let mut cost = cost_of(&mut ar, &nodes, &spins, &cur).ok_or(SolveError::BehindCamera)?
         + prior_cost(&cur, &anchors, priors);

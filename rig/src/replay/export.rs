@@ -117,10 +117,9 @@ pub fn export_tracks(
             &BatchConfig::default(),
         )
         .ok();
-        let posed = poses.and_then(|pr| {
+        let posed = poses.zip(b.as_ref()).and_then(|(pr, fixed)| {
             poses::solve(
-                &t.nodes,
-                t.spins,
+                fixed,
                 &all,
                 &model,
                 t.spin_mean,
@@ -135,7 +134,7 @@ pub fn export_tracks(
             "first_sigma_l": BatchConfig::default().first_sigma_l, "first_sigma_v": BatchConfig::default().first_sigma_v,
             "nodes": t.nodes.iter().map(|n| json!({"t": n.t, "cam": n.cam, "u": n.px[0], "v": n.px[1], "seg": n.seg, "x": n.x.as_slice()})).collect::<Vec<_>>(),
             "spins": t.spins.iter().map(v3).collect::<Vec<_>>(),
-            "batch": b.map(|b| batch_json(&b)),
+            "batch": b.as_ref().map(batch_json),
             "batch_poses": posed.map(|p| {
                 let mut j = batch_json(&p.batch);
                 j["cameras"] = p.cameras.iter().flatten().map(camera_json).collect();
