@@ -180,6 +180,7 @@ def main():
     ap.add_argument("session", nargs="?", default=str(ROOT / "fixtures/default.mcap"))
     ap.add_argument("--shots", type=int, default=3)
     ap.add_argument("--ballrig", default=str(ROOT / "target/release/ballrig"))
+    ap.add_argument("--json", help="also write the per-shot landing RMSE by stage here")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp())
     subprocess.run([a.ballrig, "replay", a.session, "--fast", "--trace", str(tmp / "trace.jsonl"),
@@ -197,6 +198,7 @@ def main():
     epoch = doc["epoch_ns"]  # trace times are seconds from the session's first log time
     tracks = [t for t in doc["tracks"] if len(t["nodes"]) > 200]
     rows = {"ballrig": {"lat": [], "first": [], "second": []}, "gtsam": {"lat": [], "first": [], "second": []}}
+    per_shot = []
     dropped_total = 0
     for sid in sorted(shots)[: a.shots]:
         t_start, t_end = shots[sid], ends[sid]
@@ -216,6 +218,8 @@ def main():
                 return None if p is None else float(np.linalg.norm(np.array(p) - truth))
             rows["ballrig"][key].append(stage_rmse([err(l[key]) for _, l in lines]))
             rows["gtsam"][key].append(stage_rmse([err(stated.get(i, (None, None))[which]) if stated.get(i) else None for i, _ in lines]))
+            per_shot.append({"shot": sid, "landing": key, "ballrig": rows["ballrig"][key][-1],
+                             "gtsam": rows["gtsam"][key][-1]})
         print(f"shot {sid}: {len(times)} detections through iSAM2 ({dropped} out of stamp order dropped)", flush=True)
 
     def mean_stage(per_shot):
@@ -225,6 +229,8 @@ def main():
             out.append(sum(v) / len(v) if v else None)
         return out
 
+    if a.json:
+        json.dump({"session": a.session, "shots": per_shot}, open(a.json, "w"), indent=1)
     f = lambda x: "-" if x is None else f"{x:.4f}"
     print(f"\n{a.session}, first {a.shots} shots; one run, this machine")
     print(f"{'':10} {'median us':>10} {'p99 us':>10} {'max us':>10}")

@@ -52,6 +52,8 @@ fn a_miscalibrated_session_is_refined_back_to_its_truth() {
         .arg(&out)
         .arg("--json")
         .arg(&json)
+        .arg("--residuals")
+        .arg(tmp("residuals.csv"))
         .output()
         .unwrap();
     println!("{}", String::from_utf8_lossy(&o.stdout));
@@ -67,6 +69,29 @@ fn a_miscalibrated_session_is_refined_back_to_its_truth() {
             after <= 2.0,
             "{name}: leave-one-out median {after} px after"
         );
+    }
+    // The residuals file holds the detections the "after" figures are of.
+    let csv = std::fs::read_to_string(tmp("residuals.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("camera,t_s,u,v,u_loo,v_loo,du_px_s,dv_px_s")
+    );
+    let mut per_cam: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+    for l in lines {
+        let f: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+        per_cam
+            .entry(format!("camera_{}", f[0]))
+            .or_default()
+            .push((f[2] - f[4]).hypot(f[3] - f[5]));
+    }
+    for (name, v) in &mut per_cam {
+        let c = &rep["cameras"][name.as_str()]["after"];
+        assert_eq!(v.len() as u64, c["n"].as_u64().unwrap(), "{name}");
+        v.sort_by(f64::total_cmp);
+        let med = v[((v.len() - 1) as f64 * 0.5).round() as usize];
+        let want = c["median"].as_f64().unwrap();
+        assert!((med - want).abs() < 0.01, "{name}: {med} vs {want}");
     }
     let before3 = rep["cameras"]["camera_3"]["before"]["median"]
         .as_f64()

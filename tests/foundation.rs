@@ -83,6 +83,22 @@ fn info_reads_the_default_fixture_cleanly() {
     }
 }
 
+#[test]
+fn a_reader_that_goes_away_ends_the_output_quietly() {
+    // `ballrig info ... | head -1`: the pipe closes before ballrig writes.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .args(["info", "fixtures/default.mcap"])
+        .current_dir(root())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+}
+
 /// A small session written with the mcap crate directly, so tests can put
 /// anything in it. Camera 0 is calibrated; `bad` adds the faulty parts.
 fn write_session(

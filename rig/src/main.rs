@@ -41,6 +41,13 @@ enum Command {
 }
 
 fn main() {
+    // Like any Unix tool, end quietly when the reader of stdout goes away
+    // (`ballrig calibrate ... | head`) instead of panicking in println!;
+    // results files are written to survive a kill, so they survive this.
+    // SAFETY: called before any thread exists; SIG_DFL is always valid.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(a) => cli::simulate::run(a),

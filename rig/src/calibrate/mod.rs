@@ -22,6 +22,7 @@ pub mod resection;
 use crate::replay::{collect_tracks, ReplayOptions};
 use crate::session::{Payload, SessionReader, SessionWriter};
 use crate::truth::SessionTruth;
+use anyhow::Context;
 use ballrig_estimator::camera::{by_id, Camera};
 use ballrig_estimator::fg::batch::{self, BatchConfig};
 use ballrig_estimator::fg::system::Node;
@@ -41,6 +42,20 @@ pub struct Options {
     pub rounds: usize,
     pub level: bool,
     pub priors: Priors,
+    /// Write each detection's leave-one-out residual after calibrating
+    /// (CSV) here.
+    pub residuals: Option<PathBuf>,
+}
+
+/// One detection's leave-one-out residual: where the other cameras put the
+/// ball, reprojected, and how fast the ball moved in the image there.
+#[derive(Clone, Copy, Debug)]
+pub struct Residual {
+    pub cam: u8,
+    pub t: f64,
+    pub px: [f64; 2],
+    pub predicted: [f64; 2],
+    pub image_velocity: [f64; 2],
 }
 
 /// Leave-one-out residual of a camera: median and p90 (px), and how many.
@@ -158,6 +173,7 @@ fn loo(
     fl: &[Vec<Node>],
     dets: &[(u8, f64, [f64; 2])],
     g: f64,
+    mut rows: Option<&mut Vec<Residual>>,
 ) -> BTreeMap<u8, Loo> {
     let all = by_id(cams);
     let rays = geometry::flight_rays(&all, fl);
@@ -174,10 +190,21 @@ fn loo(
             .filter(|r| r.cam != cam && (r.t - t).abs() <= 0.02)
             .copied()
             .collect();
-        let Some((l0, _)) = fit_ballistic(&near, t, g) else {
+        let Some((l0, v0)) = fit_ballistic(&near, t, g) else {
             continue;
         };
         if let Some(p) = c.project(&l0) {
+            if let Some(rows) = rows.as_deref_mut() {
+                // NaN where the ball 1 ms on would leave the image model.
+                let q = c.project(&(l0 + v0 * 1e-3)).unwrap_or([f64::NAN; 2]);
+                rows.push(Residual {
+                    cam,
+                    t,
+                    px,
+                    predicted: p,
+                    image_velocity: [(q[0] - p[0]) * 1e3, (q[1] - p[1]) * 1e3],
+                });
+            }
             res.entry(cam)
                 .or_default()
                 .push((p[0] - px[0]).hypot(p[1] - px[1]));
@@ -375,7 +402,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         "{}: no flight tracked with the recorded calibration: nothing to calibrate against",
         session.display()
     );
-    let before = loo(&recorded, &fl0, &dets, g);
+    let before = loo(&recorded, &fl0, &dets, g, None);
     let mut cams = recorded.clone();
     let mut offsets: BTreeMap<u8, f64> = BTreeMap::new();
     let mut anchors = recorded.clone();
@@ -435,7 +462,17 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         fl = flights(&tmp)?.0;
         anyhow::ensure!(!fl.is_empty(), "round {round}: no flight tracked");
     }
-    let after = loo(&cams, &fl, &dets_shifted(&dets, &offsets), g);
+    let mut rows = Vec::new();
+    let after = loo(
+        &cams,
+        &fl,
+        &dets_shifted(&dets, &offsets),
+        g,
+        Some(&mut rows),
+    );
+    if let Some(path) = &opts.residuals {
+        write_residuals(path, &rows)?;
+    }
     let bps = bounces(&cams, &fl, g);
     let pts: Vec<Vec3> = bps.iter().map(|b| b.2).collect();
     // Fewer than five bounces fit any plane too well to be trusted; a
@@ -523,4 +560,29 @@ fn dets_shifted(
     dets.iter()
         .map(|&(c, t, px)| (c, t - offsets.get(&c).copied().unwrap_or(0.0), px))
         .collect()
+}
+
+/// The leave-one-out residuals as CSV, one detection per line.
+fn write_residuals(path: &Path, rows: &[Residual]) -> anyhow::Result<()> {
+    use std::io::Write;
+    let ctx = || format!("{}", path.display());
+    let mut w = std::io::BufWriter::new(std::fs::File::create(path).with_context(ctx)?);
+    writeln!(w, "camera,t_s,u,v,u_loo,v_loo,du_px_s,dv_px_s").with_context(ctx)?;
+    for r in rows {
+        writeln!(
+            w,
+            "{},{:.6},{:.3},{:.3},{:.3},{:.3},{:.1},{:.1}",
+            r.cam,
+            r.t,
+            r.px[0],
+            r.px[1],
+            r.predicted[0],
+            r.predicted[1],
+            r.image_velocity[0],
+            r.image_velocity[1]
+        )
+        .with_context(ctx)?;
+    }
+    w.flush().with_context(ctx)?;
+    Ok(())
 }

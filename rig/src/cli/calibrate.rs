@@ -30,6 +30,11 @@ pub struct Args {
     /// Weak prior on the focal length: relative std.
     #[arg(long, default_value_t = 0.05)]
     pub prior_focal: f64,
+    /// Write each detection's leave-one-out residual after calibrating
+    /// here (CSV: camera, time, pixel, the other cameras' reprojection,
+    /// the ball's image velocity).
+    #[arg(long)]
+    pub residuals: Option<PathBuf>,
     /// Write the report (per camera, flights, plane) as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -52,6 +57,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             center_m: args.prior_center_m,
             focal_rel: args.focal.then_some(args.prior_focal),
         },
+        residuals: args.residuals.clone(),
     };
     let r = calibrate(&args.session, &args.out, &opts)?;
     println!("leave-one-out residual (px)   before: median      p90      n   after: median      p90      n   moved deg / m   clock ms");
