@@ -79,7 +79,7 @@ fn the_real_recording_imports_reads_and_replays_against_hindsight_truth() {
             .arg(&input)
             .arg("--out")
             .arg(&out)
-            .args(["--rounds", rounds, "--json"])
+            .args(["--rounds", rounds, "--reconcile", "--json"])
             .arg(&rep)
             .output()
             .unwrap();
@@ -95,14 +95,18 @@ fn the_real_recording_imports_reads_and_replays_against_hindsight_truth() {
         );
         input = out;
     }
-    // Measured: cameras 2-5 from 52-92 px to 2.6-3.2 px; every camera
-    // under 8 px after (the 2 px is not reached yet).
+    // Measured: cameras 2-5 from 52-92 px to 1.0-1.4 px, every camera
+    // 0.95-1.41 px (p90 2.0-2.5) after the two passes.
     for cam in 0..6 {
         let name = format!("camera_{cam}");
         let after = reports[1]["cameras"][&name]["after"]["median"]
             .as_f64()
             .unwrap();
-        assert!(after < 8.0, "{name}: {after} px after calibration");
+        assert!(after <= 2.0, "{name}: {after} px after calibration");
+        let p90 = reports[1]["cameras"][&name]["after"]["p90"]
+            .as_f64()
+            .unwrap();
+        assert!(p90 <= 4.0, "{name}: p90 {p90} px after calibration");
         if cam >= 2 {
             let before = reports[0]["cameras"][&name]["before"]["median"]
                 .as_f64()
@@ -111,10 +115,9 @@ fn the_real_recording_imports_reads_and_replays_against_hindsight_truth() {
         }
     }
     assert!(reports[1]["bounce_points"].as_array().unwrap().len() >= 8);
-    // The bounces between flights come from two ballistic arcs meeting and
-    // carry a few cm of height noise: measured 34 mm over 10 (14 mm before
-    // the smoother's re-folds changed which flights pass 1 tracked).
-    assert!(reports[1]["plane_rms_m"].as_f64().unwrap() < 0.05);
+    // The bounces come from two ballistic arcs meeting: measured 4.7 mm
+    // over 10 once the camera groups agree (34 mm before `--reconcile`).
+    assert!(reports[1]["plane_rms_m"].as_f64().unwrap() < 0.015);
     let used = |path: &std::path::Path, est: &str| {
         let j = dir.join(format!("{est}.json"));
         let r = Command::new(env!("CARGO_BIN_EXE_ballrig"))

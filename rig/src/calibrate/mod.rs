@@ -1,19 +1,19 @@
 //! `ballrig calibrate`: the ball as a moving landmark. Each flight the
-//! factor graph tracks (smoothed in batch) says where the ball was at every
-//! stamp; each camera's detections during the flights against those
-//! positions refine its pose (and, optionally, its focal length) by robust
-//! resection anchored to the recorded calibration; the flights are then
-//! tracked again with the refined cameras, a few rounds. The bounces, found
+//! factor graph tracks (smoothed in batch) says which detections are the
+//! ball; each camera's detections during the flights, against where the
+//! other cameras' views put the ball at their stamps, refine its pose (and,
+//! optionally, its focal length) by robust resection anchored to the
+//! recorded calibration; the flights are then tracked again with the
+//! refined cameras, a few rounds. The bounces, found
 //! from the detections' rays alone (two ballistic arcs meeting), give the
 //! court plane, and the world is levelled so the court is z = 0, z up.
 //! Clock offsets, when asked for, are searched first in each round
 //! (`clock`), against the other cameras' rays.
 //!
 //! Why resection rounds rather than one joint adjustment of cameras and
-//! ball states: the ball's states are already the batch smoother's optimum
-//! for given cameras, and the cameras decouple given the ball, so each
-//! round is exact block-coordinate descent on the same robust objective,
-//! with 7x7 systems instead of one sparse system over every state.
+//! ball states: the cameras decouple given the ball, so each round is
+//! block-coordinate descent with 7x7 systems instead of one sparse system
+//! over every state.
 
 pub mod clock;
 pub mod geometry;
@@ -42,6 +42,8 @@ pub struct Options {
     pub rounds: usize,
     pub level: bool,
     pub priors: Priors,
+    /// Resect against the other cameras' views first (see `flight_views`).
+    pub reconcile: bool,
     /// Write each detection's leave-one-out residual after calibrating
     /// (CSV) here.
     pub residuals: Option<PathBuf>,
@@ -429,15 +431,26 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
                 &clock::Search::default(),
             );
         }
+        // With `reconcile`, the first half of the rounds resect each
+        // camera against the other cameras' views, which reconciles groups
+        // of cameras that disagree (see `flight_views`); the rest, and
+        // every round without it, against the smoothed flights: more
+        // precise once every camera's views are in them, and steadier in
+        // the gauge the priors hold (on the simulated rig, views-only
+        // rounds let a side's cameras drift 10 cm together).
+        let views = (opts.reconcile && round < opts.rounds.div_ceil(2))
+            .then(|| flight_views(&cams, &fl, &dets_shifted(&dets, &offsets), g));
         for (i, cam) in cams.iter_mut().enumerate() {
             let off = offsets.get(&cam.id).copied().unwrap_or(0.0);
             let cs: Vec<Correspondence> = dets
                 .iter()
                 .filter(|d| d.0 == cam.id)
                 .filter_map(|&(_, t, px)| {
-                    fl.iter()
-                        .find_map(|f| ball_at(f, t - off, g))
-                        .map(|(l, _)| Correspondence { px, l })
+                    match &views {
+                        Some(v) => other_views_point(&fl, v, cam.id, t - off, g),
+                        None => fl.iter().find_map(|f| ball_at(f, t - off, g)).map(|b| b.0),
+                    }
+                    .map(|l| Correspondence { px, l })
                 })
                 .collect();
             counts[i] = cs.len();
@@ -585,4 +598,70 @@ fn write_residuals(path: &Path, rows: &[Residual]) -> anyhow::Result<()> {
     }
     w.flush().with_context(ctx)?;
     Ok(())
+}
+
+/// Every detection of each flight's span whose ray passes within 1.5 m of
+/// the flight's ball, also the ones the tracker gated out: where one group
+/// of cameras disagrees with the group that started the track (on the real
+/// recording, the three cameras near the launch against the three 30 m
+/// away, by up to 300 px), the tracker keeps the first group's view only,
+/// and resection against those states could never reconcile the two.
+fn flight_views(
+    cams: &[Camera],
+    fl: &[Vec<Node>],
+    dets: &[(u8, f64, [f64; 2])],
+    g: f64,
+) -> Vec<Vec<Ray>> {
+    let all = by_id(cams);
+    fl.iter()
+        .map(|f| {
+            dets.iter()
+                .filter_map(|&(cam, t, px)| {
+                    let c = all[cam as usize].as_ref()?;
+                    let (l, _) = ball_at(f, t, g)?;
+                    let r = ray(c, &px, t);
+                    let d = (l - r.origin) - r.dir * r.dir.dot(&(l - r.origin));
+                    (d.norm() < 1.5).then_some(r)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The ball at `t` as the other cameras' views (+-20 ms) put it: a
+/// ballistic fit to their rays, rays more than max(3 x median, 2 cm) off
+/// dropped three times over. Each camera is resected against where the
+/// others see the ball, never against states it helped make, and the
+/// views closest to the ball fix its depth: the rays are compared in
+/// metres.
+fn other_views_point(
+    fl: &[Vec<Node>],
+    views: &[Vec<Ray>],
+    cam: u8,
+    t: f64,
+    g: f64,
+) -> Option<Vec3> {
+    let k = fl
+        .iter()
+        .position(|f| t >= f[0].t && t <= f[f.len() - 1].t)?;
+    let mut near: Vec<Ray> = views[k]
+        .iter()
+        .filter(|r| r.cam != cam && (r.t - t).abs() <= 0.02)
+        .copied()
+        .collect();
+    let mut fit = fit_ballistic(&near, t, g)?;
+    for _ in 0..3 {
+        let dist = |r: &Ray| {
+            let tau = r.t - t;
+            let l = fit.0 + fit.1 * tau + Vec3::new(0.0, 0.0, -0.5 * g * tau * tau);
+            let o = l - r.origin;
+            (o - r.dir * r.dir.dot(&o)).norm()
+        };
+        let mut d: Vec<f64> = near.iter().map(dist).collect();
+        let med = quantile(&mut d, 0.5)?;
+        let keep = (3.0 * med).max(0.02);
+        near.retain(|r| dist(r) <= keep);
+        fit = fit_ballistic(&near, t, g)?;
+    }
+    Some(fit.0)
 }

@@ -30,6 +30,11 @@ pub struct Args {
     /// Weak prior on the focal length: relative std.
     #[arg(long, default_value_t = 0.05)]
     pub prior_focal: f64,
+    /// First resect each camera against where the other cameras see the
+    /// ball, also their views the tracker gated out: for rigs where one
+    /// group of cameras disagrees with another (the real recording).
+    #[arg(long)]
+    pub reconcile: bool,
     /// Write each detection's leave-one-out residual after calibrating
     /// here (CSV: camera, time, pixel, the other cameras' reprojection,
     /// the ball's image velocity).
@@ -58,6 +63,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             focal_rel: args.focal.then_some(args.prior_focal),
         },
         residuals: args.residuals.clone(),
+        reconcile: args.reconcile,
     };
     let r = calibrate(&args.session, &args.out, &opts)?;
     println!("leave-one-out residual (px)   before: median      p90      n   after: median      p90      n   moved deg / m   clock ms");
