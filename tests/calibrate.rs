@@ -16,10 +16,14 @@ fn tmp(name: &str) -> PathBuf {
     dir.join(name)
 }
 
-#[test]
-fn a_miscalibrated_session_is_refined_back_to_its_truth() {
-    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap");
-    let bad = tmp("bad.mcap");
+fn default_fixture() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap")
+}
+
+/// The default fixture with camera 3 turned and camera 1 moved.
+fn miscalibrated(name: &str) -> PathBuf {
+    let src = default_fixture();
+    let bad = tmp(name);
     let mut r = SessionReader::open(&src).unwrap();
     let mut w = SessionWriter::create(&bad, &r.metadata.clone()).unwrap();
     while let Some(mut rec) = r.next() {
@@ -43,6 +47,13 @@ fn a_miscalibrated_session_is_refined_back_to_its_truth() {
         w.write_record(&rec).unwrap();
     }
     w.finish().unwrap();
+    bad
+}
+
+#[test]
+fn a_miscalibrated_session_is_refined_back_to_its_truth() {
+    let src = default_fixture();
+    let bad = miscalibrated("bad.mcap");
     let out = tmp("refined.mcap");
     let json = tmp("report.json");
     let o = Command::new(env!("CARGO_BIN_EXE_ballrig"))
@@ -137,4 +148,38 @@ fn a_miscalibrated_session_is_refined_back_to_its_truth() {
         b < a * 1.15 + 0.01,
         "second landing stage 3: {b:.3} vs {a:.3} m"
     );
+}
+
+#[test]
+fn reconciling_against_the_other_cameras_views_also_refines_it() {
+    // `--reconcile` (the real recording's camera groups disagree) must not
+    // cost a consistent rig its calibration.
+    let bad = miscalibrated("bad-reconcile.mcap");
+    let json = tmp("reconcile.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .arg("calibrate")
+        .arg(&bad)
+        .arg("--out")
+        .arg(tmp("reconciled.mcap"))
+        .args(["--reconcile", "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    println!("{}", String::from_utf8_lossy(&o.stdout));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for (name, c) in rep["cameras"].as_object().unwrap() {
+        if c["after"]["n"] == 0 {
+            continue;
+        }
+        let after = c["after"]["median"].as_f64().unwrap();
+        assert!(
+            after <= 2.0,
+            "{name}: leave-one-out median {after} px after"
+        );
+    }
+    let r = &rep["cameras"]["camera_3"];
+    assert!(r["before"]["median"].as_f64().unwrap() > 5.0);
+    assert!(r["rotation_change_deg"].as_f64().unwrap() > 1.5, "{r}");
 }
