@@ -7,7 +7,7 @@
 
 use rig::replay::{read_cameras, run_fast, ReplayOptions};
 use rig::session::{Payload, SessionReader, SessionWriter};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn tmp(name: &str) -> PathBuf {
@@ -50,37 +50,50 @@ fn miscalibrated(name: &str) -> PathBuf {
     bad
 }
 
+/// Runs `ballrig calibrate BAD --out OUT ARGS` (ARGS with `--json FILE`)
+/// and returns its report.
+fn calibrate(bad: &Path, out: &Path, args: &[&str]) -> serde_json::Value {
+    let o = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .arg("calibrate")
+        .arg(bad)
+        .arg("--out")
+        .arg(out)
+        .args(args)
+        .output()
+        .unwrap();
+    println!("{}", String::from_utf8_lossy(&o.stdout));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json = args[args.iter().position(|a| *a == "--json").unwrap() + 1];
+    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+}
+
+fn every_camera_within(rep: &serde_json::Value, px: f64) {
+    for (name, c) in rep["cameras"].as_object().unwrap() {
+        if c["after"]["n"] == 0 {
+            continue; // the pose camera sees no ball
+        }
+        let after = c["after"]["median"].as_f64().unwrap();
+        assert!(after <= px, "{name}: leave-one-out median {after} px after");
+    }
+}
+
 #[test]
 fn a_miscalibrated_session_is_refined_back_to_its_truth() {
     let src = default_fixture();
     let bad = miscalibrated("bad.mcap");
     let out = tmp("refined.mcap");
     let json = tmp("report.json");
-    let o = Command::new(env!("CARGO_BIN_EXE_ballrig"))
-        .args(["calibrate"])
-        .arg(&bad)
-        .arg("--out")
-        .arg(&out)
-        .arg("--json")
-        .arg(&json)
-        .arg("--residuals")
-        .arg(tmp("residuals.csv"))
-        .output()
-        .unwrap();
-    println!("{}", String::from_utf8_lossy(&o.stdout));
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let rep: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    for (name, c) in rep["cameras"].as_object().unwrap() {
-        if c["after"]["n"] == 0 {
-            continue; // the pose camera sees no ball
-        }
-        let after = c["after"]["median"].as_f64().unwrap();
-        assert!(
-            after <= 2.0,
-            "{name}: leave-one-out median {after} px after"
-        );
-    }
+    let rep = calibrate(
+        &bad,
+        &out,
+        &[
+            "--json",
+            json.to_str().unwrap(),
+            "--residuals",
+            tmp("residuals.csv").to_str().unwrap(),
+        ],
+    );
+    every_camera_within(&rep, 2.0);
     // The residuals file holds the detections the "after" figures are of.
     let csv = std::fs::read_to_string(tmp("residuals.csv")).unwrap();
     let mut lines = csv.lines();
@@ -156,29 +169,12 @@ fn reconciling_against_the_other_cameras_views_also_refines_it() {
     // cost a consistent rig its calibration.
     let bad = miscalibrated("bad-reconcile.mcap");
     let json = tmp("reconcile.json");
-    let o = Command::new(env!("CARGO_BIN_EXE_ballrig"))
-        .arg("calibrate")
-        .arg(&bad)
-        .arg("--out")
-        .arg(tmp("reconciled.mcap"))
-        .args(["--reconcile", "--json"])
-        .arg(&json)
-        .output()
-        .unwrap();
-    println!("{}", String::from_utf8_lossy(&o.stdout));
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let rep: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    for (name, c) in rep["cameras"].as_object().unwrap() {
-        if c["after"]["n"] == 0 {
-            continue;
-        }
-        let after = c["after"]["median"].as_f64().unwrap();
-        assert!(
-            after <= 2.0,
-            "{name}: leave-one-out median {after} px after"
-        );
-    }
+    let rep = calibrate(
+        &bad,
+        &tmp("reconciled.mcap"),
+        &["--reconcile", "--json", json.to_str().unwrap()],
+    );
+    every_camera_within(&rep, 2.0);
     let r = &rep["cameras"]["camera_3"];
     assert!(r["before"]["median"].as_f64().unwrap() > 5.0);
     assert!(r["rotation_change_deg"].as_f64().unwrap() > 1.5, "{r}");
