@@ -190,9 +190,9 @@ def main():
     m = Model(doc["model"])
     # The Python port of the landing prediction must say what ballrig said
     # from the same state, or the comparison would measure the port.
-    port = [math.dist(predict(m, np.array(l["p"]), np.array(l["v"]), np.array(l["w"]))[0], l["first"])
-            for l in trace if l.get("first") is not None and l.get("bounces") == 0 and l.get("v") is not None
-            and predict(m, np.array(l["p"]), np.array(l["v"]), np.array(l["w"]))[0] is not None]
+    ours = [(predict(m, np.array(l["p"]), np.array(l["v"]), np.array(l["w"]))[0], l["first"])
+            for l in trace if l.get("first") is not None and l.get("bounces") == 0 and l.get("v") is not None]
+    port = [math.dist(a, b) for a, b in ours if a is not None]
     print(f"landing prediction port vs ballrig's own, same states: max {max(port) * 1e3:.3f} mm over {len(port)}")
     shots, bounces, ends = truth_of(a.session)
     epoch = doc["epoch_ns"]  # trace times are seconds from the session's first log time
