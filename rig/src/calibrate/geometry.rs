@@ -16,6 +16,14 @@ pub struct Ray {
     pub cam: u8,
 }
 
+impl Ray {
+    /// Distance of `p` from the ray's line, m.
+    pub fn distance(&self, p: &Vec3) -> f64 {
+        let o = p - self.origin;
+        (o - self.dir * self.dir.dot(&o)).norm()
+    }
+}
+
 pub fn ray(cam: &Camera, px: &[f64; 2], t: f64) -> Ray {
     Ray {
         origin: cam.center,

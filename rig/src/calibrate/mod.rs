@@ -25,6 +25,7 @@ use crate::truth::SessionTruth;
 use anyhow::Context;
 use ballrig_estimator::camera::{by_id, Camera};
 use ballrig_estimator::fg::batch::{self, BatchConfig};
+use ballrig_estimator::fg::init::Ballistic;
 use ballrig_estimator::fg::system::Node;
 use ballrig_estimator::physics::{BallParams, Vec3};
 use geometry::{fit_ballistic, ray, Ray};
@@ -159,6 +160,19 @@ fn ball_at(f: &[Node], t: f64, g: f64) -> Option<(Vec3, Vec3)> {
     Some((n.l() + n.v() * dt + a * (0.5 * dt * dt), n.v() + a * dt))
 }
 
+/// The flight whose span holds `t`.
+fn flight_of(fl: &[Vec<Node>], t: f64) -> Option<usize> {
+    fl.iter().position(|f| t >= f[0].t && t <= f[f.len() - 1].t)
+}
+
+/// The rays of cameras other than `cam` within 20 ms of `t`.
+fn others_near(rays: &[Ray], cam: u8, t: f64) -> Vec<Ray> {
+    rays.iter()
+        .filter(|r| r.cam != cam && (r.t - t).abs() <= 0.02)
+        .copied()
+        .collect()
+}
+
 fn quantile(v: &mut [f64], q: f64) -> Option<f64> {
     if v.is_empty() {
         return None;
@@ -184,14 +198,10 @@ fn loo(
         let Some(c) = all[cam as usize].as_ref() else {
             continue;
         };
-        let Some(k) = fl.iter().position(|f| t >= f[0].t && t <= f[f.len() - 1].t) else {
+        let Some(k) = flight_of(fl, t) else {
             continue;
         };
-        let near: Vec<Ray> = rays[k]
-            .iter()
-            .filter(|r| r.cam != cam && (r.t - t).abs() <= 0.02)
-            .copied()
-            .collect();
+        let near = others_near(&rays[k], cam, t);
         let Some((l0, v0)) = fit_ballistic(&near, t, g) else {
             continue;
         };
@@ -481,7 +491,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         &fl,
         &dets_shifted(&dets, &offsets),
         g,
-        Some(&mut rows),
+        opts.residuals.as_ref().map(|_| &mut rows),
     );
     if let Some(path) = &opts.residuals {
         write_residuals(path, &rows)?;
@@ -603,7 +613,7 @@ fn write_residuals(path: &Path, rows: &[Residual]) -> anyhow::Result<()> {
 /// Every detection of each flight's span whose ray passes within 1.5 m of
 /// the flight's ball, also the ones the tracker gated out: where one group
 /// of cameras disagrees with the group that started the track (on the real
-/// recording, the three cameras near the launch against the three 30 m
+/// recording, the three cameras near the launch against the three 27 m
 /// away, by up to 300 px), the tracker keeps the first group's view only,
 /// and resection against those states could never reconcile the two.
 fn flight_views(
@@ -620,8 +630,7 @@ fn flight_views(
                     let c = all[cam as usize].as_ref()?;
                     let (l, _) = ball_at(f, t, g)?;
                     let r = ray(c, &px, t);
-                    let d = (l - r.origin) - r.dir * r.dir.dot(&(l - r.origin));
-                    (d.norm() < 1.5).then_some(r)
+                    (r.distance(&l) < 1.5).then_some(r)
                 })
                 .collect()
         })
@@ -641,26 +650,22 @@ fn other_views_point(
     t: f64,
     g: f64,
 ) -> Option<Vec3> {
-    let k = fl
-        .iter()
-        .position(|f| t >= f[0].t && t <= f[f.len() - 1].t)?;
-    let mut near: Vec<Ray> = views[k]
-        .iter()
-        .filter(|r| r.cam != cam && (r.t - t).abs() <= 0.02)
-        .copied()
-        .collect();
+    let mut near = others_near(&views[flight_of(fl, t)?], cam, t);
     let mut fit = fit_ballistic(&near, t, g)?;
     for _ in 0..3 {
-        let dist = |r: &Ray| {
-            let tau = r.t - t;
-            let l = fit.0 + fit.1 * tau + Vec3::new(0.0, 0.0, -0.5 * g * tau * tau);
-            let o = l - r.origin;
-            (o - r.dir * r.dir.dot(&o)).norm()
+        let arc = Ballistic {
+            t0: t,
+            p0: fit.0,
+            v0: fit.1,
+            g,
         };
-        let mut d: Vec<f64> = near.iter().map(dist).collect();
-        let med = quantile(&mut d, 0.5)?;
-        let keep = (3.0 * med).max(0.02);
-        near.retain(|r| dist(r) <= keep);
+        let d: Vec<f64> = near.iter().map(|r| r.distance(&arc.at(r.t).0)).collect();
+        let keep = (3.0 * quantile(&mut d.clone(), 0.5)?).max(0.02);
+        near = near
+            .into_iter()
+            .zip(d)
+            .filter_map(|(r, d)| (d <= keep).then_some(r))
+            .collect();
         fit = fit_ballistic(&near, t, g)?;
     }
     Some(fit.0)
