@@ -18,9 +18,9 @@
 //!   seen, is refused (the shot gets the `none` prior).
 //!
 //! The hitter is the track id given, or else the person whose wrist
-//! travelled furthest (in torso lengths) over the window: online, the
-//! ball's origin is not known yet when the prior is needed, but the
-//! swinging arm is.
+//! ranged furthest about the hip (RMS, in torso lengths) over the window:
+//! online, the ball's origin is not known yet when the prior is needed, but
+//! the swinging arm is.
 
 /// Frames per window (the paper's 100).
 pub const WINDOW: usize = 100;
@@ -234,7 +234,7 @@ impl PoseHistory {
     }
 
     /// The hitter's window up to `contact` (s): the given track, or the
-    /// person whose wrist moved furthest.
+    /// person whose wrist ranged furthest about the hip.
     pub fn window(&self, contact: f64, hitter: Option<i32>) -> Result<Window, WindowError> {
         let chosen = match hitter {
             Some(id) => self.people.iter().find(|p| p.track == id && p.len > 0),
@@ -242,7 +242,7 @@ impl PoseHistory {
                 .people
                 .iter()
                 .filter(|p| p.len > 0 && !p.span(contact).is_empty())
-                .map(|p| (p, wrist_travel(p, contact)))
+                .map(|p| (p, wrist_spread(p, contact)))
                 .max_by(|a, b| a.1.total_cmp(&b.1))
                 .map(|(p, _)| p),
         };
@@ -259,23 +259,38 @@ impl PoseHistory {
     }
 }
 
-/// Total wrist displacement over the window, in torso lengths.
-fn wrist_travel(p: &Person, contact: f64) -> f64 {
+/// How far the wrist ranges about the hip over the window: the RMS distance
+/// of the hip-relative wrist from its mean, in torso lengths. Not the path
+/// length: keypoint noise adds to a path at every frame, so a still
+/// bystander far from the pose camera (small torso, so large noise in
+/// torso lengths) out-travelled a swinging hitter in a third of the
+/// simulated shots; noise adds only its own sigma to a spread.
+fn wrist_spread(p: &Person, contact: f64) -> f64 {
     let span = p.span(contact);
     let frames: Vec<&PoseSample> = span.map(|i| p.get(i)).collect();
     let Some(torso) = torso_length(frames.iter().copied()) else {
         return 0.0;
     };
-    let mut prev: Option<[f32; 3]> = None;
-    let mut sum = 0.0;
-    for f in frames.iter().filter(|f| f.valid(R_WRIST)) {
-        let w = f.kp[R_WRIST];
-        if let Some(q) = prev {
-            sum += (((w[0] - q[0]).powi(2) + (w[1] - q[1]).powi(2)) as f64).sqrt();
-        }
-        prev = Some(w);
+    let rel = || {
+        frames
+            .iter()
+            .filter(|f| f.valid(R_WRIST) && f.valid(HIP))
+            .map(|f| {
+                let (w, h) = (f.kp[R_WRIST], f.kp[HIP]);
+                ((w[0] - h[0]) as f64, (w[1] - h[1]) as f64)
+            })
+    };
+    let n = rel().count() as f64;
+    if n == 0.0 || torso <= 0.0 {
+        return 0.0;
     }
-    sum / torso
+    let (sx, sy) = rel().fold((0.0, 0.0), |a, r| (a.0 + r.0, a.1 + r.1));
+    let (mx, my) = (sx / n, sy / n);
+    let var = rel()
+        .map(|r| (r.0 - mx).powi(2) + (r.1 - my).powi(2))
+        .sum::<f64>()
+        / n;
+    var.sqrt() / torso
 }
 
 /// Median distance from the hip centre to the shoulders' midpoint, px.
@@ -440,6 +455,36 @@ mod tests {
             h.window(0.5, None),
             Err(WindowError::TooFewFrames(31)),
             "frames up to 0.5 s"
+        );
+    }
+
+    #[test]
+    fn a_far_jittery_bystander_does_not_outswing_the_hitter() {
+        // The simulator's case: the bystander stands still, further from
+        // the pose camera (torso 50 px), with 5 px keypoint noise; the
+        // hitter's wrist sweeps 60 px. Summed path length picked the
+        // bystander here (its noise adds up frame after frame).
+        let mut h = PoseHistory::new();
+        let mut state = 12345u32;
+        let mut jitter = || {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (state >> 8) as f32 / (1u32 << 24) as f32 * 17.0 - 8.5
+        };
+        for i in 0..150 {
+            let t = i as f64 / 60.0;
+            let mut b = sample(t, 2, 900.0, 0.0);
+            for p in &mut b.kp {
+                // Half the size, then noise.
+                p[0] = 900.0 + 0.5 * (p[0] - 900.0) + jitter();
+                p[1] = 400.0 + 0.5 * (p[1] - 400.0) + jitter();
+            }
+            h.push(b);
+            h.push(sample(t, 1, 300.0, 60.0));
+        }
+        let contact = 2.0;
+        assert_eq!(
+            h.window(contact, None).unwrap(),
+            h.window(contact, Some(1)).unwrap()
         );
     }
 
