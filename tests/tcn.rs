@@ -83,18 +83,16 @@ fn a_model_without_its_json_or_with_a_wrong_shape_is_refused_by_name() {
     let e = run_fast(&opts, |_| {}).unwrap_err().to_string();
     assert!(e.contains("m.json"), "{e}");
     let meta = std::fs::read_to_string(fixture("models/spin_tcn.json")).unwrap();
-    std::fs::write(
-        dir.join("m.json"),
-        meta.replace("\"window\": 100", "\"window\": 50"),
-    )
-    .unwrap();
+    // The committed JSON with one field changed.
+    let with = |field: &str, value: serde_json::Value| {
+        let mut v: serde_json::Value = serde_json::from_str(&meta).unwrap();
+        v[field] = value;
+        v.to_string()
+    };
+    std::fs::write(dir.join("m.json"), with("window", 50.into())).unwrap();
     let e = run_fast(&opts, |_| {}).unwrap_err().to_string();
     assert!(e.contains("m.json") && e.contains("6x50"), "{e}");
-    std::fs::write(
-        dir.join("m.json"),
-        meta.replace("\"prior_sigma_scale\": 1.5", "\"prior_sigma_scale\": 0.0"),
-    )
-    .unwrap();
+    std::fs::write(dir.join("m.json"), with("prior_sigma_scale", 0.0.into())).unwrap();
     let e = run_fast(&opts, |_| {}).unwrap_err().to_string();
     assert!(
         e.contains("m.json") && e.contains("prior_sigma_scale"),

@@ -124,9 +124,9 @@ def main():
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--noise", type=float, default=0.05)
     ap.add_argument("--weight-decay", type=float, default=1e-3)
-    # The prior's std over the validation RMSE; 1.5 was chosen by replaying
-    # the held-out sessions (seeds 201-202) with 1, 1.5 and 2 (training/README.md).
-    ap.add_argument("--prior-sigma-scale", type=float, default=1.5)
+    # The prior's std over the validation RMSE; 2 was chosen by replaying
+    # the held-out sessions (seeds 201-202) with 1, 1.5, 2 and 2.5 (training/README.md).
+    ap.add_argument("--prior-sigma-scale", type=float, default=2.0)
     args = ap.parse_args()
     torch.manual_seed(args.seed)
     torch.set_num_threads(2)

@@ -26,7 +26,7 @@ pub struct Args {
     #[arg(long)]
     pub out: PathBuf,
     /// The hitter's AlphaPose track id (default: the person whose wrist
-    /// moves furthest before the contact).
+    /// ranges furthest about the hip before the contact).
     #[arg(long)]
     pub hitter_track: Option<i32>,
     /// Also run this TCN (ONNX) on every window with tract and store its
