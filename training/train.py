@@ -124,6 +124,9 @@ def main():
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--noise", type=float, default=0.05)
     ap.add_argument("--weight-decay", type=float, default=1e-3)
+    # A diagnostic, simulated data only: train (and validate) on /truth/spin
+    # instead of the labels, to see how much of the error the labels carry.
+    ap.add_argument("--target", choices=["labels", "truth"], default="labels")
     # The prior's std over the validation RMSE; 2 was chosen by replaying
     # the held-out sessions (seeds 201-202) with 1, 1.5, 2 and 2.5 (training/README.md).
     ap.add_argument("--prior-sigma-scale", type=float, default=2.0)
@@ -133,6 +136,9 @@ def main():
     started = time.time()
 
     x, y, truth, heading, profiles = load(args.data)
+    if args.target == "truth":
+        keep = ~np.isnan(truth).any(1)
+        x, y, heading, profiles = x[keep], truth[keep], heading[keep], profiles[keep]
     # Targets in the shot's frame: the topspin axis turns with the shot's
     # direction, which the hitter's pose does not show but the track does.
     y_shot = turn(y, -heading)
@@ -219,6 +225,7 @@ def main():
             "lr": args.lr,
             "noise": args.noise,
             "weight_decay": args.weight_decay,
+            "target": args.target,
             "split": "80:20 by seed over the training shots",
             "seconds": round(time.time() - started, 1),
             "torch": torch.__version__,
