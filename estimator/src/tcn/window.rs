@@ -266,14 +266,12 @@ impl PoseHistory {
 /// torso lengths) out-travelled a swinging hitter in a third of the
 /// simulated shots; noise adds only its own sigma to a spread.
 fn wrist_spread(p: &Person, contact: f64) -> f64 {
-    let span = p.span(contact);
-    let frames: Vec<&PoseSample> = span.map(|i| p.get(i)).collect();
-    let Some(torso) = torso_length(frames.iter().copied()) else {
+    let frames = || p.span(contact).map(|i| p.get(i));
+    let Some(torso) = torso_length(frames()) else {
         return 0.0;
     };
     let rel = || {
-        frames
-            .iter()
+        frames()
             .filter(|f| f.valid(R_WRIST) && f.valid(HIP))
             .map(|f| {
                 let (w, h) = (f.kp[R_WRIST], f.kp[HIP]);
