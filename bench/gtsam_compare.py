@@ -116,7 +116,9 @@ def run_isam(doc, track, lines, m):
             k += 1
             t0 = time.perf_counter()
             if prev is None:
-                x = np.array(n["x"])
+                # The prior on the first state is centred where ballrig's is:
+                # the track-start fit, not that state's later estimate.
+                x = np.array(track["start_x"])
                 values.insert(L(k), x[:3]); values.insert(V(k), x[3:])
                 values.insert(W(0), np.array(track["spin_mean"]))
                 graph.add(gtsam.PriorFactorPoint3(L(k), x[:3], gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))

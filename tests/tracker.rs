@@ -74,6 +74,12 @@ fn agreement(spin: SpinPriorMode) -> (f64, f64, f64) {
             &BatchConfig::default(),
         )
         .unwrap();
+        // The record keeps the track-start fit the first state's prior is
+        // centred on (a cross-check must use it): not the refined state,
+        // but near it.
+        let moved = t.start - t.nodes[0].x;
+        assert!(moved.norm() > 0.0, "start is the refined state");
+        assert!(moved.fixed_rows::<3>(0).norm() < 0.5, "start {moved}");
         let (inc, bat) = (t.nodes.last().unwrap(), b.nodes.last().unwrap());
         let dl = (inc.l() - bat.l()).norm();
         let dv = (inc.v() - bat.v()).norm();

@@ -66,6 +66,10 @@ impl Default for FgConfig {
 #[derive(Clone, Debug)]
 pub struct TrackRecord {
     pub nodes: Vec<Node>,
+    /// The first state as the track started (the track-start fit): the
+    /// centre of the prior on it, which a cross-check must use too, not
+    /// the state's later, better estimate in `nodes`.
+    pub start: super::arrow::Vec6,
     pub spins: Spins,
     pub spin_mean: Vec3,
     pub spin_sigma: f64,
@@ -90,6 +94,7 @@ pub struct FgTracker {
     /// rest of that flight (and clutter) is ignored until a gap or a shot.
     quiet_since: Option<f64>,
     current: Vec<Node>,
+    start: super::arrow::Vec6,
     pub finished: Vec<TrackRecord>,
     residuals: Vec<crate::tracker::ResidualHistogram>,
 }
@@ -116,6 +121,7 @@ impl FgTracker {
             since_try: 0,
             quiet_since: None,
             current: Vec::new(),
+            start: super::arrow::Vec6::zeros(),
             finished: Vec::new(),
             residuals: vec![crate::tracker::ResidualHistogram::new(); 256],
         }
@@ -136,6 +142,7 @@ impl FgTracker {
             self.current.extend_from_slice(&self.sm.nodes);
             self.finished.push(TrackRecord {
                 nodes: std::mem::take(&mut self.current),
+                start: self.start,
                 spins: self.sm.spins,
                 spin_mean: self.sm.spin_mean,
                 spin_sigma: self.sm.spin_sigma,
@@ -255,6 +262,7 @@ impl FgTracker {
         }
         self.init_nodes.sort_unstable_by(|a, b| a.t.total_cmp(&b.t));
         let spins = [self.prior.mean, Vec3::zeros(), Vec3::zeros()];
+        self.start = self.init_nodes[0].x;
         self.sm.start(
             &self.init_nodes,
             spins,

@@ -132,6 +132,7 @@ pub fn export_tracks(
         out.push(json!({
             "spin_mean": v3(&t.spin_mean), "spin_sigma": t.spin_sigma,
             "first_sigma_l": BatchConfig::default().first_sigma_l, "first_sigma_v": BatchConfig::default().first_sigma_v,
+            "start_x": t.start.as_slice(),
             "nodes": t.nodes.iter().map(|n| json!({"t": n.t, "cam": n.cam, "u": n.px[0], "v": n.px[1], "seg": n.seg, "x": n.x.as_slice()})).collect::<Vec<_>>(),
             "spins": t.spins.iter().map(v3).collect::<Vec<_>>(),
             "batch": b.as_ref().map(batch_json),
