@@ -3,6 +3,7 @@
 paper's graph, same session, same detections, one run.
 
   python bench/gtsam_compare.py [SESSION] [--shots N] [--ballrig PATH]
+      [--json F] [--only SHOT...] [--dump F]
 
 ballrig replays the session (--fast) and exports its per-detection trace and
 its tracks; the detections it used for the first N shots are then fed, in
@@ -92,7 +93,7 @@ def predict(m, p, v, w, dt=0.015, horizon=6.0):
     return out + [None] * (2 - len(out))
 
 
-def run_isam(doc, track, lines, m):
+def run_isam(doc, track, lines, m, dump=None):
     """Feeds the track's detections to iSAM2; returns, per trace line index,
     the (first, second) landing it states, and its per-detection times."""
     cams = doc["cameras"]
@@ -149,6 +150,9 @@ def run_isam(doc, track, lines, m):
             prev = (n["t"], n["seg"], k)
             last = est
             land = predict(m, est["l"], est["v"], est["w"])
+            if dump:
+                dump.write(json.dumps({"t": n["t"], "p": list(est["l"]), "v": list(est["v"]), "w": list(est["w"]),
+                                       "first": None if land[0] is None else list(land[0])}) + "\n")
             seen = []
             for s in range(n["seg"]):
                 b = bounce_nodes[s]
@@ -183,6 +187,8 @@ def main():
     ap.add_argument("--shots", type=int, default=3)
     ap.add_argument("--ballrig", default=str(ROOT / "target/release/ballrig"))
     ap.add_argument("--json", help="also write the per-shot landing RMSE by stage here")
+    ap.add_argument("--only", type=int, nargs="*", help="just these shot ids (a diagnosis)")
+    ap.add_argument("--dump", help="write GTSAM's per-detection estimates (JSON lines) here")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp())
     subprocess.run([a.ballrig, "replay", a.session, "--fast", "--trace", str(tmp / "trace.jsonl"),
@@ -202,13 +208,16 @@ def main():
     rows = {"ballrig": {"lat": [], "first": [], "second": []}, "gtsam": {"lat": [], "first": [], "second": []}}
     per_shot = []
     dropped_total = 0
+    dump = open(a.dump, "w") if a.dump else None
     for sid in sorted(shots)[: a.shots]:
+        if a.only is not None and sid not in a.only:
+            continue
         t_start, t_end = shots[sid], ends[sid]
         # Trace lines of this shot (by stamp), in arrival order.
         lines = [(i, l) for i, l in enumerate(trace) if t_start <= l["t"] * 1e9 + epoch <= t_end]
         span = (min(l["t"] for _, l in lines), max(l["t"] for _, l in lines))
         track = next(t for t in tracks if span[0] - 0.1 <= t["nodes"][0]["t"] <= span[1])
-        stated, times, dropped = run_isam(doc, track, lines, m)
+        stated, times, dropped = run_isam(doc, track, lines, m, dump)
         dropped_total += dropped
         rows["gtsam"]["lat"] += times
         rows["ballrig"]["lat"] += [l["compute_ns"] * 1e-9 for _, l in lines if l["used"]]
