@@ -187,7 +187,7 @@ def main():
     ap.add_argument("--shots", type=int, default=3)
     ap.add_argument("--ballrig", default=str(ROOT / "target/release/ballrig"))
     ap.add_argument("--json", help="also write the per-shot landing RMSE by stage here")
-    ap.add_argument("--only", type=int, nargs="*", help="just these shot ids (a diagnosis)")
+    ap.add_argument("--only", type=int, nargs="*", help="just these shot ids, among the first --shots (a diagnosis)")
     ap.add_argument("--dump", help="write GTSAM's per-detection estimates (JSON lines) here")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp())
