@@ -240,6 +240,8 @@ def main():
             out.append(sum(v) / len(v) if v else None)
         return out
 
+    if dump:
+        dump.close()
     if a.json:
         json.dump({"session": a.session, "shots": per_shot}, open(a.json, "w"), indent=1)
     f = lambda x: "-" if x is None else f"{x:.4f}"

@@ -19,10 +19,10 @@ N(0, --contact-hz) per component, rig/src/sim/shots.rs). So, per profile:
   that knew the swing exactly. Compare the TCN's validation RMSE with it.
 """
 import argparse
-import json
-import pathlib
 
 import numpy as np
+
+from train import load  # the dataset reader the training uses
 
 
 def features(t):
@@ -65,14 +65,7 @@ def main():
     ap.add_argument("data", nargs="+")
     ap.add_argument("--contact-hz", type=float, default=2.0)
     a = ap.parse_args()
-    truth, labels, profiles = [], [], []
-    for d in a.data:
-        z = np.load(pathlib.Path(d) / "dataset.npz")
-        meta = json.loads((pathlib.Path(d) / "dataset.json").read_text())
-        truth.append(z["truth_hz"])
-        labels.append(z["labels_hz"])
-        profiles += [meta["profiles"][i] for i in z["profile"]]
-    truth, labels, profiles = np.concatenate(truth), np.concatenate(labels), np.array(profiles)
+    _, labels, truth, _, profiles = load(a.data)
     print(f"{'profile':12} {'n':>5} {'labels-truth':>13} {'oracle':>7} {'floor':>6}  (Hz, spin vector RMSE)")
     groups = [(p, profiles == p) for p in sorted(set(profiles))] + [("all", np.ones(len(profiles), bool))]
     for name, m in groups:
