@@ -93,78 +93,122 @@ def predict(m, p, v, w, dt=0.015, horizon=6.0):
     return out + [None] * (2 - len(out))
 
 
-def run_isam(doc, track, lines, m, dump=None):
+def run_isam(doc, track, lines, m, dump=None, relin=(0.1, 10), init_iterations=8):
     """Feeds the track's detections to iSAM2; returns, per trace line index,
-    the (first, second) landing it states, and its per-detection times."""
+    the (first, second) landing it states, its per-detection times, how
+    many it dropped and the nodes its chain holds.
+
+    The track starts as ballrig's does: at the detection that let ballrig
+    start it, with every buffered detection its start used (the track's
+    states up to then, in stamp order), solved with as many iterations as
+    ballrig's start; from then on one update per detection."""
     cams = doc["cameras"]
     by_id = {c["id"]: c for c in cams}
-    nodes = {(round(n["t"], 9), n["cam"]): n for n in track["nodes"]}
-    isam = gtsam.ISAM2(gtsam.ISAM2Params())
+    key_of = lambda t, cam: (round(t, 9), cam)
+    nodes = {key_of(n["t"], n["cam"]): n for n in track["nodes"]}
+    params = gtsam.ISAM2Params()
+    params.setRelinearizeThreshold(relin[0])
+    params.relinearizeSkip = relin[1]
+    isam = gtsam.ISAM2(params)
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     cals = add_cameras(graph, values, cams)
     times, stated, dropped = [], {}, 0
-    k = -1
-    prev = None  # (t, seg, k)
+    st = {"k": -1, "prev": None, "last": None}  # prev: (t, seg, k)
     bounce_nodes = {}  # seg -> k before the bounce
-    last = None
-    for idx, line in lines:
-        key = (round(line["t"], 9), line["camera"])
-        n = nodes.get(key) if line["used"] else None
-        if n is not None and prev is not None and n["t"] < prev[0]:
-            dropped += 1  # GTSAM's chain is in stamp order, as the paper's code
-            n = None
-        if n is not None:
-            k += 1
-            t0 = time.perf_counter()
-            if prev is None:
-                # The prior on the first state is centred where ballrig's is:
-                # the track-start fit, not that state's later estimate.
-                x = np.array(track["start_x"])
-                values.insert(L(k), x[:3]); values.insert(V(k), x[3:])
-                values.insert(W(0), np.array(track["spin_mean"]))
-                graph.add(gtsam.PriorFactorPoint3(L(k), x[:3], gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
-                graph.add(gtsam.PriorFactorPoint3(V(k), x[3:], gtsam.noiseModel.Isotropic.Sigma(3, 5.0)))
-                graph.add(gtsam.PriorFactorPoint3(W(0), np.array(track["spin_mean"]), gtsam.noiseModel.Isotropic.Sigma(3, track["spin_sigma"])))
+    buffered = set()  # keys of detections that arrived before the track started
+    chain = []  # the nodes GTSAM's chain holds, in order
+
+    def add(n):
+        """The new state of node n, its motion or bounce factor, its projection."""
+        st["k"] += 1
+        k = st["k"]
+        if st["prev"] is None:
+            # The prior on the first state is centred where ballrig's is:
+            # the track-start fit, not that state's later estimate.
+            x = np.array(track["start_x"])
+            values.insert(L(k), x[:3]); values.insert(V(k), x[3:])
+            values.insert(W(0), np.array(track["spin_mean"]))
+            graph.add(gtsam.PriorFactorPoint3(L(k), x[:3], gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
+            graph.add(gtsam.PriorFactorPoint3(V(k), x[3:], gtsam.noiseModel.Isotropic.Sigma(3, 5.0)))
+            graph.add(gtsam.PriorFactorPoint3(W(0), np.array(track["spin_mean"]), gtsam.noiseModel.Isotropic.Sigma(3, track["spin_sigma"])))
+            st["last"] = (x[:3], x[3:], np.array(track["spin_mean"]))
+        else:
+            pt, pseg, pk = st["prev"]
+            dt = n["t"] - pt
+            l0, v0, w0 = st["last"]
+            a = m.accel(v0, w0)[0]
+            l1, v1 = l0 + v0 * dt + 0.5 * a * dt * dt, v0 + a * dt
+            if n["seg"] > pseg:
+                dvv, dvw, dwv, dww = m.bounce_mats()
+                v1 = dvv @ v0 + dvw @ w0
+                w1 = dwv @ v0 + dww @ w0
+                values.insert(W(n["seg"]), w1)
+                graph.add(bounce_factor(m, pk, k, pseg, max(dt, 0.0)))
+                bounce_nodes[pseg] = pk
+                w0 = w1
             else:
-                pt, pseg, pk = prev
-                dt = n["t"] - pt
-                l0, v0 = last["l"], last["v"]
-                w0 = last["w"]
-                a = m.accel(v0, w0)[0]
-                l1, v1 = l0 + v0 * dt + 0.5 * a * dt * dt, v0 + a * dt
-                if n["seg"] > pseg:
-                    dvv, dvw, dwv, dww = m.bounce_mats()
-                    v1 = dvv @ v0 + dvw @ w0
-                    values.insert(W(n["seg"]), dwv @ v0 + dww @ w0)
-                    graph.add(bounce_factor(m, pk, k, pseg, max(dt, 0.0)))
-                    bounce_nodes[pseg] = pk
-                else:
-                    graph.add(motion_factor(m, pk, k, pseg, dt))
-                values.insert(L(k), l1); values.insert(V(k), v1)
-            graph.add(projection_factor(m, by_id[n["cam"]], cals[n["cam"]], n["u"], n["v"], k))
-            isam.update(graph, values)
-            graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-            est = {"l": isam.calculateEstimatePoint3(L(k)), "v": isam.calculateEstimatePoint3(V(k)),
-                   "w": isam.calculateEstimatePoint3(W(n["seg"]))}
-            times.append(time.perf_counter() - t0)
-            prev = (n["t"], n["seg"], k)
-            last = est
-            land = predict(m, est["l"], est["v"], est["w"])
-            if dump:
-                dump.write(json.dumps({"t": n["t"], "p": list(est["l"]), "v": list(est["v"]), "w": list(est["w"]),
-                                       "first": None if land[0] is None else list(land[0])}) + "\n")
-            seen = []
-            for s in range(n["seg"]):
-                b = bounce_nodes[s]
-                lb, vb = isam.calculateEstimatePoint3(L(b)), isam.calculateEstimatePoint3(V(b))
-                tau = m.time_to_contact(lb, vb, 1.0)
-                seen.append((lb + vb * tau)[:2])
-            both = (seen + land)[:2]
-            stated_now = (both[0], both[1] if len(both) > 1 else None)
-            stated[idx] = stated_now
-        elif last is not None:
+                graph.add(motion_factor(m, pk, k, pseg, dt))
+            values.insert(L(k), l1); values.insert(V(k), v1)
+            st["last"] = (l1, v1, w0)  # the next state's initial value, until a solve
+        graph.add(projection_factor(m, by_id[n["cam"]], cals[n["cam"]], n["u"], n["v"], k))
+        st["prev"] = (n["t"], n["seg"], k)
+        chain.append(n)
+
+    for idx, line in lines:
+        key = key_of(line["t"], line["camera"])
+        n = nodes.get(key) if line["used"] else None
+        if n is None:
+            if st["prev"] is None and key in nodes:
+                buffered.add(key)
+            elif st["last"] is not None:
+                stated[idx] = stated.get(idx - 1)
+            continue
+        if st["prev"] is not None and n["t"] < st["prev"][0]:
+            dropped += 1  # GTSAM's chain is in stamp order, as the paper's code
             stated[idx] = stated.get(idx - 1)
-    return stated, times, dropped
+            continue
+        t0 = time.perf_counter()
+        if st["prev"] is None:
+            start = sorted((nodes[b] for b in buffered | {key}), key=lambda x: x["t"])
+            for b in start:
+                add(b)
+            isam.update(graph, values)
+            for _ in range(init_iterations - 1):
+                # Gauss-Newton steps at the start, as ballrig's, relinearizing
+                # whatever moved (not only every relinearizeSkip updates).
+                isam.update(force_relinearize=True)
+        else:
+            add(n)
+            isam.update(graph, values)
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        k, seg = st["k"], st["prev"][1]
+        est = {"l": isam.calculateEstimatePoint3(L(k)), "v": isam.calculateEstimatePoint3(V(k)),
+               "w": isam.calculateEstimatePoint3(W(seg))}
+        times.append(time.perf_counter() - t0)
+        st["last"] = (est["l"], est["v"], est["w"])
+        land = predict(m, est["l"], est["v"], est["w"])
+        if dump:
+            dump.write(json.dumps({"t": st["prev"][0], "p": list(est["l"]), "v": list(est["v"]), "w": list(est["w"]),
+                                   "first": None if land[0] is None else list(land[0])}) + "\n")
+        seen = []
+        for s in range(seg):
+            b = bounce_nodes[s]
+            lb, vb = isam.calculateEstimatePoint3(L(b)), isam.calculateEstimatePoint3(V(b))
+            tau = m.time_to_contact(lb, vb, 1.0)
+            seen.append((lb + vb * tau)[:2])
+        both = (seen + land)[:2]
+        stated[idx] = (both[0], both[1] if len(both) > 1 else None)
+    return stated, times, dropped, chain
+
+
+def shot_of(trace, doc, shots, ends, sid):
+    """The trace lines of shot sid (by stamp, between its /shots event and
+    its last truth), in arrival order, as (index, line); and its track."""
+    epoch = doc["epoch_ns"]  # trace times are seconds from the session's first log time
+    lines = [(i, l) for i, l in enumerate(trace) if shots[sid] <= l["t"] * 1e9 + epoch <= ends[sid]]
+    span = (min(l["t"] for _, l in lines), max(l["t"] for _, l in lines))
+    tracks = [t for t in doc["tracks"] if len(t["nodes"]) > 200]
+    return lines, next(t for t in tracks if span[0] - 0.1 <= t["nodes"][0]["t"] <= span[1])
 
 
 def stage_rmse(errs_per_det):
@@ -189,6 +233,8 @@ def main():
     ap.add_argument("--json", help="also write the per-shot landing RMSE by stage here")
     ap.add_argument("--only", type=int, nargs="*", help="just these shot ids, among the first --shots (a diagnosis)")
     ap.add_argument("--dump", help="write GTSAM's per-detection estimates (JSON lines) here")
+    ap.add_argument("--relinearize", type=float, nargs=2, metavar=("THRESHOLD", "SKIP"), default=[0.1, 10],
+                    help="iSAM2's relinearization threshold and skip (GTSAM's defaults: 0.1 10)")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp())
     subprocess.run([a.ballrig, "replay", a.session, "--fast", "--trace", str(tmp / "trace.jsonl"),
@@ -203,8 +249,6 @@ def main():
     port = [math.dist(a, b) for a, b in ours if a is not None]
     print(f"landing prediction port vs ballrig's own, same states: max {max(port) * 1e3:.3f} mm over {len(port)}")
     shots, bounces, ends = truth_of(a.session)
-    epoch = doc["epoch_ns"]  # trace times are seconds from the session's first log time
-    tracks = [t for t in doc["tracks"] if len(t["nodes"]) > 200]
     rows = {"ballrig": {"lat": [], "first": [], "second": []}, "gtsam": {"lat": [], "first": [], "second": []}}
     per_shot = []
     dropped_total = 0
@@ -212,12 +256,8 @@ def main():
     for sid in sorted(shots)[: a.shots]:
         if a.only is not None and sid not in a.only:
             continue
-        t_start, t_end = shots[sid], ends[sid]
-        # Trace lines of this shot (by stamp), in arrival order.
-        lines = [(i, l) for i, l in enumerate(trace) if t_start <= l["t"] * 1e9 + epoch <= t_end]
-        span = (min(l["t"] for _, l in lines), max(l["t"] for _, l in lines))
-        track = next(t for t in tracks if span[0] - 0.1 <= t["nodes"][0]["t"] <= span[1])
-        stated, times, dropped = run_isam(doc, track, lines, m, dump)
+        lines, track = shot_of(trace, doc, shots, ends, sid)
+        stated, times, dropped, _ = run_isam(doc, track, lines, m, dump, (a.relinearize[0], int(a.relinearize[1])))
         dropped_total += dropped
         rows["gtsam"]["lat"] += times
         rows["ballrig"]["lat"] += [l["compute_ns"] * 1e-9 for _, l in lines if l["used"]]
