@@ -101,14 +101,24 @@ pub struct Smoother {
 /// the spin estimate of the moment. Early in a flight, with no spin prior,
 /// that estimate is near zero, where the lift's 1/(1+2S) is about twice its
 /// value at 50 Hz, so the prior overstates what those states say about the
-/// spin and holds it back (GTSAM's iSAM2, which relinearises everything,
-/// was 7 mm better at stage 2 of the first landing for it). Once the spin
-/// has moved by `spin_hz` since the last fold, and at most every `min_gap`
-/// detections, the newest `history` marginalised states are folded again,
-/// oldest first, at the current spins, `chunk` of them per detection
-/// (about 0.5 us each) so no detection pays for all; the window's prior is
-/// replaced when the re-fold has caught up. States older than `history`
-/// stay folded as they were, which keeps memory and the cost bounded.
+/// spin and holds it back. Once the spin has moved by `spin_hz` since the
+/// last fold, and at most every `min_gap` detections, the newest `history`
+/// marginalised states are folded again, oldest first, at the current
+/// spins, `chunk` of them per detection (about 1 us each) so no detection
+/// pays for all; the window's prior is replaced when the re-fold has caught
+/// up. States older than `history` stay folded as they were, which keeps
+/// memory (a `Node` each) and the cost bounded.
+///
+/// How often and how completely it re-folds is what separates the smoother
+/// from a full relinearising smoother (GTSAM's iSAM2): with every state
+/// re-folded every 5 detections, ballrig given the detections iSAM2 gets
+/// matches it at every stage on both fixtures (bench/gtsam_compare.py), and
+/// the second landing's stage 2 is where staleness shows first. Session 7
+/// went from (256 states, 0.5 Hz, every 100, 16 per detection) to (2000,
+/// 0.1 Hz, every 20, 24 per detection), paid for by one Gauss-Newton
+/// iteration per detection instead of two, which changed no figure: second
+/// landing stage 2 on the default fixture 0.896 -> 0.888 m, heavy-spin 0.885
+/// -> 0.875, at about the same compute.
 #[derive(Clone, Copy, Debug)]
 pub struct Refold {
     pub history: usize,
@@ -121,10 +131,10 @@ pub struct Refold {
 impl Default for Refold {
     fn default() -> Self {
         Self {
-            history: 256,
-            spin_hz: 0.5,
-            min_gap: 100,
-            chunk: 16,
+            history: 2000,
+            spin_hz: 0.1,
+            min_gap: 20,
+            chunk: 24,
         }
     }
 }

@@ -16,7 +16,9 @@ pub struct FgConfig {
     pub window: usize,
     /// When marginalised states are folded again at the current spins.
     pub refold: Refold,
-    /// Gauss-Newton iterations per detection.
+    /// Gauss-Newton iterations per detection (one: the next detection's
+    /// solve goes on from where this one stopped, and a second changed no
+    /// landing figure by more than 0.3 mm; its time goes to the re-folds).
     pub iterations: usize,
     /// Iterations when a track starts.
     pub init_iterations: usize,
@@ -47,7 +49,7 @@ impl Default for FgConfig {
             model: Model::default(),
             window: 10,
             refold: Refold::default(),
-            iterations: 2,
+            iterations: 1,
             init_iterations: 8,
             reorder_window: 0.010,
             gap_end: 0.15,
