@@ -167,6 +167,12 @@ pub trait Tracker {
     fn feed(&mut self, det: &Detection) -> Outcome;
     /// The current estimate, if a track stands.
     fn estimate(&self) -> Option<Estimate>;
+    /// Work a tracker defers past a detection's statement (the factor
+    /// graph's re-folds): drivers call it once the prediction is out, so
+    /// its time is not in the detection's compute (end-to-end latency still
+    /// sees it if the next detection has to wait). Calling it or not
+    /// changes no estimate: the next `feed` does what is left first.
+    fn idle(&mut self) {}
     /// Forgets everything.
     fn reset(&mut self);
     /// Why the last track ended early, if it did (e.g. a failed solve); taken

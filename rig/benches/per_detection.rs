@@ -55,7 +55,15 @@ fn load() -> (Vec<ballrig_estimator::camera::Camera>, Vec<Step>) {
     (cams, steps)
 }
 
-fn pass(tracker: &mut dyn Tracker, steps: &[Step], hist: &mut Latency) -> Duration {
+/// One pass over the session: each detection's compute (feed and estimate)
+/// into `hist`, and with the deferred work after it (`Tracker::idle`, the
+/// re-folds) into `with_idle`. Returns the total compute.
+fn pass(
+    tracker: &mut dyn Tracker,
+    steps: &[Step],
+    hist: &mut Latency,
+    with_idle: &mut Latency,
+) -> Duration {
     tracker.reset();
     let mut total = Duration::ZERO;
     for s in steps {
@@ -67,8 +75,10 @@ fn pass(tracker: &mut dyn Tracker, steps: &[Step], hist: &mut Latency) -> Durati
                 let e = tracker.estimate();
                 let dt = t0.elapsed();
                 std::hint::black_box(e);
+                tracker.idle();
                 total += dt;
                 hist.record(dt.as_nanos() as i64);
+                with_idle.record(t0.elapsed().as_nanos() as i64);
             }
         }
     }
@@ -81,12 +91,13 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("per_detection");
     g.sample_size(10).measurement_time(Duration::from_secs(8));
     let mut hist = Latency::new();
+    let mut fg_idle = Latency::new();
     let mut fg = FgTracker::new(&cams, FgConfig::default());
     g.bench_function("fg", |b| {
         b.iter_custom(|iters| {
             let mut t = Duration::ZERO;
             for _ in 0..iters {
-                t += pass(&mut fg, &steps, &mut hist) / n;
+                t += pass(&mut fg, &steps, &mut hist, &mut fg_idle) / n;
             }
             t
         })
@@ -103,12 +114,12 @@ fn bench(c: &mut Criterion) {
             Box::new(ballrig_estimator::baseline::aekf(&cams, Default::default())),
         ),
     ] {
-        let mut h = Latency::new();
+        let (mut h, mut hi) = (Latency::new(), Latency::new());
         g.bench_function(name, |b| {
             b.iter_custom(|iters| {
                 let mut d = Duration::ZERO;
                 for _ in 0..iters {
-                    d += pass(t.as_mut(), &steps, &mut h) / n;
+                    d += pass(t.as_mut(), &steps, &mut h, &mut hi) / n;
                 }
                 d
             })
@@ -132,6 +143,11 @@ fn bench(c: &mut Criterion) {
         q[2],
         p.max,
         hist.count_above(1_000_000)
+    );
+    let p = fg_idle.percentiles().unwrap();
+    println!(
+        "fg with its deferred re-folds (compute + idle): p50 {:.1} us, p99 {:.1} us, max {:.1} us",
+        p.p50, p.p99, p.max
     );
 }
 

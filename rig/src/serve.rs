@@ -226,6 +226,8 @@ pub fn run(
                 idle_since = None;
                 if let Some((d, p, c)) = service.handle(&buf[..n]) {
                     on_processed(&d, &p, c);
+                    // Deferred work, once the prediction is sent.
+                    service.engine.idle();
                 }
             }
             Err(e)

@@ -82,6 +82,8 @@ pub struct FgTracker {
     cams: Vec<Option<Camera>>,
     sm: Smoother,
     tracking: bool,
+    /// The last update's re-fold step is still to do (`refold_step`).
+    refold_due: bool,
     buf: Vec<Detection>,
     inliers: Vec<usize>,
     init_nodes: Vec<Node>,
@@ -111,6 +113,7 @@ impl FgTracker {
             cfg,
             cams,
             tracking: false,
+            refold_due: false,
             buf: Vec::with_capacity(BUF_CAP),
             inliers: Vec::with_capacity(BUF_CAP),
             init_nodes: Vec::with_capacity(BUF_CAP),
@@ -140,6 +143,7 @@ impl FgTracker {
     }
 
     fn end_track(&mut self, reason: Option<&'static str>) {
+        self.refold_due = false;
         if self.tracking && self.cfg.record_history {
             self.current.extend_from_slice(&self.sm.nodes);
             self.finished.push(TrackRecord {
@@ -287,15 +291,10 @@ impl FgTracker {
             .sm
             .solve(&self.cams, &self.cfg.model, iterations)
             .map_err(|e| e.reason())
-            .and_then(|_| self.fold())
-            .and_then(|_| {
-                self.sm
-                    .maybe_refold(&self.cams, &self.cfg.model)
-                    .map(|_| ())
-                    .map_err(|e| e.reason())
-            });
+            .and_then(|_| self.fold());
         match res {
             Ok(()) => {
+                self.refold_due = true;
                 self.refresh_estimate();
                 true
             }
@@ -303,6 +302,19 @@ impl FgTracker {
                 self.end_track(Some(reason));
                 false
             }
+        }
+    }
+
+    /// The re-fold step this update owes (see [`Refold`]), done after the
+    /// statement: by `idle`, or first thing in the next `feed`, before
+    /// anything there can change the spins, so the estimates are the same
+    /// whichever does it. A failed re-fold ends the track.
+    fn refold_step(&mut self) {
+        if !std::mem::take(&mut self.refold_due) || !self.tracking {
+            return;
+        }
+        if let Err(e) = self.sm.maybe_refold(&self.cams, &self.cfg.model) {
+            self.end_track(Some(e.reason()));
         }
     }
 
@@ -356,6 +368,7 @@ impl Tracker for FgTracker {
     }
 
     fn feed(&mut self, d: &Detection) -> Outcome {
+        self.refold_step();
         let cam = match self.validate(d) {
             Ok(c) => *c,
             Err(r) => return Outcome::Refused(r),
@@ -408,6 +421,10 @@ impl Tracker for FgTracker {
 
     fn estimate(&self) -> Option<Estimate> {
         self.est
+    }
+
+    fn idle(&mut self) {
+        self.refold_step();
     }
 
     fn reset(&mut self) {

@@ -219,6 +219,12 @@ impl Engine {
     }
 
     /// Handles one delivery.
+    /// The tracker's deferred work ([`Tracker::idle`]), for after the
+    /// statement of the last detection has gone out.
+    pub fn idle(&mut self) {
+        self.tracker.idle();
+    }
+
     pub fn handle(&mut self, d: &Delivery) -> Processed {
         match d.kind {
             Kind::Shot { id, contact_ns } => {

@@ -350,6 +350,9 @@ pub fn run(
                 ev = back;
                 std::hint::spin_loop();
             }
+            // Deferred work, once the prediction is out: a detection that
+            // arrives meanwhile waits, and its end-to-end time shows it.
+            engine.idle();
         }
         m.cores_given.1 = given;
         dt.store(true, Ordering::Release);
