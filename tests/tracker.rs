@@ -3,6 +3,7 @@
 //! allocates nothing, the same options give the same estimates, and each
 //! shot gets one track.
 
+use ballrig_estimator::camera::Camera;
 use ballrig_estimator::fg::batch::{self, BatchConfig};
 use ballrig_estimator::fg::{FgConfig, FgTracker};
 use ballrig_estimator::physics::HZ;
@@ -150,8 +151,10 @@ fn the_same_options_give_the_same_estimates() {
     assert!(a == b, "two fast replays differ");
 }
 
-#[test]
-fn the_per_detection_path_allocates_nothing_once_a_shot_is_under_way() {
+/// The fixture's detections in arrival order, each with its index, and
+/// where its shots start (index of the next detection, contact time).
+type Shots = Vec<(usize, f64)>;
+fn fixture_detections() -> (Vec<Camera>, Vec<(usize, Detection)>, Shots) {
     let cams = read_cameras(&fixture()).unwrap();
     let truth = SessionTruth::read(&fixture()).unwrap();
     let mut sched = Schedule::new(
@@ -181,6 +184,12 @@ fn the_per_detection_path_allocates_nothing_once_a_shot_is_under_way() {
             Kind::Pose { .. } => {}
         }
     }
+    (cams, dets, shots)
+}
+
+#[test]
+fn the_per_detection_path_allocates_nothing_once_a_shot_is_under_way() {
+    let (cams, dets, shots) = fixture_detections();
     let mut tr = FgTracker::new(&cams, FgConfig::default());
     let mut used_since_start = 0;
     let mut measured = 0;
@@ -211,6 +220,42 @@ fn the_per_detection_path_allocates_nothing_once_a_shot_is_under_way() {
         0,
         "allocations on the per-detection path"
     );
+}
+
+#[test]
+fn the_deferred_refolds_change_no_estimate_whoever_runs_them() {
+    // `idle` after each statement (as the replays and the service call it)
+    // or never (the next feed catches up): the same estimates, detection
+    // for detection, and re-folds did happen.
+    let (cams, dets, shots) = fixture_detections();
+    let run = |idle: bool| {
+        let mut tr = FgTracker::new(&cams, FgConfig::default());
+        let mut next_shot = 0;
+        let mut out = Vec::with_capacity(dets.len());
+        for (i, d) in &dets {
+            while next_shot < shots.len() && shots[next_shot].0 == *i {
+                tr.start_shot(shots[next_shot].1, SpinPrior::none());
+                next_shot += 1;
+            }
+            tr.feed(d);
+            out.push(tr.estimate().map(|e| {
+                (
+                    e.state.p,
+                    e.state.v,
+                    e.first.map(|l| l.p),
+                    e.second.map(|l| l.p),
+                )
+            }));
+            if idle {
+                tr.idle();
+            }
+        }
+        (out, tr.refolds())
+    };
+    let ((a, ra), (b, rb)) = (run(true), run(false));
+    assert!(a.iter().flatten().count() > 20_000);
+    assert!(ra > 100 && ra == rb, "re-folds {ra} and {rb}");
+    assert!(a == b, "estimates differ with and without idle()");
 }
 
 #[test]

@@ -84,6 +84,8 @@ pub struct FgTracker {
     tracking: bool,
     /// The last update's re-fold step is still to do (`refold_step`).
     refold_due: bool,
+    /// Re-folds completed, all tracks (diagnostics).
+    refolds: usize,
     buf: Vec<Detection>,
     inliers: Vec<usize>,
     init_nodes: Vec<Node>,
@@ -114,6 +116,7 @@ impl FgTracker {
             cams,
             tracking: false,
             refold_due: false,
+            refolds: 0,
             buf: Vec::with_capacity(BUF_CAP),
             inliers: Vec::with_capacity(BUF_CAP),
             init_nodes: Vec::with_capacity(BUF_CAP),
@@ -133,6 +136,11 @@ impl FgTracker {
     }
 
     /// Whether a track currently stands.
+    /// Re-folds completed since the tracker was made (all tracks).
+    pub fn refolds(&self) -> usize {
+        self.refolds
+    }
+
     pub fn tracking(&self) -> bool {
         self.tracking
     }
@@ -313,8 +321,9 @@ impl FgTracker {
         if !std::mem::take(&mut self.refold_due) || !self.tracking {
             return;
         }
-        if let Err(e) = self.sm.maybe_refold(&self.cams, &self.cfg.model) {
-            self.end_track(Some(e.reason()));
+        match self.sm.maybe_refold(&self.cams, &self.cfg.model) {
+            Ok(done) => self.refolds += usize::from(done),
+            Err(e) => self.end_track(Some(e.reason())),
         }
     }
 
