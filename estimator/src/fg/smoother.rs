@@ -115,10 +115,10 @@ pub struct Smoother {
 /// matches it at every stage on both fixtures (bench/gtsam_compare.py), and
 /// the second landing's stage 2 is where staleness shows first. Session 7
 /// went from (256 states, 0.5 Hz, every 100, 16 per detection) to (2000,
-/// 0.1 Hz, every 20, 24 per detection), paid for by one Gauss-Newton
-/// iteration per detection instead of two, which changed no figure: second
-/// landing stage 2 on the default fixture 0.896 -> 0.888 m, heavy-spin 0.885
-/// -> 0.875, at about the same compute.
+/// 0.1 Hz, every 20, 24 per detection): second-landing stage 2 on the
+/// default fixture 0.896 -> 0.888 m, heavy-spin 0.885 -> 0.875. The tracker
+/// runs the step after each statement (`Tracker::idle`), so it is not in
+/// the detection's compute.
 #[derive(Clone, Copy, Debug)]
 pub struct Refold {
     pub history: usize,

@@ -135,12 +135,12 @@ impl FgTracker {
         }
     }
 
-    /// Whether a track currently stands.
     /// Re-folds completed since the tracker was made (all tracks).
     pub fn refolds(&self) -> usize {
         self.refolds
     }
 
+    /// Whether a track currently stands.
     pub fn tracking(&self) -> bool {
         self.tracking
     }
