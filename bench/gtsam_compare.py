@@ -93,6 +93,11 @@ def predict(m, p, v, w, dt=0.015, horizon=6.0):
     return out + [None] * (2 - len(out))
 
 
+def key_of(t, cam):
+    """A detection's identity across the trace and the exported tracks."""
+    return (round(t, 9), cam)
+
+
 def run_isam(doc, track, lines, m, dump=None, relin=(0.1, 10), init_iterations=8):
     """Feeds the track's detections to iSAM2; returns, per trace line index,
     the (first, second) landing it states, its per-detection times, how
@@ -104,7 +109,6 @@ def run_isam(doc, track, lines, m, dump=None, relin=(0.1, 10), init_iterations=8
     ballrig's start; from then on one update per detection."""
     cams = doc["cameras"]
     by_id = {c["id"]: c for c in cams}
-    key_of = lambda t, cam: (round(t, 9), cam)
     nodes = {key_of(n["t"], n["cam"]): n for n in track["nodes"]}
     params = gtsam.ISAM2Params()
     params.setRelinearizeThreshold(relin[0])

@@ -6,10 +6,11 @@ state (centred on the track-start fit, which is that state's). Until session
 import json
 import subprocess
 import sys
+from pathlib import Path
 
-sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[2] / "bench"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 from ballgraph import Model  # noqa: E402
-from gtsam_compare import run_isam, shot_of, truth_of  # noqa: E402
+from gtsam_compare import key_of, run_isam, shot_of, truth_of  # noqa: E402
 
 
 def test_isam_chain_starts_where_ballrigs_track_does(ballrig, root, tmp_path):
@@ -25,9 +26,9 @@ def test_isam_chain_starts_where_ballrigs_track_does(ballrig, root, tmp_path):
     first_used = next(j for j, (_, line) in enumerate(lines) if line["used"])
     buffered = [line for _, line in lines[:first_used] if not line["used"]]
     # A shot's first detections are buffered before its track starts.
-    assert any((round(line["t"], 9), line["camera"]) in {(round(n["t"], 9), n["cam"]) for n in track["nodes"]}
-               for line in buffered)
-    # A prefix is enough: the start and a few hundred updates.
+    in_track = {key_of(n["t"], n["cam"]) for n in track["nodes"]}
+    assert any(key_of(line["t"], line["camera"]) in in_track for line in buffered)
+    # A prefix is enough: the start and 150 more detections.
     _, times, _, chain = run_isam(doc, track, lines[: first_used + 150], Model(doc["model"]))
     ts = [n["t"] for n in chain]
     assert ts == sorted(ts), "GTSAM's chain is in stamp order"

@@ -218,13 +218,13 @@ impl Engine {
         prior
     }
 
-    /// Handles one delivery.
     /// The tracker's deferred work ([`Tracker::idle`]), for after the
     /// statement of the last detection has gone out.
     pub fn idle(&mut self) {
         self.tracker.idle();
     }
 
+    /// Handles one delivery.
     pub fn handle(&mut self, d: &Delivery) -> Processed {
         match d.kind {
             Kind::Shot { id, contact_ns } => {
