@@ -224,3 +224,49 @@ fn session_faults_degrade_gracefully() {
         tilted.camera_residuals_px
     );
 }
+
+/// A camera with an absurd but finite calibration (fx = fy = 1e308, or a
+/// distortion coefficient of 1e300) is refused by the reader and left out:
+/// the other five cameras carry the shots, as when a camera is missing.
+#[test]
+fn an_absurd_calibration_is_refused_and_that_camera_left_out() {
+    let clean = run(NetworkOptions::default());
+    let absurd = |name: &str, f: fn(&mut rig::session::msgs::CameraInfo)| {
+        let path = rewrite(name, move |mut rec| {
+            if let Payload::CameraInfo { camera: 3, info } = &mut rec.payload {
+                f(info);
+            }
+            vec![rec]
+        });
+        let mut r = SessionReader::open(&path).unwrap();
+        while r.next().is_some() {}
+        let bad = r.problems.count(rig::session::ProblemKind::BadCalibration);
+        assert_eq!(bad, 1, "{name}: {}", r.problems);
+        assert!(!r.cameras().contains_key(&3), "{name}: camera 3 kept");
+        // Six ball cameras and the pose camera, less camera 3.
+        assert_eq!(r.cameras().len(), 6);
+        replay(&path)
+    };
+    for (name, res) in [
+        (
+            "focal 1e308",
+            absurd("focal", |i| {
+                i.k[0] = 1e308;
+                i.k[4] = 1e308;
+            }),
+        ),
+        ("distortion 1e300", absurd("distortion", |i| i.d[0] = 1e300)),
+    ] {
+        // Measured: second landing 0.888 / 0.345 / 0.046 -> 0.875 / 0.304 /
+        // 0.040 m, first landing stage 4 0.0087 -> 0.0118 m, as with camera
+        // 3 gone (it was 11.2 m with the absurd camera used). Bounds: the
+        // 30 % a lost camera may cost, and 0.015 m (3 mm over the measured).
+        within(&clean, &res, 0.30, 0.01, name);
+        let (a, b) = (
+            clean.landing_rmse_m.first.mean[3].unwrap(),
+            res.landing_rmse_m.first.mean[3].unwrap(),
+        );
+        println!("{name}: first landing stage 4: clean {a:.4} m, refused camera {b:.4} m");
+        assert!(b < 0.015, "{name}: {a} -> {b}");
+    }
+}

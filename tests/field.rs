@@ -1,6 +1,8 @@
 //! The real recording (../shared/data/mcf4ball-2023-03-13): import, read,
-//! replay with hindsight truth. Skips with a message where ../shared is
-//! absent.
+//! replay with hindsight truth. Ignored by the plain test command: it
+//! needs ../shared, which a clone of the repository alone does not have;
+//! `.ci/run` runs it where ../shared is there and lists it as not run where
+//! it is not.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -10,15 +12,17 @@ fn data() -> Option<PathBuf> {
     d.join("detections.csv").exists().then_some(d)
 }
 
-#[test]
-fn the_real_recording_imports_reads_and_replays_against_hindsight_truth() {
-    let Some(d) = data() else {
-        eprintln!("SKIP: ../shared/data/mcf4ball-2023-03-13 is absent");
-        return;
-    };
-    let dir = std::env::temp_dir().join(format!("ballrig-field-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let session = dir.join("mcf4ball.mcap");
+/// `import csv --format mcf4ball` of `d` (detections.csv and calibration/)
+/// into `dir/name.mcap`, checked to say `expect`; `info` there with every
+/// camera at ~120 Hz; a fast fg replay. The session and the results.
+fn import_info_replay(
+    d: &std::path::Path,
+    dir: &std::path::Path,
+    name: &str,
+    expect: &str,
+) -> (PathBuf, serde_json::Value, serde_json::Value) {
+    std::fs::create_dir_all(dir).unwrap();
+    let session = dir.join(format!("{name}.mcap"));
     let out = Command::new(env!("CARGO_BIN_EXE_ballrig"))
         .args(["import", "csv"])
         .arg(d.join("detections.csv"))
@@ -33,7 +37,8 @@ fn the_real_recording_imports_reads_and_replays_against_hindsight_truth() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("17487 detections from 6 cameras"));
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(said.contains(expect), "{said}");
     let info = Command::new(env!("CARGO_BIN_EXE_ballrig"))
         .args(["info", "--json"])
         .arg(&session)
@@ -50,7 +55,7 @@ fn the_real_recording_imports_reads_and_replays_against_hindsight_truth() {
             "camera {c}: {rate} Hz (the README says ~120)"
         );
     }
-    let json = dir.join("fg.json");
+    let json = dir.join(format!("{name}-fg.json"));
     let r = Command::new(env!("CARGO_BIN_EXE_ballrig"))
         .args(["replay", "--fast", "--quiet", "--json"])
         .arg(&json)
@@ -58,10 +63,20 @@ fn the_real_recording_imports_reads_and_replays_against_hindsight_truth() {
         .output()
         .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    println!("{}", String::from_utf8_lossy(&r.stdout));
     let res: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    println!("{}", String::from_utf8_lossy(&r.stdout));
     assert_eq!(res["truth"], "hindsight");
+    (session, v, res)
+}
+
+#[test]
+#[ignore = "needs ../shared/data/mcf4ball-2023-03-13 (the real recording); .ci/run runs it where that is"]
+fn the_real_recording_imports_reads_and_replays_against_hindsight_truth() {
+    let d = data().expect("../shared/data/mcf4ball-2023-03-13 is absent: this test cannot run");
+    let dir = std::env::temp_dir().join(format!("ballrig-field-{}", std::process::id()));
+    let (session, _, res) =
+        import_info_replay(&d, &dir, "mcf4ball", "17487 detections from 6 cameras");
     assert!(
         res["shots"].as_u64().unwrap() >= 3,
         "flights found: {}",
@@ -148,4 +163,17 @@ fn the_real_recording_imports_reads_and_replays_against_hindsight_truth() {
         assert!(v["shots"].as_u64().unwrap() >= 3);
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The committed slice of the real recording (fixtures/mcf4ball-slice, its
+/// first 11 s): `import csv --format mcf4ball` without ../shared, the
+/// cameras at their ~120 Hz, and a fast replay that finds the first flight
+/// against hindsight truth.
+#[test]
+fn the_committed_slice_of_the_real_recording_imports_and_replays() {
+    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/mcf4ball-slice");
+    let dir = std::env::temp_dir().join(format!("ballrig-field-slice-{}", std::process::id()));
+    let (_, v, res) = import_info_replay(&d, &dir, "slice", "2899 detections from 6 cameras");
+    assert_eq!(v["problem_lines"], serde_json::json!([]));
+    assert!(res["shots"].as_u64().unwrap() >= 1, "{}", res["shots"]);
 }

@@ -180,6 +180,16 @@ fn write_session(
     w.finish().unwrap();
 }
 
+/// Detections `info --json` counted over all cameras.
+fn detections_in(v: &serde_json::Value) -> u64 {
+    v["cameras"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|c| c["detections"].as_u64().unwrap())
+        .sum()
+}
+
 fn problems(v: &serde_json::Value) -> Vec<String> {
     v["problem_lines"]
         .as_array()
@@ -355,12 +365,7 @@ fn a_truncated_session_reads_up_to_the_cut_and_says_so() {
             .any(|l| l.contains("truncated.mcap") && l.contains("Truncated")),
         "{lines:?}"
     );
-    let dets: u64 = v["cameras"]
-        .as_object()
-        .unwrap()
-        .values()
-        .map(|c| c["detections"].as_u64().unwrap())
-        .sum();
+    let dets = detections_in(&v);
     assert!(dets > 5_000, "read {dets} detections before the cut");
 }
 
@@ -433,4 +438,256 @@ fn inputs_the_fuzzers_crashed_on_are_handled() {
         n += 1;
     }
     assert!(n >= 1);
+}
+
+/// The MCAP project's conformance files (foxglove/mcap,
+/// `tests/conformance/data`): every variant (chunked or not, indexes,
+/// repeated channels and schemas, statistics, padding) reads without a
+/// panic, delivers as many messages as its `.json` lists, and none reads
+/// short (no `Incomplete` problem). They are not ballrig sessions (profile
+/// `""`, foreign encodings), so their channels are counted, not decoded.
+#[test]
+#[ignore = "needs foxglove/mcap's tests/conformance/data, which is not committed (third-party data): set MCAP_CONFORMANCE_DIR to it"]
+fn mcap_conformance_files_read_with_their_record_counts() {
+    let dir = PathBuf::from(
+        std::env::var("MCAP_CONFORMANCE_DIR").expect("MCAP_CONFORMANCE_DIR: the conformance data"),
+    );
+    let mut files = Vec::new();
+    let mut stack = vec![dir];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).expect("conformance dir reads") {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|x| x == "mcap") {
+                files.push(p);
+            }
+        }
+    }
+    files.sort();
+    assert!(files.len() > 100, "only {} conformance files", files.len());
+    let (mut indexed, mut linear) = (0, 0);
+    for mcap in &files {
+        let listed: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(mcap.with_extension("json")).unwrap())
+                .unwrap();
+        let records = listed["records"].as_array().unwrap();
+        let count = |t: &str| records.iter().filter(|r| r["type"] == t).count() as u64;
+        let mut r = rig::session::SessionReader::open(mcap)
+            .unwrap_or_else(|e| panic!("{}: {e}", mcap.display()));
+        while r.next().is_some() {}
+        let read: u64 = r.channels.values().map(|c| c.messages).sum();
+        assert_eq!(read, count("Message"), "{}", mcap.display());
+        let incomplete = r.problems.count(rig::session::ProblemKind::Incomplete);
+        assert_eq!(incomplete, 0, "{}: {}", mcap.display(), r.problems);
+        match r.read_path() {
+            rig::session::reader::ReadPath::Indexed => indexed += 1,
+            rig::session::reader::ReadPath::Linear { .. } => linear += 1,
+        }
+    }
+    println!(
+        "{} conformance files: {indexed} read through the chunk index, {linear} by the linear scan",
+        files.len()
+    );
+}
+
+/// `import csv --format generic`: times that start below 1 ms still put the
+/// calibration before the first detection (it was written at a wrapped
+/// log time and every detection read `NoCalibration`); rows with camera
+/// 255, a negative or non-finite time are skipped and named; a distortion
+/// that is not a list of numbers is refused naming the file and camera.
+#[test]
+fn import_csv_takes_early_times_and_refuses_bad_rows_and_calibrations() {
+    let dir = tmp("import-csv");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cal = |d: &str| {
+        format!(
+            r#"{{"cameras": [
+              {{"id": 0, "width": 1280, "height": 1024, "K": [1000,0,640, 0,1000,512, 0,0,1], "d": {d},
+                "world_T_camera": [0,0,1,-18, -1,0,0,0, 0,-1,0,5.5, 0,0,0,1]}},
+              {{"id": 1, "width": 1280, "height": 1024, "K": [1000,0,640, 0,1000,512, 0,0,1],
+                "world_T_camera": [0,0,-1,18, 1,0,0,0, 0,-1,0,5.5, 0,0,0,1]}}]}}"#
+        )
+    };
+    let good_cal = dir.join("cal.json");
+    std::fs::write(&good_cal, cal("[0.01, 0, 0, 0, 0]")).unwrap();
+    let csv = dir.join("det.csv");
+    let mut rows = String::from("time,camera,u,v\n");
+    for i in 0..20 {
+        rows.push_str(&format!(
+            "{},{},{},500\n",
+            0.0002 + i as f64 * 0.007,
+            i % 2,
+            600 + i
+        ));
+    }
+    rows.push_str("0.5,255,600,500\n-1.0,0,600,500\nNaN,1,600,500\n");
+    std::fs::write(&csv, rows).unwrap();
+    let out = dir.join("imported.mcap");
+    let _ = std::fs::remove_file(&out);
+    let run = |cal: &Path| {
+        ballrig(&[
+            "import",
+            "csv",
+            csv.to_str().unwrap(),
+            "--calibration",
+            cal.to_str().unwrap(),
+            "--format",
+            "generic",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let o = run(&good_cal);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    for line in [22, 23, 24] {
+        assert!(err.contains(&format!("line {line}: not")), "{err}");
+    }
+    assert!(err.contains("3 rows skipped"), "{err}");
+    let (_, v) = info_json(&out);
+    assert_eq!(problems(&v), Vec::<String>::new());
+    let dets = detections_in(&v);
+    assert_eq!(dets, 20);
+    let bad_cal = dir.join("bad-cal.json");
+    std::fs::write(&bad_cal, cal("\"0.01 0 0 0 0\"")).unwrap();
+    let o = run(&bad_cal);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("bad-cal.json: camera 0: `d`"), "{err}");
+    // An absurd focal length is refused at import, naming the camera.
+    std::fs::write(
+        &bad_cal,
+        cal("[0.01, 0, 0, 0, 0]").replace("[1000,0,640", "[1e308,0,640"),
+    )
+    .unwrap();
+    let o = run(&bad_cal);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("bad-cal.json: camera 0: fx = 1e308"), "{err}");
+}
+
+/// The default fixture rewritten by the mcap crate with `big` bytes on a
+/// `/blob` channel inside its one uncompressed chunk, or as an attachment
+/// before the messages; `cut_at` keeps that fraction of the file.
+fn with_big_record(name: &str, big: usize, as_attachment: bool, cut_at: Option<f64>) -> PathBuf {
+    use std::borrow::Cow;
+    let src = std::fs::read(root().join("fixtures/default.mcap")).unwrap();
+    let meta = rig::session::SessionReader::open(&root().join("fixtures/default.mcap"))
+        .unwrap()
+        .metadata;
+    let path = tmp(name);
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .compression(None)
+        // One chunk for the blob; 1 MiB chunks beside an attachment.
+        .chunk_size(Some(if as_attachment { 1 << 20 } else { 1 << 30 }))
+        .create(std::io::BufWriter::new(
+            std::fs::File::create(&path).unwrap(),
+        ))
+        .unwrap();
+    w.write_metadata(&mcap::records::Metadata {
+        name: "ballrig.session".into(),
+        metadata: meta,
+    })
+    .unwrap();
+    let blob = vec![7u8; big];
+    if as_attachment {
+        w.attach(&mcap::Attachment {
+            log_time: 0,
+            create_time: 0,
+            name: "blob".into(),
+            media_type: "application/octet-stream".into(),
+            data: Cow::Borrowed(&blob),
+        })
+        .unwrap();
+    } else {
+        let ch = w
+            .add_channel(0, "/blob", "application/octet-stream", &BTreeMap::new())
+            .unwrap();
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: 0,
+                log_time: 1_767_225_600_000_000_000,
+                publish_time: 1_767_225_600_000_000_000,
+            },
+            &blob,
+        )
+        .unwrap();
+    }
+    // Channels added by hand (mixing them with `Writer::write`'s own
+    // channel ids panics inside the mcap crate).
+    let mut ids = std::collections::HashMap::new();
+    for m in mcap::MessageStream::new(&src).unwrap() {
+        let m = m.unwrap();
+        let id = *ids.entry(m.channel.id).or_insert_with(|| {
+            let schema = m
+                .channel
+                .schema
+                .as_ref()
+                .map_or(0, |s| w.add_schema(&s.name, &s.encoding, &s.data).unwrap());
+            w.add_channel(
+                schema,
+                &m.channel.topic,
+                &m.channel.message_encoding,
+                &m.channel.metadata,
+            )
+            .unwrap()
+        });
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: id,
+                sequence: m.sequence,
+                log_time: m.log_time,
+                publish_time: m.publish_time,
+            },
+            &m.data,
+        )
+        .unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    if let Some(f) = cut_at {
+        let len = std::fs::metadata(&path).unwrap().len();
+        let file = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
+        file.set_len((len as f64 * f) as u64).unwrap();
+    }
+    path
+}
+
+/// Records larger than the old fixed 64 MiB guard are valid: a 93 MiB
+/// chunk reads whole, and a cut file with a 70 MB attachment near its
+/// start reads up to the cut (both read nothing before). The guard is now
+/// the file's length (a chunk: 16 times it).
+#[test]
+fn a_93_mib_chunk_and_a_70_mb_attachment_read() {
+    let count = |path: &Path| {
+        let mut r = rig::session::SessionReader::open(path).unwrap();
+        while r.next().is_some() {}
+        let n: u64 = r
+            .channels
+            .values()
+            .filter(|c| c.topic != "/blob")
+            .map(|c| c.messages)
+            .sum();
+        (n, r.problems)
+    };
+    let (all, _) = count(&root().join("fixtures/default.mcap"));
+    let chunk = with_big_record("big-chunk.mcap", 93 << 20, false, None);
+    let (n, problems) = count(&chunk);
+    assert_eq!(n, all, "{problems}");
+    assert_eq!(problems.total(), 0, "{problems}");
+    let cut = with_big_record("big-attachment-cut.mcap", 70_000_000, true, Some(0.95));
+    let (n, problems) = count(&cut);
+    // 95 % of a file that is 5/6 attachment keeps about 70 % of the
+    // messages; before, none.
+    assert!(n > all / 2 && n < all, "{n} of {all}: {problems}");
+    assert_eq!(
+        problems.count(rig::session::ProblemKind::Truncated),
+        2,
+        "{problems}"
+    );
+    let _ = std::fs::remove_file(&chunk);
+    let _ = std::fs::remove_file(&cut);
 }

@@ -84,10 +84,13 @@ fn passes_fails_on_a_tightened_limit_and_cannot_run_on_a_bad_file() {
     );
     let xml = std::fs::read_to_string(&junit).unwrap();
     assert_eq!(xml.matches("<failure").count(), 1, "{xml}");
+    // The name is the check's, whatever its limit: a CI server's history
+    // of it survives a budget edit.
     assert!(
-        xml.contains("name=\"landing_second_stage4_m &lt;= 0.01\""),
+        xml.contains("name=\"fg-fast.landing_second_stage4_m\""),
         "{xml}"
     );
+    assert!(xml.contains("limit &lt;= 0.01</failure>"), "{xml}");
 
     let bad = tmp("bad.toml");
     std::fs::write(
@@ -110,11 +113,12 @@ fn passes_fails_on_a_tightened_limit_and_cannot_run_on_a_bad_file() {
 }
 
 #[test]
+#[ignore = "needs valgrind; .ci/run installs it and runs this"]
 fn the_instruction_count_gate_is_deterministic() {
-    if Command::new("valgrind").arg("--version").output().is_err() {
-        eprintln!("SKIP: valgrind is not installed (the instruction-count gate needs it)");
-        return;
-    }
+    assert!(
+        Command::new("valgrind").arg("--version").output().is_ok(),
+        "valgrind is not installed: the instruction-count gate cannot be tested"
+    );
     let session = tmp("tiny.mcap");
     assert!(Command::new(env!("CARGO_BIN_EXE_ballrig"))
         .args(["simulate", "--shots", "1", "--seed", "4", "--out"])
@@ -142,4 +146,41 @@ fn the_instruction_count_gate_is_deterministic() {
     println!("instructions per detection: {a}, again {b2}");
     assert!(a > 1e4);
     assert!((a - b2).abs() / a < 0.01, "{a} vs {b2}");
+}
+
+/// SIGTERM (a CI job's timeout) stops the gate between runs: the JUnit is
+/// still written, with the run under way checked and the others listed as
+/// not run, and the gate exits 2 (it could not run them all).
+#[test]
+fn a_stopped_gate_still_writes_its_junit() {
+    let runs: String = (0..40)
+        .map(|i| {
+            format!(
+                "[[run]]\nname = \"r{i}\"\nsession = \"{}/default.mcap\"\nestimator = \"ekf\"\nmode = \"fast\"\n[run.budgets.ci]\nrejected_max = 0\n\n",
+                root().join("fixtures").display()
+            )
+        })
+        .collect();
+    let budgets = tmp("many.toml");
+    std::fs::write(&budgets, runs).unwrap();
+    let junit = tmp("stopped.xml");
+    let _ = std::fs::remove_file(&junit);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .args(["gate", "--profile", "ci", "--budgets"])
+        .arg(&budgets)
+        .arg("--junit")
+        .arg(&junit)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(2), "{status:?}");
+    let xml = std::fs::read_to_string(&junit).expect("JUnit written after SIGTERM");
+    assert!(xml.contains("the gate was stopped"), "{xml}");
+    assert!(xml.contains("r0"), "the runs done are there");
+    assert!(xml.contains("r39"), "the runs not done are listed");
 }

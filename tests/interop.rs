@@ -58,6 +58,10 @@ fn python_interop_checks() {
             "-m",
             "pytest",
             "-q",
+            // Two workers: the MCAP layout checks replay 224 rewritten
+            // files, the two cores halve that.
+            "-n",
+            "2",
             "-p",
             "no:cacheprovider",
             "tests/interop",

@@ -160,7 +160,8 @@ fn stop_with(sig: i32, name: &str) {
     // SAFETY: a signal to our own child.
     unsafe { libc::kill(child.id() as i32, sig) };
     let status = child.wait().unwrap();
-    assert!(status.success(), "{name}: {status:?}");
+    // An interrupted run is not a success (exit 1), its outputs still read.
+    assert_eq!(status.code(), Some(1), "{name}: {status:?}");
     let r: Results = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert!(!r.complete, "{name}: marked interrupted");
     assert!(
@@ -277,6 +278,7 @@ fn a_replay_killed_at_random_moments_leaves_outputs_that_read() {
 }
 
 #[test]
+#[ignore = "needs root to mount a 2 MB tmpfs; .ci/run runs it where it is root"]
 fn a_full_disk_leaves_complete_results_and_estimates_that_read() {
     let dir = tmp("small-disk");
     std::fs::create_dir_all(&dir).unwrap();
@@ -286,10 +288,10 @@ fn a_full_disk_leaves_complete_results_and_estimates_that_read() {
         .status()
         .map(|s| s.success())
         .unwrap_or(false);
-    if !mounted {
-        eprintln!("SKIPPED: cannot mount a 2 MB tmpfs here (needs root); the full-disk case is not tested");
-        return;
-    }
+    assert!(
+        mounted,
+        "cannot mount a 2 MB tmpfs here (needs root): the full-disk case cannot be tested"
+    );
     let json = dir.join("r.json");
     let out = dir.join("est.mcap");
     let o = Command::new(bin())
@@ -495,14 +497,15 @@ impl Drop for Netns {
 }
 
 #[test]
+#[ignore = "needs root, iproute2 and veth; .ci/run runs it where they are"]
 fn a_service_in_a_network_namespace_behind_a_veth_sees_the_1ms() {
     let _one = serial();
     let id = std::process::id() % 10_000;
     let (ns, host, trk) = (format!("brg{id}"), format!("brh{id}"), format!("brt{id}"));
-    if !sh(&["ip", "netns", "add", &ns]) {
-        eprintln!("SKIP: cannot create a network namespace here (needs root and iproute2)");
-        return;
-    }
+    assert!(
+        sh(&["ip", "netns", "add", &ns]),
+        "cannot create a network namespace here (needs root and iproute2)"
+    );
     let _guard = Netns(ns.clone(), host.clone());
     let subnet = 80 + (id % 100);
     let (ha, ta) = (
@@ -518,10 +521,7 @@ fn a_service_in_a_network_namespace_behind_a_veth_sees_the_1ms() {
             "ip", "netns", "exec", &ns, "ip", "addr", "add", &ta, "dev", &trk,
         ])
         && sh(&["ip", "netns", "exec", &ns, "ip", "link", "set", &trk, "up"]);
-    if !ok {
-        eprintln!("SKIP: no veth here");
-        return;
-    }
+    assert!(ok, "no veth here: the namespace test cannot run");
     // netem delays the host's egress where the kernel has it; where it does
     // not (this VM's kernel has no sch_netem), the replay injects the 1 ms
     // at the sender and the datagrams still cross the veth.
@@ -642,4 +642,25 @@ fn a_tracker_stall_of_50ms_is_reported_as_deadline_misses_and_recovered_from() {
     if m.out_of_order == 0 {
         assert_eq!(r.landing_rmse_m, clean.landing_rmse_m);
     }
+}
+
+/// The results JSON is claimed padded to 1 MiB while the run goes (so a
+/// kill or a full disk leaves one that reads), and once the run has ended
+/// it is as large as its content.
+#[test]
+fn a_finished_results_json_is_as_large_as_its_content() {
+    let json = tmp("sized.json");
+    let o = Command::new(bin())
+        .args(["replay", "--fast", "--quiet", "--json"])
+        .arg(&json)
+        .arg(short())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&json).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["complete"], true);
+    // No padding: the content and its one newline.
+    assert_eq!(text.len(), text.trim_end().len() + 1);
+    assert!(text.len() < 64 << 10, "{} bytes", text.len());
 }

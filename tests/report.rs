@@ -152,3 +152,52 @@ fn sharded_and_merged_gate_results_equal_the_unsharded_ones() {
         }
     }
 }
+
+/// A results file of a later format version (or none) is refused naming
+/// the file and both versions; an incomplete run is marked in every table.
+#[test]
+fn a_results_file_of_a_later_version_is_refused_and_an_incomplete_one_marked() {
+    let (dir, out) = (tmp("versions"), tmp("versions-out"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("fg-fast.json");
+    replay(&json, &[]);
+    let good: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let report = |d: &Path| {
+        Command::new(bin())
+            .args(["report", "--results"])
+            .arg(d)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    for (version, says) in [
+        (
+            serde_json::json!(99),
+            "results format version 99; this ballrig reads version 1",
+        ),
+        (serde_json::Value::Null, "no `ballrig_results` version"),
+    ] {
+        let mut v = good.clone();
+        v["ballrig_results"] = version;
+        std::fs::write(&json, v.to_string()).unwrap();
+        let r = report(&dir);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{err}");
+        assert!(err.contains("fg-fast.json") && err.contains(says), "{err}");
+    }
+    let mut v = good.clone();
+    v["complete"] = serde_json::json!(false);
+    std::fs::write(&json, v.to_string()).unwrap();
+    let r = report(&dir);
+    assert_eq!(r.status.code(), Some(0));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let rows: Vec<&str> = md.lines().filter(|l| l.starts_with("| fg-fast")).collect();
+    assert!(
+        !rows.is_empty() && rows.iter().all(|l| l.contains("**INCOMPLETE**")),
+        "{md}"
+    );
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("<b class=reg>INCOMPLETE</b>"));
+}

@@ -157,10 +157,13 @@ fn alphapose_results_import_into_a_session_and_bad_entries_are_named() {
     assert_eq!(p1.len(), 3);
     // The right wrist (10) of person 1 moves 4 px right per frame.
     assert!((p1[2].x[10] - p1[0].x[10] - 8.0).abs() < 1e-3);
-    // Everything else in the session is still there and reads.
+    // Everything else in the session is still there and reads; the one
+    // problem named is the sample's clock: its frame times start at 1 s,
+    // the simulated session's in 2026 (`TimeGap`).
     let mut r = SessionReader::open(&out).unwrap();
     while r.next().is_some() {}
-    assert_eq!(r.problems.total(), 0);
+    assert_eq!(r.problems.total(), 1, "{}", r.problems);
+    assert_eq!(r.problems.count(rig::session::ProblemKind::TimeGap), 1);
     // Not a list: an error naming the file.
     let bad = tmp("bad.json");
     std::fs::write(&bad, "{\"image_id\": 1}").unwrap();

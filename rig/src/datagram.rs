@@ -28,17 +28,18 @@
 //! score) f32 triples: left shoulder, right shoulder, right elbow, right
 //! wrist, hip centre; 100 CRC-32 of bytes 0..100.
 //!
-//! Predictions (`BRGP`, version 1, 132 bytes): magic, version, flags (bit 0
-//! first known, 1 first observed, 2 second known, 3 second observed),
-//! bounces seen, 1 reserved byte, sequence of the detection (u64), estimate
-//! time (f64, s), position, velocity, spin (3 x f64 each), first landing
-//! (x, y, z, t), second landing (x, y, z, t), CRC-32 of all before it.
+//! Predictions (`BRGP`, version 1, 164 bytes): 0 magic, 4 version, 5 flags
+//! (bit 0 first known, 1 first observed, 2 second known, 3 second
+//! observed), 6 bounces seen, 7 reserved byte, 8 sequence of the newest
+//! detection used (u64), 16 estimate time (f64, s), 24 position, 48
+//! velocity, 72 spin (3 x f64 each), 96 first landing (x, y, z, t), 128
+//! second landing (x, y, z, t), 160 CRC-32 of bytes 0..160.
 
 pub const DETECTION_SIZE: usize = 72;
 pub const POSE_SIZE: usize = 104;
 /// The largest datagram of any kind.
 pub const MAX_SIZE: usize = POSE_SIZE;
-pub const PREDICTION_SIZE: usize = 132;
+pub const PREDICTION_SIZE: usize = 164;
 pub const MAGIC: &[u8; 4] = b"BRGD";
 pub const PREDICTION_MAGIC: &[u8; 4] = b"BRGP";
 pub const VERSION: u8 = 1;
@@ -283,9 +284,106 @@ pub fn encode_prediction(
     b
 }
 
+/// A prediction datagram, decoded.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Prediction {
+    pub seq: u64,
+    pub flags: u8,
+    pub bounces: u8,
+    pub t: f64,
+    pub p: [f64; 3],
+    pub v: [f64; 3],
+    pub w: [f64; 3],
+    /// (x, y, z, t) of the first and second landings; zeros where the
+    /// flags say unknown.
+    pub first: [f64; 4],
+    pub second: [f64; 4],
+}
+
+impl Prediction {
+    pub fn decode(b: &[u8]) -> Result<Prediction, DatagramError> {
+        if b.len() < PREDICTION_SIZE {
+            return Err(DatagramError::Truncated {
+                got: b.len(),
+                want: PREDICTION_SIZE,
+            });
+        }
+        if b.len() > PREDICTION_SIZE {
+            return Err(DatagramError::Oversized {
+                got: b.len(),
+                want: PREDICTION_SIZE,
+            });
+        }
+        if &b[0..4] != PREDICTION_MAGIC {
+            return Err(DatagramError::WrongMagic(b[0..4].try_into().unwrap()));
+        }
+        if b[4] != VERSION {
+            return Err(DatagramError::Version(b[4]));
+        }
+        let want = u32::from_le_bytes(b[PREDICTION_SIZE - 4..].try_into().unwrap());
+        let got = crc32fast::hash(&b[..PREDICTION_SIZE - 4]);
+        if want != got {
+            return Err(DatagramError::Checksum { want, got });
+        }
+        let f = |o: usize| f64::from_le_bytes(b[o..o + 8].try_into().unwrap());
+        let v3 = |o: usize| [f(o), f(o + 8), f(o + 16)];
+        let v4 = |o: usize| [f(o), f(o + 8), f(o + 16), f(o + 24)];
+        Ok(Prediction {
+            seq: u64::from_le_bytes(b[8..16].try_into().unwrap()),
+            flags: b[5],
+            bounces: b[6],
+            t: f(16),
+            p: v3(24),
+            v: v3(48),
+            w: v3(72),
+            first: v4(96),
+            second: v4(128),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_prediction_encodes_in_its_size_and_decodes_back() {
+        use ballrig_estimator::physics::{BallState, Vec3};
+        use ballrig_estimator::tracker::{Estimate, LandingEstimate};
+        let e = Estimate {
+            t: 1.25,
+            state: BallState {
+                p: Vec3::new(1.0, 2.0, 3.0),
+                v: Vec3::new(-20.0, 0.5, 4.0),
+                w: Vec3::new(10.0, -30.0, 5.0),
+            },
+            first: Some(LandingEstimate {
+                p: Vec3::new(-5.0, 1.0, 0.033),
+                t: 1.6,
+                observed: false,
+            }),
+            second: None,
+            bounces: 0,
+        };
+        let b = encode_prediction(41, &e);
+        let p = Prediction::decode(&b).unwrap();
+        assert_eq!((p.seq, p.flags, p.bounces, p.t), (41, 1, 0, 1.25));
+        assert_eq!(p.p, [1.0, 2.0, 3.0]);
+        assert_eq!(p.v, [-20.0, 0.5, 4.0]);
+        assert_eq!(p.w, [10.0, -30.0, 5.0]);
+        assert_eq!(p.first, [-5.0, 1.0, 0.033, 1.6]);
+        assert_eq!(p.second, [0.0; 4]);
+        let mut c = b;
+        c[100] ^= 1;
+        assert!(matches!(
+            Prediction::decode(&c),
+            Err(DatagramError::Checksum { .. })
+        ));
+        assert!(matches!(
+            Prediction::decode(&b[..132]),
+            Err(DatagramError::Truncated { got: 132, .. })
+        ));
+    }
 
     #[test]
     fn round_trip_and_every_kind_of_damage() {

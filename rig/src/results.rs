@@ -84,6 +84,11 @@ pub struct Results {
     pub shots: u64,
     pub detections: DetectionCounts,
     pub latency_us: LatencyBlock,
+    /// All the tracker's work per detection: the statement's compute plus
+    /// the deferred step after it (re-folds), what a shared core and a fast
+    /// replay pay; `compute` leaves that step out (results-format.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub work_us: Option<Pct>,
     pub deadline_misses: u64,
     pub landing_rmse_m: LandingBlock,
     pub spin_prior_rmse_hz: Option<f64>,
@@ -284,6 +289,17 @@ impl ReservedResults {
         buf[..text.len()].copy_from_slice(text.as_bytes());
         buf[RESERVE - 1] = b'\n';
         self.file.write_all_at(&buf, 0).map_err(err)
+    }
+
+    /// Writes the final results and cuts the padding: the file is as large
+    /// as its content (shrinking needs no disk space; killed between the
+    /// two, the padded file still reads).
+    pub fn finish(mut self, v: &impl serde::Serialize) -> anyhow::Result<()> {
+        let text = serde_json::to_string_pretty(v)? + "\n";
+        self.put(&text)?;
+        let err = |e: std::io::Error| anyhow::anyhow!("{}: {e}", self.path.display());
+        self.file.set_len(text.len() as u64).map_err(err)?;
+        self.file.sync_all().map_err(err)
     }
 
     /// Overwrites the file with a newer provisional or the final results.

@@ -132,6 +132,14 @@ impl Service {
         let epoch = *self
             .epoch_ns
             .get_or_insert(stamp.div_euclid(1_000_000_000) * 1_000_000_000);
+        // A detection from an unknown camera is counted as that before any
+        // shedding, so the counts by kind hold when the service is behind.
+        if let Payload::Detection { camera, .. } = d.payload {
+            if !self.known[camera as usize] {
+                self.counters.unknown_camera += 1;
+                return None;
+            }
+        }
         if let (Some(limit), Payload::Detection { .. }) = (self.shed_after_ns, d.payload) {
             if d.wire_ns > 0 && monotonic_ns() - d.wire_ns > limit {
                 self.counters.valid += 1;
@@ -147,19 +155,13 @@ impl Service {
                 u,
                 v,
                 ..
-            } => {
-                if !self.known[camera as usize] {
-                    self.counters.unknown_camera += 1;
-                    return None;
-                }
-                Kind::Detection {
-                    camera,
-                    stamp_ns: stamp_ns - epoch,
-                    frame,
-                    u,
-                    v,
-                }
-            }
+            } => Kind::Detection {
+                camera,
+                stamp_ns: stamp_ns - epoch,
+                frame,
+                u,
+                v,
+            },
             Payload::Shot { id, contact_ns } => Kind::Shot {
                 id,
                 contact_ns: contact_ns - epoch,

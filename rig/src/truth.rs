@@ -39,7 +39,9 @@ impl SessionTruth {
             ..Default::default()
         };
         while let Some(rec) = r.next() {
-            t.epoch_ns = t.epoch_ns.min(rec.log_time as i64);
+            t.epoch_ns = t
+                .epoch_ns
+                .min(i64::try_from(rec.log_time).unwrap_or(i64::MAX));
             match rec.payload {
                 Payload::Shot(s) => {
                     let e = t.shots.entry(s.shot_id).or_default();

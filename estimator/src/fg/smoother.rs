@@ -113,10 +113,9 @@ pub struct Smoother {
 /// from a full relinearising smoother (GTSAM's iSAM2): with every state
 /// re-folded every 5 detections, ballrig given the detections iSAM2 gets
 /// matches it at every stage on both fixtures (bench/gtsam_compare.py), and
-/// the second landing's stage 2 is where staleness shows first. Session 7
-/// went from (256 states, 0.5 Hz, every 100, 16 per detection) to (2000,
-/// 0.1 Hz, every 20, 24 per detection): second-landing stage 2 on the
-/// default fixture 0.896 -> 0.888 m, heavy-spin 0.885 -> 0.875. The tracker
+/// the second landing's stage 2 is where staleness shows first (with
+/// 256 states, 0.5 Hz, every 100 and 16 per detection it is 8 mm worse on
+/// the default fixture than with the defaults here). The tracker
 /// runs the step after each statement (`Tracker::idle`), so it is not in
 /// the detection's compute.
 #[derive(Clone, Copy, Debug)]

@@ -7,28 +7,32 @@ use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
+    /// The session (MCAP) whose cameras to refine.
     pub session: PathBuf,
+    /// The refined session (MCAP): the input with the new calibration.
     #[arg(long)]
     pub out: PathBuf,
     /// Also estimate a clock offset per camera (applied to its stamps).
     #[arg(long)]
     pub time_offsets: bool,
     /// Rounds of resection and re-tracking.
-    #[arg(long, default_value_t = 3)]
-    pub rounds: usize,
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u16).range(1..=100))]
+    pub rounds: u16,
     /// Keep the recorded world frame (do not level it to the court).
     #[arg(long)]
     pub no_level: bool,
-    /// Weak priors anchoring each camera: rotation (deg), centre (m).
-    #[arg(long, default_value_t = 5.0)]
+    /// Weak prior anchoring each camera's rotation to the recorded one:
+    /// std, degrees.
+    #[arg(long, default_value_t = 5.0, value_parser = crate::cli::values::degrees)]
     pub prior_rotation_deg: f64,
-    #[arg(long, default_value_t = 0.5)]
+    /// Weak prior anchoring each camera's centre to the recorded one: std, m.
+    #[arg(long, default_value_t = 0.5, value_parser = crate::cli::values::metres)]
     pub prior_center_m: f64,
     /// Also refine each camera's focal length (fx and fy by one factor).
     #[arg(long)]
     pub focal: bool,
     /// Weak prior on the focal length: relative std.
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = 0.05, value_parser = crate::cli::values::relative)]
     pub prior_focal: f64,
     /// First resect each camera against where the other cameras see the
     /// ball, also their views the tracker gated out: for rigs where one
@@ -53,9 +57,16 @@ fn loo(l: &Loo) -> String {
 }
 
 pub fn run(args: Args) -> anyhow::Result<i32> {
+    crate::cli::paths::regular_input("SESSION", &args.session)?;
+    crate::cli::paths::Paths::new()
+        .input("SESSION", &args.session)
+        .output("--out", Some(&args.out))
+        .output("--json", args.json.as_deref())
+        .output("--residuals", args.residuals.as_deref())
+        .check()?;
     let opts = Options {
         time_offsets: args.time_offsets,
-        rounds: args.rounds.max(1),
+        rounds: usize::from(args.rounds),
         level: !args.no_level,
         priors: Priors {
             rotation_rad: args.prior_rotation_deg.to_radians(),

@@ -49,7 +49,11 @@ pub const PASS: i32 = 0;
 pub const FAIL: i32 = 1;
 pub const COULD_NOT_RUN: i32 = 2;
 
-fn replay(spec: &crate::gate::RunSpec, session: &Path) -> anyhow::Result<Results> {
+fn replay(
+    spec: &crate::gate::RunSpec,
+    session: &Path,
+    stop: &Arc<AtomicBool>,
+) -> anyhow::Result<Results> {
     let estimator = match spec.estimator.as_str() {
         "ekf" => EstimatorKind::Ekf,
         "aekf" => EstimatorKind::Aekf,
@@ -72,7 +76,7 @@ fn replay(spec: &crate::gate::RunSpec, session: &Path) -> anyhow::Result<Results
         rate: spec.rate.unwrap_or(1.0),
         cores: Some((0, 1)),
         budget_ns: 5_000_000,
-        stop: Arc::new(AtomicBool::new(false)),
+        stop: stop.clone(),
         external: None,
         stall: None,
     };
@@ -133,6 +137,18 @@ fn instructions_per_detection(spec: &crate::gate::RunSpec, session: &Path) -> an
 }
 
 pub fn run(args: Args) -> anyhow::Result<i32> {
+    crate::cli::paths::Paths::new()
+        .input("--budgets", &args.budgets)
+        .output("--junit", args.junit.as_deref())
+        .output_dir("--results", args.results.as_deref())
+        .check()?;
+    // A CI timeout's SIGTERM (or Ctrl-C) stops the gate between runs (a
+    // real-time run at once): the JUnit and the summary are still written,
+    // the runs not done listed as not run.
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone())?;
+    }
     let file = match BudgetFile::load(&args.budgets) {
         Ok(f) => f,
         Err(e) => {
@@ -162,6 +178,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     }
     let mut checks: Vec<Check> = Vec::new();
     let mut errors: Vec<(String, String)> = Vec::new();
+    let mut seconds: std::collections::BTreeMap<String, f64> = Default::default();
     for (i, spec) in file.runs.iter().enumerate() {
         if let Some((k, n)) = args.shard {
             if i % n != k - 1 {
@@ -171,6 +188,13 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         let Some(limits) = spec.budgets.get(&profile) else {
             continue;
         };
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            errors.push((
+                spec.name.clone(),
+                "not run: the gate was stopped (SIGINT or SIGTERM)".into(),
+            ));
+            continue;
+        }
         let session = base.join(&spec.session);
         eprintln!(
             "gate: run `{}` ({} {} {}, {})",
@@ -180,7 +204,10 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             spec.mode,
             session.display()
         );
-        let r = match replay(spec, &session) {
+        let started = std::time::Instant::now();
+        let r = replay(spec, &session, &stop);
+        seconds.insert(spec.name.clone(), started.elapsed().as_secs_f64());
+        let r = match r {
             Ok(r) => r,
             Err(e) => {
                 errors.push((spec.name.clone(), format!("{e:#}")));
@@ -192,13 +219,19 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         }
         checks.extend(evaluate(&spec.name, limits, &r));
         if let Some(limit) = limits.instructions_per_detection_max {
+            let started = std::time::Instant::now();
             match instructions_per_detection(spec, &session) {
                 Ok(m) => checks.push(crate::gate::checks::instructions(&spec.name, limit, m)),
                 Err(e) => errors.push((spec.name.clone(), format!("instruction count: {e:#}"))),
             }
+            *seconds.entry(spec.name.clone()).or_default() += started.elapsed().as_secs_f64();
         }
     }
-    println!(
+    // The summary, printed and kept for the JUnit's <system-out>.
+    use std::fmt::Write as _;
+    let mut summary = String::new();
+    let _ = writeln!(
+        summary,
         "{:<22} {:<32} {:>14} {:>14}  verdict",
         "run", "check", "limit", "measured"
     );
@@ -207,7 +240,8 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             .measured
             .map(|m| format!("{m:.4}"))
             .unwrap_or_else(|| "-".into());
-        println!(
+        let _ = writeln!(
+            summary,
             "{:<22} {:<32} {:>2} {:>11.4} {:>14}  {}",
             c.run,
             c.name,
@@ -218,18 +252,27 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         );
     }
     for (run, e) in &errors {
-        println!("{run:<22} could not run: {e}");
-    }
-    if let Some(p) = &args.junit {
-        std::fs::write(p, junit::render(&profile, &checks, &errors))
-            .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+        let _ = writeln!(summary, "{run:<22} could not run: {e}");
     }
     let failed = checks.iter().filter(|c| !c.pass).count();
-    println!(
+    let _ = writeln!(
+        summary,
         "profile {profile}: {} checks, {failed} failed, {} runs could not run",
         checks.len(),
         errors.len()
     );
+    print!("{summary}");
+    if let Some(p) = &args.junit {
+        let report = junit::Report {
+            profile: &profile,
+            checks: &checks,
+            errors: &errors,
+            seconds: &seconds,
+            summary: &summary,
+        };
+        std::fs::write(p, junit::render(&report))
+            .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+    }
     Ok(if !errors.is_empty() {
         COULD_NOT_RUN
     } else if failed > 0 {

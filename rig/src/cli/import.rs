@@ -46,7 +46,7 @@ pub enum What {
         #[arg(long)]
         out: PathBuf,
         /// Height of the court surface in the world frame, m (metadata).
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, value_parser = crate::cli::values::height_m)]
         ground_z: f64,
     },
     /// AlphaPose's result file into a session's /pose/keypoints.
@@ -57,8 +57,8 @@ pub enum What {
         /// frames named by number; seconds on the session's clock.
         #[arg(long)]
         times: PathBuf,
-        /// The camera the poses were seen in (its index).
-        #[arg(long)]
+        /// The camera the poses were seen in (its index, 0-254).
+        #[arg(long, value_parser = clap::value_parser!(u8).range(0..=254))]
         camera: u8,
         /// The session to add them to (rewritten; this camera's earlier pose
         /// frames are replaced).
@@ -190,7 +190,13 @@ fn camera(
             cy: k[5],
             distortion,
         },
-        rotation: UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&world_r_cam)),
+        // Bounded iterations: with 0, nalgebra loops until it converges.
+        rotation: UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_eps(
+            &world_r_cam,
+            1e-12,
+            100,
+            Rotation3::identity(),
+        )),
         center,
     }
 }
@@ -228,11 +234,19 @@ pub fn mcf4ball_cameras(dir: &Path, ids: &[u8]) -> anyhow::Result<Vec<Camera>> {
     Ok(out)
 }
 
+/// The latest detection time a CSV may give, s.
+const MAX_TIME_S: f64 = 9.0e9;
+
 fn generic_cameras(file: &Path) -> anyhow::Result<Vec<Camera>> {
-    let v: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(file).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?,
-    )
-    .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    let text =
+        std::fs::read_to_string(file).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    generic_cameras_from(&text, file)
+}
+
+/// The generic calibration JSON's cameras; `file` names it in errors.
+pub fn generic_cameras_from(text: &str, file: &Path) -> anyhow::Result<Vec<Camera>> {
+    let v: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
     let cams = v
         .get("cameras")
         .and_then(|c| c.as_array())
@@ -254,16 +268,61 @@ fn generic_cameras(file: &Path) -> anyhow::Result<Vec<Camera>> {
                 file.display()
             );
             let k = f64s(c, "K", 9, file)?;
-            let d: Vec<f64> = c
-                .get("d")
-                .and_then(|x| x.as_array())
-                .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
-                .unwrap_or_default();
+            let d: Vec<f64> = match c.get("d") {
+                None => Vec::new(),
+                Some(_) => f64s(c, "d", c["d"].as_array().map_or(0, Vec::len), file)
+                    .ok()
+                    .filter(|d| [0, 5, 8].contains(&d.len()))
+                    .ok_or_else(|| {
+                        anyhow::anyhow!(
+                            "{}: camera {id}: `d` is not a list of 0, 5 or 8 numbers",
+                            file.display()
+                        )
+                    })?,
+            };
             let m = f64s(c, "world_T_camera", 16, file)?;
             let r = Mat3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
+            let off = (r.transpose() * r - Mat3::identity()).norm();
+            anyhow::ensure!(
+                off < 1e-3 && r.determinant() > 0.0,
+                "{}: camera {id}: world_T_camera's rotation is not a rotation (|R'R - I| = {off:.3e}, det {:.3})",
+                file.display(),
+                r.determinant()
+            );
             Ok(camera(id, w, h, &k, &d, r, Vec3::new(m[3], m[7], m[11])))
         })
         .collect()
+}
+
+/// A detection row: time (ns), camera, u, v.
+pub type CsvRow = (i64, u8, f64, f64);
+
+/// The detections CSV's rows and the numbers (1-based) of the lines that
+/// are not `time, camera, u, v` with a time of 0 to 9e9 s, a camera of
+/// 0-254 and finite pixels (a generic file's header line aside).
+pub fn parse_csv(text: &str, format: CsvFormat) -> (Vec<CsvRow>, Vec<usize>) {
+    let mut rows: Vec<CsvRow> = Vec::new();
+    let mut bad = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        let parsed = (|| {
+            let t: f64 = f.first()?.parse().ok()?;
+            // Camera indices are 0-254 (session-format.md).
+            let c: u8 = f.get(1)?.parse().ok().filter(|&c: &u8| c < 255)?;
+            let u: f64 = f.get(2)?.parse().ok()?;
+            let v: f64 = f.get(3)?.parse().ok()?;
+            // Times in seconds, not negative, and within what a log time
+            // in nanoseconds holds (i64: 292 years).
+            (t.is_finite() && (0.0..MAX_TIME_S).contains(&t) && u.is_finite() && v.is_finite())
+                .then_some(((t * 1e9).round() as i64, c, u, v))
+        })();
+        match parsed {
+            Some(r) => rows.push(r),
+            None if i == 0 && format == CsvFormat::Generic => {} // a header
+            None => bad.push(i + 1),
+        }
+    }
+    (rows, bad)
 }
 
 pub fn run(args: Args) -> anyhow::Result<i32> {
@@ -284,33 +343,25 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             latency,
         } => {
             let out = out.unwrap_or_else(|| into.clone());
+            // `--out` may be `--into` itself: the session is rewritten
+            // with the poses (written beside it, renamed at the end).
+            crate::cli::paths::regular_input("--into", &into)?;
+            crate::cli::paths::Paths::new()
+                .input("RESULTS", &results)
+                .input("--times", &times)
+                .output("--out", Some(&out))
+                .check()?;
             return import_alphapose(&results, &times, camera, &into, &out, latency);
         }
     };
+    crate::cli::paths::Paths::new()
+        .input("DETECTIONS", &detections)
+        .input("--calibration", &calibration)
+        .output("--out", Some(&out))
+        .check()?;
     let text = std::fs::read_to_string(&detections)
         .map_err(|e| anyhow::anyhow!("{}: {e}", detections.display()))?;
-    let mut rows: Vec<(i64, u8, f64, f64)> = Vec::new();
-    let mut bad = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let f: Vec<&str> = line.split(',').map(str::trim).collect();
-        let parsed = (|| {
-            let t: f64 = f.first()?.parse().ok()?;
-            let c: u8 = f.get(1)?.parse().ok()?;
-            let u: f64 = f.get(2)?.parse().ok()?;
-            let v: f64 = f.get(3)?.parse().ok()?;
-            (t.is_finite() && u.is_finite() && v.is_finite()).then_some((
-                (t * 1e9).round() as i64,
-                c,
-                u,
-                v,
-            ))
-        })();
-        match parsed {
-            Some(r) => rows.push(r),
-            None if i == 0 && format == CsvFormat::Generic => {} // a header
-            None => bad.push(i + 1),
-        }
-    }
+    let (mut rows, bad) = parse_csv(&text, format);
     anyhow::ensure!(
         !rows.is_empty(),
         "{}: no detection rows",
@@ -324,6 +375,13 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         CsvFormat::Mcf4ball => mcf4ball_cameras(&calibration, &ids)?,
         CsvFormat::Generic => generic_cameras(&calibration)?,
     };
+    // The session's reader would refuse an absurd camera: refuse it here,
+    // where the file that gave it can be named.
+    for c in &cams {
+        crate::session::calibration::intrinsics_from(&camera_info_of(c, 0))
+            .and_then(|_| crate::session::calibration::pose_from(&transform_of(c, 0)))
+            .map_err(|e| anyhow::anyhow!("{}: camera {}: {e}", calibration.display(), c.id))?;
+    }
     let mut meta = BTreeMap::new();
     meta.insert("source".to_string(), "import".to_string());
     meta.insert("ground_z".to_string(), ground_z.to_string());
@@ -333,7 +391,9 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     );
     meta.insert("calibration".to_string(), calibration.display().to_string());
     let mut w = SessionWriter::create(&out, &meta)?;
-    let t0 = (rows[0].0 - 1_000_000) as u64;
+    // The calibration 1 ms before the first detection, or at 0 when the
+    // times start sooner (written first, it is read first on a tie).
+    let t0 = rows[0].0.saturating_sub(1_000_000).max(0) as u64;
     w.write(
         "/tf_static",
         t0,
@@ -379,7 +439,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     );
     for line in bad.iter().take(10) {
         eprintln!(
-            "{}: line {line}: not `time, camera, u, v`; skipped",
+            "{}: line {line}: not `time, camera, u, v` (time 0 to 9e9 s, camera 0-254, finite pixels); skipped",
             detections.display()
         );
     }

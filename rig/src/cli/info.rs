@@ -1,5 +1,6 @@
 //! `ballrig info`: what a session holds and what is wrong with it.
 
+use crate::session::reader::ReadPath;
 use crate::session::{Payload, SessionReader};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -37,6 +38,8 @@ struct CameraSummary {
 struct Summary {
     file: String,
     profile: String,
+    /// How the reader went through the file.
+    read: Option<ReadPath>,
     metadata: BTreeMap<String, String>,
     channels: Vec<(String, String, u64)>,
     cameras: BTreeMap<u8, CameraSummary>,
@@ -51,10 +54,16 @@ struct Summary {
 
 /// Reads the whole session; exit 0 when it can be replayed, 1 when not.
 pub fn run(args: Args) -> anyhow::Result<i32> {
+    crate::cli::paths::regular_input("SESSION", &args.session)?;
+    crate::cli::paths::Paths::new()
+        .input("SESSION", &args.session)
+        .output("--dump", args.dump.as_deref())
+        .check()?;
     let mut r = SessionReader::open(&args.session)?;
     let mut s = Summary {
         file: args.session.display().to_string(),
         profile: r.profile.clone(),
+        read: Some(r.read_path().clone()),
         ..Default::default()
     };
     let (mut first, mut last) = (u64::MAX, 0u64);
@@ -173,6 +182,9 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
 
 fn print_table(s: &Summary) {
     println!("{}  (profile {}, {:.1} s)", s.file, s.profile, s.duration_s);
+    if let Some(read) = &s.read {
+        println!("  read: {read}");
+    }
     for (k, v) in &s.metadata {
         println!("  meta {k} = {v}");
     }

@@ -65,6 +65,16 @@ fn rmse(errs: &[f64]) -> Option<f64> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<i32> {
+    for s in &args.sessions {
+        crate::cli::paths::regular_input("SESSIONS", s)?;
+    }
+    let mut paths = crate::cli::paths::Paths::new()
+        .inputs("SESSIONS", &args.sessions)
+        .output_dir("--out", Some(&args.out));
+    if let Some(m) = &args.predict {
+        paths = paths.input("--predict", m);
+    }
+    paths.check()?;
     std::fs::create_dir_all(&args.out)?;
     let mut ds = Dataset {
         ballrig_dataset: 1,

@@ -25,7 +25,7 @@ pub struct Args {
     #[arg(long)]
     pub fast: bool,
     /// Real-time replay speed (2 = twice as fast as recorded).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::cli::values::speed)]
     pub rate: f64,
     /// Cores for the replayer and the tracker, as A,B.
     #[arg(long, default_value = "0,1", value_parser = parse_cores)]
@@ -71,16 +71,16 @@ pub struct Args {
     #[arg(long, default_value = "0", value_parser = parse_duration_ns)]
     pub jitter: i64,
     /// Fraction of datagrams lost.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = crate::cli::values::fraction)]
     pub loss: f64,
     /// Fraction of datagrams held back by `--reorder-delay` (reordered).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = crate::cli::values::fraction)]
     pub reorder: f64,
     /// How long a reordered datagram is held back.
     #[arg(long, default_value = "5ms", value_parser = parse_duration_ns)]
     pub reorder_delay: i64,
     /// Fraction of datagrams duplicated.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = crate::cli::values::fraction)]
     pub duplicate: f64,
     /// Seed of the injected network.
     #[arg(long, default_value_t = 1)]
@@ -126,29 +126,7 @@ pub enum BaselineMeasurement {
     Pixels,
 }
 
-/// "1ms", "250us", "2.5ms", "1s", "300ns" or plain ns.
-pub fn parse_duration_ns(s: &str) -> Result<i64, String> {
-    let s = s.trim();
-    let (num, mult) = if let Some(n) = s.strip_suffix("ms") {
-        (n, 1e6)
-    } else if let Some(n) = s.strip_suffix("us") {
-        (n, 1e3)
-    } else if let Some(n) = s.strip_suffix("ns") {
-        (n, 1.0)
-    } else if let Some(n) = s.strip_suffix('s') {
-        (n, 1e9)
-    } else {
-        (s, 1.0)
-    };
-    let v: f64 = num
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{s}` is not a duration (e.g. 1ms, 250us)"))?;
-    if v.is_nan() || v < 0.0 || !v.is_finite() {
-        return Err(format!("`{s}`: a duration is finite and not negative"));
-    }
-    Ok((v * mult).round() as i64)
-}
+pub use crate::cli::values::duration_ns as parse_duration_ns;
 
 fn parse_stall(s: &str) -> Result<(i64, i64), String> {
     let (a, b) = s
@@ -170,19 +148,58 @@ fn parse_cores(s: &str) -> Result<(usize, usize), String> {
     Ok((a, b))
 }
 
-pub fn default_session() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap")
+/// The committed default fixture, looked for when the replay runs (not
+/// where the binary was built): in the current directory, then in the
+/// repository the binary sits in (`target/release/ballrig`); an error
+/// saying where it looked when neither has it.
+pub fn default_session() -> anyhow::Result<PathBuf> {
+    let rel = std::path::Path::new("fixtures/default.mcap");
+    let mut tried = vec![std::env::current_dir()?.join(rel)];
+    if let Ok(exe) = std::env::current_exe() {
+        if let Some(repo) = exe
+            .parent()
+            .and_then(|p| p.parent())
+            .and_then(|p| p.parent())
+        {
+            tried.push(repo.join(rel));
+        }
+    }
+    match tried.iter().find(|p| p.is_file()) {
+        Some(p) => Ok(p.clone()),
+        None => anyhow::bail!(
+            "no SESSION given and no fixtures/default.mcap at {}",
+            tried
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(" or ")
+        ),
+    }
 }
 
 pub fn run(args: Args) -> anyhow::Result<i32> {
-    let session = args.session.clone().unwrap_or_else(default_session);
-    for (name, p) in [
-        ("--loss", args.loss),
-        ("--reorder", args.reorder),
-        ("--duplicate", args.duplicate),
-    ] {
-        if !(0.0..=1.0).contains(&p) {
-            anyhow::bail!("{name} {p}: a fraction between 0 and 1");
+    let session = match &args.session {
+        Some(s) => s.clone(),
+        None => default_session()?,
+    };
+    crate::cli::paths::regular_input("SESSION", &session)?;
+    let mut paths = crate::cli::paths::Paths::new()
+        .input("SESSION", &session)
+        .output("--json", args.json.as_deref())
+        .output("--out", args.out.as_deref())
+        .output("--trace", args.trace.as_deref())
+        .output("--export-tracks", args.export_tracks.as_deref());
+    if let Some(m) = &args.tcn_model {
+        paths = paths.input("--tcn-model", m);
+    }
+    paths.check()?;
+    // A real-time run stops cleanly on SIGINT/SIGTERM from its first
+    // moment: registered before any output exists, so a signal during the
+    // set-up still ends with outputs that are closed and marked.
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    if !args.fast {
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            signal_hook::flag::register(sig, stop.clone())?;
         }
     }
     let opts = ReplayOptions {
@@ -289,13 +306,6 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     let results = if args.fast {
         run_fast(&opts, &mut record)?
     } else {
-        if !(args.rate > 0.0 && args.rate.is_finite()) {
-            anyhow::bail!("--rate {}: a positive speed factor", args.rate);
-        }
-        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-            signal_hook::flag::register(sig, stop.clone())?;
-        }
         let rt = RealtimeOptions {
             rate: args.rate,
             cores: Some(args.cores),
@@ -369,14 +379,42 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         results.complete = false;
         results.incomplete = Some(format!("estimates MCAP: {e:#}"));
     }
-    if let Some(r) = reserved.as_mut() {
-        r.update(&results)?;
+    if let Some(r) = reserved.take() {
+        r.finish(&results)?;
     }
     if let Some(e) = write_error {
         return Err(e.context("writing the estimates"));
     }
     print_summary(&results);
-    Ok(0)
+    Ok(exit_code(&results, args.serve_addr.is_none()))
+}
+
+/// The README's exit codes for a replay that ran: 1 when it was stopped
+/// before the end (a CI timeout's SIGTERM must not pass) or could score
+/// nothing (no shot, or no landing statement at any stage: a session
+/// without detections, `--loss 1`), 0 otherwise.
+///
+/// With an external service (`--serve-addr`) the rig scores nothing by
+/// design (`scored` false): the service's report has the figures.
+pub fn exit_code(r: &Results, scored: bool) -> i32 {
+    if !r.complete {
+        eprintln!(
+            "ballrig replay: the run did not finish ({}); results marked incomplete",
+            r.incomplete.as_deref().unwrap_or("interrupted")
+        );
+        return 1;
+    }
+    let stated = |s: &crate::results::StageBlock| s.mean.iter().any(Option::is_some);
+    if scored
+        && (r.shots == 0 || !(stated(&r.landing_rmse_m.first) || stated(&r.landing_rmse_m.second)))
+    {
+        eprintln!(
+            "ballrig replay: nothing was scored ({} shots, {} detections received): a failure",
+            r.shots, r.detections.received
+        );
+        return 1;
+    }
+    0
 }
 
 fn fmt(v: Option<f64>) -> String {
@@ -396,6 +434,7 @@ pub fn print_summary(r: &Results) {
     println!("latency (us)        p50       p99       max");
     for (name, p) in [
         ("compute", &r.latency_us.compute),
+        ("work", &r.work_us),
         ("end-to-end", &r.latency_us.end_to_end),
         ("pacing error", &r.latency_us.pacing_error),
     ] {

@@ -19,7 +19,7 @@ pub struct Args {
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
     /// Relative worsening (plus 5 mm) that counts as a regression.
-    #[arg(long, default_value_t = 0.10)]
+    #[arg(long, default_value_t = 0.10, value_parser = crate::cli::values::relative)]
     pub tolerance: f64,
 }
 
@@ -37,11 +37,22 @@ pub enum Action {
 
 pub fn run(args: Args) -> anyhow::Result<i32> {
     if let Some(Action::Merge { inputs, out }) = args.action {
+        crate::cli::paths::Paths::new()
+            .inputs("DIR", &inputs)
+            .output_dir("--out", Some(&out))
+            .check()?;
         let n = report::merge(&inputs, &out)?;
         println!("{}: {n} runs", out.display());
         return Ok(0);
     }
     let (results, out) = (args.results.expect("required"), args.out.expect("required"));
+    let mut paths = crate::cli::paths::Paths::new()
+        .input("--results", &results)
+        .output_dir("--out", Some(&out));
+    if let Some(b) = &args.baseline {
+        paths = paths.input("--baseline", b);
+    }
+    paths.check()?;
     let runs = report::load_dir(&results)?;
     let deltas = match &args.baseline {
         Some(b) => report::deltas(&runs, &report::load_dir(b)?, args.tolerance),

@@ -21,8 +21,11 @@ pub struct Args {
     /// Where to send landing predictions (one datagram per detection).
     #[arg(long)]
     pub predictions_to: Option<SocketAddr>,
+    /// Which tracker serves.
     #[arg(long, value_enum, default_value_t = EstimatorKind::Fg)]
     pub estimator: EstimatorKind,
+    /// Where the spin prior on W_0 comes from (`label` needs truth, which a
+    /// field service does not have).
     #[arg(long, value_enum, default_value_t = SpinPriorMode::None)]
     pub spin_prior: SpinPriorMode,
     /// Stamps are already on the session's time axis (no epoch subtracted).
@@ -34,8 +37,8 @@ pub struct Args {
     pub shed_after: i64,
     /// Receive buffer of the socket, bytes (the kernel's queue when the
     /// service is behind; what overflows it is counted `kernel_drops`).
-    #[arg(long, default_value_t = 4 << 20)]
-    pub recv_buffer: usize,
+    #[arg(long, default_value_t = 4 << 20, value_parser = clap::value_parser!(u32).range(4096..=1 << 30))]
+    pub recv_buffer: u32,
     /// The TCN for `--spin-prior tcn` (default: the built-in model).
     #[arg(long)]
     pub tcn_model: Option<PathBuf>,
@@ -45,6 +48,14 @@ pub struct Args {
 }
 
 pub fn run_cli(args: Args) -> anyhow::Result<i32> {
+    crate::cli::paths::regular_input("--calibration", &args.calibration)?;
+    let mut paths = crate::cli::paths::Paths::new()
+        .input("--calibration", &args.calibration)
+        .output("--json", args.json.as_deref());
+    if let Some(m) = &args.tcn_model {
+        paths = paths.input("--tcn-model", m);
+    }
+    paths.check()?;
     let cams = read_cameras(&args.calibration)?;
     let opts = crate::replay::ReplayOptions {
         estimator: args.estimator,
@@ -61,7 +72,7 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
         None => None,
     };
     let ids: Vec<u8> = cams.iter().map(|c| c.id).collect();
-    set_recv_buffer(&socket, args.recv_buffer);
+    set_recv_buffer(&socket, args.recv_buffer as usize);
     let mut service = Service::new(engine, &ids, predictions, args.session_time.then_some(0));
     service.shed_after_ns = (args.shed_after > 0).then_some(args.shed_after);
     let stop = Arc::new(AtomicBool::new(false));

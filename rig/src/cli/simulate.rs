@@ -7,7 +7,7 @@ use std::path::PathBuf;
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Number of shots.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(1..=100_000))]
     pub shots: u32,
     /// Random seed: the same seed and options give the same bytes.
     #[arg(long, default_value_t = 1)]
@@ -19,13 +19,13 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = Profile::Competitive)]
     pub profile: Profile,
     /// Number of players taking turns (each with a style of their own).
-    #[arg(long, default_value_t = 2)]
-    pub players: usize,
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(1..=8))]
+    pub players: u8,
     /// Ball cameras (six in the paper's rig; 2-12).
     #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u8).range(2..=12))]
     pub cameras: u8,
     /// Pixel noise std, px.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::cli::values::pixels)]
     pub pixel_noise: f64,
     /// Per-camera dropout rate range (bursty), as MIN,MAX.
     #[arg(long, default_value = "0.03,0.25", value_parser = parse_range)]
@@ -34,10 +34,10 @@ pub struct Args {
     #[arg(long, default_value = "0.005,0.01", value_parser = parse_range)]
     pub false_positives: (f64, f64),
     /// Camera frame rate, Hz.
-    #[arg(long, default_value_t = 140.0)]
+    #[arg(long, default_value_t = 140.0, value_parser = crate::cli::values::hz)]
     pub rate: f64,
     /// Pose camera frame rate, Hz.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = crate::cli::values::hz)]
     pub pose_rate: f64,
     /// Cameras without lens distortion.
     #[arg(long)]
@@ -58,11 +58,14 @@ fn parse_range(s: &str) -> Result<(f64, f64), String> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<i32> {
+    crate::cli::paths::Paths::new()
+        .output("--out", Some(&args.out))
+        .check()?;
     let mut opts = SimOptions {
         shots: args.shots,
         seed: args.seed,
         profile: args.profile,
-        players: args.players,
+        players: args.players as usize,
         pose_rate_hz: args.pose_rate,
         ..SimOptions::default()
     };

@@ -54,6 +54,8 @@ pub struct Limits {
     pub compute_p50_us: Option<f64>,
     pub compute_p99_us: Option<f64>,
     pub compute_max_us: Option<f64>,
+    /// The statement's compute and the deferred step after it, p99.
+    pub work_p99_us: Option<f64>,
     pub end_to_end_p50_us: Option<f64>,
     pub end_to_end_p99_us: Option<f64>,
     pub end_to_end_max_us: Option<f64>,
@@ -72,6 +74,41 @@ pub struct Limits {
     /// a fast replay of the run's session): deterministic, for shared
     /// runners where wall-clock percentiles are noise.
     pub instructions_per_detection_max: Option<f64>,
+}
+
+impl Limits {
+    /// Every limit set, by name, as numbers (a NaN, infinite or negative
+    /// one is refused by [`BudgetFile::parse`]: it would fail or pass every
+    /// run, not test it).
+    fn numbers(&self) -> Vec<(&'static str, f64)> {
+        let mut v: Vec<(&'static str, f64)> = [
+            ("compute_p50_us", self.compute_p50_us),
+            ("compute_p99_us", self.compute_p99_us),
+            ("compute_max_us", self.compute_max_us),
+            ("work_p99_us", self.work_p99_us),
+            ("end_to_end_p50_us", self.end_to_end_p50_us),
+            ("end_to_end_p99_us", self.end_to_end_p99_us),
+            ("end_to_end_max_us", self.end_to_end_max_us),
+            ("pacing_p99_us", self.pacing_p99_us),
+            ("pacing_max_us", self.pacing_max_us),
+            ("spin_prior_rmse_hz", self.spin_prior_rmse_hz),
+            ("speed_x_min", self.speed_x_min),
+            (
+                "instructions_per_detection_max",
+                self.instructions_per_detection_max,
+            ),
+        ]
+        .into_iter()
+        .filter_map(|(k, x)| x.map(|x| (k, x)))
+        .collect();
+        for (k, a) in [
+            ("landing_first_m", self.landing_first_m),
+            ("landing_second_m", self.landing_second_m),
+        ] {
+            v.extend(a.into_iter().flatten().map(|x| (k, x)));
+        }
+        v
+    }
 }
 
 /// Why a budget file cannot be used.
@@ -127,6 +164,17 @@ impl BudgetFile {
             if r.rate.is_some_and(|x| !(x > 0.0 && x.is_finite())) {
                 return Err(bad("rate must be positive".into()));
             }
+            for (profile, limits) in &r.budgets {
+                if let Some((k, x)) = limits
+                    .numbers()
+                    .into_iter()
+                    .find(|(_, x)| !(x.is_finite() && *x >= 0.0))
+                {
+                    return Err(bad(format!(
+                        "profile `{profile}`: {k} = {x}: a limit is a finite number, not negative"
+                    )));
+                }
+            }
         }
         if f.runs.is_empty() {
             return Err(BudgetError::Invalid {
@@ -175,5 +223,22 @@ mod tests {
         assert!(e.to_string().contains("compute_p99"), "{e}");
         let e = BudgetFile::parse(Path::new("b.toml"), "[[run\n").unwrap_err();
         assert!(matches!(e, BudgetError::Parse { .. }));
+        for bad in [
+            "compute_p99_us = nan",
+            "compute_p99_us = inf",
+            "speed_x_min = -1.0",
+            "landing_first_m = [1.0, 0.1, nan, 0.1]",
+        ] {
+            let e = BudgetFile::parse(
+                Path::new("b.toml"),
+                &format!("[[run]]\nname='a'\nsession='x'\n[run.budgets.ci]\n{bad}\n"),
+            )
+            .unwrap_err();
+            let key = bad.split(' ').next().unwrap();
+            assert!(
+                matches!(e, BudgetError::Invalid { .. }) && e.to_string().contains(key),
+                "{bad}: {e}"
+            );
+        }
     }
 }

@@ -32,7 +32,7 @@ pub fn evaluate(run: &str, limits: &Limits, r: &Results) -> Vec<Check> {
     let mut out = Vec::new();
     let l = &r.latency_us;
     let pct = |p: &Option<Pct>, f: fn(&Pct) -> f64| p.as_ref().map(f);
-    let lat: [(&str, Option<f64>, Option<f64>); 8] = [
+    let lat: [(&str, Option<f64>, Option<f64>); 9] = [
         (
             "compute_p50_us",
             limits.compute_p50_us,
@@ -47,6 +47,11 @@ pub fn evaluate(run: &str, limits: &Limits, r: &Results) -> Vec<Check> {
             "compute_max_us",
             limits.compute_max_us,
             pct(&l.compute, |p| p.max),
+        ),
+        (
+            "work_p99_us",
+            limits.work_p99_us,
+            pct(&r.work_us, |p| p.p99),
         ),
         (
             "end_to_end_p50_us",

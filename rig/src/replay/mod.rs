@@ -253,6 +253,7 @@ fn run_fast_inner(
     let reader = SessionReader::open(&opts.session)?;
     let mut schedule = Schedule::new(reader, truth.epoch_ns, opts.network);
     let mut compute = Latency::new();
+    let mut work = Latency::new();
     let started = Instant::now();
     let mut last_arrival = 0i64;
     while let Some(d) = schedule.next() {
@@ -264,6 +265,7 @@ fn run_fast_inner(
         last_arrival = d.arrival_ns;
         if p.outcome.is_some() {
             compute.record(dt);
+            work.record(t0.elapsed().as_nanos() as i64);
         }
         on_event(&Event {
             delivery: d,
@@ -280,6 +282,7 @@ fn run_fast_inner(
         end_to_end: None,
         pacing_error: None,
     };
+    r.work_us = work.percentiles().map(Into::into);
     if let Some(c) = crate::results::cdf(&compute) {
         r.latency_cdf_us.insert("compute".into(), c);
     }
@@ -347,6 +350,7 @@ pub fn run_realtime(
         end_to_end: m.end_to_end.percentiles().map(Into::into),
         pacing_error: m.pacing.percentiles().map(Into::into),
     };
+    r.work_us = m.work.percentiles().map(Into::into);
     r.deadline_misses = m.deadline_misses;
     r.queue_depth_max = Some(m.queue_depth_max);
     r.out_of_order = Some(m.out_of_order);
@@ -385,6 +389,7 @@ fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedul
             end_to_end: None,
             pacing_error: None,
         },
+        work_us: None,
         deadline_misses: 0,
         landing_rmse_m: LandingBlock::from(&landing),
         spin_prior_rmse_hz: engine.spin_prior_rmse_hz(),

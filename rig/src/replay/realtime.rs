@@ -49,6 +49,8 @@ pub struct RealtimeOptions {
 #[derive(Default)]
 pub struct Measured {
     pub compute: Latency,
+    /// The statement's compute plus the deferred step after it.
+    pub work: Latency,
     pub end_to_end: Latency,
     pub pacing: Latency,
     pub queue_depth_max: usize,
@@ -353,6 +355,9 @@ pub fn run(
             // Deferred work, once the prediction is out: a detection that
             // arrives meanwhile waits, and its end-to-end time shows it.
             engine.idle();
+            if p.outcome.is_some() {
+                m.work.record(monotonic_ns() - t0);
+            }
         }
         m.cores_given.1 = given;
         dt.store(true, Ordering::Release);

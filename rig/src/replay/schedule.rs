@@ -77,14 +77,22 @@ pub struct Schedule {
     heap: BinaryHeap<Reverse<Keyed>>,
     seq: u64,
     done: bool,
-    /// Latest log time read, ns from epoch.
+    /// Latest log time read, ns from epoch (after `shift_ns`).
     horizon_ns: i64,
+    /// Subtracted from every time after a gap of more than an hour in log
+    /// time, which closes to [`CLOSED_GAP_NS`]: a clock that jumped must
+    /// not make a real-time replay wait for years (the reader names the
+    /// gap as a problem).
+    shift_ns: i64,
     pub counts: NetworkCounts,
 }
 
 /// How far beyond the earliest pending arrival the session is read, ns: more
 /// than any recorded transport delay, clock offset and injected reordering.
 const LOOKAHEAD_NS: i64 = 50_000_000;
+
+/// What a gap of more than an hour in log time closes to, ns.
+pub const CLOSED_GAP_NS: i64 = 1_000_000_000;
 
 impl Schedule {
     pub fn new(reader: SessionReader, epoch_ns: i64, net: NetworkOptions) -> Self {
@@ -96,6 +104,7 @@ impl Schedule {
             seq: 0,
             done: false,
             horizon_ns: i64::MIN,
+            shift_ns: 0,
             counts: NetworkCounts::default(),
         }
     }
@@ -109,12 +118,31 @@ impl Schedule {
             self.done = true;
             return;
         };
-        let log = rec.log_time as i64 - self.epoch_ns;
+        // Log times past i64 are past the year 2262: saturate, the gap
+        // below closes them.
+        let raw = i64::try_from(rec.log_time).unwrap_or(i64::MAX) - self.epoch_ns;
+        if self.horizon_ns != i64::MIN
+            && raw.saturating_sub(self.shift_ns) - self.horizon_ns
+                > crate::session::reader::MAX_GAP_NS as i64
+        {
+            self.shift_ns = raw - self.horizon_ns - CLOSED_GAP_NS;
+        }
+        let log = raw - self.shift_ns;
         self.horizon_ns = log;
+        let publish = i64::try_from(rec.publish_time).unwrap_or(i64::MAX);
+        let publish = publish
+            .saturating_sub(self.epoch_ns)
+            .saturating_sub(self.shift_ns);
+        // A publish time far from its log time is not a send time.
+        let publish = if (publish - log).abs() > CLOSED_GAP_NS {
+            log
+        } else {
+            publish
+        };
         let kind = match rec.payload {
             Payload::Detection { camera, det } => Kind::Detection {
                 camera,
-                stamp_ns: det.header.stamp_ns - self.epoch_ns,
+                stamp_ns: det.header.stamp_ns.saturating_sub(self.epoch_ns),
                 frame: det.frame,
                 u: det.u,
                 v: det.v,
@@ -129,7 +157,7 @@ impl Schedule {
                     copy: 0,
                     kind: Kind::Shot {
                         id: s.shot_id,
-                        contact_ns: s.header.stamp_ns - self.epoch_ns,
+                        contact_ns: s.header.stamp_ns.saturating_sub(self.epoch_ns),
                     },
                 };
                 self.seq += 1;
@@ -155,7 +183,7 @@ impl Schedule {
                     .strip_prefix("camera_")
                     .and_then(|n| n.parse().ok())
                     .unwrap_or(255);
-                let send = rec.publish_time as i64 - self.epoch_ns;
+                let send = publish;
                 let d = Delivery {
                     seq: self.seq,
                     send_ns: send,
@@ -171,7 +199,7 @@ impl Schedule {
         let seq = self.seq;
         self.seq += 1;
         self.counts.sent += 1;
-        let send = rec.publish_time as i64 - self.epoch_ns;
+        let send = publish;
         match fate(&self.net, seq) {
             None => self.counts.lost += 1,
             Some((d0, dup)) => {

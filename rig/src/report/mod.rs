@@ -11,6 +11,29 @@ use std::fmt::Write;
 use std::path::Path;
 
 /// Results by run name (file stem).
+/// The results-format version this reader reads.
+pub const RESULTS_VERSION: u64 = 1;
+
+/// One results file: refused, naming the file, when it is not one, or is
+/// of a later format version than this reader's (results-format.md).
+pub fn read_results(p: &Path, text: &str) -> anyhow::Result<Results> {
+    let v: serde_json::Value = serde_json::from_str(text)
+        .map_err(|e| anyhow::anyhow!("{}: not JSON: {e}", p.display()))?;
+    match v.get("ballrig_results").and_then(serde_json::Value::as_u64) {
+        None => anyhow::bail!(
+            "{}: not a results file (no `ballrig_results` version)",
+            p.display()
+        ),
+        Some(n) if n > RESULTS_VERSION || n == 0 => anyhow::bail!(
+            "{}: results format version {n}; this ballrig reads version {RESULTS_VERSION}",
+            p.display()
+        ),
+        Some(_) => {}
+    }
+    serde_json::from_value(v)
+        .map_err(|e| anyhow::anyhow!("{}: not a results file: {e}", p.display()))
+}
+
 pub fn load_dir(dir: &Path) -> anyhow::Result<BTreeMap<String, Results>> {
     let mut out = BTreeMap::new();
     let entries = std::fs::read_dir(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
@@ -21,8 +44,7 @@ pub fn load_dir(dir: &Path) -> anyhow::Result<BTreeMap<String, Results>> {
         }
         let text =
             std::fs::read_to_string(&p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
-        let r: Results = serde_json::from_str(&text)
-            .map_err(|e| anyhow::anyhow!("{}: not a results file: {e}", p.display()))?;
+        let r = read_results(&p, &text)?;
         out.insert(
             p.file_stem()
                 .unwrap_or_default()
@@ -90,7 +112,10 @@ fn f(v: Option<f64>) -> String {
 }
 
 fn label(name: &str, r: &Results) -> String {
-    format!("{name} ({} {} {})", r.estimator, r.spin_prior, r.mode)
+    // A run that did not finish is not an ordinary run: its figures cover
+    // part of the session.
+    let cut = if r.complete { "" } else { " **INCOMPLETE**" };
+    format!("{name} ({} {} {}){cut}", r.estimator, r.spin_prior, r.mode)
 }
 
 pub fn markdown(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
@@ -143,9 +168,10 @@ pub fn markdown(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
                 } else {
                     ""
                 };
+                let cut = if r.complete { "" } else { " **INCOMPLETE**" };
                 let _ = writeln!(
                     s,
-                    "| {name} | {c} | {} | {} | {} / {} | {flag} |",
+                    "| {name}{cut} | {c} | {} | {} | {} / {} | {flag} |",
                     f(h.median),
                     f(h.p90),
                     h.used,
@@ -195,7 +221,8 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
                     .map(|c| {
                         let c = c
                             .replace("**REGRESSION**", "<b class=reg>REGRESSION</b>")
-                            .replace("**SUSPECT**", "<b class=reg>SUSPECT</b>");
+                            .replace("**SUSPECT**", "<b class=reg>SUSPECT</b>")
+                            .replace("**INCOMPLETE**", "<b class=reg>INCOMPLETE</b>");
                         format!("<{tag}>{c}</{tag}>")
                     })
                     .collect();
@@ -362,8 +389,7 @@ pub fn merge(inputs: &[std::path::PathBuf], out: &Path) -> anyhow::Result<usize>
                 continue;
             }
             let text = std::fs::read_to_string(&p)?;
-            let _: Results = serde_json::from_str(&text)
-                .map_err(|e| anyhow::anyhow!("{}: not a results file: {e}", p.display()))?;
+            read_results(&p, &text)?;
             let name = p
                 .file_name()
                 .unwrap_or_default()

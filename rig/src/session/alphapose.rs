@@ -34,6 +34,9 @@ fn stem(name: &str) -> &str {
     base.rsplit_once('.').map(|(s, _)| s).unwrap_or(base)
 }
 
+/// The latest frame time taken, s (within i64 nanoseconds).
+const MAX_TIME_S: f64 = 9.0e9;
+
 impl FrameTimes {
     /// Parses the times file; a bad line is an error naming it.
     pub fn parse(text: &str, file: &str) -> anyhow::Result<Self> {
@@ -45,14 +48,14 @@ impl FrameTimes {
             }
             match line.split_once(',') {
                 Some((name, time)) => match time.trim().parse::<f64>() {
-                    Ok(s) if s.is_finite() => {
+                    Ok(s) if (0.0..MAX_TIME_S).contains(&s) => {
                         t.by_name.insert(stem(name.trim()).to_string(), s);
                     }
                     _ if i == 0 => {} // a header
                     _ => anyhow::bail!("{file}: line {}: `{line}` is not image_id,time_s", i + 1),
                 },
                 None => match line.parse::<f64>() {
-                    Ok(s) if s.is_finite() => t.by_number.push(s),
+                    Ok(s) if (0.0..MAX_TIME_S).contains(&s) => t.by_number.push(s),
                     _ => anyhow::bail!("{file}: line {}: `{line}` is not a time in seconds", i + 1),
                 },
             }
@@ -71,6 +74,20 @@ impl FrameTimes {
         }
         let n: usize = s.parse().ok()?;
         self.by_number.get(n).copied()
+    }
+}
+
+/// The largest keypoint coordinate or score taken, px.
+const MAX_KEYPOINT: f64 = 1e6;
+
+/// The most people one image may hold; more are refused (AlphaPose's
+/// detector keeps a few dozen at most).
+pub const MAX_PEOPLE_PER_IMAGE: usize = 64;
+
+fn track_id(x: Option<f64>) -> Result<i32, String> {
+    match x {
+        Some(x) if x.fract() == 0.0 && (-1.0..=f64::from(i32::MAX)).contains(&x) => Ok(x as i32),
+        _ => Err(format!("idx {x:?} is not a track id (an integer from -1)")),
     }
 }
 
@@ -105,22 +122,30 @@ fn entry(
     };
     let mut vals = Vec::with_capacity(kp.len());
     for (i, v) in kp.iter().enumerate() {
+        // Stored as f32: 1e308 is finite as f64 and infinite as f32.
         match v.as_f64() {
-            Some(x) if x.is_finite() => vals.push(x as f32),
-            _ => return Err(format!("keypoints[{i}] is not a finite number")),
+            Some(x) if x.abs() <= MAX_KEYPOINT => vals.push(x as f32),
+            _ => {
+                return Err(format!(
+                    "keypoints[{i}] = {v} is not a number within +-{MAX_KEYPOINT}"
+                ))
+            }
         }
     }
     let score = match o.get("score") {
         None => 1.0,
-        Some(s) => s.as_f64().ok_or("score is not a number")? as f32,
+        Some(s) => match s.as_f64() {
+            Some(x) if x.abs() <= MAX_KEYPOINT => x as f32,
+            _ => return Err(format!("score {s} is not a number within +-{MAX_KEYPOINT}")),
+        },
     };
     let track = match o.get("idx") {
         None | Some(serde_json::Value::Null) => -1,
-        Some(serde_json::Value::Number(n)) => n.as_f64().map(|x| x as i32).unwrap_or(-1),
-        Some(serde_json::Value::Array(a)) => match a.first().and_then(|x| x.as_f64()) {
-            Some(x) if a.len() == 1 => x as i32,
-            _ => return Err("idx is a list, but not of one number".into()),
-        },
+        Some(serde_json::Value::Number(n)) => track_id(n.as_f64())?,
+        Some(serde_json::Value::Array(a)) if a.len() == 1 => track_id(a[0].as_f64())?,
+        Some(serde_json::Value::Array(_)) => {
+            return Err("idx is a list, but not of one number".into())
+        }
         Some(other) => return Err(format!("idx {other} is not a track id")),
     };
     let t = times
@@ -153,19 +178,67 @@ pub fn parse(
     times: &FrameTimes,
     camera: u8,
 ) -> anyhow::Result<(Poses, Vec<Refused>)> {
-    let v: serde_json::Value =
-        serde_json::from_str(text).map_err(|e| anyhow::anyhow!("{file}: not JSON: {e}"))?;
-    let list = v
-        .as_array()
-        .ok_or_else(|| anyhow::anyhow!("{file}: not a JSON list of people (AlphaPose's format)"))?;
-    let frame_id = format!("camera_{camera}");
-    let (mut ok, mut refused) = (Vec::new(), Vec::new());
-    for (index, e) in list.iter().enumerate() {
-        match entry(e, times, &frame_id) {
-            Ok(m) => ok.push(m),
-            Err(why) => refused.push(Refused { index, why }),
+    use serde::de::{Deserializer, SeqAccess, Visitor};
+    // The list is read one entry at a time: memory follows what is kept,
+    // not the file (a file of 1e5 people in one image took 625 MB).
+    struct People<'a> {
+        times: &'a FrameTimes,
+        frame_id: String,
+        ok: Poses,
+        refused: Vec<Refused>,
+        per_image: HashMap<String, usize>,
+    }
+    impl<'de> Visitor<'de> for &mut People<'_> {
+        type Value = ();
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a JSON list of people (AlphaPose's format)")
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+            let mut index = 0;
+            while let Some(e) = seq.next_element::<serde_json::Value>()? {
+                let image = match e.get("image_id") {
+                    Some(serde_json::Value::String(s)) => s.clone(),
+                    Some(other) => other.to_string(),
+                    None => String::new(),
+                };
+                let n = self.per_image.entry(image.clone()).or_insert(0);
+                *n += 1;
+                if *n > MAX_PEOPLE_PER_IMAGE {
+                    self.refused.push(Refused {
+                        index,
+                        why: format!("more than {MAX_PEOPLE_PER_IMAGE} people in image `{image}`"),
+                    });
+                } else {
+                    match entry(&e, self.times, &self.frame_id) {
+                        Ok(m) => self.ok.push(m),
+                        Err(why) => self.refused.push(Refused { index, why }),
+                    }
+                }
+                index += 1;
+            }
+            Ok(())
         }
     }
+    let mut people = People {
+        times,
+        frame_id: format!("camera_{camera}"),
+        ok: Vec::new(),
+        refused: Vec::new(),
+        per_image: HashMap::new(),
+    };
+    let mut de = serde_json::Deserializer::from_str(text);
+    de.deserialize_seq(&mut people).map_err(|e| {
+        if e.is_data() {
+            anyhow::anyhow!("{file}: not a JSON list of people (AlphaPose's format): {e}")
+        } else {
+            anyhow::anyhow!("{file}: not JSON: {e}")
+        }
+    })?;
+    de.end()
+        .map_err(|e| anyhow::anyhow!("{file}: not JSON: {e}"))?;
+    let People {
+        mut ok, refused, ..
+    } = people;
     ok.sort_by(|a, b| a.0.total_cmp(&b.0));
     Ok((ok, refused))
 }
@@ -224,5 +297,33 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("line 2"));
+    }
+
+    #[test]
+    fn values_past_f32_track_ids_past_i32_and_crowded_images_are_refused() {
+        let times = FrameTimes::parse("0.5\n", "t.txt").unwrap();
+        let mut huge = person("0.jpg", 26, serde_json::json!(1));
+        huge["keypoints"][4] = serde_json::json!(1e308);
+        let mut crowd: Vec<serde_json::Value> = (0..MAX_PEOPLE_PER_IMAGE + 6)
+            .map(|i| person("0.jpg", 17, serde_json::json!(i)))
+            .collect();
+        crowd.insert(0, huge);
+        crowd.insert(1, person("0.jpg", 17, serde_json::json!(1e300)));
+        let (ok, bad) = parse(
+            &serde_json::Value::from(crowd).to_string(),
+            "a.json",
+            &times,
+            6,
+        )
+        .unwrap();
+        assert!(bad[0].why.contains("keypoints[4]"), "{}", bad[0].why);
+        assert!(bad[1].why.contains("not a track id"), "{}", bad[1].why);
+        // The first 64 entries of the image are taken (two of them bad),
+        // the rest refused for the crowd.
+        assert_eq!(ok.len(), MAX_PEOPLE_PER_IMAGE - 2);
+        assert_eq!(bad.len(), 2 + 8);
+        assert!(bad[2].why.contains("more than 64 people"), "{}", bad[2].why);
+        assert!(ok.iter().all(|(_, m)| m.x.iter().all(|x| x.is_finite())));
+        assert!(FrameTimes::parse("1e300\n", "t.txt").is_err());
     }
 }

@@ -15,6 +15,12 @@ pub fn frame_name(id: u8) -> String {
 }
 
 /// Intrinsics from a CameraInfo; the error says what is wrong with it.
+/// The largest distortion coefficient a calibration may have.
+pub const DISTORTION_LIMIT: f64 = 1000.0;
+
+/// How far from the world origin a camera may be, m (a court is 40 m long).
+pub const CAMERA_RANGE_M: f64 = 10_000.0;
+
 pub fn intrinsics_from(info: &CameraInfo) -> Result<Intrinsics, String> {
     let k = info.k;
     if !k.iter().all(|x| x.is_finite()) || k[0] <= 0.0 || k[4] <= 0.0 {
@@ -23,9 +29,38 @@ pub fn intrinsics_from(info: &CameraInfo) -> Result<Intrinsics, String> {
     if info.width == 0 || info.height == 0 {
         return Err(format!("image size {}x{}", info.width, info.height));
     }
+    // Finite is not enough: one camera with fx = 1e308 or a distortion of
+    // 1e300 would pass and spoil every shot. The bounds are far outside
+    // any lens (a field of view between 0.06 and 175 degrees, the
+    // principal point within an image's width of the image, distortion
+    // coefficients below 1000) and refuse only the absurd.
+    let size = f64::from(info.width.max(info.height));
+    let (w, h) = (f64::from(info.width), f64::from(info.height));
+    for (name, f) in [("fx", k[0]), ("fy", k[4])] {
+        if !(0.05 * size..=1000.0 * size).contains(&f) {
+            return Err(format!(
+                "{name} = {f:?} px for a {}x{} image: outside {:.0}..{:.0} px",
+                info.width,
+                info.height,
+                0.05 * size,
+                1000.0 * size
+            ));
+        }
+    }
+    if !(-w..=2.0 * w).contains(&k[2]) || !(-h..=2.0 * h).contains(&k[5]) {
+        return Err(format!(
+            "principal point ({:?}, {:?}) is more than an image away from the {}x{} image",
+            k[2], k[5], info.width, info.height
+        ));
+    }
     let d = &info.d;
     if !d.iter().all(|x| x.is_finite()) {
         return Err("non-finite distortion coefficient".into());
+    }
+    if let Some(x) = d.iter().find(|x| x.abs() > DISTORTION_LIMIT) {
+        return Err(format!(
+            "distortion coefficient {x:?}: beyond +-{DISTORTION_LIMIT}"
+        ));
     }
     let distortion = match (info.distortion_model.as_str(), d.len()) {
         (_, 0) => Distortion::None,
@@ -60,6 +95,12 @@ pub fn pose_from(t: &TransformStamped) -> Result<(UnitQuaternion<f64>, Vec3), St
     let c = Vec3::from(t.translation);
     if !c.iter().all(|v| v.is_finite()) {
         return Err("non-finite translation".into());
+    }
+    if c.norm() > CAMERA_RANGE_M {
+        return Err(format!(
+            "translation {:?} is more than {CAMERA_RANGE_M} m from the world origin",
+            t.translation
+        ));
     }
     Ok((UnitQuaternion::from_quaternion(q), c))
 }

@@ -26,6 +26,15 @@ pub enum ProblemKind {
     BadCalibration,
     /// Metadata missing or unreadable.
     Metadata,
+    /// Messages the file holds (by its statistics or its data section)
+    /// that the reader could not deliver.
+    Incomplete,
+    /// Consecutive messages more than [`crate::session::reader::MAX_GAP_NS`]
+    /// apart in log time (a clock that jumped); a replay closes the gap.
+    TimeGap,
+    /// A stamp (exposure, capture, contact) more than an hour from its
+    /// message's log time: the message is skipped.
+    BadStamp,
 }
 
 impl ProblemKind {

@@ -21,6 +21,7 @@ use nalgebra::UnitQuaternion;
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 /// What a topic carries.
@@ -129,15 +130,50 @@ struct CameraSlot {
 }
 
 enum Source {
-    Indexed {
-        reader: Box<IndexedReader>,
-        summary: Box<mcap::Summary>,
-    },
-    Linear {
-        reader: Box<LinearReader>,
-        schemas: HashMap<u16, (String, String, Vec<u8>)>,
-    },
+    Indexed(Box<IndexedReader>),
+    Linear(Box<LinearScan>),
     Done,
+}
+
+/// How the reader goes through a file, chosen when it opens.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(tag = "path", rename_all = "snake_case")]
+pub enum ReadPath {
+    /// Through the summary's chunk indexes.
+    Indexed,
+    /// By a scan of the data section, record by record; `reason` says what
+    /// the summary lacked for the indexed path.
+    Linear { reason: String },
+}
+
+impl std::fmt::Display for ReadPath {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ReadPath::Indexed => write!(f, "indexed (the summary's chunk index)"),
+            ReadPath::Linear { reason } => write!(f, "linear scan of the data section ({reason})"),
+        }
+    }
+}
+
+/// The second pass of the linear path: the data section again, messages
+/// delivered in log-time order (ties in file order, as the indexed reader
+/// orders them). The first pass, at open, took the channels, schemas and
+/// metadata and each message's log time, so the order is known before the
+/// first message is delivered; out-of-order messages wait in `pending`,
+/// which stays empty for a file written in log-time order.
+struct LinearScan {
+    reader: LinearReader,
+    feed: Feed,
+    /// Each message's place in log-time order, by its place in file order;
+    /// `None` when the two orders are the same.
+    rank: Option<Vec<u32>>,
+    /// Messages the first pass found; the second delivers no more.
+    messages: usize,
+    /// Messages taken from the file so far (file order).
+    taken: usize,
+    /// The next place in log-time order to deliver.
+    next_out: u32,
+    pending: BTreeMap<u32, (MessageHeader, Vec<u8>)>,
 }
 
 /// Opens and streams one session.
@@ -155,7 +191,19 @@ pub struct SessionReader {
     msg_buf: Vec<u8>,
     /// The file's length when opened: no read may go past it.
     file_len: u64,
+    read_path: ReadPath,
+    /// Messages taken from the file (good or bad, on any channel).
+    raw_messages: u64,
+    /// The message count the summary's statistics give, if it has them.
+    stated_messages: Option<u64>,
+    /// Log time of the last message delivered.
+    last_log_time: Option<u64>,
 }
+
+/// The largest gap in log time between consecutive messages that is not a
+/// problem: an hour (a session's pauses are seconds to minutes; a clock
+/// that jumped to another year is not a pause).
+pub const MAX_GAP_NS: u64 = 3_600_000_000_000;
 
 /// Why a file could not be opened as a session at all.
 #[derive(Debug, thiserror::Error)]
@@ -258,10 +306,16 @@ pub fn record_fits(opcode: u8, data: &[u8]) -> bool {
     ok.is_some()
 }
 
-/// The largest record (or decompressed chunk) the reader accepts: a
-/// damaged length field must not make it allocate what it claims (found
-/// by fuzzing). ballrig writes 512 KiB chunks; other writers' are a few MiB.
-const RECORD_LIMIT: usize = 64 << 20;
+/// The largest record (or decompressed chunk) the reader accepts from a
+/// file of `file_len` bytes: a damaged length field must not make it
+/// allocate what it claims (found by fuzzing: 3.8 GB), and a valid file
+/// must not be refused for a large chunk or attachment. A record is never
+/// longer than its file, and a chunk decompresses to at most 16 times the
+/// file (sessions compress 2-5x); below 64 MiB every claim is allowed.
+pub fn record_limit(file_len: u64) -> usize {
+    const FLOOR: u64 = 64 << 20;
+    usize::try_from(file_len.saturating_mul(16).max(FLOOR)).unwrap_or(usize::MAX)
+}
 
 impl SessionReader {
     pub fn open(path: &Path) -> Result<Self, OpenError> {
@@ -298,39 +352,80 @@ impl SessionReader {
             problems,
             chunk_buf: Vec::new(),
             msg_buf: Vec::new(),
+            read_path: ReadPath::Indexed,
+            raw_messages: 0,
+            stated_messages: None,
+            last_log_time: None,
         };
         // A summary whose records do not hold together is not trusted: the
-        // file is then read in file order, record by record.
-        let summary = if me.summary_fits() {
-            me.read_summary()
-        } else {
-            Ok(None)
-        };
-        match summary {
-            Ok(Some(summary)) => me.start_indexed(summary),
-            Ok(None) | Err(_) => {
+        // file is then read record by record.
+        let footer = me.footer_summary_start();
+        let linear_because = match footer {
+            None => {
                 let len = me.file_len;
                 me.problems.add(
                     ProblemKind::Truncated,
                     None,
                     None,
-                    format!("no readable summary or footer in {len} bytes: the file is truncated or was not closed; reading what is there in file order"),
+                    format!("no footer and end magic in {len} bytes: the file is truncated or was not closed; reading what is there record by record"),
                 );
-                me.file.seek(SeekFrom::Start(0)).map_err(io)?;
-                me.source = Source::Linear {
-                    reader: Box::new(LinearReader::new_with_options(
-                        mcap::sans_io::linear_reader::LinearReaderOptions::default()
-                            .with_record_length_limit(RECORD_LIMIT),
-                    )),
-                    schemas: HashMap::new(),
-                };
+                Some("no footer: the file is truncated or was not closed".to_string())
             }
+            Some(0) => Some("the file has no summary section".to_string()),
+            Some(_) if !me.summary_fits() => {
+                me.problems.add(
+                    ProblemKind::Truncated,
+                    None,
+                    None,
+                    "a record in the summary section runs past it: summary not trusted, reading the file record by record",
+                );
+                Some("the summary does not hold together".to_string())
+            }
+            Some(_) => match me.read_summary() {
+                Ok(Some(summary)) => {
+                    me.stated_messages = summary.stats.as_ref().map(|s| s.message_count);
+                    match indexed_lacks(&summary) {
+                        Some(reason) => Some(reason),
+                        None => me.start_indexed(summary).err(),
+                    }
+                }
+                Ok(None) => Some("the file has no summary section".to_string()),
+                Err(e) => Some(format!("the summary does not read: {e}")),
+            },
+        };
+        if let Some(reason) = linear_because {
+            me.start_linear(reason).map_err(io)?;
         }
         Ok(me)
     }
 
+    /// How this file is read: through its index or by a scan.
+    pub fn read_path(&self) -> &ReadPath {
+        &self.read_path
+    }
+
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// The footer's summary_start (0: no summary section), or `None` when
+    /// the file does not end in a footer and the magic.
+    fn footer_summary_start(&mut self) -> Option<u64> {
+        // Footer: opcode, length (20), summary_start, summary_offset_start,
+        // summary_crc, then the magic.
+        let len = self.file_len;
+        let mut tail = [0u8; 29 + 8];
+        let ok = len >= (MAGIC.len() + tail.len()) as u64
+            && self
+                .file
+                .seek(SeekFrom::Start(len - tail.len() as u64))
+                .is_ok()
+            && self.file.read_exact(&mut tail).is_ok();
+        let _ = self.file.seek(SeekFrom::Start(0));
+        if !ok || tail[0] != 0x02 || tail[1..9] != 20u64.to_le_bytes() || &tail[29..] != MAGIC {
+            return None;
+        }
+        Some(u64::from_le_bytes(tail[9..17].try_into().unwrap()))
     }
 
     /// Walks the summary section (from the footer's summary_start) and
@@ -387,7 +482,7 @@ impl SessionReader {
     fn read_summary(&mut self) -> mcap::McapResult<Option<mcap::Summary>> {
         let mut reader = SummaryReader::new_with_options(
             mcap::sans_io::summary_reader::SummaryReaderOptions::default()
-                .with_record_length_limit(RECORD_LIMIT),
+                .with_record_length_limit(record_limit(self.file_len)),
         );
         while let Some(event) = reader.next_event() {
             match event? {
@@ -404,7 +499,15 @@ impl SessionReader {
         Ok(reader.finish())
     }
 
-    fn start_indexed(&mut self, summary: mcap::Summary) {
+    /// Starts the indexed path, or says why the summary's chunk index
+    /// cannot be used (the linear path then reads the file).
+    fn start_indexed(&mut self, summary: mcap::Summary) -> Result<(), String> {
+        let options = mcap::sans_io::indexed_reader::IndexedReaderOptions {
+            record_length_limit: Some(record_limit(self.file_len)),
+            ..Default::default()
+        };
+        let reader = IndexedReader::new_with_options(&summary, options)
+            .map_err(|e| format!("chunk index unusable: {e}"))?;
         for idx in &summary.metadata_indexes {
             if idx.name != SESSION_METADATA {
                 continue;
@@ -421,27 +524,84 @@ impl SessionReader {
             };
             self.add_channel(ch.id, &ch.topic, &ch.message_encoding, &schema, &enc, &data);
         }
-        let options = mcap::sans_io::indexed_reader::IndexedReaderOptions {
-            record_length_limit: Some(RECORD_LIMIT),
-            ..Default::default()
-        };
-        match IndexedReader::new_with_options(&summary, options) {
-            Ok(reader) => {
-                self.source = Source::Indexed {
-                    reader: Box::new(reader),
-                    summary: Box::new(summary),
+        self.read_path = ReadPath::Indexed;
+        self.source = Source::Indexed(Box::new(reader));
+        Ok(())
+    }
+
+    /// The linear path's first pass: every record of the data section in
+    /// file order, taking schemas, channels and metadata, and each
+    /// message's log time; then the second pass is set up from the start.
+    fn start_linear(&mut self, reason: String) -> std::io::Result<()> {
+        self.file.seek(SeekFrom::Start(0))?;
+        let mut reader = linear_reader(self.file_len);
+        let mut schemas: HashMap<u16, (String, String, Vec<u8>)> = HashMap::new();
+        let mut channels = Vec::new();
+        let mut metadata = None;
+        let mut bad = Vec::new();
+        // Each message's log time, in file order.
+        let mut log_times = Vec::new();
+        let mut feed = Feed::new(&self.file, self.file_len)?;
+        let stopped = pump(&mut reader, &mut feed, |opcode, data| {
+            let parsed = if record_fits(opcode, data) {
+                mcap::parse_record(opcode, data).map_err(|e| e.to_string())
+            } else {
+                Err("a length inside it runs past the record".into())
+            };
+            match parsed {
+                Err(e) => bad.push(format!("record opcode {opcode:#x}: {e}")),
+                Ok(McapRecord::Schema { header, data }) => {
+                    schemas.insert(header.id, (header.name, header.encoding, data.to_vec()));
                 }
+                Ok(McapRecord::Channel(ch)) => {
+                    let schema = schemas.get(&ch.schema_id).cloned().unwrap_or_default();
+                    channels.push((ch.id, ch.topic, ch.message_encoding, schema));
+                }
+                Ok(McapRecord::Metadata(m)) if m.name == SESSION_METADATA => {
+                    metadata = Some(m.metadata)
+                }
+                Ok(McapRecord::Message { header, .. }) => log_times.push(header.log_time),
+                Ok(_) => {}
             }
-            Err(e) => {
-                self.problems.add(
-                    ProblemKind::Truncated,
-                    None,
-                    None,
-                    format!("chunk index unusable: {e}"),
-                );
-                self.source = Source::Done;
+            ControlFlow::Continue(())
+        });
+        for detail in bad {
+            self.problems
+                .add(ProblemKind::Truncated, None, None, detail);
+        }
+        if let Err(e) = stopped {
+            self.problems.add(ProblemKind::Truncated, None, None, e);
+        }
+        for (id, topic, enc, (schema, schema_enc, text)) in channels {
+            if !self.channels.contains_key(&id) {
+                self.add_channel(id, &topic, &enc, &schema, &schema_enc, &text);
             }
         }
+        if let Some(m) = metadata {
+            self.metadata = m;
+        }
+        let found = log_times.len();
+        if let Some(stated) = self.stated_messages.filter(|&n| n != found as u64) {
+            self.problems.add(
+                ProblemKind::Incomplete,
+                None,
+                None,
+                format!("the statistics count {stated} messages, the data section holds {found}"),
+            );
+        }
+        let rank = log_time_ranks(&log_times);
+        self.file.seek(SeekFrom::Start(0))?;
+        self.read_path = ReadPath::Linear { reason };
+        self.source = Source::Linear(Box::new(LinearScan {
+            reader: linear_reader(self.file_len),
+            feed: Feed::new(&self.file, self.file_len)?,
+            rank,
+            messages: found,
+            taken: 0,
+            next_out: 0,
+            pending: BTreeMap::new(),
+        }));
+        Ok(())
     }
 
     fn read_metadata(
@@ -449,7 +609,7 @@ impl SessionReader {
         offset: u64,
         length: u64,
     ) -> Result<BTreeMap<String, String>, String> {
-        let mut buf = vec![0u8; length.min(1 << 24) as usize];
+        let mut buf = vec![0u8; length.min(self.file_len) as usize];
         self.file
             .seek(SeekFrom::Start(offset))
             .and_then(|_| self.file.read_exact(&mut buf))
@@ -548,9 +708,29 @@ impl SessionReader {
             let out = self.handle(&header, &buf);
             self.msg_buf = buf;
             if let Some(r) = out {
+                self.check_gap(&r);
                 return Some(r);
             }
         }
+    }
+
+    fn check_gap(&mut self, r: &Record) {
+        if let Some(last) = self.last_log_time {
+            let gap = r.log_time.saturating_sub(last);
+            if gap > MAX_GAP_NS {
+                let topic = r.topic();
+                self.problems.add(
+                    ProblemKind::TimeGap,
+                    Some(&topic),
+                    Some(r.log_time),
+                    format!(
+                        "{:.1} s after the message before it (more than an hour: a clock that jumped); a replay closes the gap",
+                        gap as f64 * 1e-9
+                    ),
+                );
+            }
+        }
+        self.last_log_time = Some(r.log_time);
     }
 
     /// Reads the next raw message into `msg_buf`.
@@ -558,14 +738,24 @@ impl SessionReader {
         loop {
             match &mut self.source {
                 Source::Done => return None,
-                Source::Indexed { reader, .. } => match reader.next_event() {
+                Source::Indexed(reader) => match reader.next_event() {
                     None => {
                         self.source = Source::Done;
+                        let read = self.raw_messages;
+                        if let Some(stated) = self.stated_messages.filter(|&n| n != read) {
+                            self.problems.add(
+                                ProblemKind::Incomplete,
+                                None,
+                                None,
+                                format!("the statistics count {stated} messages, the chunks the summary indexes hold {read}"),
+                            );
+                        }
                         return None;
                     }
                     Some(Ok(IndexedReadEvent::Message { header, data })) => {
                         self.msg_buf.clear();
                         self.msg_buf.extend_from_slice(data);
+                        self.raw_messages += 1;
                         return Some(header);
                     }
                     Some(Ok(IndexedReadEvent::ReadChunkRequest { offset, length })) => {
@@ -606,98 +796,90 @@ impl SessionReader {
                         self.source = Source::Done;
                     }
                 },
-                Source::Linear { .. } => return self.next_linear(),
+                Source::Linear(_) => return self.next_linear(),
             }
         }
     }
 
+    /// The linear path's second pass: the next message in log-time order.
     fn next_linear(&mut self) -> Option<MessageHeader> {
+        let Source::Linear(scan) = &mut self.source else {
+            return None;
+        };
         loop {
-            let Source::Linear { reader, schemas } = &mut self.source else {
-                return None;
-            };
-            let event = match reader.next_event() {
-                None => {
-                    self.source = Source::Done;
-                    return None;
+            if let Some(entry) = scan.pending.first_entry() {
+                if *entry.key() == scan.next_out {
+                    let (header, data) = entry.remove();
+                    scan.next_out += 1;
+                    self.msg_buf = data;
+                    self.raw_messages += 1;
+                    return Some(header);
                 }
-                Some(Err(e)) => {
-                    let pos = self.file.stream_position().unwrap_or(0);
-                    self.problems.add(
-                        ProblemKind::Truncated,
-                        None,
-                        None,
-                        format!("file order scan stopped near byte {pos}: {e}"),
-                    );
-                    self.source = Source::Done;
-                    return None;
-                }
-                Some(Ok(ev)) => ev,
-            };
-            match event {
-                LinearReadEvent::ReadRequest(n) => {
-                    // A damaged record can claim any length: never ask for
-                    // more than the file has left (found by fuzzing: a
-                    // 5.8e18-byte request). Reading 0 ends the scan.
-                    let pos = self.file.stream_position().unwrap_or(0);
-                    let left = self.file_len.saturating_sub(pos).min(n as u64) as usize;
-                    let got = self.file.read(reader.insert(left)).unwrap_or_default();
-                    reader.notify_read(got);
-                }
-                LinearReadEvent::Record { data, opcode } => {
-                    let parsed = if record_fits(opcode, data) {
-                        mcap::parse_record(opcode, data).map_err(|e| e.to_string())
-                    } else {
-                        Err("a length inside it runs past the record".into())
-                    };
-                    let rec = match parsed {
-                        Ok(r) => r,
-                        Err(e) => {
-                            self.problems.add(
-                                ProblemKind::Truncated,
-                                None,
-                                None,
-                                format!("record opcode {opcode:#x}: {e}"),
-                            );
-                            continue;
-                        }
-                    };
-                    match rec {
-                        McapRecord::Schema { header, data } => {
-                            schemas
-                                .insert(header.id, (header.name, header.encoding, data.to_vec()));
-                        }
-                        McapRecord::Channel(ch) => {
-                            let (name, enc, text) =
-                                schemas.get(&ch.schema_id).cloned().unwrap_or_default();
-                            if !self.channels.contains_key(&ch.id) {
-                                self.add_channel(
-                                    ch.id,
-                                    &ch.topic,
-                                    &ch.message_encoding,
-                                    &name,
-                                    &enc,
-                                    &text,
-                                );
-                            }
-                        }
-                        McapRecord::Metadata(m) if m.name == SESSION_METADATA => {
-                            self.metadata = m.metadata
-                        }
-                        McapRecord::Message { header, data } => {
-                            self.msg_buf.clear();
-                            self.msg_buf.extend_from_slice(&data);
-                            return Some(header);
-                        }
-                        _ => {}
+            }
+            if scan.taken >= scan.messages {
+                // Only if the file changed under the reader: what waits
+                // goes out in order.
+                match scan.pending.first_key_value() {
+                    Some((&k, _)) => {
+                        scan.next_out = k;
+                        continue;
                     }
+                    None => {
+                        self.source = Source::Done;
+                        return None;
+                    }
+                }
+            }
+            let mut got = None;
+            let msg_buf = &mut self.msg_buf;
+            let res = pump(&mut scan.reader, &mut scan.feed, |opcode, data| {
+                if opcode != 0x05 || !record_fits(opcode, data) {
+                    return ControlFlow::Continue(());
+                }
+                let Ok(McapRecord::Message { header, data }) = mcap::parse_record(opcode, data)
+                else {
+                    return ControlFlow::Continue(());
+                };
+                msg_buf.clear();
+                msg_buf.extend_from_slice(&data);
+                got = Some(header);
+                ControlFlow::Break(())
+            });
+            let Some(header) = got else {
+                // The first pass reported why the file ended; deliver what waits.
+                let _ = res;
+                scan.messages = scan.taken;
+                continue;
+            };
+            let i = scan.taken;
+            scan.taken += 1;
+            match &scan.rank {
+                Some(rank) if rank[i] != scan.next_out => {
+                    let data = std::mem::take(&mut self.msg_buf);
+                    scan.pending.insert(rank[i], (header, data));
+                }
+                _ => {
+                    scan.next_out += 1;
+                    self.raw_messages += 1;
+                    return Some(header);
                 }
             }
         }
     }
 
     fn handle(&mut self, h: &MessageHeader, data: &[u8]) -> Option<Record> {
-        let stats = self.channels.get_mut(&h.channel_id)?;
+        let Some(stats) = self.channels.get_mut(&h.channel_id) else {
+            self.problems.add(
+                ProblemKind::Incomplete,
+                None,
+                Some(h.log_time),
+                format!(
+                    "message on channel id {}, which the file does not define where this reader looks (the summary, or the data section before it): skipped",
+                    h.channel_id
+                ),
+            );
+            return None;
+        };
         stats.messages += 1;
         let kind = stats.kind?;
         let topic = stats.topic.clone();
@@ -817,6 +999,24 @@ impl SessionReader {
                 Err(e) => return decode_err(&mut self.problems, e),
             },
         };
+        let stamp = match &payload {
+            Payload::Detection { det, .. } => Some(det.header.stamp_ns),
+            Payload::Pose(p) => Some(p.header.stamp_ns),
+            Payload::Shot(s) => Some(s.header.stamp_ns),
+            _ => None,
+        };
+        if let Some(stamp) = stamp {
+            let off = i128::from(stamp) - i128::from(t);
+            if off.unsigned_abs() > u128::from(MAX_GAP_NS) {
+                self.problems.add(
+                    ProblemKind::BadStamp,
+                    Some(&topic),
+                    Some(t),
+                    format!("stamp {stamp} ns is more than an hour from the log time; skipped"),
+                );
+                return None;
+            }
+        }
         Some(Record {
             log_time: h.log_time,
             publish_time: h.publish_time,
@@ -826,11 +1026,134 @@ impl SessionReader {
 
     /// Message count from the file's statistics, when it has a summary.
     pub fn message_count(&self) -> Option<u64> {
-        match &self.source {
-            Source::Indexed { summary, .. } => summary.stats.as_ref().map(|s| s.message_count),
-            _ => None,
+        self.stated_messages
+    }
+}
+
+/// Why the summary is not enough for the indexed path, or `None` when it
+/// is: the chunk index must list the chunks, the channels must be repeated
+/// with their schemas, and where there are statistics they must agree with
+/// what the summary lists (a summary that leaves out chunks, channels or
+/// metadata would read as less than the file holds).
+fn indexed_lacks(summary: &mcap::Summary) -> Option<String> {
+    if summary.chunk_indexes.is_empty() {
+        return Some("the summary has no chunk index".into());
+    }
+    if summary.channels.is_empty() {
+        return Some("the summary repeats no channels".into());
+    }
+    let session_indexed = summary
+        .metadata_indexes
+        .iter()
+        .any(|m| m.name == SESSION_METADATA);
+    match &summary.stats {
+        None if !session_indexed => {
+            Some("no statistics, and no metadata index for `ballrig.session`".into())
+        }
+        None => None,
+        Some(st) => {
+            let listed = [
+                (
+                    "chunks",
+                    st.chunk_count as usize,
+                    summary.chunk_indexes.len(),
+                ),
+                (
+                    "channels",
+                    st.channel_count as usize,
+                    summary.channels.len(),
+                ),
+                (
+                    "metadata records",
+                    st.metadata_count as usize,
+                    summary.metadata_indexes.len(),
+                ),
+            ];
+            listed
+                .iter()
+                .find(|(_, stated, indexed)| stated != indexed)
+                .map(|(what, stated, indexed)| {
+                    format!("the statistics count {stated} {what}, the summary lists {indexed}")
+                })
         }
     }
+}
+
+/// Each message's place in log-time order (ties in file order), by its
+/// place in file order; `None` when the file is already in that order.
+fn log_time_ranks(log_times: &[u64]) -> Option<Vec<u32>> {
+    if log_times.windows(2).all(|w| w[0] <= w[1]) {
+        return None;
+    }
+    let mut order: Vec<u32> = (0..log_times.len() as u32).collect();
+    order.sort_by_key(|&i| (log_times[i as usize], i));
+    let mut rank = vec![0u32; log_times.len()];
+    for (r, &i) in order.iter().enumerate() {
+        rank[i as usize] = r as u32;
+    }
+    Some(rank)
+}
+
+fn linear_reader(file_len: u64) -> LinearReader {
+    LinearReader::new_with_options(
+        mcap::sans_io::linear_reader::LinearReaderOptions::default()
+            .with_record_length_limit(record_limit(file_len)),
+    )
+}
+
+/// The file from its start, buffered (an unchunked file is one small read
+/// per record otherwise), with the position kept here.
+struct Feed {
+    file: std::io::BufReader<File>,
+    pos: u64,
+    len: u64,
+}
+
+impl Feed {
+    fn new(file: &File, len: u64) -> std::io::Result<Feed> {
+        let mut file = file.try_clone()?;
+        file.seek(SeekFrom::Start(0))?;
+        Ok(Feed {
+            file: std::io::BufReader::with_capacity(1 << 16, file),
+            pos: 0,
+            len,
+        })
+    }
+}
+
+/// Feeds `reader` from `feed` and hands each record to `f` until `f`
+/// breaks or the records end. The error that stopped the scan, if any,
+/// names the byte it stopped near.
+fn pump(
+    reader: &mut LinearReader,
+    feed: &mut Feed,
+    mut f: impl FnMut(u8, &[u8]) -> ControlFlow<()>,
+) -> Result<(), String> {
+    while let Some(event) = reader.next_event() {
+        match event {
+            Err(e) => {
+                let pos = feed.pos;
+                return Err(format!(
+                    "record-by-record scan stopped near byte {pos}: {e}"
+                ));
+            }
+            Ok(LinearReadEvent::ReadRequest(n)) => {
+                // A damaged record can claim any length: never ask for
+                // more than the file has left (found by fuzzing: a
+                // 5.8e18-byte request). Reading 0 ends the scan.
+                let left = feed.len.saturating_sub(feed.pos).min(n as u64) as usize;
+                let got = feed.file.read(reader.insert(left)).unwrap_or_default();
+                feed.pos += got as u64;
+                reader.notify_read(got);
+            }
+            Ok(LinearReadEvent::Record { data, opcode }) => {
+                if f(opcode, data).is_break() {
+                    return Ok(());
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 fn read_header(file: &mut File) -> Result<(String, String), String> {
