@@ -11,7 +11,7 @@
 //! Storage is sized once (`with_capacity`); `reset` and `solve` allocate
 //! nothing while n stays within it.
 
-use super::dense;
+use super::dense::{self, col, dot};
 use nalgebra::{SMatrix, SVector};
 
 /// Border size: the spins of up to three segments (hit, first bounce,
@@ -118,26 +118,52 @@ impl Arrow {
     /// one backward solve per state: dx_i = L^-T (z_g - Z_c dx_{i+1} - Z_b dw).
     fn eliminate(&mut self, i: usize) -> Result<(), NotPositiveDefinite> {
         let l = dense::cholesky(&self.d[i]).ok_or(NotPositiveDefinite { at: i })?;
-        let mut z = SMatrix::<f64, 6, { 6 + NB + 1 }>::zeros();
-        z.fixed_view_mut::<6, 6>(0, 0).copy_from(&self.c[i]);
-        z.fixed_view_mut::<6, NB>(0, 6).copy_from(&self.b[i]);
-        z.fixed_view_mut::<6, 1>(0, 6 + NB).copy_from(&self.g[i]);
-        dense::forward(&l, &mut z);
-        let zc: Mat6 = z.fixed_view::<6, 6>(0, 0).into_owned();
-        let zb: Mat6B = z.fixed_view::<6, NB>(0, 6).into_owned();
-        let zg: Vec6 = z.fixed_view::<6, 1>(0, 6 + NB).into_owned();
-        let zct = zc.transpose();
-        let zbt = zb.transpose();
-        if i + 1 < self.n {
-            self.d[i + 1] -= zct * zc;
-            self.b[i + 1] -= zct * zb;
-            self.g[i + 1] -= zct * zg;
+        // Z by columns: 0..6 the coupling C, 6..6 + nb the border's active
+        // columns, then g. A state's motion factor touches its segment's
+        // spin only, so the later spins' columns of B are exactly zero
+        // until a bounce couples them: their Schur terms are zero, skipped.
+        let nb = active_border(&self.b[i]);
+        let mut z = [[0.0; 6]; 6 + NB + 1];
+        let zg = 6 + NB;
+        for (j, zj) in z.iter_mut().enumerate().take(6) {
+            *zj = col(self.c[i].column(j).as_slice());
         }
-        self.e -= zbt * zb;
-        self.ge -= zbt * zg;
-        self.yc[i] = zc;
-        self.yb[i] = zb;
-        self.yg[i] = zg;
+        for j in 0..nb {
+            z[6 + j] = col(self.b[i].column(j).as_slice());
+        }
+        z[zg] = col(self.g[i].as_slice());
+        for j in (0..6 + nb).chain(std::iter::once(zg)) {
+            dense::forward_col(&l, &mut z[j]);
+        }
+        if i + 1 < self.n {
+            let (d, b, g) = (&mut self.d[i + 1], &mut self.b[i + 1], &mut self.g[i + 1]);
+            for a in 0..6 {
+                for c in a..6 {
+                    let v = dot(&z[a], &z[c]);
+                    d[(a, c)] -= v;
+                    if c != a {
+                        d[(c, a)] -= v;
+                    }
+                }
+                for c in 0..nb {
+                    b[(a, c)] -= dot(&z[a], &z[6 + c]);
+                }
+                g[a] -= dot(&z[a], &z[zg]);
+            }
+        }
+        for a in 0..nb {
+            for c in a..nb {
+                let v = dot(&z[6 + a], &z[6 + c]);
+                self.e[(a, c)] -= v;
+                if c != a {
+                    self.e[(c, a)] -= v;
+                }
+            }
+            self.ge[a] -= dot(&z[6 + a], &z[zg]);
+        }
+        self.yc[i] = Mat6::from_fn(|r, c| z[c][r]);
+        self.yb[i] = Mat6B::from_fn(|r, c| z[6 + c][r]);
+        self.yg[i] = Vec6::from_column_slice(&z[zg]);
         self.l[i] = l;
         Ok(())
     }
@@ -207,14 +233,33 @@ impl Arrow {
     }
 }
 
+/// Columns 0..nb of a state's border coupling hold everything nonzero:
+/// nb covers the spins up to the last one with a nonzero entry.
+fn active_border(b: &Mat6B) -> usize {
+    let s = b.as_slice();
+    (0..NB / 3)
+        .rev()
+        .find(|&k| s[18 * k..18 * (k + 1)].iter().any(|&v| v != 0.0))
+        .map_or(0, |k| 3 * (k + 1))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use nalgebra::{DMatrix, DVector};
 
-    /// A random SPD arrow system against a dense solve.
+    /// A random SPD arrow system against a dense solve: every state
+    /// coupled to the whole border, and states coupled to the spins of
+    /// their segment and those before (the structure a bounce gives,
+    /// whose zero columns the elimination skips).
     #[test]
     fn matches_a_dense_solve() {
+        check(|_| NB);
+        check(|i| [3, 3, 3, 6, 6, 9, 9][i]);
+        check(|i| [3, 3, 3, 3, 3, 3, 3][i]);
+    }
+
+    fn check(border: impl Fn(usize) -> usize) {
         let n = 7;
         let dim = 6 * n + NB;
         let mut seed = 12345u64;
@@ -235,7 +280,7 @@ mod tests {
                         j[(row, 6 * (i + 1) + c)] = rnd();
                     }
                 }
-                for c in 0..NB {
+                for c in 0..border(i) {
                     j[(row, 6 * n + c)] = rnd() * 0.3;
                 }
             }

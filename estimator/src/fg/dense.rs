@@ -82,6 +82,29 @@ pub fn backward<const N: usize, const M: usize>(
     }
 }
 
+/// A column of a 6-row block, for the Schur updates: plain arrays, so the
+/// 6-term dot products compile to straight-line code.
+pub type Col = [f64; 6];
+
+pub fn col(s: &[f64]) -> Col {
+    s.try_into().expect("a column of 6")
+}
+
+pub fn dot(a: &Col, b: &Col) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
+}
+
+/// Solves L y = b in place for one column.
+pub fn forward_col(l: &SMatrix<f64, 6, 6>, b: &mut Col) {
+    for i in 0..6 {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[(i, k)] * b[k];
+        }
+        b[i] = s / l[(i, i)];
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

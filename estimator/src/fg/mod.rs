@@ -26,6 +26,7 @@ pub mod arrow;
 pub mod batch;
 pub mod dense;
 pub mod factors;
+mod fold;
 pub mod init;
 pub mod poses;
 pub mod robust;

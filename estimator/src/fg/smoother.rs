@@ -7,6 +7,7 @@
 
 use super::arrow::{Arrow, Mat6, Vec6, NB, NL};
 use super::factors::bounce::time_to_contact;
+use super::fold::fold_motion;
 use super::system::{build, build_first, stack, Context, Model, Node, Prior, Spins};
 use crate::camera::Camera;
 use crate::physics::{acceleration, bounce, BallParams, Vec3};
@@ -88,8 +89,10 @@ pub struct Smoother {
     /// Spins the window's prior was last folded around.
     w_ref: Spins,
     since_refold: usize,
-    /// A re-fold under way: the prior so far and the next kept state.
-    job: Option<(Prior, usize)>,
+    /// A re-fold under way: the next kept state to fold into `job_prior`,
+    /// the prior so far.
+    job: Option<usize>,
+    job_prior: Prior,
     pub refold: Refold,
     /// Re-folds done since the track started (diagnostics).
     pub refolds: usize,
@@ -163,6 +166,11 @@ impl Smoother {
             w_ref: [Vec3::zeros(); 3],
             since_refold: 0,
             job: None,
+            job_prior: Prior {
+                h: SMatrix::zeros(),
+                b: SVector::zeros(),
+                lin: SVector::zeros(),
+            },
             refold: Refold::default(),
             refolds: 0,
         }
@@ -366,62 +374,38 @@ impl Smoother {
         if self.nodes.len() <= self.window {
             return Ok(None);
         }
-        let (pair, prior) = ([self.nodes[0], self.nodes[1]], self.prior);
-        self.prior = self.fold(&prior, &pair, cams, model)?;
+        let pair = [self.nodes[0], self.nodes[1]];
+        fold(
+            &mut self.marg,
+            &self.spins,
+            &mut self.prior,
+            &pair,
+            cams,
+            model,
+        )?;
         let gone = self.nodes.remove(0);
         self.hist.push_back(gone);
         if self.hist.len() > self.refold.history {
             // The oldest kept state leaves for good: into the base prior.
-            let (pair, base) = ([self.hist[0], self.hist[1]], self.base);
-            self.base = self.fold(&base, &pair, cams, model)?;
+            let pair = [self.hist[0], self.hist[1]];
+            fold(
+                &mut self.marg,
+                &self.spins,
+                &mut self.base,
+                &pair,
+                cams,
+                model,
+            )?;
             self.hist.pop_front();
             // A re-fold under way has either not reached that state (it
             // then starts from the new base) or has it folded already.
-            self.job = self.job.map(|(p, k)| match k {
-                0 => (self.base, 0),
-                k => (p, k - 1),
-            });
+            match self.job {
+                Some(0) => self.job_prior = self.base,
+                Some(k) => self.job = Some(k - 1),
+                None => {}
+            }
         }
         Ok(Some(gone))
-    }
-
-    /// The prior on (pair[1], spins) left by eliminating pair[0] under
-    /// `prior`, linearised at the current estimates.
-    fn fold(
-        &mut self,
-        prior: &Prior,
-        pair: &[Node; 2],
-        cams: &[Option<Camera>],
-        model: &Model,
-    ) -> Result<Prior, SolveError> {
-        let cx = Context {
-            cams,
-            model,
-            prior: Some(prior),
-            spin_mean: self.spin_mean,
-            spin_sigma: self.spin_sigma,
-            anchor: None,
-        };
-        let marg = &mut self.marg;
-        build_first(marg, pair, &self.spins, &cx).ok_or(SolveError::BehindCamera)?;
-        marg.eliminate_first()
-            .map_err(|_| SolveError::NotPositiveDefinite)?;
-        let mut h = SMatrix::<f64, NL, NL>::zeros();
-        h.fixed_view_mut::<6, 6>(0, 0).copy_from(&marg.d[1]);
-        h.fixed_view_mut::<6, NB>(0, 6).copy_from(&marg.b[1]);
-        h.fixed_view_mut::<NB, 6>(6, 0)
-            .copy_from(&marg.b[1].transpose());
-        h.fixed_view_mut::<NB, NB>(6, 6).copy_from(&marg.e);
-        // Symmetrise: elimination round-off would otherwise accumulate.
-        h = (h + h.transpose()) * 0.5;
-        let mut b = SVector::<f64, NL>::zeros();
-        b.fixed_rows_mut::<6>(0).copy_from(&(-marg.g[1]));
-        b.fixed_rows_mut::<NB>(6).copy_from(&(-marg.ge));
-        Ok(Prior {
-            h,
-            b,
-            lin: stack(&pair[1].x, &self.spins),
-        })
     }
 
     /// Folds the kept states again at the current spins when the spins
@@ -448,11 +432,12 @@ impl Smoother {
             {
                 return Ok(false);
             }
-            self.job = Some((self.base, 0));
+            self.job = Some(0);
+            self.job_prior = self.base;
             self.w_ref = self.spins;
             self.since_refold = 0;
         }
-        let Some((mut p, mut k)) = self.job else {
+        let Some(mut k) = self.job else {
             return Ok(false);
         };
         let end = (k + self.refold.chunk).min(self.hist.len());
@@ -462,16 +447,69 @@ impl Smoother {
             } else {
                 self.nodes[0]
             };
-            p = self.fold(&p, &[self.hist[k], next], cams, model)?;
+            let pair = [self.hist[k], next];
+            fold(
+                &mut self.marg,
+                &self.spins,
+                &mut self.job_prior,
+                &pair,
+                cams,
+                model,
+            )?;
             k += 1;
         }
         if k == self.hist.len() {
-            self.prior = p;
+            self.prior = self.job_prior;
             self.job = None;
             self.refolds += 1;
             return Ok(true);
         }
-        self.job = Some((p, k));
+        self.job = Some(k);
         Ok(false)
     }
+}
+
+/// Replaces `prior`, on (pair[0], spins), by the prior on (pair[1], spins)
+/// left by eliminating pair[0], linearised at the current estimates;
+/// unchanged on an error. `marg` is the two-state system's storage.
+fn fold(
+    marg: &mut Arrow,
+    spins: &Spins,
+    prior: &mut Prior,
+    pair: &[Node; 2],
+    cams: &[Option<Camera>],
+    model: &Model,
+) -> Result<(), SolveError> {
+    if pair[1].seg == pair[0].seg {
+        let cam = cams
+            .get(pair[0].cam as usize)
+            .and_then(Option::as_ref)
+            .ok_or(SolveError::BehindCamera)?;
+        return fold_motion(prior, pair, spins, cam, model);
+    }
+    // A bounce between the two: the general path.
+    let cx = Context {
+        cams,
+        model,
+        prior: Some(prior),
+        // Unused: the fold adds no spin prior (it stays in every solve).
+        spin_mean: Vec3::zeros(),
+        spin_sigma: 1.0,
+        anchor: None,
+    };
+    build_first(marg, pair, spins, &cx).ok_or(SolveError::BehindCamera)?;
+    marg.eliminate_first()
+        .map_err(|_| SolveError::NotPositiveDefinite)?;
+    let mut h = SMatrix::<f64, NL, NL>::zeros();
+    h.fixed_view_mut::<6, 6>(0, 0).copy_from(&marg.d[1]);
+    h.fixed_view_mut::<6, NB>(0, 6).copy_from(&marg.b[1]);
+    h.fixed_view_mut::<NB, 6>(6, 0)
+        .copy_from(&marg.b[1].transpose());
+    h.fixed_view_mut::<NB, NB>(6, 6).copy_from(&marg.e);
+    // Symmetrise: elimination round-off would otherwise accumulate.
+    prior.h = (h + h.transpose()) * 0.5;
+    prior.b.fixed_rows_mut::<6>(0).copy_from(&(-marg.g[1]));
+    prior.b.fixed_rows_mut::<NB>(6).copy_from(&(-marg.ge));
+    prior.lin = stack(&pair[1].x, spins);
+    Ok(())
 }

@@ -2,6 +2,7 @@
 //! whitening by each factor's noise, reweighting by the robust kernel.
 
 use super::arrow::{Arrow, Vec6, NB, NL};
+use super::dense::{col, dot, Col};
 use super::factors::{aerodynamic, bounce, location, projection};
 use super::robust::Kernel;
 use crate::camera::Camera;
@@ -99,6 +100,17 @@ pub fn add_prior(ar: &mut Arrow, prior: &Prior, x0: &Vec6, w: &Spins) -> f64 {
     0.5 * d.dot(&(prior.h * d)) + prior.b.dot(&d)
 }
 
+/// A node's projection factor as normal equations on its location:
+/// (J^T W J, J^T W r, robust cost), or None when the state is behind the
+/// camera.
+pub(super) fn projection_normal(node: &Node, cam: &Camera, m: &Model) -> Option<(Mat3, Vec3, f64)> {
+    let (r, j) = projection::residual(cam, &node.l(), &node.px)?;
+    let s = r.norm() / m.pixel_sigma;
+    let w = m.kernel.weight(s) / (m.pixel_sigma * m.pixel_sigma);
+    let jt = j.transpose();
+    Some((jt * j * w, jt * r * w, m.kernel.loss(s)))
+}
+
 /// Adds a node's projection factor; returns its robust cost, or None when
 /// the state is behind the camera.
 pub fn add_projection(
@@ -108,26 +120,23 @@ pub fn add_projection(
     cam: &Camera,
     m: &Model,
 ) -> Option<f64> {
-    let (r, j) = projection::residual(cam, &node.l(), &node.px)?;
-    let s = r.norm() / m.pixel_sigma;
-    let w = m.kernel.weight(s) / (m.pixel_sigma * m.pixel_sigma);
-    let jt = j.transpose();
+    let (jtj, jtr, cost) = projection_normal(node, cam, m)?;
     let mut d = ar.d[i].fixed_view_mut::<3, 3>(0, 0);
-    d += jt * j * w;
+    d += jtj;
     let mut g = ar.g[i].fixed_rows_mut::<3>(0);
-    g -= jt * r * w;
-    Some(m.kernel.loss(s))
+    g -= jtr;
+    Some(cost)
 }
 
 /// A factor between states i and i+1: whitened residual and Jacobians
 /// wrt x_i, x_{i+1} and up to two spins.
-struct Binary<const M: usize> {
-    r: SVector<f64, M>,
-    ja: SMatrix<f64, M, 6>,
-    jb: SMatrix<f64, M, 6>,
+pub(super) struct Binary<const M: usize> {
+    pub r: SVector<f64, M>,
+    pub ja: SMatrix<f64, M, 6>,
+    pub jb: SMatrix<f64, M, 6>,
     /// (spin index, Jacobian)
-    jw: [(usize, SMatrix<f64, M, 3>); 2],
-    nw: usize,
+    pub jw: [(usize, SMatrix<f64, M, 3>); 2],
+    pub nw: usize,
 }
 
 impl<const M: usize> Binary<M> {
@@ -172,6 +181,55 @@ fn whiten<const M: usize>(f: &mut Binary<M>, sig: &[f64; M]) {
 
 /// Location and aerodynamic factors between two states of one segment.
 pub fn add_motion(ar: &mut Arrow, i: usize, n0: &Node, n1: &Node, w: &Spins, m: &Model) -> f64 {
+    let f = motion(n0, n1, w, m);
+    // `Binary::add` with the factor's structure: jb diagonal, one spin.
+    let a: [Col; 6] = std::array::from_fn(|j| col(f.ja.column(j).as_slice()));
+    let jw: [Col; 3] = std::array::from_fn(|c| col(f.jw[0].1.column(c).as_slice()));
+    let r = col(f.r.as_slice());
+    let bd: Col = std::array::from_fn(|k| f.jb[(k, k)]);
+    let ws = 3 * f.jw[0].0;
+    let (d0, g0, c0, b0) = (&mut ar.d[i], &mut ar.g[i], &mut ar.c[i], &mut ar.b[i]);
+    for p in 0..6 {
+        for q in p..6 {
+            let v = dot(&a[p], &a[q]);
+            d0[(p, q)] += v;
+            if q != p {
+                d0[(q, p)] += v;
+            }
+        }
+        for q in 0..6 {
+            c0[(p, q)] += a[p][q] * bd[q];
+        }
+        g0[p] -= dot(&a[p], &r);
+        for c in 0..3 {
+            b0[(p, ws + c)] += dot(&a[p], &jw[c]);
+        }
+    }
+    let (d1, g1, b1) = (&mut ar.d[i + 1], &mut ar.g[i + 1], &mut ar.b[i + 1]);
+    for p in 0..6 {
+        d1[(p, p)] += bd[p] * bd[p];
+        g1[p] -= bd[p] * r[p];
+        for c in 0..3 {
+            b1[(p, ws + c)] += bd[p] * jw[c][p];
+        }
+    }
+    for c in 0..3 {
+        for c2 in c..3 {
+            let v = dot(&jw[c], &jw[c2]);
+            ar.e[(ws + c, ws + c2)] += v;
+            if c2 != c {
+                ar.e[(ws + c2, ws + c)] += v;
+            }
+        }
+        ar.ge[ws + c] -= dot(&jw[c], &r);
+    }
+    0.5 * f.r.norm_squared()
+}
+
+/// The whitened location and aerodynamic factor between two states of one
+/// segment. Its `jb` is diagonal (the identity, whitened) and its one spin
+/// Jacobian is on the segment's spin.
+pub(super) fn motion(n0: &Node, n1: &Node, w: &Spins, m: &Model) -> Binary<6> {
     let s = n0.seg as usize;
     let dt = n1.t - n0.t;
     let (l0, v0, l1, v1) = (n0.l(), n0.v(), n1.l(), n1.v());
@@ -198,7 +256,7 @@ pub fn add_motion(ar: &mut Arrow, i: usize, n0: &Node, n1: &Node, w: &Spins, m: 
     let sl = (0.5 * m.accel_sigma * dt * dt).max(m.min_sigma_l);
     let sv = (m.accel_sigma * dt).max(m.min_sigma_v);
     whiten(&mut f, &[sl, sl, sl, sv, sv, sv]);
-    f.add(ar, i)
+    f
 }
 
 /// The bounce factor between the states that straddle a ground crossing.
@@ -316,4 +374,60 @@ pub fn build_first(ar: &mut Arrow, nodes: &[Node], w: &Spins, cx: &Context) -> O
         add_motion(ar, 0, &nodes[0], &nodes[1], w, cx.model);
     }
     Some(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `add_motion` uses the factor's structure; the general `Binary::add`
+    /// of the same factor must give the same system.
+    #[test]
+    fn add_motion_matches_the_general_add() {
+        let m = Model::default();
+        let w: Spins = [
+            Vec3::new(-40.0, 150.0, 20.0),
+            Vec3::new(-10.0, 80.0, 5.0),
+            Vec3::new(0.0, 30.0, 2.0),
+        ];
+        for seg in 0..3u8 {
+            let node = |t: f64, x: [f64; 6]| Node {
+                t,
+                cam: 0,
+                px: [0.0; 2],
+                seg,
+                x: Vec6::from_column_slice(&x),
+            };
+            let n0 = node(0.2, [1.0, -8.0, 1.4, 22.0, 1.5, 2.0]);
+            let n1 = node(0.2071, [1.156, -7.99, 1.41, 21.9, 1.49, 1.93]);
+            let (mut fast, mut general) = (Arrow::with_capacity(3), Arrow::with_capacity(3));
+            fast.reset(3);
+            general.reset(3);
+            let c1 = add_motion(&mut fast, 1, &n0, &n1, &w, &m);
+            let c2 = motion(&n0, &n1, &w, &m).add(&mut general, 1);
+            assert_eq!(c1, c2);
+            let tol = 1e-12 * general.d[1].amax();
+            for k in 0..3 {
+                assert!(
+                    (fast.d[k] - general.d[k]).amax() <= tol,
+                    "d[{k}], segment {seg}"
+                );
+                assert!(
+                    (fast.c[k] - general.c[k]).amax() <= tol,
+                    "c[{k}], segment {seg}"
+                );
+                assert!(
+                    (fast.b[k] - general.b[k]).amax() <= tol,
+                    "b[{k}], segment {seg}"
+                );
+                assert!(
+                    (fast.g[k] - general.g[k]).amax() <= tol,
+                    "g[{k}], segment {seg}"
+                );
+            }
+            assert!((fast.e - general.e).amax() <= tol, "e, segment {seg}");
+            assert!((fast.ge - general.ge).amax() <= tol, "ge, segment {seg}");
+            assert!(general.b[1].amax() > 0.0, "the factor touches the spins");
+        }
+    }
 }
