@@ -83,18 +83,23 @@ impl Arrow {
     /// Zeroes the system for n states.
     pub fn reset(&mut self, n: usize) {
         self.n = n;
-        for v in [&mut self.d, &mut self.c, &mut self.yc, &mut self.l] {
+        // The system is zeroed; the elimination's results (l, yc, yb, yg)
+        // are written before they are read, so they are only sized.
+        for v in [&mut self.d, &mut self.c] {
             v.clear();
             v.resize(n, Mat6::zeros());
         }
-        for v in [&mut self.b, &mut self.yb] {
-            v.clear();
-            v.resize(n, Mat6B::zeros());
-        }
-        for v in [&mut self.g, &mut self.yg, &mut self.dx] {
+        self.b.clear();
+        self.b.resize(n, Mat6B::zeros());
+        for v in [&mut self.g, &mut self.dx] {
             v.clear();
             v.resize(n, Vec6::zeros());
         }
+        for v in [&mut self.yc, &mut self.l] {
+            v.resize(n, Mat6::zeros());
+        }
+        self.yb.resize(n, Mat6B::zeros());
+        self.yg.resize(n, Vec6::zeros());
         self.e = MatB::zeros();
         self.ge = VecB::zeros();
     }

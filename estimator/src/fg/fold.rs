@@ -15,31 +15,47 @@
 use super::arrow::{NB, NL};
 use super::dense::{self, col, dot, forward_col as forward, Col};
 use super::smoother::SolveError;
-use super::system::{motion, projection_normal, stack, Model, Node, Prior, Spins};
-use crate::camera::Camera;
+use super::system::{motion, stack, Binary, Model, Node, Prior, Spins};
+use crate::physics::{Mat3, Vec3};
 use nalgebra::SMatrix;
 
 /// Replaces `prior`, on (pair[0], spins), by the prior on (pair[1],
 /// spins) left by eliminating pair[0], a state of the same segment as
-/// pair[1], linearised at the current estimates: what `build_first` then
+/// pair[1], linearised at the current estimates, with pair[0]'s projection
+/// factor `proj`: what `build_first` then
 /// `eliminate_first` give. In place: the prior's spin block is where the
 /// result's starts from. On an error the prior is unchanged.
 pub(super) fn fold_motion(
     prior: &mut Prior,
     pair: &[Node; 2],
     w: &Spins,
-    cam: &Camera,
+    (pj, pg): &(Mat3, Vec3),
     m: &Model,
 ) -> Result<(), SolveError> {
     let [n0, n1] = pair;
     let seg = n0.seg as usize;
     debug_assert_eq!(n0.seg, n1.seg, "a motion pair lies in one segment");
     let f = motion(n0, n1, w, m);
-    let (pj, pg, _) = projection_normal(n0, cam, m).ok_or(SolveError::BehindCamera)?;
-    // Active size: the state and the spins of segments 0..=top.
-    let n = (6 + 3 * (seg.max(top_spin(&prior.h)) + 1)).min(NL);
     let ws = 6 + 3 * seg; // the factor's spin columns: ws..ws + 3
+                          // Active size: the state and the spins of segments 0..=top, a constant
+                          // for the compiler (loops of known length unroll).
+    match seg.max(top_spin(&prior.h)) {
+        0 => eliminate::<9>(prior, pair, &f, (pj, pg), ws, w),
+        1 => eliminate::<12>(prior, pair, &f, (pj, pg), ws, w),
+        _ => eliminate::<NL>(prior, pair, &f, (pj, pg), ws, w),
+    }
+}
 
+/// The elimination of `fold_motion` over the first `N` rows of the prior.
+fn eliminate<const N: usize>(
+    prior: &mut Prior,
+    [n0, n1]: &[Node; 2],
+    f: &Binary<6>,
+    (pj, pg): (&Mat3, &Vec3),
+    ws: usize,
+    w: &Spins,
+) -> Result<(), SolveError> {
+    let n = N;
     // Columns of the factor's Jacobians (column-major storage).
     let ja: [Col; 6] = std::array::from_fn(|i| col(f.ja.column(i).as_slice()));
     let jw: [Col; 3] = std::array::from_fn(|c| col(f.jw[0].1.column(c).as_slice()));
@@ -145,9 +161,10 @@ fn top_spin(h: &SMatrix<f64, NL, NL>) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::camera::Camera;
     use crate::camera::{Distortion, Intrinsics};
     use crate::fg::arrow::Arrow;
-    use crate::fg::system::{build_first, Context};
+    use crate::fg::system::{build_first, projection_normal, Context};
     use crate::physics::Vec3;
     use nalgebra::SVector;
 
@@ -246,7 +263,8 @@ mod tests {
             let prior = Prior { h, b, lin };
             let want = general(&prior, &pair, &w, &cams, &m);
             let mut got = prior;
-            fold_motion(&mut got, &pair, &w, cams[0].as_ref().unwrap(), &m).unwrap();
+            let (pj, pg, _) = projection_normal(&pair[0], cams[0].as_ref().unwrap(), &m).unwrap();
+            fold_motion(&mut got, &pair, &w, &(pj, pg), &m).unwrap();
             let scale = want.h.amax();
             assert!(
                 (got.h - want.h).amax() < 1e-12 * scale,

@@ -8,9 +8,11 @@
 use super::arrow::{Arrow, Mat6, Vec6, NB, NL};
 use super::factors::bounce::time_to_contact;
 use super::fold::fold_motion;
-use super::system::{build, build_first, stack, Context, Model, Node, Prior, Spins};
+use super::system::{
+    build, build_first, projection_normal, stack, Context, Model, Node, Prior, Spins,
+};
 use crate::camera::Camera;
-use crate::physics::{acceleration, bounce, BallParams, Vec3};
+use crate::physics::{acceleration, bounce, BallParams, Mat3, Vec3};
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
 
@@ -84,7 +86,7 @@ pub struct Smoother {
     /// The newest marginalised states (at most `refold.history`) and the
     /// prior on the oldest of them: what the window's prior is folded from,
     /// kept so it can be folded again at the current spins.
-    hist: VecDeque<Node>,
+    hist: VecDeque<Folded>,
     base: Prior,
     /// Spins the window's prior was last folded around.
     w_ref: Spins,
@@ -96,6 +98,17 @@ pub struct Smoother {
     pub refold: Refold,
     /// Re-folds done since the track started (diagnostics).
     pub refolds: usize,
+}
+
+/// Normal equations of a projection factor on its location: (J^T W J,
+/// J^T W r).
+type Normal3 = (Mat3, Vec3);
+
+/// A marginalised state and its projection factor.
+#[derive(Clone, Copy, Debug)]
+struct Folded {
+    node: Node,
+    proj: Normal3,
 }
 
 /// When to fold the marginalised states again.
@@ -375,24 +388,35 @@ impl Smoother {
             return Ok(None);
         }
         let pair = [self.nodes[0], self.nodes[1]];
+        // The state's projection factor, fixed once it leaves the window:
+        // kept with it for the re-folds.
+        let cam = cams
+            .get(pair[0].cam as usize)
+            .and_then(Option::as_ref)
+            .ok_or(SolveError::BehindCamera)?;
+        let proj = projection_normal(&pair[0], cam, model).ok_or(SolveError::BehindCamera)?;
+        let proj = (proj.0, proj.1);
         fold(
             &mut self.marg,
             &self.spins,
             &mut self.prior,
             &pair,
+            &proj,
             cams,
             model,
         )?;
         let gone = self.nodes.remove(0);
-        self.hist.push_back(gone);
+        self.hist.push_back(Folded { node: gone, proj });
         if self.hist.len() > self.refold.history {
             // The oldest kept state leaves for good: into the base prior.
-            let pair = [self.hist[0], self.hist[1]];
+            let pair = [self.hist[0].node, self.hist[1].node];
+            let proj = self.hist[0].proj;
             fold(
                 &mut self.marg,
                 &self.spins,
                 &mut self.base,
                 &pair,
+                &proj,
                 cams,
                 model,
             )?;
@@ -443,16 +467,18 @@ impl Smoother {
         let end = (k + self.refold.chunk).min(self.hist.len());
         while k < end {
             let next = if k + 1 < self.hist.len() {
-                self.hist[k + 1]
+                self.hist[k + 1].node
             } else {
                 self.nodes[0]
             };
-            let pair = [self.hist[k], next];
+            let (pair, proj) = ([self.hist[k].node, next], self.hist[k].proj);
+            let prior = &mut self.job_prior;
             fold(
                 &mut self.marg,
                 &self.spins,
-                &mut self.job_prior,
+                prior,
                 &pair,
+                &proj,
                 cams,
                 model,
             )?;
@@ -471,21 +497,19 @@ impl Smoother {
 
 /// Replaces `prior`, on (pair[0], spins), by the prior on (pair[1], spins)
 /// left by eliminating pair[0], linearised at the current estimates;
-/// unchanged on an error. `marg` is the two-state system's storage.
+/// unchanged on an error. `proj` is pair[0]'s projection factor
+/// ([`projection_normal`]); `marg` is the two-state system's storage.
 fn fold(
     marg: &mut Arrow,
     spins: &Spins,
     prior: &mut Prior,
     pair: &[Node; 2],
+    proj: &Normal3,
     cams: &[Option<Camera>],
     model: &Model,
 ) -> Result<(), SolveError> {
     if pair[1].seg == pair[0].seg {
-        let cam = cams
-            .get(pair[0].cam as usize)
-            .and_then(Option::as_ref)
-            .ok_or(SolveError::BehindCamera)?;
-        return fold_motion(prior, pair, spins, cam, model);
+        return fold_motion(prior, pair, spins, proj, model);
     }
     // A bounce between the two: the general path.
     let cx = Context {

@@ -168,13 +168,16 @@ impl<const M: usize> Binary<M> {
 }
 
 fn whiten<const M: usize>(f: &mut Binary<M>, sig: &[f64; M]) {
-    for (k, s) in sig.iter().enumerate() {
-        let w = 1.0 / s;
-        f.r[k] *= w;
-        f.ja.row_mut(k).scale_mut(w);
-        f.jb.row_mut(k).scale_mut(w);
-        for a in 0..f.nw {
-            f.jw[a].1.row_mut(k).scale_mut(w);
+    // Row k scaled by 1/sig[k], column by column (contiguous storage).
+    let w = SVector::<f64, M>::from_fn(|k, _| 1.0 / sig[k]);
+    f.r.component_mul_assign(&w);
+    for j in 0..6 {
+        f.ja.column_mut(j).component_mul_assign(&w);
+        f.jb.column_mut(j).component_mul_assign(&w);
+    }
+    for (_, jw) in &mut f.jw[..f.nw] {
+        for j in 0..3 {
+            jw.column_mut(j).component_mul_assign(&w);
         }
     }
 }
