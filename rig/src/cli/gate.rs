@@ -137,6 +137,14 @@ fn instructions_per_detection(spec: &crate::gate::RunSpec, session: &Path) -> an
 }
 
 pub fn run(args: Args) -> anyhow::Result<i32> {
+    // CI jobs name a report path under a folder of their own (e.g.
+    // target/gate/junit.xml): the gate makes that folder.
+    if let Some(dir) = args.junit.as_deref().and_then(Path::parent) {
+        if !dir.as_os_str().is_empty() && !dir.exists() {
+            std::fs::create_dir_all(dir)
+                .map_err(|e| anyhow::anyhow!("--junit: cannot make {}: {e}", dir.display()))?;
+        }
+    }
     crate::cli::paths::Paths::new()
         .input("--budgets", &args.budgets)
         .output("--junit", args.junit.as_deref())
