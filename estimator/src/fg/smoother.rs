@@ -120,10 +120,11 @@ struct Folded {
 /// spin and holds it back. Once the spin has moved by `spin_hz` since the
 /// last fold, and at most every `min_gap` detections, the newest `history`
 /// marginalised states are folded again, oldest first, at the current
-/// spins, `chunk` of them per detection (about 1 us each) so no detection
-/// pays for all; the window's prior is replaced when the re-fold has caught
-/// up. States older than `history` stay folded as they were, which keeps
-/// memory (a `Node` each) and the cost bounded.
+/// spins, `chunk` of them per detection (`fold::fold_motion`, about 5,600
+/// instructions each) so no detection pays for all; the window's prior is
+/// replaced when the re-fold has caught up. States older than `history`
+/// stay folded as they were, which keeps memory (a state and its projection
+/// factor each) and the cost bounded.
 ///
 /// How often and how completely it re-folds is what separates the smoother
 /// from a full relinearising smoother (GTSAM's iSAM2): with every state
