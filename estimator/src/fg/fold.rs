@@ -63,11 +63,16 @@ fn eliminate<const N: usize>(
     let jb: Col = std::array::from_fn(|k| f.jb[(k, k)]);
 
     // The prior's gradient at the estimates, H (x - lin) + b (H symmetric:
-    // its columns are contiguous).
+    // its columns are contiguous). A re-fold's chain linearises each prior
+    // where the next fold evaluates it (the same state, the same spins):
+    // there x - lin is exactly zero and the gradient is b.
     let dx = stack(&n0.x, w) - prior.lin;
+    let at_lin = dx.iter().all(|d| *d == 0.0);
     let ph = prior.h.as_slice();
     let grad: [f64; NL] = std::array::from_fn(|i| {
-        if i < n {
+        if i < n && at_lin {
+            prior.b[i]
+        } else if i < n {
             let c = &ph[i * NL..i * NL + n];
             prior.b[i]
                 + c.iter()
@@ -118,7 +123,8 @@ fn eliminate<const N: usize>(
     // triangle, mirrored: exactly symmetric). b holds -g.
     let (h, b) = (&mut prior.h, &mut prior.b);
     for i in 0..6 {
-        for j in 0..NL {
+        // Columns n.. are zero already: no spin there is held (`top_spin`).
+        for j in 0..n {
             h[(i, j)] = 0.0;
         }
         h[(i, i)] = jb[i] * jb[i];

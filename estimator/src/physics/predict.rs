@@ -96,6 +96,18 @@ pub(crate) fn hermite(p0: &Vec3, v0: &Vec3, p1: &Vec3, v1: &Vec3, h: f64, s: f64
     (p, v)
 }
 
+/// The height of [`hermite`]'s position, alone (the crossing's bisection
+/// needs nothing else), by the same operations in the same order.
+fn hermite_z(p0: &Vec3, v0: &Vec3, p1: &Vec3, v1: &Vec3, h: f64, s: f64) -> f64 {
+    let s2 = s * s;
+    let s3 = s2 * s;
+    let h00 = 2.0 * s3 - 3.0 * s2 + 1.0;
+    let h10 = s3 - 2.0 * s2 + s;
+    let h01 = -2.0 * s3 + 3.0 * s2;
+    let h11 = s3 - s2;
+    h00 * p0.z + (h10 * h) * v0.z + h01 * p1.z + (h11 * h) * v1.z
+}
+
 /// Integrates from `state` at time `t0` until the ball has landed twice (or
 /// the horizon is reached). The spin is constant in flight (the estimator's
 /// model) and changes at each bounce.
@@ -124,8 +136,7 @@ pub fn predict_landings(
             let (mut lo, mut hi) = (0.0, 1.0);
             for _ in 0..30 {
                 let mid = 0.5 * (lo + hi);
-                let (pm, _) = hermite(&p, &v, &p1, &v1, h, mid);
-                if pm.z > contact {
+                if hermite_z(&p, &v, &p1, &v1, h, mid) > contact {
                     lo = mid;
                 } else {
                     hi = mid;
@@ -192,6 +203,20 @@ pub fn predict_path(state: &BallState, params: &BallParams, dt: f64, horizon: f6
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hermite_z_is_the_height_of_hermite_bit_for_bit() {
+        let (p0, v0) = (Vec3::new(1.0, -2.0, 0.7), Vec3::new(3.0, 12.5, -4.25));
+        let (p1, v1) = (Vec3::new(1.04, -1.81, 0.63), Vec3::new(2.9, 12.4, -4.4));
+        for k in 0..=64 {
+            let s = k as f64 / 64.0 + 1e-3 * (k % 7) as f64;
+            let (p, _) = hermite(&p0, &v0, &p1, &v1, 0.015, s);
+            assert_eq!(
+                hermite_z(&p0, &v0, &p1, &v1, 0.015, s).to_bits(),
+                p.z.to_bits()
+            );
+        }
+    }
 
     #[test]
     fn vacuum_flight_lands_where_the_parabola_does() {

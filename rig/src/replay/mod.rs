@@ -251,14 +251,14 @@ fn run_fast_inner(
 ) -> anyhow::Result<(Results, Box<dyn Tracker + Send>)> {
     let mut engine = engine_for(opts, tracker, truth.clone())?;
     let reader = SessionReader::open(&opts.session)?;
-    let mut schedule = Schedule::new(reader, truth.epoch_ns, opts.network);
+    let schedule = Schedule::new(reader, truth.epoch_ns, opts.network);
     let mut compute = Latency::new();
     let mut work = Latency::new();
     let started = Instant::now();
     let mut last_arrival = 0i64;
-    while let Some(d) = schedule.next() {
+    let schedule = pipelined(schedule, |d| {
         let t0 = Instant::now();
-        let p = engine.handle(&d);
+        let p = engine.handle(d);
         let dt = t0.elapsed().as_nanos() as i64;
         // Deferred work runs after the statement, outside its compute time.
         engine.idle();
@@ -268,12 +268,12 @@ fn run_fast_inner(
             work.record(t0.elapsed().as_nanos() as i64);
         }
         on_event(&Event {
-            delivery: d,
+            delivery: *d,
             outcome: p.outcome,
             estimate: p.estimate,
             compute_ns: dt,
         });
-    }
+    });
     engine.finish();
     let wall = started.elapsed().as_secs_f64();
     let mut r = results(opts, &engine, "fast", &schedule);
@@ -290,6 +290,45 @@ fn run_fast_inner(
     r.speed_x = (last_arrival as f64 * 1e-9) / wall.max(1e-9);
     r.truth = truth_kind.into();
     Ok((r, engine.tracker))
+}
+
+/// Deliveries handed over in batches of this many: one channel operation
+/// per batch, not per delivery.
+const BATCH: usize = 256;
+
+/// Runs `each` on every delivery of `schedule`, in order, while a second
+/// thread reads, decodes and schedules ahead (a fast replay is bound by the
+/// tracker, and the session's decoding is a tenth of its work): the order
+/// and the deliveries are those of `schedule.next()`, so the estimates are.
+/// Batches go back to the reader to be refilled, so after the first few
+/// nothing is allocated. Returns the schedule for its counts.
+fn pipelined(mut schedule: Schedule, mut each: impl FnMut(&Delivery)) -> Schedule {
+    use std::sync::mpsc::{channel, sync_channel};
+    let (full_tx, full_rx) = sync_channel::<Vec<Delivery>>(4);
+    let (empty_tx, empty_rx) = channel::<Vec<Delivery>>();
+    std::thread::scope(|s| {
+        let reader = s.spawn(move || {
+            loop {
+                let mut batch = empty_rx
+                    .try_recv()
+                    .unwrap_or_else(|_| Vec::with_capacity(BATCH));
+                batch.clear();
+                batch.extend(std::iter::from_fn(|| schedule.next()).take(BATCH));
+                let last = batch.len() < BATCH;
+                // The consumer only hangs up by panicking: stop reading.
+                if full_tx.send(batch).is_err() || last {
+                    break;
+                }
+            }
+            schedule
+        });
+        for batch in full_rx.iter() {
+            batch.iter().for_each(&mut each);
+            // The reader has stopped when this fails: nothing to refill.
+            let _ = empty_tx.send(batch);
+        }
+        reader.join().expect("the session reader thread panicked")
+    })
 }
 
 /// How deliveries reach the tracker in a real-time replay.
