@@ -40,7 +40,7 @@ fn import_info_replay(
     let said = String::from_utf8_lossy(&out.stdout);
     assert!(said.contains(expect), "{said}");
     let info = Command::new(env!("CARGO_BIN_EXE_ballrig"))
-        .args(["info", "--json"])
+        .args(["info", "--json", "-"])
         .arg(&session)
         .output()
         .unwrap();

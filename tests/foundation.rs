@@ -22,7 +22,7 @@ fn ballrig(args: &[&str]) -> Output {
 }
 
 fn info_json(path: &Path) -> (i32, serde_json::Value) {
-    let out = ballrig(&["info", path.to_str().unwrap(), "--json"]);
+    let out = ballrig(&["info", path.to_str().unwrap(), "--json", "-"]);
     let v = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
     (out.status.code().unwrap_or(-1), v)
 }
@@ -690,4 +690,70 @@ fn a_93_mib_chunk_and_a_70_mb_attachment_read() {
     );
     let _ = std::fs::remove_file(&chunk);
     let _ = std::fs::remove_file(&cut);
+}
+
+/// `--json FILE|-` means one thing everywhere: with a file, the JSON is the
+/// file's and the table is still printed; with `-`, the JSON is all there
+/// is on standard output. `--json` without a value is refused.
+#[test]
+fn json_goes_to_its_file_or_alone_to_standard_output_on_info_simulate_and_replay() {
+    let session = tmp("json-sim.mcap");
+    let s = session.to_str().unwrap();
+    let base = ["simulate", "--shots", "1", "--seed", "5", "--out", s];
+    let o = ballrig(&[&base[..], &["--json", "-"]].concat());
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let sim: serde_json::Value = serde_json::from_slice(&o.stdout).expect("only JSON on stdout");
+    assert_eq!(sim["shots"], 1);
+
+    let file = tmp("json-sim.json");
+    let o = ballrig(&[&base[..], &["--json", file.to_str().unwrap()]].concat());
+    assert_eq!(o.status.code(), Some(0));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("camera_0"),
+        "the table"
+    );
+    let from_file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    assert_eq!(from_file["shots"], 1);
+
+    let (code, info) = info_json(&session);
+    assert_eq!(code, 0);
+    assert_eq!(info["replayable"], true);
+    let info_file = tmp("json-info.json");
+    let o = ballrig(&["info", s, "--json", info_file.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("camera_0"),
+        "the table"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&info_file).unwrap()).unwrap();
+    assert_eq!(v, info, "the file holds what standard output would");
+
+    let o = ballrig(&["replay", s, "--fast", "--quiet", "--json", "-"]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).expect("only JSON on stdout");
+    assert_eq!(r["complete"], true);
+
+    for args in [
+        vec!["info", s, "--json"],
+        vec!["simulate", "--shots", "1", "--out", s, "--json"],
+    ] {
+        let o = ballrig(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains("a value is required for '--json"));
+    }
+    let o = ballrig(&["info", s, "--json", "-", "--dump", "-"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("only one of them"));
 }

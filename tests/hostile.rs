@@ -250,7 +250,7 @@ fn a_far_future_log_time_is_named_and_does_not_hang_a_real_time_replay() {
             recs.push(det);
         });
         let p = path.to_str().unwrap();
-        let o = ballrig(&["info", p, "--json"]);
+        let o = ballrig(&["info", p, "--json", "-"]);
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         assert_eq!(v["problems"][kind], 1, "{name}: {}", v["problem_lines"]);
         let json = tmp(&format!("far-future-{name}.json"));
@@ -302,7 +302,7 @@ fn a_shot_contact_at_the_ends_of_time_is_refused() {
             recs.push(shot);
             recs.sort_by_key(|r| r.log_time);
         });
-        let o = ballrig(&["info", path.to_str().unwrap(), "--json"]);
+        let o = ballrig(&["info", path.to_str().unwrap(), "--json", "-"]);
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         assert_eq!(
             v["problems"]["BadStamp"], 1,

@@ -26,7 +26,7 @@ def dump(ballrig, session, tmp_path):
     """Every message ballrig reads from `session`, as dicts."""
     out = tmp_path / (Path(session).stem + ".jsonl")
     info = subprocess.run(
-        [ballrig, "info", str(session), "--json", "--dump", str(out)],
+        [ballrig, "info", str(session), "--json", "-", "--dump", str(out)],
         capture_output=True, text=True,
     )
     summary = json.loads(info.stdout)

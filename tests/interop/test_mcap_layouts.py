@@ -85,7 +85,7 @@ def rewrite(src, dst, layout, order=None):
 
 def info(ballrig, session, tmp_path):
     out = tmp_path / (Path(session).stem + ".jsonl")
-    run = subprocess.run([ballrig, "info", str(session), "--json", "--dump", str(out)],
+    run = subprocess.run([ballrig, "info", str(session), "--json", "-", "--dump", str(out)],
                          capture_output=True, text=True)
     assert run.returncode == 0, run.stdout + run.stderr
     return json.loads(run.stdout), out.read_text()
@@ -213,7 +213,7 @@ def test_statistics_claiming_more_messages_is_a_named_problem(ballrig, original,
                   offsets=True, compression="zstd")
     written = rewrite(src, path, layout)
     patch_statistics(path, 3)
-    run = subprocess.run([ballrig, "info", str(path), "--json"], capture_output=True, text=True)
+    run = subprocess.run([ballrig, "info", str(path), "--json", "-"], capture_output=True, text=True)
     summary = json.loads(run.stdout)
     assert summary["problems"].get("Incomplete") == 1, summary["problem_lines"]
     line = next(l for l in summary["problem_lines"] if "Incomplete" in l)

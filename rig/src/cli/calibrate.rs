@@ -2,7 +2,7 @@
 //! ball's flights, finds the court plane, levels the world; prints each
 //! camera's leave-one-out residual before and after.
 
-use crate::calibrate::{calibrate, resection::Priors, Loo, Options};
+use crate::calibrate::{calibrate, resection::Priors, Loo, Options, Report};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -44,8 +44,9 @@ pub struct Args {
     /// the ball's image velocity).
     #[arg(long)]
     pub residuals: Option<PathBuf>,
-    /// Write the report (per camera, flights, plane) as JSON here.
-    #[arg(long)]
+    /// Write the report (per camera, flights, plane) as JSON to this file
+    /// (`-`: to standard output, instead of the table).
+    #[arg(long, value_name = "FILE|-")]
     pub json: Option<PathBuf>,
 }
 
@@ -77,6 +78,34 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         reconcile: args.reconcile,
     };
     let r = calibrate(&args.session, &args.out, &opts)?;
+    if let Some(p) = &args.json {
+        crate::cli::json::write(p, &r)?;
+    }
+    if !crate::cli::json::is_stdout(args.json.as_deref()) {
+        print_report(&r, &args);
+    }
+    // A refinement that made a camera worse is a failure, not a result.
+    let worse: Vec<&String> = r
+        .cameras
+        .iter()
+        .filter(|(_, c)| match (c.before.median, c.after.median) {
+            (Some(b), Some(a)) => a > b * 1.1,
+            (None, Some(a)) => a > 5.0,
+            _ => false,
+        })
+        .map(|(n, _)| n)
+        .collect();
+    if !worse.is_empty() {
+        eprintln!(
+            "ballrig calibrate: the refinement did not converge: leave-one-out residuals grew for {worse:?}; do not use {}",
+            args.out.display()
+        );
+        return Ok(1);
+    }
+    Ok(0)
+}
+
+fn print_report(r: &Report, args: &Args) {
     println!("leave-one-out residual (px)   before: median      p90      n   after: median      p90      n   moved deg / m   clock ms");
     for (name, c) in &r.cameras {
         println!(
@@ -136,27 +165,4 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         "{}: calibration written (the previous one in its metadata)",
         args.out.display()
     );
-    if let Some(p) = &args.json {
-        std::fs::write(p, serde_json::to_string_pretty(&r)? + "\n")
-            .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
-    }
-    // A refinement that made a camera worse is a failure, not a result.
-    let worse: Vec<&String> = r
-        .cameras
-        .iter()
-        .filter(|(_, c)| match (c.before.median, c.after.median) {
-            (Some(b), Some(a)) => a > b * 1.1,
-            (None, Some(a)) => a > 5.0,
-            _ => false,
-        })
-        .map(|(n, _)| n)
-        .collect();
-    if !worse.is_empty() {
-        eprintln!(
-            "ballrig calibrate: the refinement did not converge: leave-one-out residuals grew for {worse:?}; do not use {}",
-            args.out.display()
-        );
-        return Ok(1);
-    }
-    Ok(0)
 }

@@ -28,7 +28,10 @@ use std::path::{Path, PathBuf};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum CsvFormat {
+    /// time_s, camera, u, v rows and a folder of camera_param*.json files.
     Mcf4ball,
+    /// time_s, camera, u, v rows (a header line allowed) and one
+    /// calibration JSON file.
     Generic,
 }
 
@@ -41,8 +44,10 @@ pub enum What {
         /// Calibration: a folder (mcf4ball) or a JSON file (generic).
         #[arg(long)]
         calibration: PathBuf,
+        /// The CSV's columns and the calibration's form.
         #[arg(long, value_enum, default_value_t = CsvFormat::Generic)]
         format: CsvFormat,
+        /// The session written (MCAP).
         #[arg(long)]
         out: PathBuf,
         /// Height of the court surface in the world frame, m (metadata).

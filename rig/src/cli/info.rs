@@ -11,9 +11,10 @@ use std::path::PathBuf;
 pub struct Args {
     /// Session (MCAP).
     pub session: PathBuf,
-    /// Print JSON instead of the table.
-    #[arg(long)]
-    pub json: bool,
+    /// Write the summary as JSON to this file (`-`: to standard output,
+    /// instead of the table).
+    #[arg(long, value_name = "FILE|-")]
+    pub json: Option<PathBuf>,
     /// Also write every good message, decoded, as JSON lines to this file
     /// (`-` for standard output).
     #[arg(long)]
@@ -58,7 +59,13 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     crate::cli::paths::Paths::new()
         .input("SESSION", &args.session)
         .output("--dump", args.dump.as_deref())
+        .output("--json", args.json.as_deref())
         .check()?;
+    if crate::cli::json::is_stdout(args.json.as_deref())
+        && args.dump.as_ref().is_some_and(|d| d.as_os_str() == "-")
+    {
+        anyhow::bail!("--json - and --dump -: only one of them can go to standard output");
+    }
     let mut r = SessionReader::open(&args.session)?;
     let mut s = Summary {
         file: args.session.display().to_string(),
@@ -172,9 +179,10 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     if let Some(mut d) = dump.take() {
         d.flush()?;
     }
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&s)?);
-    } else {
+    if let Some(p) = &args.json {
+        crate::cli::json::write(p, &s)?;
+    }
+    if !crate::cli::json::is_stdout(args.json.as_deref()) {
         print_table(&s);
     }
     Ok(if s.replayable { 0 } else { 1 })

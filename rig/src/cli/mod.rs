@@ -4,6 +4,7 @@ pub mod calibrate;
 pub mod gate;
 pub mod import;
 pub mod info;
+pub mod json;
 pub mod label;
 pub mod paths;
 pub mod replay;
@@ -59,5 +60,50 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Import(a) => import::run(a),
         Command::Label(a) => label::run(a),
         Command::Calibrate(a) => calibrate::run(a),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Cli;
+    use clap::CommandFactory;
+
+    /// Every subcommand (at any depth), option and argument says what it is.
+    #[test]
+    fn every_command_option_and_argument_has_help() {
+        fn walk(cmd: &clap::Command, path: &str, missing: &mut Vec<String>) {
+            for a in cmd.get_arguments() {
+                let builtin = matches!(a.get_id().as_str(), "help" | "version");
+                if !builtin && a.get_help().is_none_or(|h| h.to_string().trim().is_empty()) {
+                    missing.push(format!("{path} {}", a.get_id()));
+                }
+            }
+            for sub in cmd.get_subcommands() {
+                if sub.get_about().is_none() {
+                    missing.push(format!("{path} {}", sub.get_name()));
+                }
+                walk(sub, &format!("{path} {}", sub.get_name()), missing);
+            }
+        }
+        let mut missing = Vec::new();
+        walk(&Cli::command(), "ballrig", &mut missing);
+        assert!(missing.is_empty(), "no help text: {missing:#?}");
+    }
+
+    /// `--json` takes a path wherever it is offered.
+    #[test]
+    fn json_takes_a_value_on_every_subcommand() {
+        let mut offered = 0;
+        for sub in Cli::command().get_subcommands() {
+            if let Some(a) = sub.get_arguments().find(|a| a.get_id() == "json") {
+                offered += 1;
+                assert!(
+                    a.get_action().takes_values(),
+                    "{}: --json is a flag",
+                    sub.get_name()
+                );
+            }
+        }
+        assert!(offered >= 5, "--json on {offered} subcommands");
     }
 }

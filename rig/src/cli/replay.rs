@@ -61,8 +61,9 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
-    /// Write the results JSON here (results-format.md).
-    #[arg(long)]
+    /// Write the results JSON to this file (results-format.md; `-`: to
+    /// standard output, instead of the summary).
+    #[arg(long, value_name = "FILE|-")]
     pub json: Option<PathBuf>,
     /// Injected one-way network latency (e.g. 1ms, 500us).
     #[arg(long, default_value = "1ms", value_parser = parse_duration_ns)]
@@ -249,7 +250,10 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     };
     let mode = if args.fast { "fast" } else { "realtime" };
     let session_name = opts.session.display().to_string();
-    let mut reserved = match &args.json {
+    let json_stdout = crate::cli::json::is_stdout(args.json.as_deref());
+    // The provisional results are a file's; standard output gets the final
+    // JSON only.
+    let mut reserved = match args.json.as_ref().filter(|_| !json_stdout) {
         Some(p) => Some(crate::results::ReservedResults::create(
             p,
             &crate::results::provisional(
@@ -382,10 +386,15 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     if let Some(r) = reserved.take() {
         r.finish(&results)?;
     }
+    if json_stdout {
+        crate::cli::json::write(std::path::Path::new("-"), &results)?;
+    }
     if let Some(e) = write_error {
         return Err(e.context("writing the estimates"));
     }
-    print_summary(&results);
+    if !json_stdout {
+        print_summary(&results);
+    }
     Ok(exit_code(&results, args.serve_addr.is_none()))
 }
 

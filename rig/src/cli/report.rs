@@ -30,6 +30,7 @@ pub enum Action {
         /// Shard folders.
         #[arg(required = true)]
         inputs: Vec<PathBuf>,
+        /// The combined folder (one results JSON per run).
         #[arg(long)]
         out: PathBuf,
     },

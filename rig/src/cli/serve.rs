@@ -42,8 +42,9 @@ pub struct Args {
     /// The TCN for `--spin-prior tcn` (default: the built-in model).
     #[arg(long)]
     pub tcn_model: Option<PathBuf>,
-    /// Write the counters and latencies as JSON here on exit.
-    #[arg(long)]
+    /// Write the counters and latencies as JSON to this file on exit (`-`:
+    /// standard output).
+    #[arg(long, value_name = "FILE|-")]
     pub json: Option<PathBuf>,
 }
 
@@ -94,10 +95,11 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
         "deadline_misses": service.deadline_misses,
         "max_rss_kb": max_rss_kb(),
     });
-    println!("{}", serde_json::to_string_pretty(&report)?);
     if let Some(p) = &args.json {
-        std::fs::write(p, serde_json::to_string_pretty(&report)?)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+        crate::cli::json::write(p, &report)?;
+    }
+    if !crate::cli::json::is_stdout(args.json.as_deref()) {
+        println!("{}", serde_json::to_string_pretty(&report)?);
     }
     Ok(0)
 }

@@ -42,9 +42,10 @@ pub struct Args {
     /// Cameras without lens distortion.
     #[arg(long)]
     pub no_distortion: bool,
-    /// Print the simulator's report as JSON.
-    #[arg(long)]
-    pub json: bool,
+    /// Write the simulator's report as JSON to this file (`-`: to standard
+    /// output, instead of the table).
+    #[arg(long, value_name = "FILE|-")]
+    pub json: Option<PathBuf>,
 }
 
 fn parse_range(s: &str) -> Result<(f64, f64), String> {
@@ -60,6 +61,7 @@ fn parse_range(s: &str) -> Result<(f64, f64), String> {
 pub fn run(args: Args) -> anyhow::Result<i32> {
     crate::cli::paths::Paths::new()
         .output("--out", Some(&args.out))
+        .output("--json", args.json.as_deref())
         .check()?;
     let mut opts = SimOptions {
         shots: args.shots,
@@ -76,9 +78,11 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     opts.stream.false_positive = args.false_positives;
     opts.stream.rate_hz = args.rate;
     let report = simulate(&opts, &args.out)?;
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-        return Ok(0);
+    if let Some(p) = &args.json {
+        crate::cli::json::write(p, &report)?;
+        if crate::cli::json::is_stdout(Some(p)) {
+            return Ok(0);
+        }
     }
     let size = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
     println!(
