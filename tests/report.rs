@@ -201,3 +201,170 @@ fn a_results_file_of_a_later_version_is_refused_and_an_incomplete_one_marked() {
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(html.contains("<b class=reg>INCOMPLETE</b>"));
 }
+
+/// Chromium, as this machine's kind installs it (Debian's `chromium`).
+const CHROMIUM: &str = "/usr/bin/chromium";
+
+/// Runs headless Chromium on `page` with `args` (a fresh profile, no
+/// background connections: the machine's network is closed).
+fn chromium(page: &Path, args: &[&str]) -> std::process::Output {
+    let profile = tmp("chromium-profile");
+    let out = Command::new(CHROMIUM)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--hide-scrollbars",
+        ])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .args(args)
+        .arg(format!("file://{}", page.display()))
+        .output()
+        .expect("chromium runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// What the checker script finds in the rendered page: every chart drawn
+/// (data, ticks, a legend), no legend entry over the plot area, another
+/// entry or the chart's edge, and names shown as text, not markup.
+const CHECKER: &str = r#"<pre id="check"></pre><script>
+(function () {
+  const r = { charts: [], problems: [] };
+  const over = (a, b) => a.left < b.right - 0.5 && b.left < a.right - 0.5 && a.top < b.bottom - 0.5 && b.top < a.bottom - 0.5;
+  for (const svg of document.querySelectorAll('svg.chart')) {
+    const title = svg.querySelector('text.title').textContent;
+    const area = svg.querySelector('rect.plot-area').getBoundingClientRect();
+    const chart = svg.getBoundingClientRect();
+    const drawn = [...svg.querySelectorAll('g.data *')].filter(e => {
+      const b = e.getBoundingClientRect();
+      return b.width > 0 || b.height > 0;
+    }).length;
+    const entries = [...svg.querySelectorAll('g.legend g.entry')].map(e => e.getBoundingClientRect());
+    r.charts.push({ title, drawn, legend: entries.length, ticks: svg.querySelectorAll('g.ticks text').length });
+    entries.forEach((e, i) => {
+      if (over(e, area)) r.problems.push(title + ': legend entry ' + i + ' is over the plot area');
+      if (e.right > chart.right + 0.5 || e.bottom > chart.bottom + 0.5) r.problems.push(title + ': legend entry ' + i + ' leaves the chart');
+      entries.forEach((f, j) => { if (j > i && over(e, f)) r.problems.push(title + ': legend entries ' + i + ' and ' + j + ' overlap'); });
+    });
+  }
+  r.tables = document.querySelectorAll('table').length;
+  r.markup_in_cells = document.querySelectorAll('td *:not(b.reg)').length;
+  r.text = document.body.innerText.includes('fg|<b>&');
+  document.getElementById('check').textContent = JSON.stringify(r);
+})();
+</script>"#;
+
+#[test]
+#[ignore = "needs Chromium at /usr/bin/chromium (Debian's chromium; .ci/run installs it)"]
+fn the_report_renders_in_headless_chromium_every_plot_drawn_no_legend_over_anything() {
+    let (now, base, out) = (tmp("browser-now"), tmp("browser-base"), tmp("browser-out"));
+    std::fs::create_dir_all(&now).unwrap();
+    std::fs::create_dir_all(&base).unwrap();
+    // A run name with the characters that broke the tables: | < > &.
+    replay(&now.join("fg|<b>&.json"), &[]);
+    replay(&now.join("ekf.json"), &["--estimator", "ekf"]);
+    // A real-time run (end-to-end CDF), 8x on the smaller fixture.
+    let rt = Command::new(bin())
+        .args(["replay", "--quiet", "--rate", "8", "--json"])
+        .arg(now.join("fg-realtime.json"))
+        .arg(root().join("fixtures/heavy-spin.mcap"))
+        .output()
+        .unwrap();
+    assert!(
+        rt.status.success(),
+        "{}",
+        String::from_utf8_lossy(&rt.stderr)
+    );
+    for e in std::fs::read_dir(&now).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, base.join(p.file_name().unwrap())).unwrap();
+    }
+    let r = Command::new(bin())
+        .args(["report", "--results"])
+        .arg(&now)
+        .arg("--baseline")
+        .arg(&base)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(
+        r.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+
+    // The DOM as Chromium laid it out.
+    let page = out.join("check.html");
+    std::fs::write(&page, html.replace("</body>", &format!("{CHECKER}</body>"))).unwrap();
+    let dom = String::from_utf8(chromium(&page, &["--dump-dom"]).stdout).unwrap();
+    let found = dom
+        .split("<pre id=\"check\">")
+        .nth(1)
+        .and_then(|s| s.split("</pre>").next())
+        .expect("the checker ran");
+    let found = found
+        .replace("&lt;", "<")
+        .replace("&gt;", ">")
+        .replace("&quot;", "\"")
+        .replace("&amp;", "&");
+    let v: serde_json::Value = serde_json::from_str(&found).expect("the checker's JSON");
+    println!("{v:#}");
+    let charts = v["charts"].as_array().unwrap();
+    // Bars (2), compute CDF, end-to-end CDF, error curve, top view, side view.
+    assert_eq!(charts.len(), 7, "{charts:#?}");
+    for c in charts {
+        assert!(
+            c["drawn"].as_u64().unwrap() >= 1 && c["ticks"].as_u64().unwrap() >= 3,
+            "a plot not drawn: {c}"
+        );
+        assert!(c["legend"].as_u64().unwrap() >= 1, "no legend: {c}");
+    }
+    assert_eq!(v["problems"], serde_json::json!([]), "legend boxes");
+    assert_eq!(v["tables"], 4, "landing, latency, calibration, baseline");
+    assert_eq!(v["markup_in_cells"], 0, "a run name became markup");
+    assert_eq!(v["text"], true, "the run name shown as it is");
+
+    // The screenshot: the page is drawn, in the runs' colours.
+    let shot = out.join("report.png");
+    chromium(
+        &out.join("report.html"),
+        &[
+            &format!("--screenshot={}", shot.display()),
+            "--window-size=1280,2400",
+        ],
+    );
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&shot).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!((info.width, info.height), (1280, 2400));
+    let px = info.color_type.samples();
+    let pixels: Vec<&[u8]> = buf[..info.buffer_size()].chunks(px).collect();
+    let inked = pixels
+        .iter()
+        .filter(|p| p[..3].iter().any(|&c| c < 200))
+        .count();
+    let share = inked as f64 / pixels.len() as f64;
+    println!("inked {:.1} % of the screenshot", 100.0 * share);
+    assert!(share > 0.02, "a blank page: {:.2} % inked", 100.0 * share);
+    for colour in &rig::report::svg::PALETTE[..3] {
+        let rgb: Vec<u8> = (0..3)
+            .map(|k| u8::from_str_radix(&colour[1 + 2 * k..3 + 2 * k], 16).unwrap())
+            .collect();
+        let n = pixels.iter().filter(|p| p[..3] == rgb[..]).count();
+        assert!(n >= 100, "{colour}: {n} pixels: a series not drawn");
+    }
+}

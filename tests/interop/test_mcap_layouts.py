@@ -9,6 +9,7 @@ count the same messages; a fast replay of each must give the original's
 results, wall-clock fields aside. A file whose statistics claim more
 messages than it holds is a named problem, not a silent short read."""
 import itertools
+import os
 import json
 import struct
 import subprocess
@@ -128,8 +129,30 @@ def original(ballrig, root, tmp_path_factory):
     return src, summary, dump, replay(ballrig, src, tmp / "results.json")
 
 
-@pytest.mark.parametrize("layout", list(layouts()), ids=name_of)
-def test_every_layout_reads_and_replays_as_the_original(ballrig, original, tmp_path, layout):
+def replayed(layouts):
+    """The layouts also replayed: the first of each chunking, index and
+    compression class and every 8th, or all of them with
+    BALLRIG_ALL_LAYOUT_REPLAYS=1. Every layout's decoded messages are
+    compared with the original's, in order (the replay reads what `info
+    --dump` writes); the replays check that end to end at a sixth of the
+    cost."""
+    if os.environ.get("BALLRIG_ALL_LAYOUT_REPLAYS") == "1":
+        return [True] * len(layouts)
+    seen, out = set(), []
+    for i, l in enumerate(layouts):
+        cls = (l["chunked"], l["index"], l["compression"])
+        out.append(cls not in seen or i % 8 == 0)
+        seen.add(cls)
+    return out
+
+
+LAYOUTS = list(layouts())
+REPLAYED = replayed(LAYOUTS)
+
+
+@pytest.mark.parametrize("layout,replayed", list(zip(LAYOUTS, REPLAYED)),
+                         ids=[name_of(l) for l in LAYOUTS])
+def test_every_layout_reads_and_replays_as_the_original(ballrig, original, tmp_path, layout, replayed):
     src, summary0, dump0, results0 = original
     path = tmp_path / "layout.mcap"
     written = rewrite(src, path, layout)
@@ -154,7 +177,8 @@ def test_every_layout_reads_and_replays_as_the_original(ballrig, original, tmp_p
     assert theirs in (None, 0, written)
     if layout["channels"] and layout["schemas"]:
         assert theirs == written
-    assert replay(ballrig, path, tmp_path / "results.json") == results0
+    if replayed:
+        assert replay(ballrig, path, tmp_path / "results.json") == results0
 
 
 def test_out_of_order_file_reads_in_log_time_order_by_either_path(ballrig, original, tmp_path):

@@ -27,120 +27,109 @@ fn upper(run: &str, name: &str, limit: f64, measured: Option<f64>) -> Check {
     }
 }
 
-/// Every check `limits` asks of `r` (instructions are checked apart).
-pub fn evaluate(run: &str, limits: &Limits, r: &Results) -> Vec<Check> {
-    let mut out = Vec::new();
+/// A figure of a run's results the gate can check, under its check's name
+/// (the JUnit test's, and the report's baseline delta's).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Figure {
+    pub name: String,
+    /// `None` when the results do not have it (a fast replay's end to end).
+    pub value: Option<f64>,
+    /// The speed: every other figure is better lower.
+    pub higher_is_better: bool,
+}
+
+/// Every figure the gate can check, in its checks' order.
+pub fn figures(r: &Results) -> Vec<Figure> {
+    let lower = |name: &str, value: Option<f64>| Figure {
+        name: name.into(),
+        value,
+        higher_is_better: false,
+    };
     let l = &r.latency_us;
     let pct = |p: &Option<Pct>, f: fn(&Pct) -> f64| p.as_ref().map(f);
-    let lat: [(&str, Option<f64>, Option<f64>); 9] = [
-        (
-            "compute_p50_us",
-            limits.compute_p50_us,
-            pct(&l.compute, |p| p.p50),
-        ),
-        (
-            "compute_p99_us",
-            limits.compute_p99_us,
-            pct(&l.compute, |p| p.p99),
-        ),
-        (
-            "compute_max_us",
-            limits.compute_max_us,
-            pct(&l.compute, |p| p.max),
-        ),
-        (
-            "work_p99_us",
-            limits.work_p99_us,
-            pct(&r.work_us, |p| p.p99),
-        ),
-        (
-            "end_to_end_p50_us",
-            limits.end_to_end_p50_us,
-            pct(&l.end_to_end, |p| p.p50),
-        ),
-        (
-            "end_to_end_p99_us",
-            limits.end_to_end_p99_us,
-            pct(&l.end_to_end, |p| p.p99),
-        ),
-        (
-            "end_to_end_max_us",
-            limits.end_to_end_max_us,
-            pct(&l.end_to_end, |p| p.max),
-        ),
-        (
-            "pacing_p99_us",
-            limits.pacing_p99_us,
-            pct(&l.pacing_error, |p| p.p99),
-        ),
-        (
-            "pacing_max_us",
-            limits.pacing_max_us,
-            pct(&l.pacing_error, |p| p.max),
-        ),
+    let mut out = vec![
+        lower("compute_p50_us", pct(&l.compute, |p| p.p50)),
+        lower("compute_p99_us", pct(&l.compute, |p| p.p99)),
+        lower("compute_max_us", pct(&l.compute, |p| p.max)),
+        lower("work_p99_us", pct(&r.work_us, |p| p.p99)),
+        lower("end_to_end_p50_us", pct(&l.end_to_end, |p| p.p50)),
+        lower("end_to_end_p99_us", pct(&l.end_to_end, |p| p.p99)),
+        lower("end_to_end_max_us", pct(&l.end_to_end, |p| p.max)),
+        lower("pacing_p99_us", pct(&l.pacing_error, |p| p.p99)),
+        lower("pacing_max_us", pct(&l.pacing_error, |p| p.max)),
+        lower("deadline_misses", Some(r.deadline_misses as f64)),
+        lower("late", Some(r.detections.late as f64)),
+        lower("rejected", Some(r.detections.rejected as f64)),
     ];
-    for (name, limit, measured) in lat {
-        if let Some(limit) = limit {
-            out.push(upper(run, name, limit, measured));
-        }
-    }
-    let counts: [(&str, Option<u64>, u64); 3] = [
-        (
-            "deadline_misses",
-            limits.deadline_misses_max,
-            r.deadline_misses,
-        ),
-        ("late", limits.late_max, r.detections.late),
-        ("rejected", limits.rejected_max, r.detections.rejected),
-    ];
-    for (name, limit, measured) in counts {
-        if let Some(limit) = limit {
-            out.push(upper(run, name, limit as f64, Some(measured as f64)));
-        }
-    }
-    for (which, limit, stages) in [
-        (
-            "first",
-            limits.landing_first_m,
-            &r.landing_rmse_m.first.mean,
-        ),
-        (
-            "second",
-            limits.landing_second_m,
-            &r.landing_rmse_m.second.mean,
-        ),
+    for (which, stages) in [
+        ("first", &r.landing_rmse_m.first.mean),
+        ("second", &r.landing_rmse_m.second.mean),
     ] {
-        if let Some(limit) = limit {
-            for s in 0..4 {
-                out.push(upper(
-                    run,
-                    &format!("landing_{which}_stage{}_m", s + 1),
-                    limit[s],
-                    stages[s],
-                ));
-            }
+        for (s, v) in stages.iter().enumerate() {
+            out.push(lower(&format!("landing_{which}_stage{}_m", s + 1), *v));
         }
     }
-    if let Some(limit) = limits.spin_prior_rmse_hz {
-        out.push(upper(
-            run,
-            "spin_prior_rmse_hz",
-            limit,
-            r.spin_prior_rmse_hz,
-        ));
-    }
-    if let Some(limit) = limits.speed_x_min {
-        let m = Some(r.speed_x);
-        out.push(Check {
-            run: run.into(),
-            name: "speed_x".into(),
-            op: ">=",
-            limit,
-            measured: m,
-            pass: r.speed_x >= limit,
-        });
-    }
+    out.push(lower("spin_prior_rmse_hz", r.spin_prior_rmse_hz));
+    out.push(Figure {
+        name: "speed_x".into(),
+        value: Some(r.speed_x),
+        higher_is_better: true,
+    });
     out
+}
+
+/// The limit `limits` sets on the figure named `name`, if any.
+fn limit_of(limits: &Limits, name: &str) -> Option<f64> {
+    let count = |v: Option<u64>| v.map(|v| v as f64);
+    if let Some(rest) = name.strip_prefix("landing_") {
+        let (which, stage) = rest.strip_suffix("_m")?.split_once("_stage")?;
+        let stage: usize = stage.parse().ok()?;
+        let per_stage = match which {
+            "first" => limits.landing_first_m,
+            "second" => limits.landing_second_m,
+            _ => None,
+        };
+        return per_stage.and_then(|l| l.get(stage.checked_sub(1)?).copied());
+    }
+    match name {
+        "compute_p50_us" => limits.compute_p50_us,
+        "compute_p99_us" => limits.compute_p99_us,
+        "compute_max_us" => limits.compute_max_us,
+        "work_p99_us" => limits.work_p99_us,
+        "end_to_end_p50_us" => limits.end_to_end_p50_us,
+        "end_to_end_p99_us" => limits.end_to_end_p99_us,
+        "end_to_end_max_us" => limits.end_to_end_max_us,
+        "pacing_p99_us" => limits.pacing_p99_us,
+        "pacing_max_us" => limits.pacing_max_us,
+        "deadline_misses" => count(limits.deadline_misses_max),
+        "late" => count(limits.late_max),
+        "rejected" => count(limits.rejected_max),
+        "spin_prior_rmse_hz" => limits.spin_prior_rmse_hz,
+        "speed_x" => limits.speed_x_min,
+        _ => None,
+    }
+}
+
+/// Every check `limits` asks of `r` (instructions are checked apart).
+pub fn evaluate(run: &str, limits: &Limits, r: &Results) -> Vec<Check> {
+    figures(r)
+        .into_iter()
+        .filter_map(|f| {
+            let limit = limit_of(limits, &f.name)?;
+            Some(if f.higher_is_better {
+                Check {
+                    run: run.into(),
+                    name: f.name,
+                    op: ">=",
+                    limit,
+                    measured: f.value,
+                    pass: f.value.is_some_and(|m| m >= limit),
+                }
+            } else {
+                upper(run, &f.name, limit, f.value)
+            })
+        })
+        .collect()
 }
 
 /// The instruction check's result.

@@ -5,6 +5,7 @@
 
 pub mod svg;
 
+use crate::gate::checks::figures;
 use crate::results::Results;
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -57,7 +58,8 @@ pub fn load_dir(dir: &Path) -> anyhow::Result<BTreeMap<String, Results>> {
     Ok(out)
 }
 
-/// A change against the baseline.
+/// A change against the baseline in one figure the gate checks (named as
+/// its check is).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Delta {
     pub run: String,
@@ -67,8 +69,11 @@ pub struct Delta {
     pub regression: bool,
 }
 
-/// Landing RMSE deltas per run, stage and bounce: a regression is worse by
-/// more than `tol` (relative) plus 5 mm.
+/// Deltas per run for every figure the gate checks that both results have.
+/// A landing RMSE that is worse by more than `tol` (relative) plus 5 mm is
+/// a regression; the other figures' deltas are shown, and judged by the
+/// gate's budgets (two runs' wall-clock figures on a shared machine differ
+/// by its load).
 pub fn deltas(
     new: &BTreeMap<String, Results>,
     old: &BTreeMap<String, Results>,
@@ -79,157 +84,237 @@ pub fn deltas(
         let Some(o) = old.get(name) else {
             continue;
         };
-        for (which, a, b) in [
-            (
-                "first",
-                &n.landing_rmse_m.first.mean,
-                &o.landing_rmse_m.first.mean,
-            ),
-            (
-                "second",
-                &n.landing_rmse_m.second.mean,
-                &o.landing_rmse_m.second.mean,
-            ),
-        ] {
-            for s in 0..4 {
-                if let (Some(x), Some(y)) = (a[s], b[s]) {
-                    out.push(Delta {
-                        run: name.clone(),
-                        metric: format!("landing {which} stage {}", s + 1),
-                        old: y,
-                        new: x,
-                        regression: x > y * (1.0 + tol) + 0.005,
-                    });
-                }
+        let before: BTreeMap<String, Option<f64>> =
+            figures(o).into_iter().map(|f| (f.name, f.value)).collect();
+        for f in figures(n) {
+            if let (Some(x), Some(Some(y))) = (f.value, before.get(&f.name)) {
+                out.push(Delta {
+                    run: name.clone(),
+                    regression: f.name.starts_with("landing_") && x > y * (1.0 + tol) + 0.005,
+                    metric: f.name,
+                    old: *y,
+                    new: x,
+                });
             }
         }
     }
     out
 }
 
-fn f(v: Option<f64>) -> String {
-    v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into())
+/// A table cell: its text and a mark after it (REGRESSION, SUSPECT,
+/// INCOMPLETE), each escaped for where it is written.
+struct Cell {
+    text: String,
+    mark: Option<&'static str>,
 }
 
-fn label(name: &str, r: &Results) -> String {
+impl From<String> for Cell {
+    fn from(text: String) -> Self {
+        Self { text, mark: None }
+    }
+}
+
+struct Table {
+    heading: String,
+    head: Vec<&'static str>,
+    rows: Vec<Vec<Cell>>,
+}
+
+fn f(v: Option<f64>) -> Cell {
+    v.map(|x| format!("{x:.3}"))
+        .unwrap_or_else(|| "-".into())
+        .into()
+}
+
+fn label(name: &str, r: &Results) -> Cell {
     // A run that did not finish is not an ordinary run: its figures cover
     // part of the session.
-    let cut = if r.complete { "" } else { " **INCOMPLETE**" };
-    format!("{name} ({} {} {}){cut}", r.estimator, r.spin_prior, r.mode)
+    Cell {
+        text: format!("{name} ({} {} {})", r.estimator, r.spin_prior, r.mode),
+        mark: (!r.complete).then_some("INCOMPLETE"),
+    }
 }
 
-pub fn markdown(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
-    let mut s =
-        String::from("# ballrig report\n\n## Landing RMSE by stage (m, mean over shots)\n\n");
-    s.push_str("| run | shots | first 1 | first 2 | first 3 | first 4 | second 1 | second 2 | second 3 | second 4 |\n|---|---|---|---|---|---|---|---|---|---|\n");
-    for (name, r) in runs {
-        let (a, b) = (&r.landing_rmse_m.first.mean, &r.landing_rmse_m.second.mean);
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-            label(name, r),
-            r.shots,
-            f(a[0]),
-            f(a[1]),
-            f(a[2]),
-            f(a[3]),
-            f(b[0]),
-            f(b[1]),
-            f(b[2]),
-            f(b[3])
-        );
+/// A run's name in a plot's legend.
+fn series_name(name: &str, r: &Results) -> String {
+    let c = label(name, r);
+    match c.mark {
+        Some(m) => format!("{} {m}", c.text),
+        None => c.text,
     }
-    s.push_str("\n## Latency (us)\n\n| run | compute p50 | compute p99 | compute max | end-to-end p99 | pacing p99 | deadline misses |\n|---|---|---|---|---|---|---|\n");
-    for (name, r) in runs {
-        let l = &r.latency_us;
-        let g = |p: &Option<crate::results::Pct>, k: fn(&crate::results::Pct) -> f64| {
-            p.as_ref()
-                .map(|p| format!("{:.1}", k(p)))
-                .unwrap_or_else(|| "-".into())
-        };
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | {} | {} | {} | {} |",
-            label(name, r),
-            g(&l.compute, |p| p.p50),
-            g(&l.compute, |p| p.p99),
-            g(&l.compute, |p| p.max),
-            g(&l.end_to_end, |p| p.p99),
-            g(&l.pacing_error, |p| p.p99),
-            r.deadline_misses
-        );
+}
+
+/// A figure's value with the digits its unit has.
+fn value(metric: &str, v: f64) -> String {
+    if metric.ends_with("_m") {
+        format!("{v:.4}")
+    } else if metric.ends_with("_us") || metric == "speed_x" {
+        format!("{v:.1}")
+    } else if metric.ends_with("_hz") {
+        format!("{v:.2}")
+    } else {
+        format!("{v:.0}")
     }
+}
+
+fn tables(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> Vec<Table> {
+    let mut out = Vec::new();
+    out.push(Table {
+        heading: "Landing RMSE by stage (m, mean over shots)".into(),
+        head: vec![
+            "run", "shots", "first 1", "first 2", "first 3", "first 4", "second 1", "second 2",
+            "second 3", "second 4",
+        ],
+        rows: runs
+            .iter()
+            .map(|(name, r)| {
+                let (a, b) = (&r.landing_rmse_m.first.mean, &r.landing_rmse_m.second.mean);
+                let mut row = vec![label(name, r), r.shots.to_string().into()];
+                row.extend(a.iter().chain(b).map(|v| f(*v)));
+                row
+            })
+            .collect(),
+    });
+    let g = |p: &Option<crate::results::Pct>, k: fn(&crate::results::Pct) -> f64| -> Cell {
+        p.as_ref()
+            .map(|p| format!("{:.1}", k(p)))
+            .unwrap_or_else(|| "-".into())
+            .into()
+    };
+    out.push(Table {
+        heading: "Latency (us)".into(),
+        head: vec![
+            "run",
+            "compute p50",
+            "compute p99",
+            "compute max",
+            "work p99",
+            "end-to-end p99",
+            "pacing p99",
+            "deadline misses",
+        ],
+        rows: runs
+            .iter()
+            .map(|(name, r)| {
+                let l = &r.latency_us;
+                vec![
+                    label(name, r),
+                    g(&l.compute, |p| p.p50),
+                    g(&l.compute, |p| p.p99),
+                    g(&l.compute, |p| p.max),
+                    g(&r.work_us, |p| p.p99),
+                    g(&l.end_to_end, |p| p.p99),
+                    g(&l.pacing_error, |p| p.p99),
+                    r.deadline_misses.to_string().into(),
+                ]
+            })
+            .collect(),
+    });
     if runs.values().any(|r| !r.camera_residuals_px.is_empty()) {
-        s.push_str("\n## Calibration health (post-fit reprojection residual, px)\n\n| run | camera | median | p90 | used / received | |\n|---|---|---|---|---|---|\n");
+        let mut rows = Vec::new();
         for (name, r) in runs {
             for (c, h) in &r.camera_residuals_px {
-                let flag = if r.suspect_cameras.iter().any(|&x| x.to_string() == *c) {
-                    "**SUSPECT**"
-                } else {
-                    ""
-                };
-                let cut = if r.complete { "" } else { " **INCOMPLETE**" };
-                let _ = writeln!(
-                    s,
-                    "| {name}{cut} | {c} | {} | {} | {} / {} | {flag} |",
+                let suspect = r.suspect_cameras.iter().any(|&x| x.to_string() == *c);
+                rows.push(vec![
+                    label(name, r),
+                    c.clone().into(),
                     f(h.median),
                     f(h.p90),
-                    h.used,
-                    h.received
-                );
+                    format!("{} / {}", h.used, h.received).into(),
+                    Cell {
+                        text: String::new(),
+                        mark: suspect.then_some("SUSPECT"),
+                    },
+                ]);
             }
         }
+        out.push(Table {
+            heading: "Calibration health (post-fit reprojection residual, px)".into(),
+            head: vec!["run", "camera", "median", "p90", "used / received", ""],
+            rows,
+        });
     }
     if !deltas.is_empty() {
         let n = deltas.iter().filter(|d| d.regression).count();
-        let _ = writeln!(s, "\n## Against the baseline: {n} regressions\n\n| run | metric | baseline | now | change | |\n|---|---|---|---|---|---|");
-        for d in deltas {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {:.3} | {:.3} | {:+.1} % | {} |",
-                d.run,
-                d.metric,
-                d.old,
-                d.new,
-                100.0 * (d.new - d.old) / d.old.max(1e-9),
-                if d.regression { "**REGRESSION**" } else { "" }
-            );
+        out.push(Table {
+            heading: format!("Against the baseline: {n} regressions"),
+            head: vec!["run", "figure", "baseline", "now", "change", ""],
+            rows: deltas
+                .iter()
+                .map(|d| {
+                    let change = if d.old != 0.0 {
+                        format!("{:+.1} %", 100.0 * (d.new - d.old) / d.old.abs())
+                    } else {
+                        format!("{:+}", d.new - d.old)
+                    };
+                    vec![
+                        d.run.clone().into(),
+                        d.metric.clone().into(),
+                        value(&d.metric, d.old).into(),
+                        value(&d.metric, d.new).into(),
+                        change.into(),
+                        Cell {
+                            text: String::new(),
+                            mark: d.regression.then_some("REGRESSION"),
+                        },
+                    ]
+                })
+                .collect(),
+        });
+    }
+    out
+}
+
+/// Markdown cell text: HTML-escaped (a Markdown renderer passes tags
+/// through), `|` escaped, on one line.
+fn md(text: &str) -> String {
+    svg::esc(text)
+        .replace('|', "\\|")
+        .replace(['\n', '\r'], " ")
+}
+
+pub fn markdown(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
+    let mut s = String::from("# ballrig report\n");
+    for t in tables(runs, deltas) {
+        let _ = write!(s, "\n## {}\n\n|", md(&t.heading));
+        for h in &t.head {
+            let _ = write!(s, " {h} |");
+        }
+        s.push_str("\n|");
+        s.push_str(&"---|".repeat(t.head.len()));
+        s.push('\n');
+        for row in &t.rows {
+            s.push('|');
+            for c in row {
+                let mark = c.mark.map(|m| format!(" **{m}**")).unwrap_or_default();
+                let _ = write!(s, " {}{mark} |", md(&c.text));
+            }
+            s.push('\n');
         }
     }
     s
 }
 
 pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
-    let md = markdown(runs, deltas);
-    let mut body = String::new();
-    // Tables: render the Markdown tables as HTML.
-    for block in md.split("\n\n") {
-        if let Some(t) = block.strip_prefix("# ") {
-            let _ = write!(body, "<h1>{t}</h1>");
-        } else if let Some(t) = block.strip_prefix("## ") {
-            let _ = write!(body, "<h2>{t}</h2>");
-        } else if block.starts_with('|') {
-            body.push_str("<table>");
-            for (i, line) in block.lines().enumerate() {
-                if i == 1 {
-                    continue;
-                }
-                let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
-                let tag = if i == 0 { "th" } else { "td" };
-                let row: String = cells
-                    .iter()
-                    .map(|c| {
-                        let c = c
-                            .replace("**REGRESSION**", "<b class=reg>REGRESSION</b>")
-                            .replace("**SUSPECT**", "<b class=reg>SUSPECT</b>")
-                            .replace("**INCOMPLETE**", "<b class=reg>INCOMPLETE</b>");
-                        format!("<{tag}>{c}</{tag}>")
-                    })
-                    .collect();
-                let _ = write!(body, "<tr>{row}</tr>");
-            }
-            body.push_str("</table>");
+    let mut body = String::from("<h1>ballrig report</h1>");
+    for t in tables(runs, deltas) {
+        let _ = write!(body, "<h2>{}</h2><table><tr>", svg::esc(&t.heading));
+        for h in &t.head {
+            let _ = write!(body, "<th>{}</th>", svg::esc(h));
         }
+        body.push_str("</tr>");
+        for row in &t.rows {
+            body.push_str("<tr>");
+            for c in row {
+                let mark = c
+                    .mark
+                    .map(|m| format!(" <b class=reg>{m}</b>"))
+                    .unwrap_or_default();
+                let _ = write!(body, "<td>{}{mark}</td>", svg::esc(&c.text));
+            }
+            body.push_str("</tr>");
+        }
+        body.push_str("</table>");
     }
     body.push_str("<h2>Plots</h2><div class=grid>");
     let stages = ["1", "2", "3", "4"];
@@ -241,7 +326,7 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
             .iter()
             .map(|(n, r)| {
                 (
-                    label(n, r),
+                    series_name(n, r),
                     if which == 0 {
                         r.landing_rmse_m.first.mean.to_vec()
                     } else {
@@ -257,16 +342,16 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
         .filter_map(|(n, r)| {
             r.latency_cdf_us
                 .get("compute")
-                .map(|c| (label(n, r), c.iter().map(|&(q, v)| (v, q)).collect()))
+                .map(|c| (series_name(n, r), c.iter().map(|&(q, v)| (v, q)).collect()))
         })
         .collect();
     if !cdf.is_empty() {
         body.push_str(&svg::lines(
             "Compute per detection: CDF",
-            "us",
+            "us (log)",
             "fraction",
             &cdf,
-            false,
+            (true, false),
         ));
     }
     let e2e: Vec<(String, Vec<(f64, f64)>)> = runs
@@ -274,16 +359,16 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
         .filter_map(|(n, r)| {
             r.latency_cdf_us
                 .get("end_to_end")
-                .map(|c| (label(n, r), c.iter().map(|&(q, v)| (v, q)).collect()))
+                .map(|c| (series_name(n, r), c.iter().map(|&(q, v)| (v, q)).collect()))
         })
         .collect();
     if !e2e.is_empty() {
         body.push_str(&svg::lines(
             "End to end (send to prediction): CDF",
-            "us",
+            "us (log)",
             "fraction",
             &e2e,
-            false,
+            (true, false),
         ));
     }
     // The shot views show the factor graph's run when there is one.
@@ -312,7 +397,7 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
             "detections of the shot",
             "error (m, log)",
             &series,
-            true,
+            (false, true),
         ));
         // Top view: true landings and what was stated at the end of stages 2 and 4.
         let mut sets: Vec<svg::PointSet> = Vec::new();
@@ -365,7 +450,7 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
                 "x along the court (m)",
                 "height z (m)",
                 &side,
-                false,
+                (false, false),
             ));
         }
     }
