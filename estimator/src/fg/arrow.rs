@@ -122,7 +122,7 @@ impl Arrow {
     /// the Schur updates are Z^T Z products; back-substitution then needs
     /// one backward solve per state: dx_i = L^-T (z_g - Z_c dx_{i+1} - Z_b dw).
     fn eliminate(&mut self, i: usize) -> Result<(), NotPositiveDefinite> {
-        let l = dense::cholesky(&self.d[i]).ok_or(NotPositiveDefinite { at: i })?;
+        let f = dense::Factor6::new(&self.d[i]).ok_or(NotPositiveDefinite { at: i })?;
         // Z by columns: 0..6 the coupling C, 6..6 + nb the border's active
         // columns, then g. A state's motion factor touches its segment's
         // spin only, so the later spins' columns of B are exactly zero
@@ -138,7 +138,7 @@ impl Arrow {
         }
         z[zg] = col(self.g[i].as_slice());
         for j in (0..6 + nb).chain(std::iter::once(zg)) {
-            dense::forward_col(&l, &mut z[j]);
+            f.forward(&mut z[j]);
         }
         if i + 1 < self.n {
             let (d, b, g) = (&mut self.d[i + 1], &mut self.b[i + 1], &mut self.g[i + 1]);
@@ -169,7 +169,7 @@ impl Arrow {
         self.yc[i] = Mat6::from_fn(|r, c| z[c][r]);
         self.yb[i] = Mat6B::from_fn(|r, c| z[6 + c][r]);
         self.yg[i] = Vec6::from_column_slice(&z[zg]);
-        self.l[i] = l;
+        self.l[i] = f.l;
         Ok(())
     }
 

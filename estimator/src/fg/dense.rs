@@ -31,8 +31,16 @@ pub fn cholesky<const N: usize>(a: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N
     Some(l)
 }
 
+/// The reciprocals of L's diagonal. The substitutions multiply by them: a
+/// division's latency is then paid once per pivot, off the substitution's
+/// dependency chain, not once per element on it.
+fn inv_diag<const N: usize>(l: &SMatrix<f64, N, N>) -> [f64; N] {
+    std::array::from_fn(|i| 1.0 / l[(i, i)])
+}
+
 /// Solves (L L^T) X = B in place.
 pub fn solve<const N: usize, const M: usize>(l: &SMatrix<f64, N, N>, b: &mut SMatrix<f64, N, M>) {
+    let inv = inv_diag(l);
     for c in 0..M {
         // Forward: L y = b.
         for i in 0..N {
@@ -40,7 +48,7 @@ pub fn solve<const N: usize, const M: usize>(l: &SMatrix<f64, N, N>, b: &mut SMa
             for k in 0..i {
                 s -= l[(i, k)] * b[(k, c)];
             }
-            b[(i, c)] = s / l[(i, i)];
+            b[(i, c)] = s * inv[i];
         }
         // Backward: L^T x = y.
         for i in (0..N).rev() {
@@ -48,20 +56,21 @@ pub fn solve<const N: usize, const M: usize>(l: &SMatrix<f64, N, N>, b: &mut SMa
             for k in i + 1..N {
                 s -= l[(k, i)] * b[(k, c)];
             }
-            b[(i, c)] = s / l[(i, i)];
+            b[(i, c)] = s * inv[i];
         }
     }
 }
 
 /// Solves L Y = B in place (forward substitution only).
 pub fn forward<const N: usize, const M: usize>(l: &SMatrix<f64, N, N>, b: &mut SMatrix<f64, N, M>) {
+    let inv = inv_diag(l);
     for c in 0..M {
         for i in 0..N {
             let mut s = b[(i, c)];
             for k in 0..i {
                 s -= l[(i, k)] * b[(k, c)];
             }
-            b[(i, c)] = s / l[(i, i)];
+            b[(i, c)] = s * inv[i];
         }
     }
 }
@@ -71,13 +80,14 @@ pub fn backward<const N: usize, const M: usize>(
     l: &SMatrix<f64, N, N>,
     b: &mut SMatrix<f64, N, M>,
 ) {
+    let inv = inv_diag(l);
     for c in 0..M {
         for i in (0..N).rev() {
             let mut s = b[(i, c)];
             for k in i + 1..N {
                 s -= l[(k, i)] * b[(k, c)];
             }
-            b[(i, c)] = s / l[(i, i)];
+            b[(i, c)] = s * inv[i];
         }
     }
 }
@@ -94,14 +104,34 @@ pub fn dot(a: &Col, b: &Col) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
 }
 
-/// Solves L y = b in place for one column.
-pub fn forward_col(l: &SMatrix<f64, 6, 6>, b: &mut Col) {
-    for i in 0..6 {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[(i, k)] * b[k];
+/// A 6x6 Cholesky factor with its diagonal's reciprocals ([`inv_diag`]),
+/// for the substitutions that run over many columns with one factor.
+pub struct Factor6 {
+    pub l: SMatrix<f64, 6, 6>,
+    inv: Col,
+}
+
+impl Factor6 {
+    /// The factor of a symmetric positive definite `a`; `None` when a pivot
+    /// is not positive.
+    pub fn new(a: &SMatrix<f64, 6, 6>) -> Option<Self> {
+        let l = cholesky(a)?;
+        Some(Self {
+            inv: inv_diag(&l),
+            l,
+        })
+    }
+
+    /// Solves L y = b in place for one column.
+    pub fn forward(&self, b: &mut Col) {
+        let l = &self.l;
+        for i in 0..6 {
+            let mut s = b[i];
+            for k in 0..i {
+                s -= l[(i, k)] * b[k];
+            }
+            b[i] = s * self.inv[i];
         }
-        b[i] = s / l[(i, i)];
     }
 }
 

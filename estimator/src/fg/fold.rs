@@ -13,7 +13,7 @@
 //! (callgrind); `matches_the_general_fold` checks both paths agree.
 
 use super::arrow::{NB, NL};
-use super::dense::{self, col, dot, forward_col as forward, Col};
+use super::dense::{col, dot, Col, Factor6};
 use super::smoother::SolveError;
 use super::system::{motion, stack, Binary, Model, Node, Prior, Spins};
 use crate::physics::{Mat3, Vec3};
@@ -95,7 +95,7 @@ fn eliminate<const N: usize>(
     }
     let mut top = h00.fixed_view_mut::<3, 3>(0, 0);
     top += pj;
-    let l = dense::cholesky(&h00).ok_or(SolveError::NotPositiveDefinite)?;
+    let l = Factor6::new(&h00).ok_or(SolveError::NotPositiveDefinite)?;
 
     // Z = L^-1 [H(x0, x1) | H(x0, spins) | g0], by columns: 0..6 couple the
     // next state, 6..n the active spins, NL is the gradient.
@@ -114,9 +114,9 @@ fn eliminate<const N: usize>(
     }
     z[NL] = std::array::from_fn(|i| -grad[i] - dot(&ja[i], &r) - if i < 3 { pg[i] } else { 0.0 });
     for zj in z.iter_mut().take(n) {
-        forward(&l, zj);
+        l.forward(zj);
     }
-    forward(&l, &mut z[NL]);
+    l.forward(&mut z[NL]);
 
     // What stays, on (x1, spins): the factor's x1 and spin terms and the
     // prior's spin block (already in place), less the Schur update (upper

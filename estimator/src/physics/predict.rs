@@ -1,7 +1,7 @@
 //! Landing prediction: RK4 integration of the estimator's model from a state,
 //! through the first bounce, to the second.
 //!
-//! Fixed steps (default 4 ms) with the ground crossing located on the cubic
+//! Fixed steps (default 30 ms) with the ground crossing located on the cubic
 //! Hermite interpolant of each step: the same accuracy as small steps at a
 //! fraction of the cost, and no allocation, since this runs after every
 //! detection.
@@ -57,7 +57,10 @@ pub struct PredictOptions {
 impl Default for PredictOptions {
     fn default() -> Self {
         Self {
-            dt: 0.015,
+            // Within 2 um of 0.2 ms steps at both landings (the test below);
+            // the prediction runs after every detection, and each step is
+            // four evaluations in a chain.
+            dt: 0.03,
             horizon: 6.0,
             bounce: BounceModel::Paper,
         }
@@ -252,26 +255,46 @@ mod tests {
         );
     }
 
+    /// The default step against 0.2 ms steps, on three flights (flat, lob,
+    /// heavy side spin): measured at 30 ms at most 2.8e-7 m at the first
+    /// landing and 1.6e-6 m at the second (15 ms: 1.7e-8 / 3.3e-7; 40 ms:
+    /// 5.4e-7 / 1.2e-5). Bounds: about 4x the measured.
     #[test]
-    fn step_size_barely_matters() {
+    fn the_default_step_lands_within_microns_of_fine_steps() {
         let params = BallParams::default();
-        let state = BallState {
-            p: Vec3::new(-11.0, 0.5, 1.0),
-            v: Vec3::new(28.0, -1.0, 4.0),
-            w: Vec3::new(0.0, 250.0, 30.0),
-        };
-        let coarse = predict_landings(&state, 0.0, &params, &PredictOptions::default());
-        let fine = predict_landings(
-            &state,
-            0.0,
-            &params,
-            &PredictOptions {
-                dt: 0.0002,
-                ..Default::default()
-            },
-        );
-        let d1 = (coarse.first.unwrap().p - fine.first.unwrap().p).norm();
-        let d2 = (coarse.second.unwrap().p - fine.second.unwrap().p).norm();
-        assert!(d1 < 1e-3 && d2 < 2e-3, "{d1} {d2}");
+        let mut worst = (0.0f64, 0.0f64);
+        for (p, v, w) in [
+            (
+                Vec3::new(-11.0, 0.5, 1.0),
+                Vec3::new(28.0, -1.0, 4.0),
+                Vec3::new(0.0, 250.0, 30.0),
+            ),
+            (
+                Vec3::new(-11.0, 0.5, 1.0),
+                Vec3::new(20.0, 1.0, 8.0),
+                Vec3::new(0.0, -300.0, 0.0),
+            ),
+            (
+                Vec3::new(-5.0, 0.5, 2.0),
+                Vec3::new(35.0, 0.0, -2.0),
+                Vec3::new(100.0, 400.0, 50.0),
+            ),
+        ] {
+            let state = BallState { p, v, w };
+            let coarse = predict_landings(&state, 0.0, &params, &PredictOptions::default());
+            let fine = predict_landings(
+                &state,
+                0.0,
+                &params,
+                &PredictOptions {
+                    dt: 0.0002,
+                    ..Default::default()
+                },
+            );
+            let d = |a: Option<Landing>, b: Option<Landing>| (a.unwrap().p - b.unwrap().p).norm();
+            worst.0 = worst.0.max(d(coarse.first, fine.first));
+            worst.1 = worst.1.max(d(coarse.second, fine.second));
+        }
+        assert!(worst.0 < 1e-6 && worst.1 < 6e-6, "{worst:?}");
     }
 }
