@@ -440,6 +440,71 @@ fn inputs_the_fuzzers_crashed_on_are_handled() {
     assert!(n >= 1);
 }
 
+/// `ballrig info` under a 1 GiB address-space cap (RLIMIT_AS), its exit
+/// code (None: killed by a signal, e.g. the abort of a failed allocation)
+/// and its standard output.
+fn info_capped(path: &Path) -> (Option<i32>, String) {
+    use std::os::unix::process::CommandExt;
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_ballrig"));
+    cmd.args(["info", path.to_str().unwrap(), "--json", "-"]);
+    // SAFETY: setrlimit is async-signal-safe; it runs in the child alone.
+    unsafe {
+        cmd.pre_exec(|| {
+            let cap = libc::rlimit {
+                rlim_cur: 1 << 30,
+                rlim_max: 1 << 30,
+            };
+            if libc::setrlimit(libc::RLIMIT_AS, &cap) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let out = cmd.output().expect("ballrig runs");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into(),
+    )
+}
+
+/// The session files the fuzzers crashed on, read by the binary with its
+/// address space capped at 1 GiB: a reader that trusted a damaged length
+/// and allocated what it claims (3.8 GB was found) aborts here, where in
+/// an uncapped process the kernel's overcommit can let such an allocation
+/// through. The default fixture reads under the same cap (the control).
+#[test]
+fn fuzz_regressions_read_under_a_1_gib_address_space_cap() {
+    let (code, out) = info_capped(&root().join("fixtures/default.mcap"));
+    assert_eq!(
+        code,
+        Some(0),
+        "the control does not read under the cap: {out}"
+    );
+    let dir = root().join("fuzz/regressions");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let path = e.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        if !name.starts_with("session_file-") {
+            continue;
+        }
+        let (code, out) = info_capped(&path);
+        // 0 or 1: replayable or not, but read to its end (a failed
+        // allocation aborts: no exit code).
+        assert!(
+            matches!(code, Some(0 | 1)),
+            "{name}: exit {code:?} under the cap: {out}"
+        );
+        let v: serde_json::Value = serde_json::from_str(&out).expect("the summary");
+        assert!(
+            !v["problem_lines"].as_array().unwrap().is_empty(),
+            "{name}: its damage is named"
+        );
+        n += 1;
+    }
+    assert!(n >= 2, "{n} session regressions");
+}
+
 /// The MCAP project's conformance files (foxglove/mcap,
 /// `tests/conformance/data`): every variant (chunked or not, indexes,
 /// repeated channels and schemas, statistics, padding) reads without a

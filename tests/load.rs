@@ -214,6 +214,7 @@ fn serve_keeps_up_at_10x_and_loses_nothing_valid() {
     for (kind, count) in &expected {
         assert_eq!(num(kind), *count, "{kind}");
     }
+    // Read from /proc/net/udp: a null (not readable) fails here.
     assert_eq!(num("kernel_drops"), 0);
     // Every valid detection reached the tracker or was shed as older than
     // 200 ms, counted. On an idle run none is shed (measured 0 in four

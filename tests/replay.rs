@@ -18,7 +18,8 @@ use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
-/// Real-time runs share the two cores: one at a time.
+/// Real-time runs and the tests that time or sample a process share the
+/// two cores: one at a time.
 fn serial() -> std::sync::MutexGuard<'static, ()> {
     static M: std::sync::Mutex<()> = std::sync::Mutex::new(());
     M.lock().unwrap_or_else(|e| e.into_inner())
@@ -280,6 +281,7 @@ fn a_replay_killed_at_random_moments_leaves_outputs_that_read() {
 #[test]
 #[ignore = "needs root to mount a 2 MB tmpfs; .ci/run runs it where it is root"]
 fn a_full_disk_leaves_complete_results_and_estimates_that_read() {
+    let _one = serial();
     let dir = tmp("small-disk");
     std::fs::create_dir_all(&dir).unwrap();
     let mounted = Command::new("mount")
@@ -333,6 +335,7 @@ fn sigint_and_sigterm_leave_complete_outputs_marked_interrupted() {
 
 #[test]
 fn serve_counts_and_drops_every_kind_of_bad_datagram_and_keeps_serving() {
+    let _one = serial();
     let calib = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap");
     let preds = UdpSocket::bind("127.0.0.1:0").unwrap();
     preds
@@ -433,6 +436,9 @@ fn rss_kb(pid: u32) -> Option<u64> {
 
 #[test]
 fn a_30_minute_session_streams_with_flat_memory() {
+    // Alone: its replay would share the cores with the pinned real-time
+    // replays of the other tests.
+    let _one = serial();
     let p = tmp("thirty-minutes.mcap");
     let ok = Command::new(bin())
         .args(["simulate", "--shots", "380", "--seed", "30", "--out"])
@@ -623,7 +629,23 @@ fn a_tracker_stall_of_50ms_is_reported_as_deadline_misses_and_recovered_from() {
         external: None,
         stall: Some((3_000_000_000, 50_000_000)),
     };
-    let (r, m) = run_realtime(&o, &ro, Transport::Inproc, |_| {}, |_| {}).unwrap();
+    // The landing statements equal the clean run's when nothing reached the
+    // tracker out of order; a delivery the machine's own stall made late
+    // from the replayer changes the order (and so, legitimately, the
+    // estimates): such a run is repeated, up to three times, never
+    // compared loosely.
+    let mut tries = 0;
+    let (r, m) = loop {
+        tries += 1;
+        let (r, m) = run_realtime(&o, &ro, Transport::Inproc, |_| {}, |_| {}).unwrap();
+        if m.out_of_order == 0 || tries == 3 {
+            break (r, m);
+        }
+        println!(
+            "try {tries}: {} deliveries out of order: repeated",
+            m.out_of_order
+        );
+    };
     println!(
         "stall: {} deadline misses, max queue depth {}, e2e max {:?}",
         r.deadline_misses,
@@ -639,9 +661,11 @@ fn a_tracker_stall_of_50ms_is_reported_as_deadline_misses_and_recovered_from() {
     assert_eq!(r.shots, clean.shots);
     assert_eq!(r.detections.received, clean.detections.received);
     assert!(r.track_resets.is_empty());
-    if m.out_of_order == 0 {
-        assert_eq!(r.landing_rmse_m, clean.landing_rmse_m);
-    }
+    assert_eq!(
+        m.out_of_order, 0,
+        "out of order in 3 tries: the machine is not idle"
+    );
+    assert_eq!(r.landing_rmse_m, clean.landing_rmse_m);
 }
 
 /// The results JSON is claimed padded to 1 MiB while the run goes (so a

@@ -29,9 +29,11 @@ pub struct ServeCounters {
     #[serde(default)]
     pub shed_stale: u64,
     /// Datagrams the kernel dropped at this socket (its receive buffer
-    /// full), from /proc/net/udp.
+    /// full), from /proc/net/udp; `None` (null) where that could not be
+    /// read, or was not (a replay's own socket), never a 0 that was not
+    /// measured.
     #[serde(default)]
-    pub kernel_drops: u64,
+    pub kernel_drops: Option<u64>,
 }
 
 /// The kernel's drop count for a UDP socket (/proc/net/udp, matched by the

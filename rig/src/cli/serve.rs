@@ -85,7 +85,7 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
     std::io::stdout().flush()?;
     let never = AtomicBool::new(false);
     run(&socket, &mut service, &stop, &never, |_, _, _| {})?;
-    service.counters.kernel_drops = crate::serve::kernel_drops(&socket).unwrap_or(0);
+    service.counters.kernel_drops = crate::serve::kernel_drops(&socket);
     let pct =
         |l: &ballrig_timing::histogram::Latency| l.percentiles().map(crate::results::Pct::from);
     let report = serde_json::json!({
