@@ -138,11 +138,16 @@ fn a_miscalibrated_session_is_refined_back_to_its_truth() {
     for (t, c) in truth.iter().zip(&refined).filter(|(t, _)| t.id < 6) {
         let deg = t.rotation.angle_to(&c.rotation).to_degrees();
         let m = (t.center - c.center).norm();
+        println!("camera {}: {deg:.4} deg, {:.4} m from the truth", c.id, m);
         // Levelling to the fitted court (0.06 deg, 6 mm here) is included,
         // and the weak priors are all that hold the gauge: centimetres at
-        // 15-30 m (a fifth of a pixel).
+        // 15-30 m (a fifth of a pixel). Measured: 0.08-0.15 deg and
+        // 1.5-7.3 cm for every camera; bounds 0.2 deg and 10 cm. Camera 1,
+        // moved 15 cm, comes back to 5.7 cm: its bound is 7.5 cm, half its
+        // displacement, so a refinement that only half undid the move fails.
+        let m_max = if c.id == 1 { 0.075 } else { 0.1 };
         assert!(
-            deg < 0.2 && m < 0.1,
+            deg < 0.2 && m < m_max,
             "camera {}: {deg:.3} deg, {m:.3} m from the truth",
             c.id
         );

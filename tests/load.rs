@@ -273,9 +273,11 @@ fn over_capacity_serve_sheds_with_a_counter_and_memory_stays_bounded() {
         num("valid"),
         r["detections"]["received"].as_u64().unwrap() + num("shed_stale")
     );
-    // Bounded memory: the queue is the socket's fixed buffer.
+    // Bounded memory: the queue is the socket's fixed buffer. Measured
+    // 10,412 -> 10,540 kB (+128 kB) over the 300,000-datagram burst; the
+    // bound is +2 MB.
     assert!(
-        rss_after < rss_before + 16_384,
+        rss_after < rss_before + 2_048,
         "{rss_before} kB -> {rss_after} kB"
     );
 }

@@ -479,9 +479,9 @@ fn a_30_minute_session_streams_with_flat_memory() {
         late
     );
     assert_eq!(r.shots, 380);
-    // Flat: the second half grows by less than 8 MB over the first quarter
-    // (per-shot results: a few hundred bytes a shot).
-    assert!(late < early + 8 * 1024, "{early} -> {late} kB");
+    // Flat: per-shot results are a few hundred bytes a shot. Measured
+    // 17,860 -> 18,164 kB (+304 kB, 380 shots); the bound is +2 MB.
+    assert!(late < early + 2 * 1024, "{early} -> {late} kB");
 }
 
 /// Runs `cmd`, true when it succeeded.

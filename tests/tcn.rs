@@ -25,7 +25,7 @@ fn fixture(name: &str) -> PathBuf {
 }
 
 #[test]
-fn the_tcn_prior_reaches_every_shot_and_no_stage_gets_worse() {
+fn the_tcn_prior_reaches_every_shot_helps_early_and_costs_at_most_1_5_mm_late() {
     let session = fixture("default.mcap");
     let none = run_fast(&ReplayOptions::new(&session), |_| {}).unwrap();
     let tcn = run_fast(
@@ -49,22 +49,37 @@ fn the_tcn_prior_reaches_every_shot_and_no_stage_gets_worse() {
         .filter_map(|s| s.spin.map(|w| w.norm() / ballrig_estimator::physics::HZ))
         .collect();
     let none_rmse = (spins.iter().map(|w| w * w).sum::<f64>() / spins.len() as f64).sqrt();
+    // Measured 4.66 Hz against 26.5 Hz for the none prior (the spin
+    // itself); the bound is 5.5 Hz (the paper's TCN: 5.27 Hz).
     assert!(
-        rmse < 0.6 * none_rmse,
+        rmse < 5.5 && rmse < 0.25 * none_rmse,
         "TCN prior RMSE {rmse:.2} Hz, none {none_rmse:.2} Hz"
     );
-    for (stage, (a, b)) in [
-        (&none.landing_rmse_m.first, &tcn.landing_rmse_m.first),
-        (&none.landing_rmse_m.second, &tcn.landing_rmse_m.second),
-    ]
-    .iter()
-    .flat_map(|(n, t)| n.mean.iter().zip(t.mean.iter()))
-    .enumerate()
-    {
-        let (a, b) = (a.expect("stage scored"), b.expect("stage scored"));
+    // What the prior buys and costs, by stage (measured, tcn / none): the
+    // first landing's stage 1 0.62x, the second's stages 1-3 0.94x, 0.96x,
+    // 0.98x; the first landing's stages 2-4 lose up to 1.05 mm (+12 % at
+    // stage 4), the second's stage 4 0.13 mm. Bounds: the gains at least
+    // half as large, no stage more than 1.5 mm worse.
+    let stages = |r: &rig::results::Results| -> Vec<f64> {
+        let l = &r.landing_rmse_m;
+        l.first
+            .mean
+            .iter()
+            .chain(&l.second.mean)
+            .map(|v| v.expect("stage scored"))
+            .collect()
+    };
+    let (n, t) = (stages(&none), stages(&tcn));
+    for (k, (a, b)) in n.iter().zip(&t).enumerate() {
+        println!("stage {k}: none {a:.5} m, tcn {b:.5} m");
+        assert!(b - a < 1.5e-3, "stage {k}: tcn {b:.4} m vs none {a:.4} m");
+    }
+    assert!(t[0] < n[0] * 0.81, "first landing, stage 1");
+    for k in 4..7 {
         assert!(
-            b <= a * 1.02 + 1e-3,
-            "stage {stage}: tcn {b:.4} m vs none {a:.4} m"
+            t[k] < n[k] * (1.0 - 0.5 * (1.0 - [0.94, 0.96, 0.98][k - 4])),
+            "second landing, stage {}",
+            k - 3
         );
     }
 }

@@ -50,7 +50,10 @@ def test_gtsam_lm_agrees_with_ballrig_batch(ballrig, root, tmp_path):
     dl, dv, dw, segs = differences(result, ours, track)
     print(f"{len(track['nodes'])} states, {segs} segments: max |dL| {dl*1e3:.4f} mm, |dV| {dv*1e2:.4f} cm/s, |dW| {dw:.5f} Hz;"
           f" GTSAM error {graph.error(result):.3f}, ballrig cost {ours['cost']:.3f}")
-    assert dl < 1e-3 and dv < 1e-2 and dw < 0.1
+    # Measured 0.0055 mm, 0.0104 cm/s, 0.00308 Hz (both solvers stop at
+    # their tolerances a little apart: costs 445.047 / 445.051); bounds
+    # about 4x that, for another platform's floating point.
+    assert dl < 2e-5 and dv < 5e-4 and dw < 0.015
 
 
 def test_gtsam_lm_agrees_with_ballrig_batch_with_camera_poses_as_variables(ballrig, root, tmp_path):
@@ -72,4 +75,6 @@ def test_gtsam_lm_agrees_with_ballrig_batch_with_camera_poses_as_variables(ballr
     print(f"{len(track['nodes'])} states, poses free: max |dL| {dl*1e3:.4f} mm, |dV| {dv*1e2:.4f} cm/s, |dW| {dw:.5f} Hz,"
           f" camera centres {dc*1e3:.4f} mm apart (moved up to {moved*1e3:.2f} mm); GTSAM error {graph.error(result):.3f}, ballrig cost {ours['cost']:.3f}")
     assert moved > 1e-3, "the poses moved: the test would not see them held"
-    assert dl < 1e-3 and dv < 1e-2 and dw < 0.1 and dc < 1e-4
+    # Measured 0.0016 mm, 0.0032 cm/s, 0.00040 Hz, centres 0.0003 mm;
+    # bounds about 4-6x that.
+    assert dl < 1e-5 and dv < 2e-4 and dw < 2e-3 and dc < 2e-6
