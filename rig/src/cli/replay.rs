@@ -350,7 +350,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             c.map(|c| c.to_string())
                 .unwrap_or_else(|| "not pinned".into())
         };
-        println!(
+        let line = format!(
             "cores: replayer on {} (asked {}{}), tracker on {} (asked {}); max queue depth {}; {} out of order{}",
             core(m.cores_given.0),
             args.cores.0,
@@ -361,6 +361,12 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             m.out_of_order,
             if m.interrupted { "; INTERRUPTED" } else { "" }
         );
+        // Standard output holds the JSON alone under `--json -`.
+        if json_stdout {
+            eprintln!("{line}");
+        } else {
+            println!("{line}");
+        }
         r
     };
     if let Some(p) = &args.trace {
