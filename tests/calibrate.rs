@@ -184,3 +184,70 @@ fn reconciling_against_the_other_cameras_views_also_refines_it() {
     assert!(r["before"]["median"].as_f64().unwrap() > 5.0);
     assert!(r["rotation_change_deg"].as_f64().unwrap() > 1.5, "{r}");
 }
+
+/// `--time-offsets` and `--focal` estimate what they name (the simulator's
+/// clocks are offset by up to a few ms, its focal lengths are the truth),
+/// and `--no-level` leaves the recorded frame: the same refinement, not
+/// rotated onto the fitted court.
+#[test]
+fn time_offsets_focal_and_no_level_do_what_they_say() {
+    let bad = miscalibrated("bad-options.mcap");
+    let json = tmp("options.json");
+    let out = tmp("options.mcap");
+    let rep = calibrate(
+        &bad,
+        &out,
+        &[
+            "--time-offsets",
+            "--focal",
+            "--json",
+            json.to_str().unwrap(),
+        ],
+    );
+    every_camera_within(&rep, 2.0);
+    let cams = rep["cameras"].as_object().unwrap();
+    let seen = |c: &&serde_json::Value| c["after"]["n"].as_u64().unwrap() > 0;
+    let offsets: Vec<f64> = cams
+        .values()
+        .filter(seen)
+        .map(|c| c["clock_offset_ms"].as_f64().unwrap())
+        .collect();
+    let focal: Vec<f64> = cams
+        .values()
+        .filter(seen)
+        .map(|c| c["focal_change_pct"].as_f64().unwrap())
+        .collect();
+    println!("clock offsets {offsets:?} ms, focal changes {focal:?} %");
+    assert!(
+        offsets.iter().any(|o| *o != 0.0),
+        "no clock offset estimated"
+    );
+    assert!(offsets.iter().all(|o| o.abs() < 20.0), "{offsets:?}");
+    assert!(focal.iter().any(|f| *f != 0.0), "no focal length estimated");
+    assert!(
+        focal.iter().all(|f| f.abs() < 1.0),
+        "the true focal lengths stay: {focal:?}"
+    );
+
+    let (json2, levelled, unlevelled) = (tmp("level.json"), tmp("level.mcap"), tmp("nolevel.mcap"));
+    calibrate(&bad, &levelled, &["--json", json2.to_str().unwrap()]);
+    calibrate(
+        &bad,
+        &unlevelled,
+        &["--no-level", "--json", json2.to_str().unwrap()],
+    );
+    let (a, b) = (
+        read_cameras(&levelled).unwrap(),
+        read_cameras(&unlevelled).unwrap(),
+    );
+    let moved = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x.center - y.center).norm())
+        .fold(0.0f64, f64::max);
+    println!("levelling moved the cameras by up to {:.2} mm", moved * 1e3);
+    // The fitted court is 0.06 deg and 6 mm off the recorded frame here,
+    // which moves cameras 15-30 m away by up to 35.4 mm (measured); bound
+    // 6 cm.
+    assert!(moved > 1e-3 && moved < 0.06, "{moved} m");
+}
