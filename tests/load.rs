@@ -359,3 +359,43 @@ fn serve_builds_tracks_and_sends_a_prediction_per_statement() {
         .filter(|p| p.flags & 1 != 0)
         .all(|p| p.first[2].abs() < 0.2 && p.first.iter().all(|x| x.is_finite())));
 }
+
+/// `serve --estimator ekf|aekf` tracks with that baseline, and
+/// `--recv-buffer` sets the socket's receive buffer (the kernel doubles
+/// the request and caps it at net.core.rmem_max): the report says both.
+#[test]
+fn serve_runs_the_baselines_with_the_receive_buffer_asked_for() {
+    let _one = serial();
+    let dets = detections();
+    let first = dets[0].1;
+    let sent: Vec<_> = dets
+        .iter()
+        .take_while(|d| d.1 - first < 4_000_000_000)
+        .collect();
+    let rmem_max: u64 = std::fs::read_to_string("/proc/sys/net/core/rmem_max")
+        .map(|s| s.trim().parse().unwrap())
+        .unwrap_or(u64::MAX / 4);
+    for (est, asked) in [("ekf", 262_144u64), ("aekf", 131_072)] {
+        let buf = asked.to_string();
+        let (child, addr, out) = serve(est, &["--estimator", est, "--recv-buffer", &buf]);
+        let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+        for (i, d) in sent.iter().enumerate() {
+            sock.send_to(&datagram(i as u64, d).encode(), addr).unwrap();
+            std::thread::sleep(Duration::from_micros(1190));
+        }
+        let r = stop(child, &out);
+        eprintln!("{est}: {}", serde_json::to_string(&r).unwrap());
+        assert_eq!(r["estimator"], est);
+        assert_eq!(
+            r["recv_buffer_bytes"].as_u64().unwrap(),
+            2 * asked.min(rmem_max)
+        );
+        assert_eq!(r["counters"]["valid"].as_u64().unwrap(), sent.len() as u64);
+        let used = r["detections"]["used"].as_u64().unwrap();
+        assert!(
+            used > sent.len() as u64 / 3,
+            "{est}: {used} of {} used",
+            sent.len()
+        );
+    }
+}

@@ -89,6 +89,9 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
     let pct =
         |l: &ballrig_timing::histogram::Latency| l.percentiles().map(crate::results::Pct::from);
     let report = serde_json::json!({
+        "estimator": args.estimator.name(),
+        "spin_prior": args.spin_prior.name(),
+        "recv_buffer_bytes": recv_buffer(&socket),
         "counters": service.counters,
         "detections": service.engine.counts,
         "latency_us": { "compute": pct(&service.compute), "end_to_end": pct(&service.end_to_end) },
@@ -118,6 +121,24 @@ fn set_recv_buffer(socket: &UdpSocket, bytes: usize) {
             std::mem::size_of::<libc::c_int>() as libc::socklen_t,
         );
     }
+}
+
+/// The receive buffer the kernel granted (SO_RCVBUF read back), bytes.
+fn recv_buffer(socket: &UdpSocket) -> Option<u64> {
+    use std::os::fd::AsRawFd;
+    let mut v: libc::c_int = 0;
+    let mut len = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
+    // SAFETY: a valid socket fd, and an out value and length of the option's size.
+    let rc = unsafe {
+        libc::getsockopt(
+            socket.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            &mut v as *mut libc::c_int as *mut libc::c_void,
+            &mut len,
+        )
+    };
+    (rc == 0).then_some(v as u64)
 }
 
 /// Peak resident memory of this process, kB (VmHWM).
