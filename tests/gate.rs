@@ -184,3 +184,65 @@ fn a_stopped_gate_still_writes_its_junit() {
     assert!(xml.contains("r0"), "the runs done are there");
     assert!(xml.contains("r39"), "the runs not done are listed");
 }
+
+/// A `mode = "realtime"` run replays at its `rate` with real timing (its
+/// results have end-to-end latency and pacing), and `--profile rig` holds
+/// it to the rig's limits, not the ci ones: the same run passes one
+/// profile and fails the other, naming the check.
+#[test]
+fn a_realtime_run_is_held_to_the_profile_asked_for() {
+    let p = tmp("realtime.toml");
+    std::fs::write(
+        &p,
+        format!(
+            r#"
+[[run]]
+name = "rt"
+session = "{}/heavy-spin.mcap"
+mode = "realtime"
+rate = 8.0
+[run.budgets.ci]
+end_to_end_p99_us = 1000000
+[run.budgets.rig]
+end_to_end_p99_us = 1
+"#,
+            root().join("fixtures").display()
+        ),
+    )
+    .unwrap();
+    let run = |profile: &str, dir: &str| {
+        let results = tmp(dir);
+        let out = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+            .args(["gate", "--profile", profile, "--budgets"])
+            .arg(&p)
+            .arg("--results")
+            .arg(&results)
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).to_string();
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(results.join("rt.json")).unwrap())
+                .unwrap();
+        (out.status.code(), text, r)
+    };
+    let (code, text, r) = run("ci", "rt-ci");
+    assert_eq!(code, Some(0), "{text}");
+    assert_eq!(r["mode"], "realtime");
+    let e2e = r["latency_us"]["end_to_end"]["p99"]
+        .as_f64()
+        .expect("end to end measured");
+    assert!(
+        r["latency_us"]["pacing_error"]["p99"].as_f64().is_some(),
+        "pacing measured"
+    );
+    // At 8x the injected 1 ms network takes 125 us: end to end is more
+    // (measured 236 us).
+    assert!(e2e > 125.0, "{e2e} us");
+    let (code, text, _) = run("rig", "rt-rig");
+    assert_eq!(code, Some(1), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l.contains("end_to_end_p99_us") && l.contains("FAIL")),
+        "{text}"
+    );
+}
