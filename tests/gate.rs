@@ -16,6 +16,13 @@ fn tmp(name: &str) -> PathBuf {
     dir.join(name)
 }
 
+/// The gate's runs are timed (compute percentiles, a real-time run pinned
+/// to both cores): one test at a time.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static M: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    M.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn gate(budgets: &Path, junit: &Path, results: &Path) -> (i32, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_ballrig"))
         .args(["gate", "--profile", "ci", "--budgets"])
@@ -64,6 +71,7 @@ landing_second_m = [5.0, 4.0, 2.0, 0.5]
 
 #[test]
 fn passes_fails_on_a_tightened_limit_and_cannot_run_on_a_bad_file() {
+    let _one = serial();
     let (junit, results) = (tmp("pass.xml"), tmp("results"));
     let (code, out) = gate(&budgets("0.08"), &junit, &results);
     assert_eq!(code, 0, "{out}");
@@ -115,6 +123,7 @@ fn passes_fails_on_a_tightened_limit_and_cannot_run_on_a_bad_file() {
 #[test]
 #[ignore = "needs valgrind; .ci/run installs it and runs this"]
 fn the_instruction_count_gate_is_deterministic() {
+    let _one = serial();
     assert!(
         Command::new("valgrind").arg("--version").output().is_ok(),
         "valgrind is not installed: the instruction-count gate cannot be tested"
@@ -153,6 +162,7 @@ fn the_instruction_count_gate_is_deterministic() {
 /// not run, and the gate exits 2 (it could not run them all).
 #[test]
 fn a_stopped_gate_still_writes_its_junit() {
+    let _one = serial();
     let runs: String = (0..40)
         .map(|i| {
             format!(
@@ -191,6 +201,7 @@ fn a_stopped_gate_still_writes_its_junit() {
 /// profile and fails the other, naming the check.
 #[test]
 fn a_realtime_run_is_held_to_the_profile_asked_for() {
+    let _one = serial();
     let p = tmp("realtime.toml");
     std::fs::write(
         &p,
