@@ -7,6 +7,7 @@
 
 use rig::replay::{read_cameras, run_fast, ReplayOptions};
 use rig::session::{Payload, SessionReader, SessionWriter};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -67,11 +68,123 @@ fn calibrate(bad: &Path, out: &Path, args: &[&str]) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
 }
 
+/// Each ball camera's median distance (px) between its detections and the
+/// ball's true pixel: `/truth/ball` (500 Hz, Hermite-interpolated to the
+/// detection's stamp) through the cameras recorded in `cameras`, projected
+/// here from the definitions (ROS's `plumb_bob` and the `/tf_static`
+/// transform world <- camera_N), not with the rig's camera model, so the
+/// figure shares no code with calibrate's leave-one-out. Detections more
+/// than 2 ms from a truth sample (false positives between shots) are left
+/// out.
+fn truth_residual_medians(truth: &Path, cameras: &Path) -> BTreeMap<String, f64> {
+    type Cam = (
+        nalgebra::UnitQuaternion<f64>,
+        nalgebra::Vector3<f64>,
+        [f64; 9],
+        Vec<f64>,
+    );
+    let mut cams: BTreeMap<u8, Cam> = BTreeMap::new();
+    let (mut infos, mut poses) = (BTreeMap::new(), BTreeMap::new());
+    let mut r = SessionReader::open(cameras).unwrap();
+    while let Some(rec) = r.next() {
+        match rec.payload {
+            Payload::CameraInfo { camera, info } => {
+                infos.insert(camera, (info.k, info.d.clone()));
+            }
+            Payload::Tf(tf) => {
+                for t in tf.transforms {
+                    let n: u8 = t
+                        .child_frame_id
+                        .trim_start_matches("camera_")
+                        .parse()
+                        .unwrap();
+                    let [x, y, z, w] = t.rotation;
+                    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                        w, x, y, z,
+                    ));
+                    poses.insert(n, (q, nalgebra::Vector3::from(t.translation)));
+                }
+            }
+            _ => {}
+        }
+    }
+    for (n, (k, d)) in infos {
+        let (q, c) = poses[&n];
+        cams.insert(n, (q, c, k, d));
+    }
+    let project = |(q, c, k, d): &Cam, p: nalgebra::Vector3<f64>| -> Option<[f64; 2]> {
+        let x = q.inverse() * (p - c);
+        if x.z <= 0.1 {
+            return None;
+        }
+        let (a, b) = (x.x / x.z, x.y / x.z);
+        let r2 = a * a + b * b;
+        let dd = |i: usize| d.get(i).copied().unwrap_or(0.0);
+        let radial = 1.0 + dd(0) * r2 + dd(1) * r2 * r2 + dd(4) * r2 * r2 * r2;
+        let xd = a * radial + 2.0 * dd(2) * a * b + dd(3) * (r2 + 2.0 * a * a);
+        let yd = b * radial + dd(2) * (r2 + 2.0 * b * b) + 2.0 * dd(3) * a * b;
+        Some([k[0] * xd + k[2], k[4] * yd + k[5]])
+    };
+    let mut states: Vec<(i64, [f64; 3], [f64; 3])> = Vec::new();
+    let mut dets: Vec<(u8, i64, [f64; 2])> = Vec::new();
+    let mut r = SessionReader::open(truth).unwrap();
+    while let Some(rec) = r.next() {
+        match rec.payload {
+            Payload::TruthBall(b) => states.push((b.header.stamp_ns, b.position, b.velocity)),
+            Payload::Detection { camera, det } => {
+                dets.push((camera, det.header.stamp_ns, [det.u, det.v]))
+            }
+            _ => {}
+        }
+    }
+    states.sort_by_key(|s| s.0);
+    let mut per: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    for (camera, t, uv) in dets {
+        let i = states.partition_point(|s| s.0 <= t);
+        if i == 0 || i == states.len() {
+            continue;
+        }
+        let ((t0, p0, v0), (t1, p1, v1)) = (states[i - 1], states[i]);
+        if t1 - t0 > 2_000_000 {
+            continue;
+        }
+        // Cubic Hermite on [t0, t1] from positions and velocities.
+        let h = (t1 - t0) as f64 * 1e-9;
+        let s = (t - t0) as f64 / (t1 - t0) as f64;
+        let (h00, h10) = (
+            2.0 * s.powi(3) - 3.0 * s * s + 1.0,
+            s.powi(3) - 2.0 * s * s + s,
+        );
+        let (h01, h11) = (-2.0 * s.powi(3) + 3.0 * s * s, s.powi(3) - s * s);
+        let p = nalgebra::Vector3::from_fn(|j, _| {
+            h00 * p0[j] + h10 * h * v0[j] + h01 * p1[j] + h11 * h * v1[j]
+        });
+        if let Some(px) = cams.get(&camera).and_then(|c| project(c, p)) {
+            per.entry(format!("camera_{camera}"))
+                .or_default()
+                .push((px[0] - uv[0]).hypot(px[1] - uv[1]));
+        }
+    }
+    per.into_iter()
+        .map(|(n, mut v)| {
+            v.sort_by(f64::total_cmp);
+            (n, v[v.len() / 2])
+        })
+        .collect()
+}
+
 fn every_camera_within(rep: &serde_json::Value, px: f64) {
     for (name, c) in rep["cameras"].as_object().unwrap() {
-        if c["after"]["n"] == 0 {
-            continue; // the pose camera sees no ball
+        if name == "camera_6" {
+            // The pose camera (the fixture's `pose_camera`) sees no ball.
+            assert_eq!(c["after"]["n"], 0, "{name}");
+            continue;
         }
+        assert!(
+            c["after"]["n"].as_u64().unwrap() > 100,
+            "{name}: {}",
+            c["after"]
+        );
         let after = c["after"]["median"].as_f64().unwrap();
         assert!(after <= px, "{name}: leave-one-out median {after} px after");
     }
@@ -116,6 +229,52 @@ fn a_miscalibrated_session_is_refined_back_to_its_truth() {
         let med = v[((v.len() - 1) as f64 * 0.5).round() as usize];
         let want = c["median"].as_f64().unwrap();
         assert!((med - want).abs() < 0.01, "{name}: {med} vs {want}");
+    }
+    // Calibrate's leave-one-out against the simulated truth (each
+    // detection's true pixel, through the true, the miscalibrated and the
+    // refined cameras).
+    let through_true = truth_residual_medians(&src, &src);
+    let through_bad = truth_residual_medians(&src, &bad);
+    let through_refined = truth_residual_medians(&src, &out);
+    for (name, c) in rep["cameras"].as_object().unwrap() {
+        let Some(t) = through_true.get(name) else {
+            continue;
+        };
+        let (b, a) = (
+            c["before"]["median"].as_f64().unwrap(),
+            c["after"]["median"].as_f64().unwrap(),
+        );
+        println!(
+            "{name}: truth residual through the true / miscalibrated / refined cameras {t:.3} / {:.3} / {:.3} px; leave-one-out before {b:.3}, after {a:.3} px",
+            through_bad[name], through_refined[name]
+        );
+        // The projection written here agrees with the simulator: pixel
+        // noise of 1 px (a median of 1.18 px) plus the cameras' clock
+        // offsets. Measured 1.22-1.62 px.
+        assert!((1.0..1.8).contains(t), "{name}: {t} px through the truth");
+        // What calibrate reports before is what the miscalibration does to
+        // the true pixels: camera 3 turned 2 deg, 8.13 px against 8.28
+        // (2 %); camera 1 moved 15 cm, 2.13 against 1.94 (10 %; the other
+        // cameras' triangulation adds to it). Bounds 8 % and 20 %.
+        let rel = (b - through_bad[name]).abs() / through_bad[name];
+        match name.as_str() {
+            "camera_3" => assert!(rel < 0.08, "{name}: {b} vs {}", through_bad[name]),
+            "camera_1" => assert!(rel < 0.20, "{name}: {b} vs {}", through_bad[name]),
+            _ => {}
+        }
+        // After: the refined cameras put the true ball within 0.31 px of
+        // where the true cameras do (the gauge the priors hold included;
+        // camera 3 0.17 px closer, its clock offset absorbed), bound 0.4;
+        // and calibrate's own figure is within 0.25 px of that, bound 0.35.
+        let r = through_refined[name];
+        assert!(
+            r < t + 0.4,
+            "{name}: {r} px through the refined cameras, {t} the true"
+        );
+        assert!(
+            (a - r).abs() < 0.35,
+            "{name}: leave-one-out {a} px, truth {r} px"
+        );
     }
     let before3 = rep["cameras"]["camera_3"]["before"]["median"]
         .as_f64()

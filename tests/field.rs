@@ -177,3 +177,53 @@ fn the_committed_slice_of_the_real_recording_imports_and_replays() {
     assert_eq!(v["problem_lines"], serde_json::json!([]));
     assert!(res["shots"].as_u64().unwrap() >= 1, "{}", res["shots"]);
 }
+
+/// The slice is too short to fit clock offsets with the camera groups
+/// reconciled: calibrate refuses its own result (exit 1), naming each
+/// camera it made worse and why, and still writes its report. Measured:
+/// camera_1 none -> 1076 px (7 residuals), camera_2 213 residuals -> none,
+/// camera_4 83 -> 972 px, camera_0, 3 and 5 down to 2-18 residuals.
+#[test]
+fn calibrate_refuses_a_refinement_that_made_cameras_worse_naming_them() {
+    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/mcf4ball-slice");
+    let dir = std::env::temp_dir().join(format!("ballrig-field-worse-{}", std::process::id()));
+    let (session, _, _) = import_info_replay(&d, &dir, "slice", "2899 detections from 6 cameras");
+    let (out, json) = (dir.join("cal.mcap"), dir.join("cal.json"));
+    let c = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .arg("calibrate")
+        .arg(&session)
+        .arg("--out")
+        .arg(&out)
+        .args(["--time-offsets", "--reconcile", "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&c.stderr);
+    assert_eq!(c.status.code(), Some(1), "{err}");
+    assert!(err.contains("do not use"), "{err}");
+    // A camera the refinement lost counts as worse, not as unchanged.
+    assert!(
+        err.contains("camera_2: lost every residual (213 before)"),
+        "{err}"
+    );
+    let rep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let mut named = 0;
+    for (name, cam) in rep["cameras"].as_object().unwrap() {
+        let (b, a) = (&cam["before"], &cam["after"]);
+        let grew = match (b["median"].as_f64(), a["median"].as_f64()) {
+            (Some(b), Some(a)) => a > 1.1 * b,
+            (None, Some(a)) => a > 5.0,
+            _ => false,
+        };
+        let lost = 2 * a["n"].as_u64().unwrap() < b["n"].as_u64().unwrap();
+        // The message names exactly the cameras the report shows worse.
+        assert_eq!(
+            err.contains(&format!("{name}:")),
+            grew || lost,
+            "{name}: {err}"
+        );
+        named += usize::from(grew || lost);
+    }
+    assert!(named >= 3, "{err}");
+}

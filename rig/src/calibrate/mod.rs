@@ -90,6 +90,28 @@ pub struct CameraReport {
     pub focal_change_pct: f64,
 }
 
+impl CameraReport {
+    /// Why the refined calibration is worse for this camera than the
+    /// recorded one, if it is: its leave-one-out median grew by more than
+    /// 10 % (or is over 5 px where there was none before), or it explains
+    /// fewer than half the detections it explained before (none at all
+    /// included): a camera the refinement lost is not an improvement.
+    pub fn worse(&self) -> Option<String> {
+        let (b, a) = (&self.before, &self.after);
+        if b.n > 0 && a.n == 0 {
+            return Some(format!("lost every residual ({} before)", b.n));
+        }
+        if 2 * a.n < b.n {
+            return Some(format!("{} residuals of {} before", a.n, b.n));
+        }
+        match (b.median, a.median) {
+            (Some(bm), Some(am)) if am > bm * 1.1 => Some(format!("median {bm:.2} -> {am:.2} px")),
+            (None, Some(am)) if am > 5.0 => Some(format!("median {am:.2} px, none before")),
+            _ => None,
+        }
+    }
+}
+
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Report {
     pub cameras: BTreeMap<String, CameraReport>,
@@ -669,4 +691,53 @@ fn other_views_point(
         fit = fit_ballistic(&near, t, g)?;
     }
     Some(fit.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{CameraReport, Loo};
+
+    fn report(before: (Option<f64>, usize), after: (Option<f64>, usize)) -> CameraReport {
+        let loo = |(median, n)| Loo {
+            median,
+            p90: median,
+            n,
+        };
+        CameraReport {
+            before: loo(before),
+            after: loo(after),
+            correspondences: 0,
+            reinitialised: false,
+            rotation_change_deg: 0.0,
+            center_change_m: 0.0,
+            clock_offset_ms: 0.0,
+            focal_change_pct: 0.0,
+        }
+    }
+
+    #[test]
+    fn a_camera_is_worse_when_its_residuals_grow_or_it_is_lost() {
+        assert_eq!(report((Some(8.0), 200), (Some(1.3), 210)).worse(), None);
+        assert_eq!(report((Some(1.0), 200), (Some(1.09), 200)).worse(), None);
+        // The pose camera sees no ball, before or after.
+        assert_eq!(report((None, 0), (None, 0)).worse(), None);
+        assert_eq!(report((None, 0), (Some(1.8), 249)).worse(), None);
+        let why = |b, a| report(b, a).worse().unwrap();
+        assert_eq!(
+            why((Some(1.0), 200), (Some(1.2), 200)),
+            "median 1.00 -> 1.20 px"
+        );
+        assert_eq!(
+            why((None, 0), (Some(91.2), 18)),
+            "median 91.20 px, none before"
+        );
+        assert_eq!(
+            why((Some(62.1), 213), (None, 0)),
+            "lost every residual (213 before)"
+        );
+        assert_eq!(
+            why((Some(91.0), 206), (Some(36.7), 8)),
+            "8 residuals of 206 before"
+        );
+    }
 }

@@ -85,19 +85,15 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         print_report(&r, &args);
     }
     // A refinement that made a camera worse is a failure, not a result.
-    let worse: Vec<&String> = r
+    let worse: Vec<String> = r
         .cameras
         .iter()
-        .filter(|(_, c)| match (c.before.median, c.after.median) {
-            (Some(b), Some(a)) => a > b * 1.1,
-            (None, Some(a)) => a > 5.0,
-            _ => false,
-        })
-        .map(|(n, _)| n)
+        .filter_map(|(n, c)| c.worse().map(|why| format!("{n}: {why}")))
         .collect();
     if !worse.is_empty() {
         eprintln!(
-            "ballrig calibrate: the refinement did not converge: leave-one-out residuals grew for {worse:?}; do not use {}",
+            "ballrig calibrate: the refinement did not converge, it made cameras worse ({}); do not use {}",
+            worse.join("; "),
             args.out.display()
         );
         return Ok(1);
