@@ -182,3 +182,186 @@ fn import_csv_generic_with_a_ground_height_records_it() {
     assert_eq!(v["metadata"]["ground_z"], "0.5");
     assert_eq!(v["cameras"]["0"]["detections"], 2);
 }
+
+fn det(v: &serde_json::Value, k: &str) -> u64 {
+    v["detections"][k].as_u64().unwrap()
+}
+
+/// The injected network's options, each with the effect it names on the
+/// 3-shot session (4,267 detections). Measured at net seed 1: 443 lost at
+/// `--loss 0.1`, 447 duplicates at `--duplicate 0.1`, 0 late at `--reorder
+/// 0.2` (held 5 ms, inside the 10 ms reorder window) and 810 late at
+/// `--reorder-delay 30ms`, 3 late at `--jitter 3ms`, 449 lost at net seed 2.
+#[test]
+fn the_network_options_lose_duplicate_reorder_and_jitter_as_asked() {
+    let (_, clean) = replay(&[]);
+    let sent = det(&clean, "received");
+    assert!(sent > 4000, "{sent}");
+    assert_eq!(det(&clean, "late") + det(&clean, "lost_in_network"), 0);
+    // Binomial at 10 %: 427 +- 20; bounds +-4 sigma.
+    let tenth = |n: u64| (sent * 8 / 100..=sent * 12 / 100).contains(&n);
+    let (_, lossy) = replay(&["--loss", "0.1"]);
+    let lost = det(&lossy, "lost_in_network");
+    assert!(tenth(lost), "{lost} of {sent} lost");
+    assert_eq!(det(&lossy, "received") + lost, sent);
+    // The same seed gives the same run; another seed another one.
+    let (_, again) = replay(&["--loss", "0.1", "--net-seed", "1"]);
+    assert_eq!(again["landing_rmse_m"], lossy["landing_rmse_m"]);
+    assert_eq!(det(&again, "lost_in_network"), lost);
+    let (_, other) = replay(&["--loss", "0.1", "--net-seed", "2"]);
+    assert_ne!(det(&other, "lost_in_network"), lost);
+    // Duplicates are received, counted and dropped: the estimates are the
+    // clean run's.
+    let (_, dup) = replay(&["--duplicate", "0.1"]);
+    let dups = det(&dup, "duplicates");
+    assert!(tenth(dups), "{dups} duplicates");
+    assert_eq!(det(&dup, "received"), sent + dups);
+    assert_eq!(dup["landing_rmse_m"], clean["landing_rmse_m"]);
+    // Reordered by 5 ms: placed, none late, but a different arrival order.
+    let (_, held) = replay(&["--reorder", "0.2"]);
+    assert_eq!(det(&held, "late"), 0);
+    assert_ne!(held["landing_rmse_m"], clean["landing_rmse_m"]);
+    // By 30 ms, past the reorder window: about a fifth arrive too late.
+    let (_, beyond) = replay(&["--reorder", "0.2", "--reorder-delay", "30ms"]);
+    let late = det(&beyond, "late");
+    assert!(late > sent / 10 && late < sent / 4, "{late} late");
+    let (_, jittered) = replay(&["--jitter", "3ms"]);
+    assert_ne!(jittered["landing_rmse_m"], clean["landing_rmse_m"]);
+}
+
+/// `--cores A,B` puts the replayer on A and the tracker on B, and the run
+/// says where the kernel put them.
+#[test]
+fn cores_pin_the_replayer_and_the_tracker_where_asked() {
+    let s = session().to_str().unwrap();
+    let o = ballrig(&[
+        "replay", s, "--quiet", "--rate", "8", "--cores", "1,0", "--json", "-",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("replayer on 1 (asked 1") && err.contains("tracker on 0 (asked 0)"),
+        "{err}"
+    );
+    let o = ballrig(&["replay", s, "--quiet", "--rate", "8", "--cores", "1"]);
+    assert_eq!(o.status.code(), Some(2), "one core is refused");
+}
+
+/// `--spin-prior label|tcn` from the command line, and `--tcn-model FILE`:
+/// the committed model given as a file is the built-in one (the same
+/// estimates); a file that is not a model is refused naming it.
+#[test]
+fn spin_priors_and_a_tcn_model_from_a_file() {
+    let (_, none) = replay(&[]);
+    assert_eq!(none["spin_prior"], "none");
+    assert!(none["spin_prior_rmse_hz"].is_null());
+    let (_, label) = replay(&["--spin-prior", "label"]);
+    assert_eq!(label["spin_prior"], "label");
+    assert_ne!(label["landing_rmse_m"], none["landing_rmse_m"]);
+    let (code, tcn) = replay(&["--spin-prior", "tcn"]);
+    assert_eq!(code, Some(0));
+    assert_eq!(tcn["spin_prior"], "tcn");
+    assert!(
+        tcn["spin_prior_rmse_hz"].as_f64().is_some(),
+        "{}",
+        tcn["tcn"]
+    );
+    assert!(!tcn["tcn"].is_null());
+    let model = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/models/spin_tcn.onnx");
+    let (_, file) = replay(&[
+        "--spin-prior",
+        "tcn",
+        "--tcn-model",
+        model.to_str().unwrap(),
+    ]);
+    assert_eq!(file["landing_rmse_m"], tcn["landing_rmse_m"]);
+    assert_eq!(file["spin_prior_rmse_hz"], tcn["spin_prior_rmse_hz"]);
+    // Not a model: refused naming the file, first its missing metadata,
+    // then (with the model's metadata beside it) the ONNX itself.
+    let junk = tmp("junk.onnx");
+    std::fs::write(&junk, b"not a model").unwrap();
+    let s = session().to_str().unwrap();
+    let refused = || {
+        let o = ballrig(&[
+            "replay",
+            s,
+            "--fast",
+            "--quiet",
+            "--spin-prior",
+            "tcn",
+            "--tcn-model",
+            junk.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(2));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let err = refused();
+    assert!(err.contains("junk.json (the TCN's metadata"), "{err}");
+    std::fs::copy(model.with_extension("json"), junk.with_extension("json")).unwrap();
+    let err = refused();
+    assert!(
+        err.contains("junk.onnx: tract could not load the model"),
+        "{err}"
+    );
+}
+
+/// `label --hitter-track N`: the simulator's hitter is pose track 1 and a
+/// bystander track 2. Without the option label picks the hitter (the same
+/// dataset as `--hitter-track 1`); naming the bystander gives other pose
+/// windows; a track that is not there gives no window, each shot saying
+/// why. The spin labels come from the ball and do not change.
+#[test]
+fn label_takes_the_hitter_track_it_is_given() {
+    let s = session().to_str().unwrap();
+    let label = |name: &str, args: &[&str]| -> (Vec<u8>, serde_json::Value) {
+        let dir = tmp(name);
+        let o = ballrig(&[&["label", s, "--out", dir.to_str().unwrap()], args].concat());
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        (
+            std::fs::read(dir.join("dataset.npz")).unwrap(),
+            serde_json::from_slice(&std::fs::read(dir.join("dataset.json")).unwrap()).unwrap(),
+        )
+    };
+    let (auto, auto_j) = label("label-auto", &[]);
+    let (one, _) = label("label-1", &["--hitter-track", "1"]);
+    let (two, two_j) = label("label-2", &["--hitter-track", "2"]);
+    let (none, none_j) = label("label-999", &["--hitter-track", "999"]);
+    let labels = |j: &serde_json::Value| -> Vec<serde_json::Value> {
+        j["shots"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["label_hz"].clone())
+            .collect()
+    };
+    let windowed = |j: &serde_json::Value| {
+        j["shots"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|s| s["window_error"].is_null())
+            .count()
+    };
+    assert_eq!(windowed(&auto_j), 3);
+    assert_eq!(auto, one, "the default picks the hitter, track 1");
+    assert_ne!(two, one, "the bystander's windows are not the hitter's");
+    assert_eq!(windowed(&two_j), 3);
+    assert_ne!(none, one);
+    assert_eq!(windowed(&none_j), 0);
+    for s in none_j["shots"].as_array().unwrap() {
+        assert!(
+            s["window_error"]
+                .as_str()
+                .unwrap()
+                .contains("no pose frames"),
+            "{s}"
+        );
+    }
+    assert_eq!(labels(&two_j), labels(&auto_j));
+    assert_eq!(labels(&none_j), labels(&auto_j));
+}

@@ -50,7 +50,7 @@ fn one() -> f64 {
 
 #[derive(Debug, thiserror::Error)]
 pub enum TcnError {
-    #[error("{path}: {what}")]
+    #[error("{path} (the TCN's metadata, the JSON beside its ONNX file): {what}")]
     Meta { path: PathBuf, what: String },
     #[error("{path}: tract could not load the model: {what}")]
     Load { path: PathBuf, what: String },
