@@ -410,3 +410,79 @@ fn time_offsets_focal_and_no_level_do_what_they_say() {
     // 6 cm.
     assert!(moved > 1e-3 && moved < 0.06, "{moved} m");
 }
+
+/// The priors' options weigh the recorded cameras against the flights:
+/// beside the default priors (5 deg, 0.5 m, 5 % focal), priors of 0.01 deg
+/// and 1 mm leave camera 3 turned and camera 1 moved by most of what was
+/// done to them, and a 0.01 % focal prior keeps the focal lengths that
+/// `--focal` alone moves. (Thousands of detections a camera still outweigh
+/// even these priors a little: camera 3 turns 0.87 deg with them.)
+#[test]
+fn tight_priors_hold_the_recorded_cameras() {
+    let bad = miscalibrated("bad-priors.mcap");
+    let run = |name: &str, args: &[&str]| -> serde_json::Value {
+        let json = tmp(&format!("{name}.json"));
+        calibrate(
+            &bad,
+            &tmp(&format!("{name}.mcap")),
+            &[args, &["--no-level", "--json", json.to_str().unwrap()]].concat(),
+        )
+    };
+    let free = run("priors-default", &["--focal"]);
+    let held = run(
+        "priors-held",
+        &["--prior-rotation-deg", "0.01", "--prior-center-m", "0.001"],
+    );
+    let focal = run("priors-focal", &["--focal", "--prior-focal", "0.0001"]);
+    let cam = |v: &serde_json::Value, n: &str, k: &str| v["cameras"][n][k].as_f64().unwrap();
+    let (r_free, r_held) = (
+        cam(&free, "camera_3", "rotation_change_deg"),
+        cam(&held, "camera_3", "rotation_change_deg"),
+    );
+    let (c_free, c_held) = (
+        cam(&free, "camera_1", "center_change_m"),
+        cam(&held, "camera_1", "center_change_m"),
+    );
+    println!("camera 3 turned {r_free:.3} / {r_held:.3} deg, camera 1 moved {c_free:.3} / {c_held:.3} m (default / tight priors)");
+    // Measured 1.94 vs 0.87 deg and 0.148 vs 0.026 m; bounds half of the
+    // default's.
+    assert!(
+        r_free > 1.5 && r_held < r_free / 2.0,
+        "{r_free} vs {r_held} deg"
+    );
+    assert!(
+        c_free > 0.075 && c_held < c_free / 2.0,
+        "{c_free} vs {c_held} m"
+    );
+    // Held cameras explain the detections worse: 3.24 vs 1.31 px.
+    let after = |v: &serde_json::Value| {
+        v["cameras"]["camera_3"]["after"]["median"]
+            .as_f64()
+            .unwrap()
+    };
+    println!(
+        "camera 3 after: {:.2} / {:.2} px",
+        after(&free),
+        after(&held)
+    );
+    assert!(
+        after(&held) > 2.0 * after(&free),
+        "{} vs {} px",
+        after(&held),
+        after(&free)
+    );
+    let max_focal = |v: &serde_json::Value| {
+        v["cameras"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|c| c["focal_change_pct"].as_f64().unwrap().abs())
+            .fold(0.0, f64::max)
+    };
+    let (f_free, f_held) = (max_focal(&free), max_focal(&focal));
+    println!("largest focal change {f_free:.4} / {f_held:.4} % (default / 0.01 % prior)");
+    assert!(
+        f_held < 0.05 && f_held < f_free / 5.0,
+        "{f_free} vs {f_held} %"
+    );
+}

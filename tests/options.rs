@@ -365,3 +365,120 @@ fn label_takes_the_hitter_track_it_is_given() {
     assert_eq!(labels(&two_j), labels(&auto_j));
     assert_eq!(labels(&none_j), labels(&auto_j));
 }
+
+/// `simulate`'s options, each seen in the session it writes: 4 cameras at
+/// 100 Hz without distortion, one novice player, poses at 30 Hz, half the
+/// in-view frames dropped, 2 % false positives, and the pixel noise in the
+/// tracker's residuals. Measured (seed 3, 2 shots): dropped 42-55 % of the
+/// in-view frames, false positives 1.8-2.8 % of the frames, residual medians 0.5-1.0 px at noise 0 and 3.25-3.75
+/// px at noise 3.
+#[test]
+fn simulate_options_shape_the_session() {
+    let sim = |name: &str, noise: &str, pose_rate: &str| -> (PathBuf, serde_json::Value) {
+        let out = tmp(name);
+        let o = ballrig(&[
+            "simulate",
+            "--shots",
+            "2",
+            "--seed",
+            "3",
+            "--cameras",
+            "4",
+            "--players",
+            "1",
+            "--profile",
+            "novice",
+            "--pixel-noise",
+            noise,
+            "--dropout",
+            "0.5,0.5",
+            "--false-positives",
+            "0.02,0.02",
+            "--rate",
+            "100",
+            "--pose-rate",
+            pose_rate,
+            "--no-distortion",
+            "--json",
+            "-",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        (out, serde_json::from_slice(&o.stdout).unwrap())
+    };
+    let (quiet, rep) = sim("sim-noise0.mcap", "0", "30");
+    let cams = rep["cameras"].as_object().unwrap();
+    assert_eq!(cams.keys().collect::<Vec<_>>(), ["0", "1", "2", "3"]);
+    for (n, c) in cams {
+        assert_eq!(c["dropout_setting"], 0.5, "{n}");
+        assert_eq!(c["false_positive_setting"], 0.02, "{n}");
+        let st = |k: &str| c["stats"][k].as_f64().unwrap();
+        let dropped = st("dropped") / st("frames_in_view");
+        assert!(
+            (0.3..0.7).contains(&dropped),
+            "camera {n}: {dropped} dropped"
+        );
+        let fp = st("false_positives") / st("frames");
+        assert!(
+            (0.01..0.035).contains(&fp),
+            "camera {n}: {fp} false positives"
+        );
+    }
+    let o = ballrig(&["info", quiet.to_str().unwrap(), "--json", "-"]);
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(info["metadata"]["players"], "novice-A");
+    assert_eq!(info["metadata"]["profile"], "novice");
+    for n in ["0", "1", "2", "3"] {
+        let c = &info["cameras"][n];
+        let hz = c["frame_rate_hz"].as_f64().unwrap();
+        assert!((hz - 100.0).abs() < 0.5, "camera {n}: {hz} Hz");
+        let cal = c["calibration"].as_str().unwrap();
+        assert!(
+            cal.contains("([0.0, 0.0, 0.0, 0.0, 0.0])"),
+            "camera {n}: {cal}"
+        );
+    }
+    assert!(info["cameras"].get("4").is_none());
+    let pose_frames = |s: &Path| {
+        let o = ballrig(&["info", s.to_str().unwrap(), "--json", "-"]);
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        v["pose_frames"].as_u64().unwrap()
+    };
+    let (noisy, _) = sim("sim-noise3.mcap", "3", "60");
+    let medians = |s: &Path| -> Vec<f64> {
+        let o = ballrig(&[
+            "replay",
+            s.to_str().unwrap(),
+            "--fast",
+            "--quiet",
+            "--json",
+            "-",
+        ]);
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        v["camera_residuals_px"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|c| c["median"].as_f64().unwrap())
+            .collect()
+    };
+    // Pose frames around each contact: twice as many at 60 Hz (308 and
+    // 616 measured).
+    let (p30, p60) = (pose_frames(&quiet), pose_frames(&noisy));
+    assert!(
+        p30 > 200 && p60.abs_diff(2 * p30) <= p30 / 50,
+        "{p30} vs {p60} pose frames"
+    );
+    let (a, b) = (medians(&quiet), medians(&noisy));
+    assert!(a.iter().all(|m| *m <= 1.25), "noise 0: {a:?} px");
+    assert!(
+        b.iter().all(|m| (2.75..4.25).contains(m)),
+        "noise 3: {b:?} px"
+    );
+}
