@@ -84,6 +84,45 @@ fn report_flags_regressions_against_a_better_baseline() {
     );
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("**REGRESSION**"));
+
+    // `--tolerance`: a landing RMSE x against the baseline's y regresses
+    // when x > y (1 + tolerance) + 5 mm. The smallest tolerance the lossy
+    // run passes, from that definition and the two results files; just
+    // above it the report passes, just below it fails.
+    let read = |d: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join("fg-fast.json")).unwrap()).unwrap()
+    };
+    let (x, y) = (read(&now), read(&base));
+    let mut needed = 0.0f64;
+    for which in ["first", "second"] {
+        for s in 0..4 {
+            let v = |r: &serde_json::Value| r["landing_rmse_m"][which]["mean"][s].as_f64();
+            if let (Some(x), Some(y)) = (v(&x), v(&y)) {
+                needed = needed.max((x - 0.005) / y - 1.0);
+            }
+        }
+    }
+    println!("the lossy run passes at a tolerance of {needed:.4}");
+    assert!(needed > 0.1, "the default tolerance flags it: {needed}");
+    let with = |tol: f64| {
+        Command::new(bin())
+            .args(["report", "--results"])
+            .arg(&now)
+            .arg("--baseline")
+            .arg(&base)
+            .arg("--out")
+            .arg(&out)
+            .args(["--tolerance", &format!("{tol}")])
+            .output()
+            .unwrap()
+    };
+    let pass = with(needed * 1.01 + 1e-6);
+    let stdout = String::from_utf8_lossy(&pass.stdout);
+    assert_eq!(pass.status.code(), Some(0), "{stdout}");
+    assert!(!stdout.contains("REGRESSION"), "{stdout}");
+    let fail = with(needed * 0.99);
+    assert_eq!(fail.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&fail.stdout).contains("REGRESSION fg-fast"));
 }
 
 #[test]
