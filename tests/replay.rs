@@ -688,3 +688,68 @@ fn a_finished_results_json_is_as_large_as_its_content() {
     assert_eq!(text.len(), text.trim_end().len() + 1);
     assert!(text.len() < 64 << 10, "{} bytes", text.len());
 }
+
+/// `serve --spin-prior tcn` fed by `replay --transport udp`: the service
+/// runs the network on the pose frames it is sent and gives each shot its
+/// prior, as the in-process fast replay does on the same session; with
+/// `--spin-prior none` it runs no network.
+#[test]
+fn serve_runs_the_tcn_on_the_pose_frames_it_is_sent() {
+    let _one = serial();
+    let mut fast_opts = opts(short());
+    fast_opts.spin_prior = SpinPriorMode::Tcn;
+    let fast = run_fast(&fast_opts, |_| {}).unwrap();
+    let fast_tcn = fast.tcn.as_ref().unwrap();
+    assert_eq!(fast_tcn.priors, 2, "{fast_tcn:?}");
+    for prior in ["tcn", "none"] {
+        let json = tmp(&format!("serve-{prior}.json"));
+        let mut serve = Command::new(bin())
+            .args(["serve", "--listen", "127.0.0.1:0", "--session-time"])
+            .args(["--spin-prior", prior, "--json"])
+            .arg(&json)
+            .arg("--calibration")
+            .arg(short())
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(serve.stdout.as_mut().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let addr = line
+            .trim()
+            .strip_prefix("listening on ")
+            .unwrap()
+            .to_string();
+        let out = Command::new(bin())
+            .args(["replay", "--quiet", "--rate", "4", "--transport", "udp"])
+            .args(["--serve-addr", &addr])
+            .arg(short())
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        std::thread::sleep(Duration::from_millis(200));
+        unsafe { libc::kill(serve.id() as i32, libc::SIGTERM) };
+        assert!(serve.wait().unwrap().success());
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(r["spin_prior"], prior);
+        if prior == "none" {
+            assert!(r["tcn"].is_null(), "{r}");
+            continue;
+        }
+        let t = &r["tcn"];
+        println!("serve's tcn: {t}; the fast replay's: {fast_tcn:?}");
+        assert_eq!(t["priors"], 2, "{t}");
+        assert_eq!(t["failures"], serde_json::json!([]), "{t}");
+        assert_eq!(
+            t["pose_frames"], fast_tcn.pose_frames,
+            "every pose frame arrived: {t}"
+        );
+        assert!(t["inference_us_p50"].as_f64().unwrap() > 0.0);
+    }
+}

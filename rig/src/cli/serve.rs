@@ -91,6 +91,7 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
     let report = serde_json::json!({
         "estimator": args.estimator.name(),
         "spin_prior": args.spin_prior.name(),
+        "tcn": crate::replay::tcn_block(&service.engine, &opts),
         "recv_buffer_bytes": recv_buffer(&socket),
         "counters": service.counters,
         "detections": service.engine.counts,

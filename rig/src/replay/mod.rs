@@ -459,22 +459,7 @@ fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedul
             .collect(),
         latency_cdf_us: Default::default(),
         incomplete: None,
-        tcn: (opts.spin_prior == SpinPriorMode::Tcn).then(|| {
-            let mut ns = engine.tcn_ns.clone();
-            ns.sort_unstable();
-            crate::results::TcnBlock {
-                model: opts
-                    .tcn_model
-                    .as_ref()
-                    .map(|p| p.display().to_string())
-                    .unwrap_or_else(|| "built-in fixtures/models/spin_tcn.onnx".into()),
-                priors: (ns.len() - engine.tcn_failures.len()) as u64,
-                failures: engine.tcn_failures.clone(),
-                inference_us_p50: ns.get(ns.len() / 2).map(|v| *v as f64 / 1e3),
-                inference_us_max: ns.last().map(|v| *v as f64 / 1e3),
-                pose_frames: engine.pose_frames,
-            }
-        }),
+        tcn: tcn_block(engine, opts),
     }
 }
 
@@ -516,4 +501,25 @@ pub fn engine_for(
         e = e.with_tcn(load_tcn(opts.tcn_model.as_deref())?);
     }
     Ok(e)
+}
+
+/// What the TCN did in a run with `--spin-prior tcn`: the model, the shots
+/// it gave a prior to and those it could not, its time per shot.
+pub fn tcn_block(engine: &Engine, opts: &ReplayOptions) -> Option<crate::results::TcnBlock> {
+    (opts.spin_prior == SpinPriorMode::Tcn).then(|| {
+        let mut ns = engine.tcn_ns.clone();
+        ns.sort_unstable();
+        crate::results::TcnBlock {
+            model: opts
+                .tcn_model
+                .as_ref()
+                .map(|p| p.display().to_string())
+                .unwrap_or_else(|| "built-in fixtures/models/spin_tcn.onnx".into()),
+            priors: (ns.len() - engine.tcn_failures.len()) as u64,
+            failures: engine.tcn_failures.clone(),
+            inference_us_p50: ns.get(ns.len() / 2).map(|v| *v as f64 / 1e3),
+            inference_us_max: ns.last().map(|v| *v as f64 / 1e3),
+            pose_frames: engine.pose_frames,
+        }
+    })
 }
