@@ -319,8 +319,18 @@ fn a_full_disk_leaves_complete_results_and_estimates_that_read() {
         .as_deref()
         .unwrap_or("")
         .contains("estimates MCAP"));
-    // The replay itself ran to the end: every detection is counted.
-    assert_eq!(r.detections.received, 25903);
+    // The replay itself ran to the end: every detection in the session
+    // (counted here by reading it) is counted.
+    let mut in_session = 0;
+    let default = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap");
+    let mut reader = SessionReader::open(&default).unwrap();
+    while let Some(rec) = reader.next() {
+        in_session += u64::from(matches!(
+            rec.payload,
+            rig::session::Payload::Detection { .. }
+        ));
+    }
+    assert_eq!(r.detections.received, in_session);
     assert!(r.landing_rmse_m.second.mean[3].is_some());
     let (n, cut) = estimates;
     assert!(cut && n > 100, "{n} estimates before the disk filled");
