@@ -96,7 +96,15 @@ fn a_reader_that_goes_away_ends_the_output_quietly() {
     drop(child.stdout.take());
     let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!err.contains("panicked"), "{err}");
+    // Nothing said, and ended as `cat` would: by SIGPIPE, or done before
+    // the pipe closed.
+    assert!(err.is_empty(), "{err}");
+    use std::os::unix::process::ExitStatusExt;
+    assert!(
+        out.status.success() || out.status.signal() == Some(libc::SIGPIPE),
+        "{:?}",
+        out.status
+    );
 }
 
 /// A small session written with the mcap crate directly, so tests can put
