@@ -830,3 +830,68 @@ fn json_goes_to_its_file_or_alone_to_standard_output_on_info_simulate_and_replay
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("only one of them"));
 }
+
+/// The ballrig_msgs package (ros/ballrig_msgs/msg, which the files ballrig
+/// writes embed) and the session format's tables of those messages say the
+/// same fields, in the same order, of the same types.
+#[test]
+#[ignore = "needs ../shared/spec/session-format.md beside the clone; .ci/run runs it where that is"]
+fn the_ballrig_msgs_package_is_the_session_formats_messages() {
+    let spec = root().join("../shared/spec/session-format.md");
+    let text = std::fs::read_to_string(&spec)
+        .unwrap_or_else(|e| panic!("{}: {e}: this test cannot run", spec.display()));
+    // Each message: a line with its name in backticks, then its table.
+    let mut tables: BTreeMap<String, Vec<(String, String)>> = BTreeMap::new();
+    let mut current: Option<String> = None;
+    for line in text.lines() {
+        let l = line.trim();
+        if l.len() > 2 && l.starts_with('`') && l.ends_with('`') && !l[1..l.len() - 1].contains('`')
+        {
+            current = Some(l.trim_matches('`').to_string());
+            continue;
+        }
+        let Some(name) = &current else { continue };
+        if l.is_empty() && tables.contains_key(name) {
+            current = None;
+            continue;
+        }
+        let cells: Vec<&str> = l.trim_matches('|').split('|').map(str::trim).collect();
+        if cells.len() < 2 || cells[0] == "field" || cells[0].starts_with("---") {
+            continue;
+        }
+        tables
+            .entry(name.clone())
+            .or_default()
+            .push((cells[1].to_string(), cells[0].to_string()));
+    }
+    let names: Vec<&str> = tables.keys().map(String::as_str).collect();
+    assert_eq!(
+        names,
+        [
+            "BallBounce",
+            "BallDetection",
+            "BallState",
+            "PoseKeypoints",
+            "ShotEvent",
+            "SpinLabel"
+        ],
+        "the spec's ballrig_msgs messages"
+    );
+    let dir = root().join("ros/ballrig_msgs/msg");
+    for (name, fields) in &tables {
+        let path = dir.join(format!("{name}.msg"));
+        // The file with its dependencies appended, as a schema carries it.
+        let ty = format!("ballrig_msgs/msg/{name}");
+        let full = full_definition(&ty);
+        assert!(full.starts_with(&std::fs::read_to_string(&path).unwrap()));
+        let schema = rig::session::msgdef::parse(&ty, &full)
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert_eq!(
+            &schema.types[&format!("ballrig_msgs/{name}")],
+            fields,
+            "{} against {}",
+            path.display(),
+            spec.display()
+        );
+    }
+}

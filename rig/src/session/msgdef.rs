@@ -26,34 +26,36 @@ pub const ROI: &str =
 pub const CAMERA_INFO: &str = "std_msgs/Header header\nuint32 height\nuint32 width\n\
 string distortion_model\nfloat64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\n\
 uint32 binning_x\nuint32 binning_y\nsensor_msgs/RegionOfInterest roi\n";
-pub const BALL_DETECTION: &str = "# One ball candidate in one camera frame.\n\
-std_msgs/Header header\nuint32 frame\nfloat64 u\nfloat64 v\nfloat32 radius\nfloat32 confidence\n";
-pub const POSE_KEYPOINTS: &str = "# One person in one pose frame, AlphaPose keypoint order.\n\
-std_msgs/Header header\nstring layout\nint32 track_id\nfloat32 box_score\n\
-float32[] x\nfloat32[] y\nfloat32[] score\n";
-pub const SHOT_EVENT: &str = "std_msgs/Header header\nuint32 shot_id\nstring hitter\n";
-pub const BALL_STATE: &str = "std_msgs/Header header\nuint32 shot_id\n\
-geometry_msgs/Point position\ngeometry_msgs/Vector3 velocity\ngeometry_msgs/Vector3 spin\n";
-pub const BALL_BOUNCE: &str =
-    "std_msgs/Header header\nuint32 shot_id\nuint32 index\ngeometry_msgs/Point position\n";
-pub const SPIN_LABEL: &str =
-    "std_msgs/Header header\nuint32 shot_id\ngeometry_msgs/Vector3 spin\nstring source\n";
-
-pub const LANDING_PREDICTION: &str = "# A tracker's statement of the next two landings, after one detection.\n\
-std_msgs/Header header\nuint32 shot_id\nuint8 bounces_seen\n\
-bool has_first\nbool first_observed\ngeometry_msgs/Point first\nbuiltin_interfaces/Time first_time\n\
-bool has_second\nbool second_observed\ngeometry_msgs/Point second\nbuiltin_interfaces/Time second_time\n";
+// The ballrig_msgs definitions live in the ROS 2 package that a workspace
+// builds (ros/ballrig_msgs); the files written embed the same text.
+pub const BALL_DETECTION: &str = include_str!("../../../ros/ballrig_msgs/msg/BallDetection.msg");
+pub const POSE_KEYPOINTS: &str = include_str!("../../../ros/ballrig_msgs/msg/PoseKeypoints.msg");
+pub const SHOT_EVENT: &str = include_str!("../../../ros/ballrig_msgs/msg/ShotEvent.msg");
+pub const BALL_STATE: &str = include_str!("../../../ros/ballrig_msgs/msg/BallState.msg");
+pub const BALL_BOUNCE: &str = include_str!("../../../ros/ballrig_msgs/msg/BallBounce.msg");
+pub const SPIN_LABEL: &str = include_str!("../../../ros/ballrig_msgs/msg/SpinLabel.msg");
+pub const LANDING_PREDICTION: &str =
+    include_str!("../../../ros/ballrig_msgs/msg/LandingPrediction.msg");
 pub const DURATION: &str = "int32 sec\nuint32 nanosec\n";
 pub const POSE: &str = "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n";
 pub const COLOR_RGBA: &str = "float32 r\nfloat32 g\nfloat32 b\nfloat32 a\n";
-/// visualization_msgs/Marker as ROS 2 Foxy defines it (no texture/mesh_file
-/// fields): readers use the definition embedded in the file.
-pub const MARKER: &str = "int32 ARROW=0\nint32 SPHERE=2\nint32 LINE_STRIP=4\nint32 SPHERE_LIST=7\n\
-int32 ADD=0\nint32 DELETE=2\nint32 DELETEALL=3\n\
+/// visualization_msgs/Marker as ROS 2 Humble defines it (Jazzy has the
+/// same fields and one more constant, ARROW_STRIP): a subscriber built
+/// against either decodes what ballrig writes. Foxy's layout lacked the
+/// texture, UV and mesh-file fields.
+pub const MARKER: &str = "int32 ARROW=0\nint32 CUBE=1\nint32 SPHERE=2\nint32 CYLINDER=3\n\
+int32 LINE_STRIP=4\nint32 LINE_LIST=5\nint32 CUBE_LIST=6\nint32 SPHERE_LIST=7\nint32 POINTS=8\n\
+int32 TEXT_VIEW_FACING=9\nint32 MESH_RESOURCE=10\nint32 TRIANGLE_LIST=11\n\
+int32 ADD=0\nint32 MODIFY=0\nint32 DELETE=2\nint32 DELETEALL=3\n\
 std_msgs/Header header\nstring ns\nint32 id\nint32 type\nint32 action\ngeometry_msgs/Pose pose\n\
 geometry_msgs/Vector3 scale\nstd_msgs/ColorRGBA color\nbuiltin_interfaces/Duration lifetime\nbool frame_locked\n\
-geometry_msgs/Point[] points\nstd_msgs/ColorRGBA[] colors\nstring text\nstring mesh_resource\n\
+geometry_msgs/Point[] points\nstd_msgs/ColorRGBA[] colors\nstring texture_resource\n\
+sensor_msgs/CompressedImage texture\nvisualization_msgs/UVCoordinate[] uv_coordinates\n\
+string text\nstring mesh_resource\nvisualization_msgs/MeshFile mesh_file\n\
 bool mesh_use_embedded_materials\n";
+pub const COMPRESSED_IMAGE: &str = "std_msgs/Header header\nstring format\nuint8[] data\n";
+pub const UV_COORDINATE: &str = "float32 u\nfloat32 v\n";
+pub const MESH_FILE: &str = "string filename\nuint8[] data\n";
 pub const MARKER_ARRAY: &str = "visualization_msgs/Marker[] markers\n";
 
 /// The text of every type ballrig knows, by `pkg/Type`.
@@ -81,6 +83,9 @@ pub fn known(name: &str) -> Option<&'static str> {
         "std_msgs/ColorRGBA" => COLOR_RGBA,
         "visualization_msgs/Marker" => MARKER,
         "visualization_msgs/MarkerArray" => MARKER_ARRAY,
+        "sensor_msgs/CompressedImage" => COMPRESSED_IMAGE,
+        "visualization_msgs/UVCoordinate" => UV_COORDINATE,
+        "visualization_msgs/MeshFile" => MESH_FILE,
         _ => return None,
     })
 }

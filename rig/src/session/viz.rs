@@ -78,9 +78,16 @@ impl Marker {
             w.f64_array(p);
         }
         w.u32(0); // colors
-        w.string("");
-        w.string("");
-        w.bool(false);
+        w.string(""); // texture_resource
+        header(w, &Header::default()); // texture: sensor_msgs/CompressedImage
+        w.string(""); // its format
+        w.u32(0); // its data
+        w.u32(0); // uv_coordinates
+        w.string(""); // text
+        w.string(""); // mesh_resource
+        w.string(""); // mesh_file: visualization_msgs/MeshFile filename
+        w.u32(0); // its data
+        w.bool(false); // mesh_use_embedded_materials
     }
 }
 
