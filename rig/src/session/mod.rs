@@ -6,6 +6,7 @@ pub mod cdr;
 pub mod msgdef;
 pub mod msgs;
 pub mod problems;
+pub mod qos;
 pub mod reader;
 pub mod viz;
 pub mod writer;

@@ -72,7 +72,10 @@ impl SessionWriter {
             }
         };
         let mut meta = BTreeMap::new();
-        meta.insert("offered_qos_profiles".to_string(), String::new());
+        meta.insert(
+            "offered_qos_profiles".to_string(),
+            super::qos::for_topic(topic).yaml(),
+        );
         let id = self.writer.add_channel(schema, topic, "cdr", &meta)?;
         self.channels.insert(topic.to_string(), id);
         Ok(id)
