@@ -895,3 +895,70 @@ fn the_ballrig_msgs_package_is_the_session_formats_messages() {
         );
     }
 }
+
+/// ROS 2's own interface tooling reads the package: `rosidl translate`
+/// (rosidl_adapter, the first step of `rosidl_generate_interfaces`) turns
+/// every ros/ballrig_msgs/msg file into IDL, and each IDL struct has the
+/// fields ballrig writes, in order, of the matching IDL types.
+#[test]
+#[ignore = "needs rosidl (Debian's rosidl-tools, python3-catkin-pkg, python3-empy); .ci/run installs them"]
+fn rosidl_translates_the_ballrig_msgs_package_to_the_fields_ballrig_writes() {
+    let out = std::env::temp_dir().join(format!("ballrig-rosidl-{}", std::process::id()));
+    let pkg = root().join("ros/ballrig_msgs");
+    let mut msgs: Vec<String> = std::fs::read_dir(pkg.join("msg"))
+        .unwrap()
+        .map(|e| format!("msg/{}", e.unwrap().file_name().to_string_lossy()))
+        .collect();
+    msgs.sort();
+    assert_eq!(msgs.len(), 7, "{msgs:?}");
+    let o = Command::new("rosidl")
+        .args(["translate", "--to", "idl", "-o"])
+        .arg(&out)
+        .arg("ballrig_msgs")
+        .args(&msgs)
+        .current_dir(&pkg)
+        .output()
+        .expect("rosidl is installed: this test cannot run without it");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let idl_type = |t: &str| -> String {
+        let (base, seq) = match t.strip_suffix("[]") {
+            Some(b) => (b, true),
+            None => (t, false),
+        };
+        let b = match base {
+            "float64" => "double".to_string(),
+            "float32" => "float".to_string(),
+            "bool" => "boolean".to_string(),
+            p if !p.contains('/') => p.to_string(),
+            q => q.replace('/', "::msg::").replace("::msg::msg::", "::msg::"),
+        };
+        if seq {
+            format!("sequence<{b}>")
+        } else {
+            b
+        }
+    };
+    for m in &msgs {
+        let name = m.trim_start_matches("msg/").trim_end_matches(".msg");
+        let idl = std::fs::read_to_string(out.join(format!("msg/{name}.idl"))).unwrap();
+        let body = &idl[idl.find(&format!("struct {name} {{")).unwrap()..];
+        let fields: Vec<(String, String)> = body
+            .lines()
+            .skip(1)
+            .map(str::trim)
+            .take_while(|l| *l != "};")
+            .filter(|l| !l.is_empty())
+            .map(|l| {
+                let (t, n) = l.trim_end_matches(';').rsplit_once(' ').unwrap();
+                (t.to_string(), n.to_string())
+            })
+            .collect();
+        let ty = format!("ballrig_msgs/msg/{name}");
+        let schema = rig::session::msgdef::parse(&ty, &full_definition(&ty)).unwrap();
+        let want: Vec<(String, String)> = schema.types[&format!("ballrig_msgs/{name}")]
+            .iter()
+            .map(|(t, n)| (idl_type(t), n.clone()))
+            .collect();
+        assert_eq!(fields, want, "{name}.idl");
+    }
+}
