@@ -2,8 +2,10 @@
 //! Python packages: rosbags, mcap, and later gtsam and onnxruntime.
 //!
 //! The virtualenv is made once under target/interop-venv from
-//! tests/interop/requirements.txt (and remade when that file changes), so
-//! `cargo test` alone installs what the tests need.
+//! tests/interop/requirements.txt, the lock (every package pinned, with
+//! its hashes) made from requirements.in, and remade when the lock
+//! changes, so `cargo test` alone installs what the tests need, the same
+//! every time.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -39,7 +41,13 @@ fn venv(root: &Path) -> PathBuf {
     );
     let pip = venv.join("bin/pip");
     let ok = Command::new(&pip)
-        .args(["install", "--quiet", "--disable-pip-version-check", "-r"])
+        .args([
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            "--require-hashes",
+            "-r",
+        ])
         .arg(&reqs)
         .status()
         .map(|s| s.success())
