@@ -308,8 +308,8 @@ fn spin_priors_and_a_tcn_model_from_a_file() {
 /// `label --hitter-track N`: the simulator's hitter is pose track 1 and a
 /// bystander track 2. Without the option label picks the hitter (the same
 /// dataset as `--hitter-track 1`); naming the bystander gives other pose
-/// windows; a track that is not there gives no window, each shot saying
-/// why. The spin labels come from the ball and do not change.
+/// windows; a track that is not there gives no window, each shot naming
+/// that track. The spin labels come from the ball and do not change.
 #[test]
 fn label_takes_the_hitter_track_it_is_given() {
     let s = session().to_str().unwrap();
@@ -358,7 +358,7 @@ fn label_takes_the_hitter_track_it_is_given() {
             s["window_error"]
                 .as_str()
                 .unwrap()
-                .contains("no pose frames"),
+                .contains("no pose frames of track 999"),
             "{s}"
         );
     }

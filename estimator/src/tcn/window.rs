@@ -127,6 +127,8 @@ pub type Window = [[f32; WINDOW]; CHANNELS];
 pub enum WindowError {
     #[error("no pose frames before the contact")]
     NoFrames,
+    #[error("no pose frames of track {0} (the hitter asked for) before the contact")]
+    NoTrack(i32),
     #[error("the hitter has {0} pose frames before the contact, fewer than {MIN_FRAMES}")]
     TooFewFrames(usize),
     #[error("keypoint {0} of the hitter is never seen in the window")]
@@ -246,7 +248,10 @@ impl PoseHistory {
                 .max_by(|a, b| a.1.total_cmp(&b.1))
                 .map(|(p, _)| p),
         };
-        let person = chosen.ok_or(WindowError::NoFrames)?;
+        let person = chosen.ok_or(match hitter {
+            Some(id) => WindowError::NoTrack(id),
+            None => WindowError::NoFrames,
+        })?;
         let span = person.span(contact);
         if span.is_empty() {
             return Err(WindowError::NoFrames);
