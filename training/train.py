@@ -113,6 +113,22 @@ def evaluate(model, x, y, norm, profiles, heading):
     return out, pred
 
 
+def export(model, path, dynamo=True):
+    """The ONNX file ballrig loads (tract): one (1, 6, 100) window in, the
+    raw spin out. `training/check_export.py` checks that tract runs what
+    this writes and agrees with PyTorch."""
+    torch.onnx.export(
+        model,
+        (torch.zeros(1, CHANNELS, WINDOW),),
+        str(path),
+        input_names=["window"],
+        output_names=["spin"],
+        opset_version=18,
+        dynamo=dynamo,
+        external_data=False,
+    )
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--data", nargs="+", required=True)
@@ -192,15 +208,7 @@ def main():
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     model.eval()
-    torch.onnx.export(
-        model,
-        torch.zeros(1, CHANNELS, WINDOW),
-        str(out),
-        input_names=["window"],
-        output_names=["spin"],
-        opset_version=17,
-        dynamo=False,
-    )
+    export(model, out)
     meta = {
         "format": "ballrig_spin_tcn",
         "window": WINDOW,
