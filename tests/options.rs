@@ -18,6 +18,18 @@ fn ballrig(args: &[&str]) -> Output {
         .expect("ballrig runs")
 }
 
+/// `ballrig info PATH --json -`.
+fn info(path: &Path) -> serde_json::Value {
+    let o = ballrig(&["info", path.to_str().unwrap(), "--json", "-"]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
 /// A 3-shot session, made once per test process.
 fn session() -> &'static Path {
     static S: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
@@ -132,8 +144,7 @@ fn info_dump_to_standard_output_is_one_json_line_per_message() {
     for l in &lines {
         serde_json::from_str::<serde_json::Value>(l).expect("a JSON line");
     }
-    let o = ballrig(&["info", s, "--json", "-"]);
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let v = info(session());
     let messages: u64 = v["channels"]
         .as_array()
         .unwrap()
@@ -177,8 +188,7 @@ fn import_csv_generic_with_a_ground_height_records_it() {
         "{}",
         String::from_utf8_lossy(&o.stderr)
     );
-    let o = ballrig(&["info", out.to_str().unwrap(), "--json", "-"]);
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let v = info(&out);
     assert_eq!(v["metadata"]["ground_z"], "0.5");
     assert_eq!(v["cameras"]["0"]["detections"], 2);
 }
@@ -430,12 +440,11 @@ fn simulate_options_shape_the_session() {
             "camera {n}: {fp} false positives"
         );
     }
-    let o = ballrig(&["info", quiet.to_str().unwrap(), "--json", "-"]);
-    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(info["metadata"]["players"], "novice-A");
-    assert_eq!(info["metadata"]["profile"], "novice");
+    let meta = info(&quiet);
+    assert_eq!(meta["metadata"]["players"], "novice-A");
+    assert_eq!(meta["metadata"]["profile"], "novice");
     for n in ["0", "1", "2", "3"] {
-        let c = &info["cameras"][n];
+        let c = &meta["cameras"][n];
         let hz = c["frame_rate_hz"].as_f64().unwrap();
         assert!((hz - 100.0).abs() < 0.5, "camera {n}: {hz} Hz");
         let cal = c["calibration"].as_str().unwrap();
@@ -444,12 +453,8 @@ fn simulate_options_shape_the_session() {
             "camera {n}: {cal}"
         );
     }
-    assert!(info["cameras"].get("4").is_none());
-    let pose_frames = |s: &Path| {
-        let o = ballrig(&["info", s.to_str().unwrap(), "--json", "-"]);
-        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-        v["pose_frames"].as_u64().unwrap()
-    };
+    assert!(meta["cameras"].get("4").is_none());
+    let pose_frames = |s: &Path| info(s)["pose_frames"].as_u64().unwrap();
     let (noisy, _) = sim("sim-noise3.mcap", "3", "60");
     let medians = |s: &Path| -> Vec<f64> {
         let o = ballrig(&[

@@ -25,6 +25,22 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     M.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// Starts `ballrig serve` (or a command that runs it) and waits for its
+/// first line, `listening on ADDR`: the child and the address.
+fn listening(cmd: &mut Command) -> (std::process::Child, String) {
+    let mut child = cmd.stdout(Stdio::piped()).spawn().unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.as_mut().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap_or_else(|| panic!("not the address line: {line:?}"))
+        .to_string();
+    (child, addr)
+}
+
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_ballrig")
 }
@@ -352,31 +368,21 @@ fn serve_counts_and_drops_every_kind_of_bad_datagram_and_keeps_serving() {
         .set_read_timeout(Some(Duration::from_secs(5)))
         .unwrap();
     let json = tmp("serve.json");
-    let mut child = Command::new(bin())
-        .args([
-            "serve",
-            "--listen",
-            "127.0.0.1:0",
-            "--session-time",
-            "--calibration",
-        ])
-        .arg(&calib)
-        .arg("--predictions-to")
-        .arg(preds.local_addr().unwrap().to_string())
-        .arg("--json")
-        .arg(&json)
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.as_mut().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("listening on ")
-        .expect("address line")
-        .to_string();
+    let (mut child, addr) = listening(
+        Command::new(bin())
+            .args([
+                "serve",
+                "--listen",
+                "127.0.0.1:0",
+                "--session-time",
+                "--calibration",
+            ])
+            .arg(&calib)
+            .arg("--predictions-to")
+            .arg(preds.local_addr().unwrap().to_string())
+            .arg("--json")
+            .arg(&json),
+    );
     let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
     let good = |seq: u64, camera: u8| {
         Datagram {
@@ -555,29 +561,24 @@ fn a_service_in_a_network_namespace_behind_a_veth_sees_the_1ms() {
     );
     let addr = format!("10.{subnet}.77.2:9870");
     let json = tmp("netns-serve.json");
-    let mut serve = Command::new("ip")
-        .args([
-            "netns",
-            "exec",
-            &ns,
-            bin(),
-            "serve",
-            "--session-time",
-            "--listen",
-            &addr,
-            "--json",
-        ])
-        .arg(&json)
-        .arg("--calibration")
-        .arg(short())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(serve.stdout.as_mut().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    assert!(line.starts_with("listening on"), "{line}");
+    let (mut serve, listen) = listening(
+        Command::new("ip")
+            .args([
+                "netns",
+                "exec",
+                &ns,
+                bin(),
+                "serve",
+                "--session-time",
+                "--listen",
+                &addr,
+                "--json",
+            ])
+            .arg(&json)
+            .arg("--calibration")
+            .arg(short()),
+    );
+    assert_eq!(listen, addr);
     let out = Command::new(bin())
         .args([
             "replay",
@@ -713,24 +714,14 @@ fn serve_runs_the_tcn_on_the_pose_frames_it_is_sent() {
     assert_eq!(fast_tcn.priors, 2, "{fast_tcn:?}");
     for prior in ["tcn", "none"] {
         let json = tmp(&format!("serve-{prior}.json"));
-        let mut serve = Command::new(bin())
-            .args(["serve", "--listen", "127.0.0.1:0", "--session-time"])
-            .args(["--spin-prior", prior, "--json"])
-            .arg(&json)
-            .arg("--calibration")
-            .arg(short())
-            .stdout(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        BufReader::new(serve.stdout.as_mut().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        let addr = line
-            .trim()
-            .strip_prefix("listening on ")
-            .unwrap()
-            .to_string();
+        let (mut serve, addr) = listening(
+            Command::new(bin())
+                .args(["serve", "--listen", "127.0.0.1:0", "--session-time"])
+                .args(["--spin-prior", prior, "--json"])
+                .arg(&json)
+                .arg("--calibration")
+                .arg(short()),
+        );
         let out = Command::new(bin())
             .args(["replay", "--quiet", "--rate", "4", "--transport", "udp"])
             .args(["--serve-addr", &addr])

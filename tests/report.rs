@@ -31,6 +31,21 @@ fn replay(json: &Path, extra: &[&str]) {
     assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
 }
 
+/// `ballrig report --results RESULTS [--baseline BASE] --out OUT ARGS`.
+fn report(
+    results: &Path,
+    baseline: Option<&Path>,
+    out: &Path,
+    args: &[&str],
+) -> std::process::Output {
+    let mut c = Command::new(bin());
+    c.args(["report", "--results"]).arg(results);
+    if let Some(b) = baseline {
+        c.arg("--baseline").arg(b);
+    }
+    c.arg("--out").arg(out).args(args).output().unwrap()
+}
+
 #[test]
 fn report_flags_regressions_against_a_better_baseline() {
     let (base, now, out) = (tmp("base"), tmp("now"), tmp("out"));
@@ -45,13 +60,7 @@ fn report_flags_regressions_against_a_better_baseline() {
     );
     replay(&now.join("ekf-fast.json"), &["--estimator", "ekf"]);
 
-    let r = Command::new(bin())
-        .args(["report", "--results"])
-        .arg(&now)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let r = report(&now, None, &out, &[]);
     assert_eq!(r.status.code(), Some(0), "no baseline, no regressions");
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(
@@ -66,15 +75,7 @@ fn report_flags_regressions_against_a_better_baseline() {
     );
     assert!(html.contains("Top view") && html.contains("CDF"));
 
-    let r = Command::new(bin())
-        .args(["report", "--results"])
-        .arg(&now)
-        .arg("--baseline")
-        .arg(&base)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let r = report(&now, Some(&base), &out, &[]);
     let stdout = String::from_utf8_lossy(&r.stdout);
     assert_eq!(r.status.code(), Some(1), "{stdout}");
     assert!(stdout.contains("REGRESSION fg-fast"), "{stdout}");
@@ -104,18 +105,7 @@ fn report_flags_regressions_against_a_better_baseline() {
     }
     println!("the lossy run passes at a tolerance of {needed:.4}");
     assert!(needed > 0.1, "the default tolerance flags it: {needed}");
-    let with = |tol: f64| {
-        Command::new(bin())
-            .args(["report", "--results"])
-            .arg(&now)
-            .arg("--baseline")
-            .arg(&base)
-            .arg("--out")
-            .arg(&out)
-            .args(["--tolerance", &format!("{tol}")])
-            .output()
-            .unwrap()
-    };
+    let with = |tol: f64| report(&now, Some(&base), &out, &["--tolerance", &format!("{tol}")]);
     let pass = with(needed * 1.01 + 1e-6);
     let stdout = String::from_utf8_lossy(&pass.stdout);
     assert_eq!(pass.status.code(), Some(0), "{stdout}");
@@ -202,15 +192,7 @@ fn a_results_file_of_a_later_version_is_refused_and_an_incomplete_one_marked() {
     replay(&json, &[]);
     let good: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    let report = |d: &Path| {
-        Command::new(bin())
-            .args(["report", "--results"])
-            .arg(d)
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap()
-    };
+    let report_of = |d: &Path| report(d, None, &out, &[]);
     for (version, says) in [
         (
             serde_json::json!(99),
@@ -221,7 +203,7 @@ fn a_results_file_of_a_later_version_is_refused_and_an_incomplete_one_marked() {
         let mut v = good.clone();
         v["ballrig_results"] = version;
         std::fs::write(&json, v.to_string()).unwrap();
-        let r = report(&dir);
+        let r = report_of(&dir);
         let err = String::from_utf8_lossy(&r.stderr);
         assert_eq!(r.status.code(), Some(2), "{err}");
         assert!(err.contains("fg-fast.json") && err.contains(says), "{err}");
@@ -229,7 +211,7 @@ fn a_results_file_of_a_later_version_is_refused_and_an_incomplete_one_marked() {
     let mut v = good.clone();
     v["complete"] = serde_json::json!(false);
     std::fs::write(&json, v.to_string()).unwrap();
-    let r = report(&dir);
+    let r = report_of(&dir);
     assert_eq!(r.status.code(), Some(0));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     let rows: Vec<&str> = md.lines().filter(|l| l.starts_with("| fg-fast")).collect();
@@ -328,15 +310,7 @@ fn the_report_renders_in_headless_chromium_every_plot_drawn_no_legend_over_anyth
         let p = e.unwrap().path();
         std::fs::copy(&p, base.join(p.file_name().unwrap())).unwrap();
     }
-    let r = Command::new(bin())
-        .args(["report", "--results"])
-        .arg(&now)
-        .arg("--baseline")
-        .arg(&base)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let r = report(&now, Some(&base), &out, &[]);
     assert_eq!(
         r.status.code(),
         Some(0),
