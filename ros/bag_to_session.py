@@ -7,8 +7,9 @@ types.
 
 The mapping names, per camera, the topic and fields of its detections and
 its camera_info, the transform that places it, and optionally the pose
-topic (ros/mapping-example.toml has every key). Field paths are dotted
-(`point.x`); a `stamp` field may be a ROS time or a float in seconds.
+topic and the shot events (ros/mapping-example.toml has every key). Field
+paths are dotted (`point.x`); a `stamp` field may be a ROS time or a float
+in seconds.
 
 Exit codes as ballrig's: 0 done; 2 it could not run (the recording or
 mapping unreadable, a topic the mapping names not recorded, a field not in
@@ -148,6 +149,14 @@ def convert(recording, mapping_path, out):
             check_fields(reader, by_topic[pose["topic"]], pf.values(), f"{recording}")
             pose["_fields"] = pf
             wanted[pose["topic"]] = ("pose", pose)
+        shots = mapping.get("shots")
+        if shots:
+            if shots.get("topic") not in by_topic:
+                raise Refused(f"{recording}: topic {shots.get('topic')} (shot events) is not recorded")
+            sf = {"shot_id": shots.get("shot_id", "shot_id"), "stamp": shots.get("stamp", "header.stamp")}
+            check_fields(reader, by_topic[shots["topic"]], sf.values(), f"{recording}")
+            shots["_fields"] = sf
+            wanted[shots["topic"]] = ("shot", shots)
         for topic in wanted:
             if by_topic[topic].msgtype not in reader.typestore.fielddefs:
                 raise Refused(f"{recording}: topic {topic}: rosbags cannot resolve {by_topic[topic].msgtype}")
@@ -165,6 +174,10 @@ def convert(recording, mapping_path, out):
                                    frame))
                 elif role == "info":
                     infos.setdefault(entry["id"], (t, calibration_of(msg)))
+                elif role == "shot":
+                    f = entry["_fields"]
+                    events.append((t, "shot", int(field(msg, f["shot_id"], conn.topic)),
+                                   stamp_ns(field(msg, f["stamp"], conn.topic))))
                 elif role == "tf":
                     for tr in msg.transforms:
                         if tr.header.frame_id.lstrip("/") == world:
@@ -216,7 +229,7 @@ def write_session(ts, out, cams, infos, frames, events, skipped, recording):
             "import_skipped": json.dumps(skipped, sort_keys=True),
         })
         schemas, channels = {}, {}
-        latched, sensor = qos_yaml(1, 1, 1), qos_yaml(5, 2, 2)
+        latched, sensor, default_qos = qos_yaml(1, 1, 1), qos_yaml(5, 2, 2), qos_yaml(10, 1, 2)
 
         def chan(topic, msgtype, qos):
             if topic not in channels:
@@ -258,6 +271,11 @@ def write_session(ts, out, cams, infos, frames, events, skipped, recording):
                 det = m["ballrig_msgs/msg/BallDetection"](header=Header(stamp=stamp(s), frame_id=f"camera_{cid}"),
                                                           frame=frame_no[cid], u=u, v=v, radius=0.0, confidence=1.0)
                 put(f"/camera_{cid}/ball", "ballrig_msgs/msg/BallDetection", sensor, t, det)
+            elif e[1] == "shot":
+                t, _, sid, s = e
+                shot = m["ballrig_msgs/msg/ShotEvent"](header=Header(stamp=stamp(s), frame_id="world"), shot_id=sid,
+                                                        hitter="")
+                put("/shots", "ballrig_msgs/msg/ShotEvent", default_qos, t, shot)
             else:
                 t, _, track, s, xs, ys, sc, layout, frame_id = e
                 msg = m["ballrig_msgs/msg/PoseKeypoints"](
@@ -279,9 +297,9 @@ def main():
     except Refused as e:
         print(f"bag_to_session: {e}", file=sys.stderr)
         return 2
-    dets = sum(1 for e in events if e[1] == "det")
-    poses = len(events) - dets
-    print(f"{a.out}: {dets} detections, {poses} pose frames; skipped {sum(skipped.values())} {skipped or ''}".rstrip())
+    n = {k: sum(1 for e in events if e[1] == k) for k in ("det", "pose", "shot")}
+    print(f"{a.out}: {n['det']} detections, {n['pose']} pose frames, {n['shot']} shot events; "
+          f"skipped {sum(skipped.values())} {skipped or ''}".rstrip())
     return 0
 
 

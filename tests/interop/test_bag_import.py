@@ -1,10 +1,11 @@
 """ros/bag_to_session.py: a ROS 1 .bag and a rosbag2 .db3 recording, with
-the rig's own message types (detections as PointStamped, poses as a custom
-Person type, camera frames named as the rig named them), written here by
-rosbags from a simulated session, become a session again: the same
-detections, calibration and poses, and a replay that uses the same
-detections. Bad mappings and recordings are refused naming file, topic and
-field (exit 2); a message that does not decode is counted and skipped."""
+the rig's own message types (detections as PointStamped, poses and shot
+events as custom types, camera frames named as the rig named them),
+written here by rosbags from a simulated session, become a session again:
+the same detections, calibration, poses and shot events, and a replay that
+uses the same detections with nearly the same estimates. Bad mappings and
+recordings are refused naming file, topic and field (exit 2); a message
+that does not decode is counted and skipped."""
 import json
 import sqlite3
 import subprocess
@@ -19,16 +20,18 @@ from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 PERSON = "std_msgs/Header header\nint32 id\nfloat32[] xs\nfloat32[] ys\nfloat32[] conf\n"
+SHOT = "std_msgs/Header header\nuint32 id\n"
 CAMS = range(6)
 
 
-def mapping_text(u="point.x", pose_topic="/people", det_topic="/cam{n}/ball_px"):
+def mapping_text(u="point.x", pose_topic="/people", det_topic="/cam{n}/ball_px", shot_topic="/shot"):
     out = ['[tf]\ntopic = "/tf_static"\nworld_frame = "world"\n']
     for n in CAMS:
         out.append(f'[[camera]]\nid = {n}\ndetections = "{det_topic.format(n=n)}"\nu = "{u}"\nv = "point.y"\n'
                    f'camera_info = "/cam{n}/camera_info"\nframe = "cam{n}_optical"\n')
     out.append(f'[poses]\ntopic = "{pose_topic}"\ntrack_id = "id"\nx = "xs"\ny = "ys"\nscore = "conf"\n'
                'layout = "halpe26"\nframe_id = "camera_6"\n')
+    out.append(f'[shots]\ntopic = "{shot_topic}"\nshot_id = "id"\n')
     return "\n".join(out)
 
 
@@ -42,6 +45,7 @@ def record(session, out, ros1, corrupt=False):
     """The session as the rig recorded it: its own topics and types."""
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     ts.register(get_types_from_msg(PERSON, "rig_msgs/msg/Person"))
+    ts.register(get_types_from_msg(SHOT, "rig_msgs/msg/Shot"))
     if "tf2_msgs/msg/TFMessage" not in ts.types:  # not in rosbags' Noetic store
         ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
     m = ts.types
@@ -97,6 +101,9 @@ def record(session, out, ros1, corrupt=False):
                                                                   typestore=ts)
                 w.write(conns[f"/cam{n}/ball_px"], t, b"\x00\x01\x00\x00\x07")
             put(f"/cam{n}/ball_px", "geometry_msgs/msg/PointStamped", t, p)
+        elif topic == "/shots":
+            put("/shot", "rig_msgs/msg/Shot", t, m["rig_msgs/msg/Shot"](header=header(msg.header, "world"),
+                                                                      id=msg.shot_id))
         elif topic == "/pose/keypoints":
             put("/people", "rig_msgs/msg/Person", t, m["rig_msgs/msg/Person"](
                 header=header(msg.header, "pose_cam"), id=msg.track_id, xs=msg.x, ys=msg.y, conf=msg.score))
@@ -154,8 +161,14 @@ def test_a_recording_of_the_rigs_own_types_becomes_the_same_session(ballrig, roo
                           if tp == "/pose/keypoints"]
     assert poses(new) == poses(orig) and len(poses(new)) > 100
 
-    # The tracker uses what it used on the original (which also had /shots
-    # and truth), with nearly the same estimates.
+    shots = lambda msgs: [(t, m.shot_id, m.header.stamp.sec, m.header.stamp.nanosec)  # noqa: E731
+                          for t, tp, m in msgs if tp == "/shots"]
+    assert shots(new) == shots(orig) and len(shots(new)) == 2
+
+    # The tracker uses the same detections with nearly the same estimates.
+    # Not the very same: a bag keeps each message's receive time only, so
+    # the import's send times are its receive times, and the replay's
+    # injected network delivers a few detections in another order.
     a, ta = replay(ballrig, sim, d / "a.jsonl")
     b, tb = replay(ballrig, out, d / "b.jsonl")
     assert b["detections"]["received"] == a["detections"]["received"]
@@ -163,13 +176,12 @@ def test_a_recording_of_the_rigs_own_types_becomes_the_same_session(ballrig, roo
     # first message, which the import need not share).
     used = lambda tr: {(x["camera"], x["u"]): x["p"] for x in tr if x["used"]}  # noqa: E731
     ua, ub = used(ta), used(tb)
-    assert len(ub) >= 0.95 * len(ua), (len(ub), len(ua))
     diffs = sorted(max(abs(x - y) for x, y in zip(p, ua[k])) for k, p in ub.items() if k in ua)
-    print(f"{rec.name}: {len(ub)} of {len(ua)} detections used; positions of the common ones within "
-          f"{diffs[len(diffs) // 2]:.2e} m (median), {diffs[int(0.99 * len(diffs))]:.2e} m (p99)")
-    # Not identical: the original's /shots events start and end its tracks,
-    # and the import carries none. Measured: median 1.6e-5 m, p99 1.6 cm.
-    assert diffs[len(diffs) // 2] < 1e-4
+    print(f"{rec.name}: {len(ub)} of {len(ua)} detections used, {len(set(ub) & set(ua))} the same; positions "
+          f"within {diffs[len(diffs) // 2]:.2e} m (median), {diffs[int(0.99 * len(diffs))]:.2e} m (p99)")
+    assert len(set(ub) & set(ua)) >= 0.99 * len(ua)
+    # Measured: 2,566 of 2,567 the same, median 1.2e-6 m, p99 1.6 cm.
+    assert diffs[len(diffs) // 2] < 1e-5 and diffs[int(0.99 * len(diffs))] < 0.03
 
 
 def test_bad_mappings_and_recordings_are_refused_naming_them(root, simulated):
@@ -180,6 +192,7 @@ def test_bad_mappings_and_recordings_are_refused_naming_them(root, simulated):
         (mapping_text(det_topic="/camX{n}/ball"), "topic /camX0/ball (camera 0 detections) is not recorded"),
         (mapping_text(u="point.w"), "has no field `point.w`"),
         (mapping_text(pose_topic="/nobody"), "topic /nobody (poses) is not recorded"),
+        (mapping_text(shot_topic="/noshot"), "topic /noshot (shot events) is not recorded"),
         ("[[camera]\n", "Expected ']]'"),
     ]
     for i, (text, want) in enumerate(cases):
