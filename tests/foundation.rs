@@ -262,8 +262,8 @@ fn undecodable_and_non_finite_detections_are_named_counted_and_skipped() {
         v["cameras"]["0"]["detections"], 20,
         "the good ones still read"
     );
-    assert_eq!(v["problems"]["NonFinite"], 1);
-    assert_eq!(v["problems"]["Decode"], 2);
+    assert_eq!(v["problems"]["non_finite"], 1);
+    assert_eq!(v["problems"]["decode"], 2);
     let lines = problems(&v);
     assert!(lines
         .iter()

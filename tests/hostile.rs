@@ -230,8 +230,8 @@ fn a_run_that_scores_nothing_fails() {
 #[test]
 fn a_far_future_log_time_is_named_and_does_not_hang_a_real_time_replay() {
     for (name, log_ns, stamp_follows, kind) in [
-        ("2037", 2_114_380_800_000_000_000u64, true, "TimeGap"),
-        ("2200", 7_258_118_400_000_000_000, false, "BadStamp"),
+        ("2037", 2_114_380_800_000_000_000u64, true, "time_gap"),
+        ("2200", 7_258_118_400_000_000_000, false, "bad_stamp"),
     ] {
         let path = cut(&format!("far-future-{name}.mcap"), 6, |recs| {
             let mut det = recs
@@ -305,7 +305,7 @@ fn a_shot_contact_at_the_ends_of_time_is_refused() {
         let o = ballrig(&["info", path.to_str().unwrap(), "--json", "-"]);
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         assert_eq!(
-            v["problems"]["BadStamp"], 1,
+            v["problems"]["bad_stamp"], 1,
             "{name}: {}",
             v["problem_lines"]
         );

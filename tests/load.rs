@@ -50,13 +50,13 @@ fn detections() -> Vec<(u8, i64, u32, f64, f64)> {
     while let Some(d) = s.next() {
         if let Kind::Detection {
             camera,
-            stamp_ns,
+            stamp,
             frame,
             u,
             v,
         } = d.kind
         {
-            out.push((camera, stamp_ns, frame, u, v));
+            out.push((camera, stamp.ns(), frame, u, v));
         }
     }
     out

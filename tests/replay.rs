@@ -4,8 +4,9 @@
 //! service; `ballrig serve` counts and drops every kind of malformed
 //! datagram and keeps serving.
 
+use ballrig_timing::time::SessionTime;
 use rig::datagram::{Datagram, Payload, DETECTION_SIZE, PREDICTION_MAGIC};
-use rig::replay::engine::SpinPriorMode;
+use rig::drive::SpinPriorMode;
 use rig::replay::realtime::RealtimeOptions;
 use rig::replay::{run_fast, run_realtime, ReplayOptions, Transport};
 use rig::results::Results;
@@ -76,10 +77,10 @@ fn opts(session: &Path) -> ReplayOptions {
 type Trace = Vec<(u64, [f64; 3], Option<[f64; 3]>, Option<[f64; 3]>)>;
 
 fn collect(e: &rig::replay::Event, v: &mut Trace) {
-    if let Some(est) = e.estimate {
-        if e.outcome.is_some() {
+    if let Some(p) = e.fed() {
+        if let Some(est) = p.estimate {
             v.push((
-                e.delivery.seq,
+                p.delivery.seq,
                 est.state.p.into(),
                 est.first.map(|l| l.p.into()),
                 est.second.map(|l| l.p.into()),
@@ -107,13 +108,11 @@ fn a_real_time_replay_with_nothing_late_gives_the_fast_estimates() {
             rate: 1.0,
             cores: Some((0, 1)),
             budget_ns: 5_000_000,
-            stop: Arc::new(AtomicBool::new(false)),
-            external: None,
-            stall: None,
+            ..RealtimeOptions::new(Arc::new(AtomicBool::new(false)))
         };
         let (r, m) =
             run_realtime(&o, &ro, Transport::Inproc, |e| collect(e, &mut rt), |_| {}).unwrap();
-        assert_eq!(r.mode, "realtime");
+        assert_eq!(r.mode, rig::results::Mode::Realtime);
         assert!(r.latency_us.end_to_end.is_some() && r.latency_us.pacing_error.is_some());
         if m.out_of_order > 0 {
             eprintln!(
@@ -137,9 +136,7 @@ fn the_udp_transport_delivers_every_datagram_to_the_service() {
         rate: 2.0,
         cores: Some((0, 1)),
         budget_ns: 5_000_000,
-        stop: Arc::new(AtomicBool::new(false)),
-        external: None,
-        stall: None,
+        ..RealtimeOptions::new(Arc::new(AtomicBool::new(false)))
     };
     let o = ReplayOptions {
         spin_prior: SpinPriorMode::Tcn,
@@ -636,9 +633,8 @@ fn a_tracker_stall_of_50ms_is_reported_as_deadline_misses_and_recovered_from() {
         rate: 1.0,
         cores: Some((0, 1)),
         budget_ns: 5_000_000,
-        stop: Arc::new(AtomicBool::new(false)),
-        external: None,
-        stall: Some((3_000_000_000, 50_000_000)),
+        stall: Some((SessionTime(3_000_000_000), 50_000_000)),
+        ..RealtimeOptions::new(Arc::new(AtomicBool::new(false)))
     };
     // The landing statements equal the clean run's when nothing reached the
     // tracker out of order; a delivery the machine's own stall made late

@@ -4,7 +4,7 @@
 //! AlphaPose importer reads AlphaPose's own format into a session and
 //! refuses bad entries by index.
 
-use rig::replay::engine::SpinPriorMode;
+use rig::drive::SpinPriorMode;
 use rig::replay::{run_fast, ReplayOptions};
 use rig::session::{Payload, SessionReader};
 use std::path::{Path, PathBuf};

@@ -8,10 +8,11 @@ use ballrig_estimator::fg::batch::{self, BatchConfig};
 use ballrig_estimator::fg::{FgConfig, FgTracker};
 use ballrig_estimator::physics::HZ;
 use ballrig_estimator::tracker::{Detection, Outcome, SpinPrior, Tracker};
-use rig::replay::engine::SpinPriorMode;
+use rig::drive::SpinPriorMode;
 use rig::replay::network::NetworkOptions;
 use rig::replay::schedule::{Kind, Schedule};
 use rig::replay::{collect_tracks, read_cameras, run_fast, EstimatorKind, ReplayOptions};
+use rig::results::TruthKind;
 use rig::session::SessionReader;
 use rig::truth::SessionTruth;
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -133,9 +134,9 @@ fn the_same_options_give_the_same_estimates() {
     let trace = || {
         let mut v = Vec::new();
         run_fast(&opts(SpinPriorMode::Label), |e| {
-            if let Some(est) = e.estimate {
+            if let Some(est) = e.fed().and_then(|p| p.estimate) {
                 v.push((
-                    e.delivery.seq,
+                    e.delivery().expect("a detection's").seq,
                     est.state.p,
                     est.state.v,
                     est.first.map(|l| l.p),
@@ -168,7 +169,7 @@ fn fixture_detections() -> (Vec<Camera>, Vec<(usize, Detection)>, Shots) {
         match d.kind {
             Kind::Detection {
                 camera,
-                stamp_ns,
+                stamp,
                 u,
                 v,
                 ..
@@ -176,11 +177,11 @@ fn fixture_detections() -> (Vec<Camera>, Vec<(usize, Detection)>, Shots) {
                 dets.len(),
                 Detection {
                     camera,
-                    t: stamp_ns as f64 * 1e-9,
+                    t: stamp.secs(),
                     px: [u, v],
                 },
             )),
-            Kind::Shot { contact_ns, .. } => shots.push((dets.len(), contact_ns as f64 * 1e-9)),
+            Kind::Shot { contact, .. } => shots.push((dets.len(), contact.secs())),
             Kind::Pose { .. } => {}
         }
     }
@@ -264,7 +265,7 @@ fn every_tracker_refuses_bad_detections_without_feeding_them() {
     let cams = read_cameras(&fixture()).unwrap();
     let o = opts(SpinPriorMode::None);
     for kind in [EstimatorKind::Fg, EstimatorKind::Ekf, EstimatorKind::Aekf] {
-        let mut t = rig::replay::make_tracker(kind, &cams, &o).unwrap();
+        let mut t = rig::replay::make_tracker(kind, &cams, &o);
         let d = |camera: u8, px: [f64; 2]| Detection { camera, t: 1.0, px };
         assert_eq!(
             t.feed(&d(0, [f64::NAN, 3.0])),
@@ -370,8 +371,12 @@ fn a_session_without_truth_is_scored_against_hindsight_truth() {
     let (ht, kind) = rig::replay::truth_for(&bare_opts).unwrap();
     let _ = std::fs::remove_file(&bare);
     assert_eq!(
-        (with_truth.truth.as_str(), hind.truth.as_str(), kind),
-        ("session", "hindsight", "hindsight")
+        (with_truth.truth, hind.truth, kind),
+        (
+            TruthKind::Session,
+            TruthKind::Hindsight,
+            TruthKind::Hindsight
+        )
     );
     assert_eq!(hind.shots, 20, "every flight found without /shots");
     // Hindsight bounces (the batch smoother's) against the real ones.

@@ -217,22 +217,15 @@ mod tests {
             let c = cam(d);
             let p = Vec3::new(6.0, -3.5, 1.7);
             let (_, j) = c.project_with_jacobian(&p).unwrap();
-            for i in 0..3 {
-                let h = 1e-6;
-                let mut a = p;
-                let mut b = p;
-                a[i] += h;
-                b[i] -= h;
-                let (pa, pb) = (c.project(&a).unwrap(), c.project(&b).unwrap());
-                for r in 0..2 {
-                    let num = (pa[r] - pb[r]) / (2.0 * h);
-                    assert!(
-                        (num - j[(r, i)]).abs() < 1e-4 * (1.0 + num.abs()),
-                        "{d:?} {r} {i}: {num} vs {}",
-                        j[(r, i)]
-                    );
-                }
-            }
+            let num = crate::fd::jacobian(
+                |x| {
+                    let px = c.project(&Vec3::new(x[0], x[1], x[2])).unwrap();
+                    nalgebra::DVector::from_column_slice(&px)
+                },
+                &nalgebra::DVector::from_column_slice(p.as_slice()),
+            );
+            let ana = nalgebra::DMatrix::from_fn(2, 3, |r, i| j[(r, i)]);
+            crate::fd::assert_close(&ana, &num, crate::fd::POSE, &format!("{d:?}"));
         }
     }
 

@@ -3,6 +3,8 @@
 
 pub mod baseline;
 pub mod camera;
+#[cfg(test)]
+mod fd;
 pub mod fg;
 pub mod physics;
 pub mod tcn;

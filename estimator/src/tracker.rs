@@ -155,7 +155,6 @@ impl Default for ResidualHistogram {
 /// A tracker: fed detections in arrival order, it keeps an estimate of the
 /// ball and its next two landings.
 pub trait Tracker {
-    fn name(&self) -> &'static str;
     /// A new shot starts at `t` (a `/shots` event): end any track, use
     /// `prior` for the spin of the next one.
     fn start_shot(&mut self, t: f64, prior: SpinPrior);
@@ -186,7 +185,4 @@ pub trait Tracker {
     fn camera_residuals(&self) -> &[ResidualHistogram] {
         &[]
     }
-    /// For callers that need the concrete tracker back (e.g. the factor
-    /// graph's recorded tracks).
-    fn as_any_mut(&mut self) -> &mut dyn std::any::Any;
 }

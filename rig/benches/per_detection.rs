@@ -37,16 +37,16 @@ fn load() -> (Vec<ballrig_estimator::camera::Camera>, Vec<Step>) {
             continue;
         }
         steps.push(match d.kind {
-            Kind::Shot { contact_ns, .. } => Step::Shot(contact_ns as f64 * 1e-9),
+            Kind::Shot { contact, .. } => Step::Shot(contact.secs()),
             Kind::Detection {
                 camera,
-                stamp_ns,
+                stamp,
                 u,
                 v,
                 ..
             } => Step::Det(Detection {
                 camera,
-                t: stamp_ns as f64 * 1e-9,
+                t: stamp.secs(),
                 px: [u, v],
             }),
             Kind::Pose { .. } => unreachable!(),

@@ -17,7 +17,7 @@ fn bench(c: &mut Criterion) {
     let contacts: Vec<f64> = truth
         .order
         .iter()
-        .map(|id| (truth.shots[id].contact_ns - truth.epoch_ns) as f64 * 1e-9)
+        .map(|id| truth.shots[id].contact.secs())
         .collect();
     let windows: Vec<_> = contacts
         .iter()

@@ -6,6 +6,7 @@
 pub mod calibrate;
 pub mod cli;
 pub mod datagram;
+pub mod drive;
 pub mod gate;
 pub mod label;
 pub mod replay;
@@ -15,4 +16,5 @@ pub mod scoring;
 pub mod serve;
 pub mod session;
 pub mod sim;
+pub mod tally;
 pub mod truth;

@@ -74,13 +74,49 @@ impl From<&LandingRmse> for LandingBlock {
     }
 }
 
+/// How a replay ran.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// As fast as possible, deterministic.
+    Fast,
+    /// Paced against the clock.
+    Realtime,
+}
+
+impl Mode {
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Fast => "fast",
+            Mode::Realtime => "realtime",
+        }
+    }
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// What a replay was scored against.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TruthKind {
+    /// The session's own truth topics.
+    Session,
+    /// A field recording's flights smoothed in batch, their bounces taken
+    /// as the truth.
+    Hindsight,
+}
+
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Results {
     pub ballrig_results: u32,
     pub session: String,
-    pub estimator: String,
-    pub spin_prior: String,
-    pub mode: String,
+    pub estimator: crate::drive::EstimatorKind,
+    pub spin_prior: crate::drive::SpinPriorMode,
+    pub mode: Mode,
     pub shots: u64,
     pub detections: DetectionCounts,
     pub latency_us: LatencyBlock,
@@ -92,8 +128,7 @@ pub struct Results {
     pub deadline_misses: u64,
     pub landing_rmse_m: LandingBlock,
     pub spin_prior_rmse_hz: Option<f64>,
-    /// `"session"` or `"hindsight"`.
-    pub truth: String,
+    pub truth: TruthKind,
     /// False when the replay was stopped (Ctrl-C, SIGTERM) before the end.
     pub complete: bool,
     /// Tracks reset by a failed solve, with the reason.
@@ -101,7 +136,7 @@ pub struct Results {
     pub track_resets: Vec<String>,
     /// Problems the session reader found (counted, skipped).
     #[serde(default)]
-    pub session_problems: BTreeMap<String, u64>,
+    pub session_problems: BTreeMap<crate::session::ProblemKind, u64>,
     /// Wall time of the replay, s, and its speed against the session.
     #[serde(default)]
     pub wall_s: f64,
@@ -109,7 +144,7 @@ pub struct Results {
     pub speed_x: f64,
     /// With the udp transport: what the field service received.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub serve: Option<crate::serve::ServeCounters>,
+    pub serve: Option<ServeCounters>,
     /// CPU time the hypervisor took from this machine during a real-time
     /// run, ms (Linux /proc/stat): stalls no pacing can avoid.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -143,6 +178,31 @@ pub struct Results {
     /// a full disk), where they are not.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub incomplete: Option<String>,
+}
+
+/// What arrived, by kind of damage.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ServeCounters {
+    pub datagrams: u64,
+    pub valid: u64,
+    pub truncated: u64,
+    pub oversized: u64,
+    pub wrong_magic: u64,
+    pub bad_version: u64,
+    pub bad_checksum: u64,
+    pub unknown_kind: u64,
+    pub unknown_camera: u64,
+    pub predictions_sent: u64,
+    /// Valid detections dropped unprocessed because they were already
+    /// older than the shedding age when read (the service is behind).
+    #[serde(default)]
+    pub shed_stale: u64,
+    /// Datagrams the kernel dropped at this socket (its receive buffer
+    /// full), from /proc/net/udp; `None` (null) where that could not be
+    /// read, or was not (a replay's own socket), never a 0 that was not
+    /// measured.
+    #[serde(default)]
+    pub kernel_drops: Option<u64>,
 }
 
 /// The TCN spin prior's part of a replay.
@@ -317,9 +377,9 @@ impl ReservedResults {
 /// `"complete": false`, and `progress` with what was processed so far.
 pub fn provisional(
     session: &str,
-    estimator: &str,
-    spin_prior: &str,
-    mode: &str,
+    estimator: crate::drive::EstimatorKind,
+    spin_prior: crate::drive::SpinPriorMode,
+    mode: Mode,
     received: u64,
     used: u64,
     session_time_s: f64,

@@ -9,8 +9,13 @@
 //! A shot keeps two f32 errors per detection while it is open, and only its
 //! eight stage values once closed, so memory stays flat over long sessions.
 
-use ballrig_estimator::physics::Vec3;
+use crate::drive::{Event, Kind};
+use crate::truth::SessionTruth;
+use ballrig_estimator::physics::{Vec3, HZ};
+use ballrig_estimator::tracker::Estimate;
+use ballrig_timing::time::SessionTime;
 use serde::Serialize;
+use std::collections::BTreeMap;
 
 /// What the tracker stated after one detection of a shot.
 #[derive(Clone, Copy, Debug, Default)]
@@ -202,6 +207,117 @@ pub fn landing_rmse(shots: &[ShotStages]) -> LandingRmse {
     LandingRmse {
         first: stats(&first),
         second: stats(&second),
+    }
+}
+
+/// Scores a run from its event stream against the truth: each shot's
+/// landing errors after each of its detections, and the spin priors'
+/// errors.
+pub struct Scorer {
+    truth: SessionTruth,
+    /// Per shot, what the tracker stated after each of its detections.
+    open: BTreeMap<u32, ShotScore>,
+    pub scores: Vec<ShotStages>,
+    pub spin_errors_hz: Vec<f64>,
+}
+
+impl Scorer {
+    pub fn new(truth: SessionTruth) -> Self {
+        Self {
+            truth,
+            open: BTreeMap::new(),
+            scores: Vec::new(),
+            spin_errors_hz: Vec::new(),
+        }
+    }
+
+    pub fn on_event(&mut self, e: &Event) {
+        match e {
+            Event::ShotStarted {
+                shot,
+                prior,
+                from_label: true,
+                ..
+            } => self.spin_error(*shot, prior.mean),
+            Event::PriorSet { shot, prior, .. } => {
+                // A shot the TCN gave nothing keeps the zero-mean prior.
+                let used = prior.as_ref().map_or(Vec3::zeros(), |p| p.mean);
+                self.spin_error(*shot, used)
+            }
+            Event::Detection(p) if p.outcome().is_some() => {
+                if let Kind::Detection { stamp, .. } = p.delivery.kind {
+                    self.score(stamp, &p.estimate);
+                }
+            }
+            Event::Finished { .. } => self.finish(),
+            _ => {}
+        }
+    }
+
+    fn spin_error(&mut self, shot: u32, used: Vec3) {
+        if let Some(w) = self.truth.shots.get(&shot).and_then(|s| s.spin) {
+            self.spin_errors_hz.push((used - w).norm() / HZ);
+        }
+    }
+
+    fn score(&mut self, stamp: SessionTime, est: &Option<Estimate>) {
+        let Some((id, bounces)) = self.truth.shot_at(stamp).map(|s| (s.id, s.bounces)) else {
+            return;
+        };
+        let want_path = self.scores.len() + self.open.len() < 6;
+        let st = Stated {
+            first: est.and_then(|e| e.first.map(|l| l.p)),
+            second: est.and_then(|e| e.second.map(|l| l.p)),
+        };
+        if !self.open.contains_key(&id) {
+            // A shot two before this one gets no more detections: close it.
+            while let Some((&old, _)) = self.open.first_key_value() {
+                if old + 1 >= id {
+                    break;
+                }
+                let s = self.open.remove(&old).expect("present");
+                self.scores.push(s.close(self.scores.len() < 4));
+            }
+        }
+        let score = self.open.entry(id).or_insert_with(|| ShotScore {
+            errs: Vec::with_capacity(2048),
+            pos: Vec::with_capacity(2048),
+            truth: bounces,
+            id,
+            track: Vec::new(),
+            true_path: Vec::new(),
+        });
+        if want_path && score.true_path.is_empty() {
+            if let Some(t) = self.truth.shots.get(&id) {
+                score.true_path = t.path.clone();
+            }
+        }
+        if want_path {
+            score.push_position(est.map(|e| e.state.p));
+        }
+        score.push(&st);
+    }
+
+    /// Closes the open shots, in shot order.
+    fn finish(&mut self) {
+        let open = std::mem::take(&mut self.open);
+        for s in open.into_values() {
+            let series = self.scores.len() < 4;
+            self.scores.push(s.close(series));
+        }
+    }
+
+    /// The shots scored against a truth.
+    pub fn scored(&self) -> impl Iterator<Item = &ShotStages> {
+        self.scores.iter().filter(|s| s.has_truth)
+    }
+
+    pub fn spin_prior_rmse_hz(&self) -> Option<f64> {
+        if self.spin_errors_hz.is_empty() {
+            return None;
+        }
+        let n = self.spin_errors_hz.len() as f64;
+        Some((self.spin_errors_hz.iter().map(|e| e * e).sum::<f64>() / n).sqrt())
     }
 }
 

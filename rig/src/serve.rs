@@ -3,38 +3,15 @@
 //! replay's `udp` transport drives exactly this code.
 
 use crate::datagram::{encode_prediction, Datagram, DatagramError, Payload};
-use crate::replay::engine::{Engine, Processed};
-use crate::replay::schedule::{Delivery, Kind};
+use crate::drive::{Delivery, Driver, Event, Kind};
+pub use crate::results::ServeCounters;
+use ballrig_timing::clock::Clock;
 use ballrig_timing::histogram::Latency;
-use ballrig_timing::pinning::monotonic_ns;
+use ballrig_timing::time::{MonoTime, SessionTime, NS_PER_S};
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
-
-/// What arrived, by kind of damage.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct ServeCounters {
-    pub datagrams: u64,
-    pub valid: u64,
-    pub truncated: u64,
-    pub oversized: u64,
-    pub wrong_magic: u64,
-    pub bad_version: u64,
-    pub bad_checksum: u64,
-    pub unknown_kind: u64,
-    pub unknown_camera: u64,
-    pub predictions_sent: u64,
-    /// Valid detections dropped unprocessed because they were already
-    /// older than the shedding age when read (the service is behind).
-    #[serde(default)]
-    pub shed_stale: u64,
-    /// Datagrams the kernel dropped at this socket (its receive buffer
-    /// full), from /proc/net/udp; `None` (null) where that could not be
-    /// read, or was not (a replay's own socket), never a 0 that was not
-    /// measured.
-    #[serde(default)]
-    pub kernel_drops: Option<u64>,
-}
 
 /// The kernel's drop count for a UDP socket (/proc/net/udp, matched by the
 /// socket's inode); `None` where that cannot be read.
@@ -61,7 +38,10 @@ pub fn kernel_drops(socket: &UdpSocket) -> Option<u64> {
 }
 
 pub struct Service {
-    pub engine: Engine,
+    pub driver: Driver,
+    /// CLOCK_MONOTONIC or a clock on the same axis: datagrams carry the
+    /// sender's reading of it (`wire_ns`).
+    clock: Arc<dyn Clock>,
     known: [bool; 256],
     predictions: Option<(UdpSocket, SocketAddr)>,
     /// Subtracted from stamps to get the tracker's time axis (0 when the
@@ -82,7 +62,8 @@ impl Service {
     /// `epoch_ns`: `Some(e)` to subtract e from stamps, `None` to take the
     /// first datagram's stamp (to the second) as the origin.
     pub fn new(
-        engine: Engine,
+        driver: Driver,
+        clock: Arc<dyn Clock>,
         cameras: &[u8],
         predictions: Option<(UdpSocket, SocketAddr)>,
         epoch_ns: Option<i64>,
@@ -92,7 +73,8 @@ impl Service {
             known[c as usize] = true;
         }
         Self {
-            engine,
+            driver,
+            clock,
             known,
             predictions,
             epoch_ns,
@@ -118,13 +100,14 @@ impl Service {
     }
 
     /// Handles one datagram; malformed ones are counted and dropped.
-    pub fn handle(&mut self, bytes: &[u8]) -> Option<(Delivery, Processed, i64)> {
+    /// `emit` sees the driver's events for it.
+    pub fn handle(&mut self, bytes: &[u8], emit: &mut impl FnMut(Event)) {
         self.counters.datagrams += 1;
         let d = match Datagram::decode(bytes) {
             Ok(d) => d,
             Err(e) => {
                 self.count(e);
-                return None;
+                return;
             }
         };
         let stamp = match d.payload {
@@ -133,20 +116,20 @@ impl Service {
         };
         let epoch = *self
             .epoch_ns
-            .get_or_insert(stamp.div_euclid(1_000_000_000) * 1_000_000_000);
+            .get_or_insert(stamp.div_euclid(NS_PER_S) * NS_PER_S);
         // A detection from an unknown camera is counted as that before any
         // shedding, so the counts by kind hold when the service is behind.
         if let Payload::Detection { camera, .. } = d.payload {
             if !self.known[camera as usize] {
                 self.counters.unknown_camera += 1;
-                return None;
+                return;
             }
         }
         if let (Some(limit), Payload::Detection { .. }) = (self.shed_after_ns, d.payload) {
-            if d.wire_ns > 0 && monotonic_ns() - d.wire_ns > limit {
+            if d.wire_ns > 0 && self.clock.now() - MonoTime(d.wire_ns) > limit {
                 self.counters.valid += 1;
                 self.counters.shed_stale += 1;
-                return None;
+                return;
             }
         }
         let kind = match d.payload {
@@ -159,14 +142,14 @@ impl Service {
                 ..
             } => Kind::Detection {
                 camera,
-                stamp_ns: stamp_ns - epoch,
+                stamp: SessionTime::of_stamp(stamp_ns, epoch),
                 frame,
                 u,
                 v,
             },
             Payload::Shot { id, contact_ns } => Kind::Shot {
                 id,
-                contact_ns: contact_ns - epoch,
+                contact: SessionTime::of_stamp(contact_ns, epoch),
             },
             Payload::Pose {
                 camera,
@@ -176,7 +159,7 @@ impl Service {
             } => Kind::Pose {
                 camera,
                 sample: ballrig_estimator::tcn::PoseSample {
-                    t: (stamp_ns - epoch) as f64 * 1e-9,
+                    t: SessionTime::of_stamp(stamp_ns, epoch).secs(),
                     track,
                     kp,
                 },
@@ -185,30 +168,40 @@ impl Service {
         self.counters.valid += 1;
         let delivery = Delivery {
             seq: d.seq,
-            send_ns: 0,
-            arrival_ns: 0,
+            send: SessionTime(0),
+            arrival: SessionTime(0),
             copy: d.copy,
             kind,
         };
-        let t0 = monotonic_ns();
-        let p = self.engine.handle(&delivery);
-        let t1 = monotonic_ns();
-        if p.outcome.is_some() {
-            self.compute.record(t1 - t0);
-            if d.wire_ns > 0 {
-                let e2e = t1 - d.wire_ns;
-                self.end_to_end.record(e2e);
-                if e2e > self.budget_ns {
-                    self.deadline_misses += 1;
+        let Self {
+            driver,
+            clock,
+            predictions,
+            counters,
+            compute,
+            end_to_end,
+            budget_ns,
+            deadline_misses,
+            ..
+        } = self;
+        driver.handle(&delivery, &mut |e| {
+            if let Some(p) = e.fed() {
+                compute.record(p.compute_ns);
+                if d.wire_ns > 0 {
+                    let e2e = clock.now() - MonoTime(d.wire_ns);
+                    end_to_end.record(e2e);
+                    if e2e > *budget_ns {
+                        *deadline_misses += 1;
+                    }
+                }
+                if let (Some((sock, to)), Some(est)) = (&predictions, p.estimate) {
+                    if sock.send_to(&encode_prediction(d.seq, &est), to).is_ok() {
+                        counters.predictions_sent += 1;
+                    }
                 }
             }
-            if let (Some((sock, to)), Some(est)) = (&self.predictions, p.estimate) {
-                if sock.send_to(&encode_prediction(d.seq, &est), to).is_ok() {
-                    self.counters.predictions_sent += 1;
-                }
-            }
-        }
-        Some((delivery, p, t1 - t0))
+            emit(e)
+        });
     }
 }
 
@@ -219,20 +212,18 @@ pub fn run(
     service: &mut Service,
     stop: &AtomicBool,
     done: &AtomicBool,
-    mut on_processed: impl FnMut(&Delivery, &Processed, i64),
+    mut on_event: impl FnMut(Event),
 ) -> std::io::Result<()> {
     socket.set_read_timeout(Some(Duration::from_millis(2)))?;
     let mut buf = [0u8; 2048];
-    let mut idle_since: Option<i64> = None;
+    let mut idle_since: Option<MonoTime> = None;
     while !stop.load(Ordering::Relaxed) {
         match socket.recv(&mut buf) {
             Ok(n) => {
                 idle_since = None;
-                if let Some((d, p, c)) = service.handle(&buf[..n]) {
-                    on_processed(&d, &p, c);
-                    // Deferred work, once the prediction is sent.
-                    service.engine.idle();
-                }
+                service.handle(&buf[..n], &mut on_event);
+                // Deferred work, once the prediction is sent.
+                service.driver.idle();
             }
             Err(e)
                 if matches!(
@@ -244,7 +235,7 @@ pub fn run(
                 ) =>
             {
                 if done.load(Ordering::Acquire) {
-                    let now = monotonic_ns();
+                    let now = service.clock.now();
                     let since = *idle_since.get_or_insert(now);
                     if now - since > 50_000_000 {
                         break;
@@ -255,4 +246,61 @@ pub fn run(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::drive::{SpinPriorMode, SpinPriors};
+    use ballrig_timing::clock::Manual;
+
+    fn service(clock: Arc<Manual>) -> Service {
+        let f = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap");
+        let cams = crate::replay::read_cameras(&f).unwrap();
+        let ids: Vec<u8> = cams.iter().map(|c| c.id).collect();
+        let tracker: Box<dyn ballrig_estimator::tracker::Tracker + Send> =
+            Box::new(ballrig_estimator::baseline::ekf(&cams, Default::default()));
+        let driver = Driver::new(
+            tracker,
+            SpinPriors::new(SpinPriorMode::None, Default::default()),
+            clock.clone(),
+        );
+        Service::new(driver, clock, &ids, None, Some(0))
+    }
+
+    fn detection(seq: u64, wire_ns: i64) -> crate::datagram::Encoded {
+        Datagram {
+            seq,
+            wire_ns,
+            copy: 0,
+            payload: Payload::Detection {
+                camera: 1,
+                stamp_ns: seq as i64 * 7_000_000,
+                frame: seq as u32,
+                u: 700.0,
+                v: 400.0,
+                radius: 0.0,
+                confidence: 1.0,
+            },
+        }
+        .encode()
+    }
+
+    #[test]
+    fn shedding_and_latency_go_by_the_services_clock() {
+        let clock = Arc::new(Manual::default());
+        clock.set(10_000_000_000);
+        let mut s = service(clock.clone());
+        s.shed_after_ns = Some(50_000_000);
+        let mut fed = 0;
+        let mut count = |e: Event| fed += e.fed().is_some() as u32;
+        // 60 ms old by the service's clock: shed; 40 ms: processed, its
+        // end-to-end time what that clock says.
+        s.handle(&detection(1, 9_940_000_000), &mut count);
+        s.handle(&detection(2, 9_960_000_000), &mut count);
+        assert_eq!((s.counters.valid, s.counters.shed_stale, fed), (2, 1, 1));
+        let e2e = s.end_to_end.percentiles().expect("one recorded");
+        assert!((e2e.max - 40_000.0).abs() < 40.0, "{e2e:?} us");
+        assert_eq!(s.deadline_misses, 1, "40 ms is beyond the 5 ms budget");
+    }
 }

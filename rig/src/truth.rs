@@ -4,20 +4,21 @@
 
 use crate::session::{Payload, SessionReader};
 use ballrig_estimator::physics::Vec3;
+use ballrig_timing::time::SessionTime;
 use std::collections::BTreeMap;
 use std::path::Path;
 
 #[derive(Clone, Debug, Default)]
 pub struct ShotTruth {
     pub id: u32,
-    /// Contact time, ns (session clock).
-    pub contact_ns: i64,
+    /// Contact time.
+    pub contact: SessionTime,
     pub hitter: String,
     pub spin: Option<Vec3>,
     /// First and second bounce (ball centre at contact).
     pub bounces: [Option<Vec3>; 2],
-    /// Last /truth/ball stamp of the shot, ns.
-    pub end_ns: Option<i64>,
+    /// Last /truth/ball stamp of the shot.
+    pub end: Option<SessionTime>,
     /// The true path, one point per 20 ms (for the report's side view).
     pub path: Vec<[f64; 3]>,
 }
@@ -34,11 +35,28 @@ pub struct SessionTruth {
 impl SessionTruth {
     pub fn read(path: &Path) -> anyhow::Result<Self> {
         let mut r = SessionReader::open(path)?;
+        Ok(Self::collect(&mut r, |_| {}))
+    }
+
+    /// Reads `r` to its end; `at_first_detection` sees the reader once the
+    /// first detection is read (the calibration is in by then).
+    pub fn collect(
+        r: &mut SessionReader,
+        mut at_first_detection: impl FnMut(&SessionReader),
+    ) -> Self {
         let mut t = SessionTruth {
             epoch_ns: i64::MAX,
             ..Default::default()
         };
+        let mut first = true;
+        // Stamps as recorded until the epoch (the first log time) is known.
+        let mut contact: BTreeMap<u32, i64> = BTreeMap::new();
+        let mut end: BTreeMap<u32, i64> = BTreeMap::new();
         while let Some(rec) = r.next() {
+            if first && matches!(rec.payload, Payload::Detection { .. }) {
+                first = false;
+                at_first_detection(r);
+            }
             t.epoch_ns = t
                 .epoch_ns
                 .min(i64::try_from(rec.log_time).unwrap_or(i64::MAX));
@@ -46,15 +64,13 @@ impl SessionTruth {
                 Payload::Shot(s) => {
                     let e = t.shots.entry(s.shot_id).or_default();
                     e.id = s.shot_id;
-                    e.contact_ns = s.header.stamp_ns;
+                    contact.insert(s.shot_id, s.header.stamp_ns);
                     e.hitter = s.hitter;
                 }
                 Payload::TruthSpin(s) => {
                     let e = t.shots.entry(s.shot_id).or_default();
                     e.id = s.shot_id;
-                    if e.contact_ns == 0 {
-                        e.contact_ns = s.header.stamp_ns;
-                    }
+                    contact.entry(s.shot_id).or_insert(s.header.stamp_ns);
                     e.spin = Some(Vec3::from(s.spin));
                 }
                 Payload::TruthBounce(b) => {
@@ -65,15 +81,13 @@ impl SessionTruth {
                 }
                 Payload::TruthBall(b) => {
                     let e = t.shots.entry(b.shot_id).or_default();
-                    let due =
-                        (b.header.stamp_ns - e.contact_ns) / 20_000_000 >= e.path.len() as i64;
+                    let c = contact.get(&b.shot_id).copied().unwrap_or(0);
+                    let due = (b.header.stamp_ns - c) / 20_000_000 >= e.path.len() as i64;
                     if due && e.path.len() < 400 {
                         e.path.push(b.position);
                     }
-                    e.end_ns = Some(
-                        e.end_ns
-                            .map_or(b.header.stamp_ns, |x| x.max(b.header.stamp_ns)),
-                    );
+                    let last = end.entry(b.shot_id).or_insert(b.header.stamp_ns);
+                    *last = (*last).max(b.header.stamp_ns);
                 }
                 _ => {}
             }
@@ -81,10 +95,16 @@ impl SessionTruth {
         if t.epoch_ns == i64::MAX {
             t.epoch_ns = 0;
         }
-        let mut order: Vec<(i64, u32)> = t.shots.values().map(|s| (s.contact_ns, s.id)).collect();
+        for (id, s) in t.shots.iter_mut() {
+            let at = |ns: i64| SessionTime::of_stamp(ns, t.epoch_ns);
+            s.contact = at(contact.get(id).copied().unwrap_or(0));
+            s.end = end.get(id).map(|&ns| at(ns));
+        }
+        let mut order: Vec<(SessionTime, u32)> =
+            t.shots.values().map(|s| (s.contact, s.id)).collect();
         order.sort();
         t.order = order.into_iter().map(|(_, id)| id).collect();
-        Ok(t)
+        t
     }
 
     /// Whether the session has bounce truth to score against.
@@ -94,22 +114,17 @@ impl SessionTruth {
             .any(|s| s.bounces.iter().any(|b| b.is_some()))
     }
 
-    /// Seconds on the replay's time axis.
-    pub fn secs(&self, ns: i64) -> f64 {
-        (ns - self.epoch_ns) as f64 * 1e-9
-    }
-
-    /// The shot whose flight contains time `ns` (contact to last truth).
-    pub fn shot_at(&self, ns: i64) -> Option<&ShotTruth> {
-        // The last shot with contact <= ns.
+    /// The shot whose flight contains time `t` (contact to last truth).
+    pub fn shot_at(&self, t: SessionTime) -> Option<&ShotTruth> {
+        // The last shot with contact <= t.
         let id = self
             .order
             .iter()
             .rev()
-            .find(|id| self.shots[id].contact_ns <= ns)?;
+            .find(|id| self.shots[id].contact <= t)?;
         let s = &self.shots[id];
-        match s.end_ns {
-            Some(end) if ns > end => None,
+        match s.end {
+            Some(end) if t > end => None,
             _ => Some(s),
         }
     }

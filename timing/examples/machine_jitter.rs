@@ -14,6 +14,7 @@ use ballrig_timing::clock::{Clock, Monotonic};
 use ballrig_timing::histogram::Latency;
 use ballrig_timing::pacing::{OsSleeper, Pacer};
 use ballrig_timing::pinning::{pin_current, set_fifo_priority, steal_ms};
+use ballrig_timing::time::ns;
 
 fn main() {
     let mut args = std::env::args().skip(1);
@@ -26,10 +27,10 @@ fn main() {
     let clock = Monotonic::new();
     let pacer = Pacer::new(&clock, OsSleeper);
     let period = 1_190_000i64;
-    let n = (secs * 1e9 / period as f64) as i64;
+    let n = ns(secs) / period;
     let mut late = Latency::new();
     let s0 = steal_ms();
-    let t0 = clock.now_ns() + 10_000_000;
+    let t0 = clock.now() + 10_000_000;
     for k in 0..n {
         let deadline = t0 + k * period;
         if let Some(now) = pacer.wait_until(deadline, &|| false) {
@@ -40,10 +41,10 @@ fn main() {
 
     let mut gaps = Latency::new();
     let s0 = steal_ms();
-    let end = clock.now_ns() + (secs * 1e9) as i64;
-    let mut last = clock.now_ns();
+    let end = clock.now() + ns(secs);
+    let mut last = clock.now();
     while last < end {
-        let now = clock.now_ns();
+        let now = clock.now();
         gaps.record(now - last);
         last = now;
     }

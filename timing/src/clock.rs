@@ -1,11 +1,12 @@
 //! Monotonic clocks: the real one, and a manual one for tests.
 
+use crate::time::MonoTime;
 use std::sync::atomic::{AtomicI64, Ordering};
 use std::time::Instant;
 
-/// Nanoseconds on a monotonic axis.
+/// A monotonic clock.
 pub trait Clock: Send + Sync {
-    fn now_ns(&self) -> i64;
+    fn now(&self) -> MonoTime;
 }
 
 /// The machine's monotonic clock, from an origin.
@@ -28,8 +29,8 @@ impl Default for Monotonic {
 }
 
 impl Clock for Monotonic {
-    fn now_ns(&self) -> i64 {
-        self.origin.elapsed().as_nanos() as i64
+    fn now(&self) -> MonoTime {
+        MonoTime(self.origin.elapsed().as_nanos() as i64)
     }
 }
 
@@ -49,7 +50,17 @@ impl Manual {
 }
 
 impl Clock for Manual {
-    fn now_ns(&self) -> i64 {
-        self.now.load(Ordering::SeqCst)
+    fn now(&self) -> MonoTime {
+        MonoTime(self.now.load(Ordering::SeqCst))
+    }
+}
+
+/// CLOCK_MONOTONIC itself: the same axis in every process on the machine,
+/// so a reading sent in a datagram means the same to its receiver.
+pub struct SystemMonotonic;
+
+impl Clock for SystemMonotonic {
+    fn now(&self) -> MonoTime {
+        MonoTime(crate::pinning::monotonic_ns())
     }
 }

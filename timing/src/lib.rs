@@ -1,5 +1,5 @@
-//! Time for the rig: clocks (real and injected), pacing against absolute
-//! deadlines, a lock-free queue between the replayer's core and the
+//! Time for the rig: session and monotonic time as types (`time`), clocks
+//! (real and injected), pacing against absolute deadlines, a lock-free queue between the replayer's core and the
 //! tracker's, core pinning, and latency histograms.
 //!
 //! Logic never reads the clock itself: it is handed a [`clock::Clock`] (and
@@ -11,3 +11,4 @@ pub mod histogram;
 pub mod pacing;
 pub mod pinning;
 pub mod spsc;
+pub mod time;

@@ -4,6 +4,7 @@
 //! the last send", so errors do not accumulate over a session.
 
 use crate::clock::Clock;
+use crate::time::MonoTime;
 
 /// How the pacer gives up the CPU.
 pub trait Sleeper {
@@ -43,19 +44,19 @@ impl<'a, C: Clock + ?Sized, S: Sleeper> Pacer<'a, C, S> {
         }
     }
 
-    /// Returns once the clock reads at least `deadline_ns`, with the time it
+    /// Returns once the clock reads at least `deadline`, with the time it
     /// read then. `stop` is polled while waiting; when it says so the wait
     /// ends early (returns None).
-    pub fn wait_until(&self, deadline_ns: i64, stop: &dyn Fn() -> bool) -> Option<i64> {
+    pub fn wait_until(&self, deadline: MonoTime, stop: &dyn Fn() -> bool) -> Option<MonoTime> {
         loop {
-            let now = self.clock.now_ns();
-            if now >= deadline_ns {
+            let now = self.clock.now();
+            if now >= deadline {
                 return Some(now);
             }
             if stop() {
                 return None;
             }
-            let left = deadline_ns - now;
+            let left = deadline - now;
             if left > self.spin_ns {
                 // Sleep in slices of at most 20 ms so a stop is noticed.
                 self.sleeper.sleep_ns((left - self.spin_ns).min(20_000_000));
@@ -98,8 +99,8 @@ mod tests {
             calls: RefCell::new(Vec::new()),
         };
         let p = Pacer::new(&clock, &fake);
-        let at = p.wait_until(6_000_000, &|| false).unwrap();
-        assert_eq!(at, 6_000_000);
+        let at = p.wait_until(MonoTime(6_000_000), &|| false).unwrap();
+        assert_eq!(at, MonoTime(6_000_000));
         let calls = fake.calls.borrow();
         assert_eq!(calls[0], ('s', 5_000_000 - 1_000_000));
         assert!(calls[1..].iter().all(|c| c.0 == 'p'));
@@ -115,9 +116,9 @@ mod tests {
             calls: RefCell::new(Vec::new()),
         };
         let p = Pacer::new(&clock, &fake);
-        assert_eq!(p.wait_until(5, &|| false), Some(10));
+        assert_eq!(p.wait_until(MonoTime(5), &|| false), Some(MonoTime(10)));
         assert!(fake.calls.borrow().is_empty());
-        p.wait_until(100_000_000, &|| false).unwrap();
+        p.wait_until(MonoTime(100_000_000), &|| false).unwrap();
         assert!(fake.calls.borrow().iter().all(|c| c.1 <= 20_000_000));
     }
 
@@ -130,7 +131,8 @@ mod tests {
         };
         let p = Pacer::new(&clock, &fake);
         assert_eq!(
-            p.wait_until(1_000_000_000, &|| clock.now_ns() > 50_000_000),
+            p.wait_until(MonoTime(1_000_000_000), &|| clock.now()
+                > MonoTime(50_000_000)),
             None
         );
     }

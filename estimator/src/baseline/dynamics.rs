@@ -1,20 +1,20 @@
 //! The filters' motion models on the shared physics: ballistic [p, v]
 //! (gravity and drag, no spin: the EKF) and [p, v, w] with Magnus lift and
-//! the paper's spin-coupled bounce (the AEKF). Both integrate with RK4 and
-//! linearise with F = I + A dt + (A dt)^2 / 2, which is ample for the few ms
-//! between measurements.
+//! the paper's spin-coupled bounce (the AEKF). Both move the state with the
+//! physics' RK4 step and court crossing and linearise with
+//! F = I + A dt + (A dt)^2 / 2, which is ample for the few ms between
+//! measurements.
 
-use crate::fg::factors::bounce::time_to_contact;
 use crate::physics::{
-    acceleration, acceleration_jacobians, bounce_jacobians, BallParams, BallState, BounceModel,
-    Mat3, Vec3,
+    acceleration_jacobians, bounce_jacobians, crosses_court, rk4_step, time_to_contact, BallParams,
+    BallState, BounceModel, Mat3, Vec3,
 };
 use nalgebra::{SMatrix, SVector};
 
 pub trait Dynamics<const N: usize> {
     fn params(&self) -> &BallParams;
-    /// Time derivative and its Jacobian A.
-    fn derivative(&self, x: &SVector<f64, N>) -> (SVector<f64, N>, SMatrix<f64, N, N>);
+    /// The Jacobian A of the state's time derivative.
+    fn jacobian(&self, x: &SVector<f64, N>) -> SMatrix<f64, N, N>;
     /// The state just after a bounce, and its Jacobian.
     fn bounce(&self, x: &SVector<f64, N>) -> (SVector<f64, N>, SMatrix<f64, N, N>);
     /// Process noise over dt.
@@ -55,17 +55,13 @@ impl Dynamics<6> for Ballistic {
     fn params(&self) -> &BallParams {
         &self.params
     }
-    fn derivative(&self, x: &SVector<f64, 6>) -> (SVector<f64, 6>, SMatrix<f64, 6, 6>) {
+    fn jacobian(&self, x: &SVector<f64, 6>) -> SMatrix<f64, 6, 6> {
         let (_, v) = pv(x);
-        let a = acceleration(&v, &Vec3::zeros(), &self.params);
         let j = acceleration_jacobians(&v, &Vec3::zeros(), &self.params);
-        let mut d = SVector::<f64, 6>::zeros();
-        d.fixed_rows_mut::<3>(0).copy_from(&v);
-        d.fixed_rows_mut::<3>(3).copy_from(&a);
         let mut am = SMatrix::<f64, 6, 6>::zeros();
         am.fixed_view_mut::<3, 3>(0, 3).copy_from(&Mat3::identity());
         am.fixed_view_mut::<3, 3>(3, 3).copy_from(&j.d_v);
-        (d, am)
+        am
     }
     fn bounce(&self, x: &SVector<f64, 6>) -> (SVector<f64, 6>, SMatrix<f64, 6, 6>) {
         let e = self.restitution;
@@ -104,19 +100,15 @@ impl Dynamics<9> for Spinning {
     fn params(&self) -> &BallParams {
         &self.params
     }
-    fn derivative(&self, x: &SVector<f64, 9>) -> (SVector<f64, 9>, SMatrix<f64, 9, 9>) {
+    fn jacobian(&self, x: &SVector<f64, 9>) -> SMatrix<f64, 9, 9> {
         let (_, v) = pv(x);
         let w: Vec3 = x.fixed_rows::<3>(6).into_owned();
-        let a = acceleration(&v, &w, &self.params);
         let j = acceleration_jacobians(&v, &w, &self.params);
-        let mut d = SVector::<f64, 9>::zeros();
-        d.fixed_rows_mut::<3>(0).copy_from(&v);
-        d.fixed_rows_mut::<3>(3).copy_from(&a);
         let mut am = SMatrix::<f64, 9, 9>::zeros();
         am.fixed_view_mut::<3, 3>(0, 3).copy_from(&Mat3::identity());
         am.fixed_view_mut::<3, 3>(3, 3).copy_from(&j.d_v);
         am.fixed_view_mut::<3, 3>(3, 6).copy_from(&j.d_w);
-        (d, am)
+        am
     }
     fn bounce(&self, x: &SVector<f64, 9>) -> (SVector<f64, 9>, SMatrix<f64, 9, 9>) {
         let b = bounce_jacobians(&self.params);
@@ -148,18 +140,21 @@ impl Dynamics<9> for Spinning {
     }
 }
 
+/// One RK4 step of the physics (the spin, if the state has one, is
+/// constant in flight) and its linearisation at the start.
 fn step<const N: usize, D: Dynamics<N>>(
     d: &D,
     x: &SVector<f64, N>,
     h: f64,
 ) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
-    let (k1, a) = d.derivative(x);
-    let (k2, _) = d.derivative(&(x + k1 * (h / 2.0)));
-    let (k3, _) = d.derivative(&(x + k2 * (h / 2.0)));
-    let (k4, _) = d.derivative(&(x + k3 * h));
-    let ah = a * h;
+    let b = d.ball(x);
+    let (p1, v1) = rk4_step(&b.p, &b.v, &b.w, h, d.params());
+    let mut x1 = *x;
+    x1.fixed_rows_mut::<3>(0).copy_from(&p1);
+    x1.fixed_rows_mut::<3>(3).copy_from(&v1);
+    let ah = d.jacobian(x) * h;
     let f = SMatrix::<f64, N, N>::identity() + ah + ah * ah * 0.5;
-    (x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0), f)
+    (x1, f)
 }
 
 /// Moves a state forward by dt, bouncing on the way if it crosses the
@@ -170,8 +165,8 @@ pub fn propagate<const N: usize, D: Dynamics<N>>(
     dt: f64,
 ) -> (SVector<f64, N>, SMatrix<f64, N, N>, Option<(f64, Vec3)>) {
     let (x1, f1) = step(d, x, dt);
-    let contact = d.params().contact_z();
-    if dt > 0.0 && x1[2] < contact && x[5] < 0.0 {
+    if crosses_court(x1[2], x[5], dt, d.params()) {
+        let contact = d.params().contact_z();
         let (l, v) = pv(x);
         let tau = time_to_contact(&l, &v, dt, d.params());
         let (xc, fa) = step(d, x, tau);

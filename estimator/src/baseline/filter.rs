@@ -76,7 +76,6 @@ const HOLD_CAP: usize = 32;
 const INIT_CAP: usize = 32;
 
 pub struct Filter<const N: usize, D: Dynamics<N>> {
-    name: &'static str,
     pub d: D,
     pub cfg: FilterConfig,
     cams: Vec<Option<Camera>>,
@@ -103,10 +102,9 @@ pub struct Filter<const N: usize, D: Dynamics<N>> {
 }
 
 impl<const N: usize, D: Dynamics<N>> Filter<N, D> {
-    pub fn new(name: &'static str, d: D, cameras: &[Camera], cfg: FilterConfig) -> Self {
+    pub fn new(d: D, cameras: &[Camera], cfg: FilterConfig) -> Self {
         let cams = crate::camera::by_id(cameras);
         Self {
-            name,
             d,
             cfg,
             cams,
@@ -284,13 +282,11 @@ impl<const N: usize, D: Dynamics<N>> Filter<N, D> {
                 r = pt.cov * alpha_r + rh * (1.0 - alpha_r);
             }
         }
-        let before = (self.x, self.p);
         let ok = self.apply(pt.p, zp, h, r, self.cfg.gate_point);
         if ok && self.tracking && self.cfg.adaptive.is_some() {
             let eps = pt.p - self.x.fixed_rows::<3>(0);
             self.r_hat = Some(eps * eps.transpose() + h * self.p * h.transpose());
         }
-        let _ = before;
         ok
     }
 
@@ -391,10 +387,6 @@ impl<const N: usize, D: Dynamics<N>> Filter<N, D> {
 }
 
 impl<const N: usize, D: Dynamics<N> + Send + 'static> Tracker for Filter<N, D> {
-    fn name(&self) -> &'static str {
-        self.name
-    }
-
     fn start_shot(&mut self, t: f64, prior: SpinPrior) {
         self.end_track(None, None);
         self.shot_start = t;
@@ -431,10 +423,6 @@ impl<const N: usize, D: Dynamics<N> + Send + 'static> Tracker for Filter<N, D> {
 
     fn take_reset_reason(&mut self) -> Option<&'static str> {
         self.reason.take()
-    }
-
-    fn as_any_mut(&mut self) -> &mut dyn std::any::Any {
-        self
     }
 }
 

@@ -25,7 +25,7 @@ pub fn ekf(cameras: &[Camera], cfg: FilterConfig) -> Ekf {
         restitution: ESTHER_RESTITUTION,
         accel_sigma: 6.0,
     };
-    Filter::new("ekf", d, cameras, cfg)
+    Filter::new(d, cameras, cfg)
 }
 
 /// The AEKF, with ESTHER's forgetting factors alpha_R 0.2, alpha_Q 0.75.
@@ -39,5 +39,5 @@ pub fn aekf(cameras: &[Camera], cfg: FilterConfig) -> Aekf {
         adaptive: cfg.adaptive.or(Some((0.2, 0.75))),
         ..cfg
     };
-    Filter::new("aekf", d, cameras, cfg)
+    Filter::new(d, cameras, cfg)
 }

@@ -52,9 +52,13 @@ mod tests {
     fn weights_are_the_loss_derivative_over_s() {
         for k in [Kernel::None, Kernel::Huber(2.5), Kernel::Cauchy(3.0)] {
             for s in [0.1, 1.0, 2.4, 2.6, 5.0, 40.0] {
-                let h = 1e-6;
-                let d = (k.loss(s + h) - k.loss(s - h)) / (2.0 * h);
-                assert!((d / s - k.weight(s)).abs() < 1e-6, "{k:?} at {s}");
+                let x = nalgebra::DVector::from_element(1, s);
+                let d =
+                    crate::fd::jacobian(|x| nalgebra::DVector::from_element(1, k.loss(x[0])), &x);
+                assert!(
+                    (d[(0, 0)] / s - k.weight(s)).abs() < crate::fd::SMOOTH,
+                    "{k:?} at {s}"
+                );
             }
         }
     }

@@ -6,13 +6,14 @@
 //! out-of-order arrivals within the reorder window are used, not dropped.
 
 use super::arrow::{Arrow, Mat6, Vec6, NB, NL};
-use super::factors::bounce::time_to_contact;
 use super::fold::fold_motion;
 use super::system::{
     build, build_first, projection_normal, stack, Context, Model, Node, Prior, Spins,
 };
 use crate::camera::Camera;
-use crate::physics::{acceleration, bounce, BallParams, Mat3, Vec3};
+use crate::physics::{
+    acceleration, bounce, crosses_court, rk4_step, time_to_contact, BallParams, Mat3, Vec3,
+};
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
 
@@ -39,27 +40,14 @@ impl SolveError {
 pub fn propagate(x: &Vec6, w: &Vec3, dt: f64, params: &BallParams) -> (Vec6, Option<Vec3>) {
     let l = x.fixed_rows::<3>(0).into_owned();
     let v = x.fixed_rows::<3>(3).into_owned();
-    let step = |v: &Vec3, h: f64| {
-        let a1 = acceleration(v, w, params);
-        let v2 = v + a1 * (h / 2.0);
-        let a2 = acceleration(&v2, w, params);
-        let v3 = v + a2 * (h / 2.0);
-        let a3 = acceleration(&v3, w, params);
-        let v4 = v + a3 * h;
-        let a4 = acceleration(&v4, w, params);
-        (
-            (v + 2.0 * v2 + 2.0 * v3 + v4) * (h / 6.0),
-            (a1 + 2.0 * a2 + 2.0 * a3 + a4) * (h / 6.0),
-        )
-    };
-    let (dl, dv) = step(&v, dt);
-    let (l1, v1) = (l + dl, v + dv);
+    let (l1, v1) = rk4_step(&l, &v, w, dt, params);
     let mut out = Vec6::zeros();
-    if dt > 0.0 && l1.z < params.contact_z() && v.z < 0.0 {
+    if crosses_court(l1.z, v.z, dt, params) {
+        // To the contact, the bounce, then straight on for the rest of the
+        // step (a few ms: the bounce factor relates the states the same way).
         let tau = time_to_contact(&l, &v, dt, params);
-        let (dl, dv) = step(&v, tau);
-        let (vb, wb) = bounce(&(v + dv), w, params);
-        let lc = l + dl;
+        let (lc, vc) = rk4_step(&l, &v, w, tau, params);
+        let (vb, wb) = bounce(&vc, w, params);
         out.fixed_rows_mut::<3>(0)
             .copy_from(&(lc + vb * (dt - tau)));
         out.fixed_rows_mut::<3>(3).copy_from(&vb);

@@ -267,7 +267,7 @@ pub fn add_bounce(ar: &mut Arrow, i: usize, n0: &Node, n1: &Node, w: &Spins, m: 
     let s = n0.seg as usize;
     let dt = (n1.t - n0.t).max(0.0);
     let (l0, v0, l1, v1) = (n0.l(), n0.v(), n1.l(), n1.v());
-    let tau1 = bounce::time_to_contact(&l0, &v0, dt, &m.params);
+    let tau1 = crate::physics::time_to_contact(&l0, &v0, dt, &m.params);
     let tau2 = dt - tau1;
     let b = bounce::residual(&l0, &v0, &w[s], &l1, &v1, &w[s + 1], tau1, tau2, &m.params);
     let id = Mat3::identity();

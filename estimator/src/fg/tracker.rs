@@ -145,11 +145,6 @@ impl FgTracker {
         self.tracking
     }
 
-    /// The smoother (read-only), for diagnostics.
-    pub fn smoother(&self) -> &Smoother {
-        &self.sm
-    }
-
     fn end_track(&mut self, reason: Option<&'static str>) {
         self.refold_due = false;
         if self.tracking && self.cfg.record_history {
@@ -353,10 +348,6 @@ impl FgTracker {
 }
 
 impl Tracker for FgTracker {
-    fn name(&self) -> &'static str {
-        "fg"
-    }
-
     fn start_shot(&mut self, t: f64, prior: SpinPrior) {
         self.end_track(None);
         self.shot_start = t;
@@ -450,9 +441,5 @@ impl Tracker for FgTracker {
 
     fn camera_residuals(&self) -> &[crate::tracker::ResidualHistogram] {
         &self.residuals
-    }
-
-    fn as_any_mut(&mut self) -> &mut dyn std::any::Any {
-        self
     }
 }

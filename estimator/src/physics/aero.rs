@@ -79,7 +79,7 @@ pub fn acceleration_jacobians(v: &Vec3, w: &Vec3, params: &BallParams) -> AeroJa
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::physics::test_util::{assert_mat_close, numeric_jacobian};
+    use crate::fd::{assert_close3, jacobian3, SMOOTH};
 
     fn cases() -> Vec<(Vec3, Vec3)> {
         vec![
@@ -95,10 +95,10 @@ mod tests {
         let p = BallParams::default();
         for (v, w) in cases() {
             let j = acceleration_jacobians(&v, &w, &p);
-            let nv = numeric_jacobian(|x| acceleration(x, &w, &p), &v);
-            let nw = numeric_jacobian(|x| acceleration(&v, x, &p), &w);
-            assert_mat_close(&j.d_v, &nv, 1e-6, "d a / d V");
-            assert_mat_close(&j.d_w, &nw, 1e-6, "d a / d W");
+            let nv = jacobian3(|x| acceleration(x, &w, &p), &v);
+            let nw = jacobian3(|x| acceleration(&v, x, &p), &w);
+            assert_close3(&j.d_v, &nv, SMOOTH, "d a / d V");
+            assert_close3(&j.d_w, &nw, SMOOTH, "d a / d W");
         }
     }
 

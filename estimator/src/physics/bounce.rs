@@ -47,7 +47,7 @@ pub fn bounce_jacobians(params: &BallParams) -> BounceJacobians {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::physics::test_util::{assert_mat_close, numeric_jacobian};
+    use crate::fd::{assert_close3, jacobian3, SMOOTH};
 
     #[test]
     fn matches_the_paper_component_by_component() {
@@ -75,16 +75,13 @@ mod tests {
         let w = Vec3::new(-20.0, 150.0, 60.0);
         let j = bounce_jacobians(&p);
         let fd = |f: &dyn Fn(&Vec3, &Vec3) -> Vec3| {
-            (
-                numeric_jacobian(|x| f(x, &w), &v),
-                numeric_jacobian(|x| f(&v, x), &w),
-            )
+            (jacobian3(|x| f(x, &w), &v), jacobian3(|x| f(&v, x), &w))
         };
         let (vv, vw) = fd(&|v, w| bounce(v, w, &p).0);
         let (wv, ww) = fd(&|v, w| bounce(v, w, &p).1);
-        assert_mat_close(&j.dv_dv, &vv, 1e-6, "dV'/dV");
-        assert_mat_close(&j.dv_dw, &vw, 1e-6, "dV'/dW");
-        assert_mat_close(&j.dw_dv, &wv, 1e-6, "dW'/dV");
-        assert_mat_close(&j.dw_dw, &ww, 1e-6, "dW'/dW");
+        assert_close3(&j.dv_dv, &vv, SMOOTH, "dV'/dV");
+        assert_close3(&j.dv_dw, &vw, SMOOTH, "dV'/dW");
+        assert_close3(&j.dw_dv, &wv, SMOOTH, "dW'/dV");
+        assert_close3(&j.dw_dw, &ww, SMOOTH, "dW'/dW");
     }
 }

@@ -1,24 +1,24 @@
 //! The ball physics, in one place: the estimator's model (drag, Magnus lift,
-//! gravity, the paper's spin-coupled bounce), its analytic Jacobians, the RK4
-//! landing prediction, and — beside it — the simulator's richer truth model.
+//! gravity, the paper's spin-coupled bounce), its analytic Jacobians, the
+//! flight between two instants (`flight.rs`: RK4, the court crossing, the
+//! bounce models), the landing prediction, and — beside them — the
+//! simulator's richer truth model.
 //!
 //! The factor graph, the EKF/AEKF baselines and the simulator all call these
 //! functions, so a change to the model is a change everywhere at once.
 
 mod aero;
 mod bounce;
+mod flight;
 mod params;
 mod predict;
-#[cfg(test)]
-mod test_util;
 pub mod truth;
 
-pub use aero::{acceleration, acceleration_jacobians, AeroJacobians};
+pub use aero::{acceleration, acceleration_jacobians, acceleration_with, AeroJacobians};
 pub use bounce::{bounce, bounce_jacobians, BounceJacobians};
+pub use flight::{crosses_court, rk4_step, time_to_contact, BounceModel};
 pub use params::BallParams;
-pub use predict::{
-    predict_landings, predict_path, BounceModel, Landing, LandingPrediction, PredictOptions,
-};
+pub use predict::{predict_landings, predict_path, Landing, LandingPrediction, PredictOptions};
 
 /// Three-vector in the world frame (m, m/s, rad/s).
 pub type Vec3 = nalgebra::Vector3<f64>;

@@ -6,8 +6,7 @@
 //! fraction of the cost, and no allocation, since this runs after every
 //! detection.
 
-use super::aero::acceleration_with;
-use super::{bounce, BallParams, BallState, Vec3};
+use super::{bounce, rk4_step, BallParams, BallState, BounceModel, Vec3};
 
 /// Where and when the ball centre meets the court (z = ground_z + R).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -27,24 +26,6 @@ pub struct LandingPrediction {
 }
 
 /// How a predicted flight bounces.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum BounceModel {
-    /// The paper's spin-coupled grip bounce ([`super::bounce`]).
-    Paper,
-    /// Per-axis restitution, V' = (e_x V_x, e_y V_y, -e_z V_z), spin
-    /// unchanged (the EKF's model, after ESTHER).
-    PerAxis([f64; 3]),
-}
-
-impl BounceModel {
-    pub fn apply(&self, v: &Vec3, w: &Vec3, params: &BallParams) -> (Vec3, Vec3) {
-        match self {
-            BounceModel::Paper => bounce(v, w, params),
-            BounceModel::PerAxis(e) => (Vec3::new(e[0] * v.x, e[1] * v.y, -e[2] * v.z), *w),
-        }
-    }
-}
-
 #[derive(Clone, Copy, Debug)]
 pub struct PredictOptions {
     /// RK4 step, s.
@@ -65,20 +46,6 @@ impl Default for PredictOptions {
             bounce: BounceModel::Paper,
         }
     }
-}
-
-fn rk4_step(p: &Vec3, v: &Vec3, w: &Vec3, h: f64, params: &BallParams) -> (Vec3, Vec3) {
-    let wn = w.norm();
-    let a1 = acceleration_with(v, w, wn, params);
-    let v2 = v + a1 * (h / 2.0);
-    let a2 = acceleration_with(&v2, w, wn, params);
-    let v3 = v + a2 * (h / 2.0);
-    let a3 = acceleration_with(&v3, w, wn, params);
-    let v4 = v + a3 * h;
-    let a4 = acceleration_with(&v4, w, wn, params);
-    let p_next = p + (v + 2.0 * v2 + 2.0 * v3 + v4) * (h / 6.0);
-    let v_next = v + (a1 + 2.0 * a2 + 2.0 * a3 + a4) * (h / 6.0);
-    (p_next, v_next)
 }
 
 /// Cubic Hermite interpolation on a step of length h at fraction s in [0, 1]:

@@ -240,12 +240,11 @@ impl Flight {
     fn end_time(&self) -> f64 {
         self.segments
             .last()
-            .map(|(t0, s)| self.segment_end(*t0, s.len(), true))
+            .map(|(t0, s)| self.segment_end(*t0, s.len()))
             .unwrap_or(0.0)
     }
 
-    fn segment_end(&self, t0: f64, n: usize, last: bool) -> f64 {
-        let _ = last;
+    fn segment_end(&self, t0: f64, n: usize) -> f64 {
         t0 + (n.saturating_sub(1)) as f64 * self.dt
     }
 
@@ -258,7 +257,7 @@ impl Flight {
                 .bounces
                 .get(i)
                 .map(|b| b.t)
-                .unwrap_or_else(|| self.segment_end(*t0, states.len(), true));
+                .unwrap_or_else(|| self.segment_end(*t0, states.len()));
             if t < *t0 || t > t_stop {
                 continue;
             }

@@ -1,10 +1,10 @@
 //! `ballrig gate`: replay what a budget file lists and check every limit.
 
 use crate::gate::{evaluate, junit, BudgetFile, Check};
-use crate::replay::engine::SpinPriorMode;
 use crate::replay::realtime::RealtimeOptions;
-use crate::replay::{run_fast, run_realtime, EstimatorKind, ReplayOptions, Transport};
-use crate::results::Results;
+use crate::replay::{run_fast, run_realtime, ReplayOptions, Transport};
+use crate::results::{Mode, Results};
+use ballrig_timing::time::secs;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -54,37 +54,20 @@ fn replay(
     session: &Path,
     stop: &Arc<AtomicBool>,
 ) -> anyhow::Result<Results> {
-    let estimator = match spec.estimator.as_str() {
-        "ekf" => EstimatorKind::Ekf,
-        "aekf" => EstimatorKind::Aekf,
-        _ => EstimatorKind::Fg,
-    };
-    let spin_prior = match spec.spin_prior.as_str() {
-        "label" => SpinPriorMode::Label,
-        "tcn" => SpinPriorMode::Tcn,
-        _ => SpinPriorMode::None,
-    };
     let opts = ReplayOptions {
-        estimator,
-        spin_prior,
+        estimator: spec.estimator,
+        spin_prior: spec.spin_prior,
         ..ReplayOptions::new(session)
     };
-    if spec.mode == "fast" {
+    if spec.mode == Mode::Fast {
         return run_fast(&opts, |_| {});
     }
     let rt = RealtimeOptions {
         rate: spec.rate.unwrap_or(1.0),
         cores: Some((0, 1)),
-        budget_ns: 5_000_000,
-        stop: stop.clone(),
-        external: None,
-        stall: None,
+        ..RealtimeOptions::new(stop.clone())
     };
-    let transport = if spec.transport.as_deref() == Some("udp") {
-        Transport::Udp
-    } else {
-        Transport::Inproc
-    };
+    let transport = spec.transport.unwrap_or(Transport::Inproc);
     Ok(run_realtime(&opts, &rt, transport, |_| {}, |_| {})?.0)
 }
 
@@ -104,9 +87,9 @@ fn instructions_per_detection(spec: &crate::gate::RunSpec, session: &Path) -> an
             "--fast",
             "--quiet",
             "--estimator",
-            &spec.estimator,
+            spec.estimator.name(),
             "--spin-prior",
-            &spec.spin_prior,
+            spec.spin_prior.name(),
             "--json",
         ])
         .arg(&json)
@@ -186,6 +169,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     }
     let mut checks: Vec<Check> = Vec::new();
     let mut errors: Vec<(String, String)> = Vec::new();
+    let clock = crate::replay::machine_clock();
     let mut seconds: std::collections::BTreeMap<String, f64> = Default::default();
     for (i, spec) in file.runs.iter().enumerate() {
         if let Some((k, n)) = args.shard {
@@ -212,9 +196,9 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             spec.mode,
             session.display()
         );
-        let started = std::time::Instant::now();
+        let started = clock.now();
         let r = replay(spec, &session, &stop);
-        seconds.insert(spec.name.clone(), started.elapsed().as_secs_f64());
+        seconds.insert(spec.name.clone(), secs(clock.now() - started));
         let r = match r {
             Ok(r) => r,
             Err(e) => {
@@ -227,12 +211,12 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         }
         checks.extend(evaluate(&spec.name, limits, &r));
         if let Some(limit) = limits.instructions_per_detection_max {
-            let started = std::time::Instant::now();
+            let started = clock.now();
             match instructions_per_detection(spec, &session) {
                 Ok(m) => checks.push(crate::gate::checks::instructions(&spec.name, limit, m)),
                 Err(e) => errors.push((spec.name.clone(), format!("instruction count: {e:#}"))),
             }
-            *seconds.entry(spec.name.clone()).or_default() += started.elapsed().as_secs_f64();
+            *seconds.entry(spec.name.clone()).or_default() += secs(clock.now() - started);
         }
     }
     // The summary, printed and kept for the JUnit's <system-out>.

@@ -48,7 +48,7 @@ struct Summary {
     truth_bounces: u64,
     pose_frames: u64,
     duration_s: f64,
-    problems: BTreeMap<String, u64>,
+    problems: BTreeMap<crate::session::ProblemKind, u64>,
     problem_lines: Vec<String>,
     replayable: bool,
 }
@@ -163,12 +163,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         .values()
         .map(|c| (c.topic.clone(), c.schema.clone(), c.messages))
         .collect();
-    s.problems = r
-        .problems
-        .counts
-        .iter()
-        .map(|(k, v)| (format!("{k:?}"), *v))
-        .collect();
+    s.problems = r.problems.counts.clone();
     s.problem_lines = r.problems.lines();
     let detections: u64 = s.cameras.values().map(|c| c.detections).sum();
     s.replayable = !r.problems.any_fatal() && !cams.is_empty() && detections > 0;

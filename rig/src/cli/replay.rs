@@ -1,10 +1,13 @@
 //! `ballrig replay`: drive a tracker with a recorded session.
 
-use crate::replay::engine::SpinPriorMode;
+use crate::drive::SpinPriorMode;
 use crate::replay::network::NetworkOptions;
 use crate::replay::realtime::RealtimeOptions;
-use crate::replay::{run_fast, run_realtime, EstimatorKind, ReplayOptions, Transport};
-use crate::results::Results;
+use crate::replay::{
+    machine_clock, run_fast_prepared, run_realtime_prepared, EstimatorKind, Prepared,
+    ReplayOptions, Transport,
+};
+use crate::results::{Mode, Results};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -178,6 +181,9 @@ pub fn default_session() -> anyhow::Result<PathBuf> {
     }
 }
 
+/// How often the provisional results are rewritten, ns.
+const CHECKPOINT_NS: i64 = ballrig_timing::time::NS_PER_S;
+
 pub fn run(args: Args) -> anyhow::Result<i32> {
     let session = match &args.session {
         Some(s) => s.clone(),
@@ -226,29 +232,36 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
                     ballrig_estimator::baseline::filter::Measurement::Pixels
                 }
             },
-            pairing_window: args.pairing_window as f64 * 1e-9,
+            pairing_window: ballrig_timing::time::secs(args.pairing_window),
             ..Default::default()
         },
         exclude_cameras: args.exclude_camera.clone(),
         tcn_model: args.tcn_model.clone(),
     };
+    let clock = machine_clock();
+    let prepared = Prepared::new(&opts, &clock)?;
     let mut trace = Vec::new();
     let want_trace = args.trace.is_some();
     let mut estimates = match &args.out {
         Some(p) => {
-            let cams = crate::replay::read_cameras(&opts.session)?;
-            let truth = crate::truth::SessionTruth::read(&opts.session)?;
             let mut meta = std::collections::BTreeMap::new();
             meta.insert("session".into(), opts.session.display().to_string());
             meta.insert("estimator".into(), opts.estimator.name().into());
             meta.insert("spin_prior".into(), opts.spin_prior.name().into());
             Some(crate::replay::estimates::EstimatesWriter::create(
-                p, &cams, &truth, meta,
+                p,
+                &prepared.cameras,
+                &prepared.session_truth,
+                meta,
             )?)
         }
         None => None,
     };
-    let mode = if args.fast { "fast" } else { "realtime" };
+    let mode = if args.fast {
+        Mode::Fast
+    } else {
+        Mode::Realtime
+    };
     let session_name = opts.session.display().to_string();
     let json_stdout = crate::cli::json::is_stdout(args.json.as_deref());
     // The provisional results are a file's; standard output gets the final
@@ -258,8 +271,8 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             p,
             &crate::results::provisional(
                 &session_name,
-                opts.estimator.name(),
-                opts.spin_prior.name(),
+                opts.estimator,
+                opts.spin_prior,
                 mode,
                 0,
                 0,
@@ -269,10 +282,10 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         None => None,
     };
     let (mut received, mut used) = (0u64, 0u64);
-    let mut last_checkpoint = std::time::Instant::now();
+    let mut last_checkpoint = clock.now();
     let mut write_error: Option<anyhow::Error> = None;
     let mut record = |e: &crate::replay::Event| {
-        if let Some(o) = e.outcome {
+        if let Some(o) = e.fed().and_then(|p| p.outcome()) {
             received += 1;
             if o == ballrig_estimator::tracker::Outcome::Used {
                 used += 1;
@@ -280,18 +293,22 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         }
         // Once a second, the provisional results say how far the run got.
         if let Some(r) = reserved.as_mut() {
-            if last_checkpoint.elapsed() >= std::time::Duration::from_secs(1) {
-                last_checkpoint = std::time::Instant::now();
+            let now = clock.now();
+            if now - last_checkpoint >= CHECKPOINT_NS {
+                last_checkpoint = now;
+                let at = e.delivery().map_or(0.0, |d| d.arrival.secs());
                 let v = crate::results::provisional(
                     &session_name,
-                    opts.estimator.name(),
-                    opts.spin_prior.name(),
+                    opts.estimator,
+                    opts.spin_prior,
                     mode,
                     received,
                     used,
-                    e.delivery.arrival_ns as f64 * 1e-9,
+                    at,
                 );
-                let _ = r.update(&v);
+                // A failed checkpoint costs only that checkpoint: the final
+                // write reports its own error.
+                r.update(&v).ok();
             }
         }
         if want_trace {
@@ -308,27 +325,28 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         }
     };
     let results = if args.fast {
-        run_fast(&opts, &mut record)?
+        run_fast_prepared(&prepared, &opts, clock.clone(), &mut record)?
     } else {
         let rt = RealtimeOptions {
             rate: args.rate,
             cores: Some(args.cores),
             budget_ns: args.budget,
-            stop,
             external: args.serve_addr,
-            stall: args.inject_stall,
+            stall: args
+                .inject_stall
+                .map(|(at, d)| (ballrig_timing::time::SessionTime(at), d)),
+            ..RealtimeOptions::new(stop)
         };
         if args.serve_addr.is_some() && args.transport != Transport::Udp {
             anyhow::bail!("--serve-addr needs --transport udp");
         }
-        let total = crate::truth::SessionTruth::read(&opts.session)?;
+        let total = &prepared.session_truth;
         let span_ns = total
             .shots
             .values()
-            .filter_map(|s| s.end_ns)
+            .filter_map(|s| s.end)
             .max()
-            .unwrap_or(0)
-            - total.epoch_ns;
+            .map_or(0, |t| t.ns());
         let bar = if args.quiet {
             indicatif::ProgressBar::hidden()
         } else {
@@ -342,9 +360,10 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             );
             b
         };
-        let (r, m) = run_realtime(&opts, &rt, args.transport, &mut record, |t| {
-            bar.set_position((t / 1_000_000).max(0) as u64)
-        })?;
+        let (r, m) =
+            run_realtime_prepared(&prepared, &opts, &rt, args.transport, &mut record, |t| {
+                bar.set_position((t / 1_000_000).max(0) as u64)
+            })?;
         bar.finish_and_clear();
         let core = |c: Option<usize>| {
             c.map(|c| c.to_string())
@@ -373,7 +392,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         crate::replay::export::write_trace(p, &trace)?;
     }
     if let Some(p) = &args.export_tracks {
-        crate::replay::export::export_tracks(&opts, p, args.batch_poses)?;
+        crate::replay::export::export_tracks(&prepared, &opts, p, args.batch_poses)?;
     }
     let mut results = results;
     if let Some(w) = estimates.take() {

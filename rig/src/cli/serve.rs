@@ -1,9 +1,10 @@
 //! `ballrig serve`: the tracker as the field service.
 
-use crate::replay::engine::SpinPriorMode;
-use crate::replay::{make_tracker, read_cameras, EstimatorKind};
+use crate::drive::{Driver, EstimatorKind, SpinPriorMode, SpinPriors};
+use crate::replay::{make_tracker, read_cameras};
 use crate::serve::{run, Service};
-use crate::truth::SessionTruth;
+use crate::tally::Tally;
+use ballrig_timing::clock::{Clock, SystemMonotonic};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
@@ -64,8 +65,15 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
         tcn_model: args.tcn_model.clone(),
         ..crate::replay::ReplayOptions::new(&args.calibration)
     };
-    let tracker = make_tracker(args.estimator, &cams, &opts)?;
-    let engine = crate::replay::engine_for(&opts, tracker, SessionTruth::default())?;
+    let clock: Arc<dyn Clock> = Arc::new(SystemMonotonic);
+    let mut driver = Driver::new(
+        make_tracker(args.estimator, &cams, &opts),
+        SpinPriors::new(args.spin_prior, Default::default()),
+        clock.clone(),
+    );
+    if args.spin_prior == SpinPriorMode::Tcn {
+        driver = driver.with_tcn(crate::replay::load_tcn(args.tcn_model.as_deref())?);
+    }
     let socket =
         UdpSocket::bind(args.listen).map_err(|e| anyhow::anyhow!("{}: {e}", args.listen))?;
     let predictions = match args.predictions_to {
@@ -74,7 +82,13 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
     };
     let ids: Vec<u8> = cams.iter().map(|c| c.id).collect();
     set_recv_buffer(&socket, args.recv_buffer as usize);
-    let mut service = Service::new(engine, &ids, predictions, args.session_time.then_some(0));
+    let mut service = Service::new(
+        driver,
+        clock,
+        &ids,
+        predictions,
+        args.session_time.then_some(0),
+    );
     service.shed_after_ns = (args.shed_after > 0).then_some(args.shed_after);
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -84,17 +98,18 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
     use std::io::Write;
     std::io::stdout().flush()?;
     let never = AtomicBool::new(false);
-    run(&socket, &mut service, &stop, &never, |_, _, _| {})?;
+    let mut tally = Tally::default();
+    run(&socket, &mut service, &stop, &never, |e| tally.on_event(&e))?;
     service.counters.kernel_drops = crate::serve::kernel_drops(&socket);
     let pct =
         |l: &ballrig_timing::histogram::Latency| l.percentiles().map(crate::results::Pct::from);
     let report = serde_json::json!({
         "estimator": args.estimator.name(),
         "spin_prior": args.spin_prior.name(),
-        "tcn": crate::replay::tcn_block(&service.engine, &opts),
+        "tcn": crate::replay::tcn_block(&tally, &opts),
         "recv_buffer_bytes": recv_buffer(&socket),
         "counters": service.counters,
-        "detections": service.engine.counts,
+        "detections": tally.counts,
         "latency_us": { "compute": pct(&service.compute), "end_to_end": pct(&service.end_to_end) },
         "deadline_misses": service.deadline_misses,
         "max_rss_kb": max_rss_kb(),

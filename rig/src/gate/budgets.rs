@@ -2,6 +2,9 @@
 //! limits each run's results must hold. `fixtures/budgets.toml` is the
 //! commented default and the template.
 
+use crate::drive::{EstimatorKind, SpinPriorMode};
+use crate::replay::Transport;
+use crate::results::Mode;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -23,28 +26,28 @@ pub struct RunSpec {
     /// Relative to the budget file's folder.
     pub session: PathBuf,
     #[serde(default = "fg")]
-    pub estimator: String,
+    pub estimator: EstimatorKind,
     #[serde(default = "none")]
-    pub spin_prior: String,
+    pub spin_prior: SpinPriorMode,
     #[serde(default = "fast")]
-    pub mode: String,
+    pub mode: Mode,
     #[serde(default)]
     pub rate: Option<f64>,
     #[serde(default)]
-    pub transport: Option<String>,
+    pub transport: Option<Transport>,
     /// Limits per profile name.
     #[serde(default)]
     pub budgets: BTreeMap<String, Limits>,
 }
 
-fn fg() -> String {
-    "fg".into()
+fn fg() -> EstimatorKind {
+    EstimatorKind::Fg
 }
-fn none() -> String {
-    "none".into()
+fn none() -> SpinPriorMode {
+    SpinPriorMode::None
 }
-fn fast() -> String {
-    "fast".into()
+fn fast() -> Mode {
+    Mode::Fast
 }
 
 /// Every limit a run may be held to; unset ones are not checked.
@@ -141,26 +144,6 @@ impl BudgetFile {
             if !seen.insert(r.name.clone()) {
                 return Err(bad("the name is used twice".into()));
             }
-            if !["fg", "ekf", "aekf"].contains(&r.estimator.as_str()) {
-                return Err(bad(format!(
-                    "estimator `{}` (fg, ekf or aekf)",
-                    r.estimator
-                )));
-            }
-            if !["none", "label", "tcn"].contains(&r.spin_prior.as_str()) {
-                return Err(bad(format!(
-                    "spin_prior `{}` (none, label or tcn)",
-                    r.spin_prior
-                )));
-            }
-            if !["fast", "realtime"].contains(&r.mode.as_str()) {
-                return Err(bad(format!("mode `{}` (fast or realtime)", r.mode)));
-            }
-            if let Some(t) = &r.transport {
-                if !["inproc", "udp"].contains(&t.as_str()) {
-                    return Err(bad(format!("transport `{t}` (inproc or udp)")));
-                }
-            }
             if r.rate.is_some_and(|x| !(x > 0.0 && x.is_finite())) {
                 return Err(bad("rate must be positive".into()));
             }
@@ -212,7 +195,10 @@ mod tests {
         )
         .unwrap_err();
         assert!(
-            e.to_string().contains("b.toml") && e.to_string().contains("estimator `kf`"),
+            e.to_string().contains("b.toml")
+                && e.to_string().contains("estimator='kf'")
+                && e.to_string()
+                    .contains("unknown variant `kf`, expected one of `fg`, `ekf`, `aekf`"),
             "{e}"
         );
         let e = BudgetFile::parse(

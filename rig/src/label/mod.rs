@@ -10,7 +10,8 @@
 
 pub mod npz;
 
-use crate::replay::{collect_tracks, engine::SpinPriorMode, EstimatorKind, ReplayOptions};
+use crate::drive::{EstimatorKind, SpinPriorMode};
+use crate::replay::{collect_tracks, ReplayOptions};
 use crate::session::{Payload, SessionReader};
 use crate::truth::SessionTruth;
 use ballrig_estimator::camera::by_id;
@@ -19,6 +20,7 @@ use ballrig_estimator::fg::TrackRecord;
 use ballrig_estimator::physics::{Vec3, HZ};
 use ballrig_estimator::tcn::window::{PoseHistory, PoseSample, Window, WindowError};
 use ballrig_estimator::tcn::Layout;
+use ballrig_timing::time::SessionTime;
 use std::path::Path;
 
 pub const LABEL_SIGMA_HZ: f64 = 3.0;
@@ -58,7 +60,7 @@ pub fn read_poses(path: &Path, epoch_ns: i64) -> anyhow::Result<Vec<PoseSample>>
             let Some(layout) = Layout::parse(&p.layout) else {
                 continue; // counted by the reader's validation
             };
-            let t = (p.header.stamp_ns - epoch_ns) as f64 * 1e-9;
+            let t = SessionTime::of_stamp(p.header.stamp_ns, epoch_ns).secs();
             if let Some(s) = PoseSample::from_keypoints(t, p.track_id, layout, &p.x, &p.y, &p.score)
             {
                 out.push(s);
@@ -127,14 +129,13 @@ pub fn label_session(path: &Path, hitter: Option<i32>) -> anyhow::Result<Session
     let metadata = SessionReader::open(path)?.metadata.clone();
     let mut shots = Vec::new();
     let mut unlabelled = Vec::new();
-    let to_s = |ns: i64| (ns - truth.epoch_ns) as f64 * 1e-9;
     for id in &truth.order {
         let s = &truth.shots[id];
-        let contact = to_s(s.contact_ns);
+        let contact = s.contact.secs();
         let next = truth
             .order
             .iter()
-            .map(|i| to_s(truth.shots[i].contact_ns))
+            .map(|i| truth.shots[i].contact.secs())
             .find(|&t| t > contact)
             .unwrap_or(f64::INFINITY);
         // The shot's track: the longest one starting after its contact and

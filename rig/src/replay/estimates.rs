@@ -14,6 +14,7 @@ use crate::session::SessionWriter;
 use crate::truth::SessionTruth;
 use ballrig_estimator::camera::Camera;
 use ballrig_estimator::physics::{predict_path, BallParams};
+use ballrig_timing::time::SessionTime;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -58,16 +59,17 @@ impl EstimatesWriter {
     }
 
     pub fn on_event(&mut self, e: &Event) -> anyhow::Result<()> {
+        let Some(e) = e.fed() else {
+            return Ok(());
+        };
         let Some(est) = e.estimate else {
             return Ok(());
         };
-        if e.outcome.is_none() {
-            return Ok(());
-        }
         let epoch = self.truth.epoch_ns;
-        let stamp = epoch + (est.t * 1e9).round() as i64;
-        let log = (epoch + e.delivery.arrival_ns + e.compute_ns) as u64;
-        let shot = self.truth.shot_at(stamp).map(|s| s.id).unwrap_or(u32::MAX);
+        let t = SessionTime::from_secs(est.t);
+        let stamp = t.stamp(epoch);
+        let log = (e.delivery.arrival + e.compute_ns).stamp(epoch) as u64;
+        let shot = self.truth.shot_at(t).map(|s| s.id).unwrap_or(u32::MAX);
         if self.last_shot != Some(shot) {
             self.track.clear();
             self.last_shot = Some(shot);
@@ -89,7 +91,7 @@ impl EstimatesWriter {
             l.map(|l| {
                 (
                     [l.p.x, l.p.y, l.p.z],
-                    epoch + (l.t * 1e9) as i64,
+                    SessionTime::from_secs(l.t).stamp(epoch),
                     l.observed,
                 )
             })

@@ -4,7 +4,7 @@
 //! elsewhere (bench/gtsam_compare.py, tests/interop/test_gtsam_batch.py).
 
 use super::schedule::Kind;
-use super::{collect_tracks, Event, ReplayOptions};
+use super::{Event, Prepared, ReplayOptions};
 use ballrig_estimator::camera::{Camera, Distortion};
 use ballrig_estimator::fg::batch::{self, BatchConfig, BatchResult};
 use ballrig_estimator::fg::poses::{self, PosePriors};
@@ -48,9 +48,12 @@ pub fn model_json(m: &Model) -> Value {
 
 /// One JSON line per delivered detection.
 pub fn trace_line(e: &Event) -> Option<Value> {
+    let Event::Detection(e) = e else {
+        return None;
+    };
     let Kind::Detection {
         camera,
-        stamp_ns,
+        stamp,
         u,
         v,
         ..
@@ -61,9 +64,9 @@ pub fn trace_line(e: &Event) -> Option<Value> {
     let est = e.estimate;
     let xy = |l: Option<ballrig_estimator::tracker::LandingEstimate>| l.map(|l| [l.p.x, l.p.y]);
     Some(json!({
-        "seq": e.delivery.seq, "camera": camera, "t": stamp_ns as f64 * 1e-9, "u": u, "v": v,
-        "arrival_ns": e.delivery.arrival_ns,
-        "used": e.outcome == Some(Outcome::Used),
+        "seq": e.delivery.seq, "camera": camera, "t": stamp.secs(), "u": u, "v": v,
+        "arrival_ns": e.delivery.arrival.ns(),
+        "used": e.outcome() == Some(Outcome::Used),
         "compute_ns": e.compute_ns,
         "first": est.and_then(|e| xy(e.first)), "second": est.and_then(|e| xy(e.second)),
         "p": est.map(|e| [e.state.p.x, e.state.p.y, e.state.p.z]),
@@ -97,12 +100,14 @@ fn batch_json(b: &BatchResult) -> Value {
 /// `poses`, its batch smoothing with the camera poses as variables under
 /// those priors).
 pub fn export_tracks(
+    p: &Prepared,
     opts: &ReplayOptions,
     path: &Path,
     poses: Option<PosePriors>,
 ) -> anyhow::Result<()> {
-    let (_, tracks, cams) = collect_tracks(opts)?;
-    let all = ballrig_estimator::camera::by_id(&cams);
+    let (_, tracks) = p.tracks(opts, &p.truth, p.truth_kind, &super::machine_clock())?;
+    let cams = &p.cameras;
+    let all = ballrig_estimator::camera::by_id(cams);
     let model = opts.fg.model;
     let v3 = |w: &ballrig_estimator::physics::Vec3| [w.x, w.y, w.z];
     let mut out = Vec::new();
@@ -143,7 +148,7 @@ pub fn export_tracks(
             }),
         }));
     }
-    let epoch = crate::truth::SessionTruth::read(&opts.session)?.epoch_ns;
+    let epoch = p.truth.epoch_ns;
     let doc = json!({
         "session": opts.session.display().to_string(),
         "epoch_ns": epoch,

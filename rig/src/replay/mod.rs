@@ -1,46 +1,33 @@
-//! The replay rig: session -> schedule (send times, injected network) ->
-//! engine (tracker, scoring) -> results. `--fast` runs it as fast as
+//! The replay rig: a prepared session -> schedule (send times, injected
+//! network) -> the driver (tracker) -> its event stream -> scoring, counts
+//! and the caller's consumers -> results. `--fast` runs it as fast as
 //! possible, deterministically; real time paces it against the clock.
 
-pub mod engine;
 pub mod estimates;
 pub mod export;
 pub mod network;
+pub mod prepared;
 pub mod realtime;
 pub mod schedule;
 
-use crate::results::{LandingBlock, LatencyBlock, Results};
-use crate::scoring::landing_rmse;
-use crate::session::SessionReader;
-use crate::truth::SessionTruth;
+pub use crate::drive::Event;
+pub use prepared::{load_tcn, Prepared};
+
+pub use crate::drive::EstimatorKind;
+use crate::drive::{Delivery, Driver, SpinPriorMode};
+use crate::results::{LandingBlock, LatencyBlock, Mode, Results, TruthKind};
+use crate::scoring::{landing_rmse, Scorer};
+use crate::tally::Tally;
 use ballrig_estimator::camera::Camera;
 use ballrig_estimator::fg::{FgConfig, FgTracker};
-use ballrig_estimator::tcn::SpinTcn;
-use ballrig_estimator::tracker::{Estimate, Tracker};
+use ballrig_estimator::tracker::Tracker;
+use ballrig_timing::clock::{Clock, Monotonic};
 use ballrig_timing::histogram::Latency;
-use engine::{Engine, SpinPriorMode};
+use ballrig_timing::time::{secs, SessionTime};
 use network::NetworkOptions;
-use schedule::{Delivery, Schedule};
+use schedule::Schedule;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
-
-/// Which tracker.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum EstimatorKind {
-    Fg,
-    Ekf,
-    Aekf,
-}
-
-impl EstimatorKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            EstimatorKind::Fg => "fg",
-            EstimatorKind::Ekf => "ekf",
-            EstimatorKind::Aekf => "aekf",
-        }
-    }
-}
+use std::sync::Arc;
 
 #[derive(Clone, Debug)]
 pub struct ReplayOptions {
@@ -73,24 +60,29 @@ impl ReplayOptions {
     }
 }
 
+/// The machine's monotonic clock, for runs that are not given one.
+pub fn machine_clock() -> Arc<dyn Clock> {
+    Arc::new(Monotonic::new())
+}
+
 /// Builds the tracker for a session's cameras.
 pub fn make_tracker(
     kind: EstimatorKind,
     cams: &[Camera],
     opts: &ReplayOptions,
-) -> anyhow::Result<Box<dyn Tracker + Send>> {
+) -> Box<dyn Tracker + Send> {
     use ballrig_estimator::baseline;
-    Ok(match kind {
+    match kind {
         EstimatorKind::Fg => Box::new(FgTracker::new(cams, opts.fg)),
         EstimatorKind::Ekf => Box::new(baseline::ekf(cams, opts.baseline)),
         EstimatorKind::Aekf => Box::new(baseline::aekf(cams, opts.baseline)),
-    })
+    }
 }
 
 /// Reads the calibration at the head of a session (everything before the
 /// first detection).
 pub fn read_cameras(path: &Path) -> anyhow::Result<Vec<Camera>> {
-    let mut r = SessionReader::open(path)?;
+    let mut r = crate::session::SessionReader::open(path)?;
     while let Some(rec) = r.next() {
         if matches!(rec.payload, crate::session::Payload::Detection { .. }) {
             break;
@@ -106,19 +98,30 @@ pub fn read_cameras(path: &Path) -> anyhow::Result<Vec<Camera>> {
     Ok(cams)
 }
 
-/// One processed detection, for consumers (estimates MCAP, plots).
-pub struct Event {
-    pub delivery: Delivery,
-    pub outcome: Option<ballrig_estimator::tracker::Outcome>,
-    pub estimate: Option<Estimate>,
-    pub compute_ns: i64,
+/// Replays as fast as possible. `on_event` sees the driver's event stream.
+pub fn run_fast(opts: &ReplayOptions, on_event: impl FnMut(&Event)) -> anyhow::Result<Results> {
+    run_fast_clocked(opts, machine_clock(), on_event)
 }
 
-/// Replays as fast as possible. `on_event` sees every processed delivery.
-pub fn run_fast(opts: &ReplayOptions, on_event: impl FnMut(&Event)) -> anyhow::Result<Results> {
-    let cams = read_cameras(&opts.session)?;
-    let tracker = make_tracker(opts.estimator, &cams, opts)?;
-    run_fast_with(opts, tracker, on_event).map(|(r, _)| r)
+/// [`run_fast`] on the given clock (which times the compute and the run).
+pub fn run_fast_clocked(
+    opts: &ReplayOptions,
+    clock: Arc<dyn Clock>,
+    on_event: impl FnMut(&Event),
+) -> anyhow::Result<Results> {
+    let p = Prepared::new(opts, &clock)?;
+    run_fast_prepared(&p, opts, clock, on_event)
+}
+
+/// [`run_fast`] of a prepared session.
+pub fn run_fast_prepared(
+    p: &Prepared,
+    opts: &ReplayOptions,
+    clock: Arc<dyn Clock>,
+    on_event: impl FnMut(&Event),
+) -> anyhow::Result<Results> {
+    let driver = p.driver(opts, p.tracker(opts), clock.clone());
+    fast_pass(p, opts, driver, &clock, on_event).map(|(r, _)| r)
 }
 
 /// The factor graph's tracks over a whole session (every state, as the
@@ -130,153 +133,76 @@ pub fn collect_tracks(
     Vec<ballrig_estimator::fg::TrackRecord>,
     Vec<Camera>,
 )> {
-    let (truth, kind) = truth_for(opts)?;
-    collect_tracks_with(opts, truth, kind)
+    let clock = machine_clock();
+    let p = Prepared::new(opts, &clock)?;
+    let (r, tracks) = p.tracks(opts, &p.truth, p.truth_kind, &clock)?;
+    Ok((r, tracks, p.cameras))
 }
 
 /// The truth to score against: the session's, or, when it has no bounce
-/// truth (a field recording), hindsight truth: each flight the factor
-/// graph tracked, smoothed in batch, its bounces taken as the truth.
-pub fn truth_for(opts: &ReplayOptions) -> anyhow::Result<(SessionTruth, &'static str)> {
-    let truth = SessionTruth::read(&opts.session)?;
-    if truth.has_bounces() {
-        return Ok((truth, "session"));
-    }
-    let fg_opts = ReplayOptions {
-        estimator: EstimatorKind::Fg,
-        ..opts.clone()
-    };
-    let (_, tracks, cams) = collect_tracks_with(&fg_opts, truth.clone(), "session")?;
-    Ok((hindsight(&truth, &tracks, &cams, &opts.fg), "hindsight"))
+/// truth (a field recording), hindsight truth.
+pub fn truth_for(opts: &ReplayOptions) -> anyhow::Result<(crate::truth::SessionTruth, TruthKind)> {
+    let p = Prepared::new(opts, &machine_clock())?;
+    Ok((p.truth, p.truth_kind))
 }
 
-fn hindsight(
-    base: &SessionTruth,
-    tracks: &[ballrig_estimator::fg::TrackRecord],
-    cams: &[Camera],
-    fg: &FgConfig,
-) -> SessionTruth {
-    use ballrig_estimator::fg::batch::{self, BatchConfig};
-    use ballrig_estimator::fg::factors::bounce::time_to_contact;
-    let all = ballrig_estimator::camera::by_id(cams);
-    let mut t = SessionTruth {
-        epoch_ns: base.epoch_ns,
-        ..Default::default()
-    };
-    let params = fg.model.params;
-    for tr in tracks.iter().filter(|tr| tr.nodes.len() >= 200) {
-        let Ok(b) = batch::solve(
-            &tr.nodes,
-            tr.spins,
-            &all,
-            &fg.model,
-            tr.spin_mean,
-            tr.spin_sigma,
-            &BatchConfig::default(),
-        ) else {
-            continue;
-        };
-        let mut bounces = [None; 2];
-        for w in b.nodes.windows(2) {
-            if w[1].seg > w[0].seg && (w[0].seg as usize) < 2 {
-                let tau = time_to_contact(&w[0].l(), &w[0].v(), w[1].t - w[0].t, &params);
-                let mut p = w[0].l() + w[0].v() * tau;
-                p.z = params.contact_z();
-                bounces[w[0].seg as usize] = Some(p);
-            }
+/// Consumers every run has: scoring and counts.
+struct Consumers {
+    scorer: Scorer,
+    tally: Tally,
+}
+
+impl Consumers {
+    fn new(p: &Prepared) -> Self {
+        Self {
+            scorer: Scorer::new(p.truth.clone()),
+            tally: Tally::default(),
         }
-        if bounces[0].is_none() {
-            continue;
-        }
-        let id = t.shots.len() as u32;
-        let ns = |s: f64| base.epoch_ns + (s * 1e9).round() as i64;
-        t.shots.insert(
-            id,
-            crate::truth::ShotTruth {
-                id,
-                contact_ns: ns(b.nodes[0].t),
-                hitter: "hindsight".into(),
-                spin: Some(b.spins[0]),
-                bounces,
-                end_ns: Some(ns(b.nodes[b.nodes.len() - 1].t)),
-                path: Vec::new(),
-            },
-        );
-        t.order.push(id);
     }
-    t
+    fn on_event(&mut self, e: &Event) {
+        self.tally.on_event(e);
+        self.scorer.on_event(e);
+    }
 }
 
-/// [`collect_tracks`] scored against the given truth.
-fn collect_tracks_with(
+/// One fast replay with the given driver, which is handed back.
+pub(crate) fn fast_pass<T: Tracker + Send + ?Sized>(
+    p: &Prepared,
     opts: &ReplayOptions,
-    truth: SessionTruth,
-    truth_kind: &str,
-) -> anyhow::Result<(
-    Results,
-    Vec<ballrig_estimator::fg::TrackRecord>,
-    Vec<Camera>,
-)> {
-    let cams = read_cameras(&opts.session)?;
-    let fg = FgConfig {
-        record_history: true,
-        ..opts.fg
-    };
-    let tracker: Box<dyn Tracker + Send> = Box::new(FgTracker::new(&cams, fg));
-    let (r, mut t) = run_fast_inner(opts, tracker, truth, truth_kind, |_| {})?;
-    t.reset();
-    let fg = t
-        .as_any_mut()
-        .downcast_mut::<FgTracker>()
-        .expect("an FgTracker");
-    Ok((r, std::mem::take(&mut fg.finished), cams))
-}
-
-/// [`run_fast`] with a given tracker, which is handed back.
-pub fn run_fast_with(
-    opts: &ReplayOptions,
-    tracker: Box<dyn Tracker + Send>,
-    on_event: impl FnMut(&Event),
-) -> anyhow::Result<(Results, Box<dyn Tracker + Send>)> {
-    let (truth, kind) = truth_for(opts)?;
-    run_fast_inner(opts, tracker, truth, kind, on_event)
-}
-
-fn run_fast_inner(
-    opts: &ReplayOptions,
-    tracker: Box<dyn Tracker + Send>,
-    truth: SessionTruth,
-    truth_kind: &str,
+    mut driver: Driver<T>,
+    clock: &Arc<dyn Clock>,
     mut on_event: impl FnMut(&Event),
-) -> anyhow::Result<(Results, Box<dyn Tracker + Send>)> {
-    let mut engine = engine_for(opts, tracker, truth.clone())?;
-    let reader = SessionReader::open(&opts.session)?;
-    let schedule = Schedule::new(reader, truth.epoch_ns, opts.network);
+) -> anyhow::Result<(Results, Driver<T>)> {
+    let schedule = Schedule::new(p.file.reader()?, p.truth.epoch_ns, opts.network);
+    let mut run = Consumers::new(p);
     let mut compute = Latency::new();
     let mut work = Latency::new();
-    let started = Instant::now();
-    let mut last_arrival = 0i64;
+    let started = clock.now();
+    let mut last_arrival = SessionTime(0);
+    let mut emit = |e: Event| {
+        run.on_event(&e);
+        on_event(&e);
+    };
     let schedule = pipelined(schedule, |d| {
-        let t0 = Instant::now();
-        let p = engine.handle(d);
-        let dt = t0.elapsed().as_nanos() as i64;
-        // Deferred work runs after the statement, outside its compute time.
-        engine.idle();
-        last_arrival = d.arrival_ns;
-        if p.outcome.is_some() {
-            compute.record(dt);
-            work.record(t0.elapsed().as_nanos() as i64);
-        }
-        on_event(&Event {
-            delivery: *d,
-            outcome: p.outcome,
-            estimate: p.estimate,
-            compute_ns: dt,
+        let t0 = clock.now();
+        let mut fed = None;
+        driver.handle(d, &mut |e| {
+            if let Some(p) = e.fed() {
+                fed = Some(p.compute_ns);
+            }
+            emit(e)
         });
+        // Deferred work runs after the statement, outside its compute time.
+        driver.idle();
+        last_arrival = d.arrival;
+        if let Some(c) = fed {
+            compute.record(c);
+            work.record(clock.now() - t0);
+        }
     });
-    engine.finish();
-    let wall = started.elapsed().as_secs_f64();
-    let mut r = results(opts, &engine, "fast", &schedule);
+    driver.finish(&mut emit);
+    let wall = secs(clock.now() - started);
+    let mut r = results(opts, &run, Mode::Fast, &schedule, p.truth_kind);
     r.latency_us = LatencyBlock {
         compute: compute.percentiles().map(Into::into),
         end_to_end: None,
@@ -287,9 +213,8 @@ fn run_fast_inner(
         r.latency_cdf_us.insert("compute".into(), c);
     }
     r.wall_s = wall;
-    r.speed_x = (last_arrival as f64 * 1e-9) / wall.max(1e-9);
-    r.truth = truth_kind.into();
-    Ok((r, engine.tracker))
+    r.speed_x = last_arrival.secs() / wall.max(1e-9);
+    Ok((r, driver))
 }
 
 /// Deliveries handed over in batches of this many: one channel operation
@@ -332,7 +257,10 @@ fn pipelined(mut schedule: Schedule, mut each: impl FnMut(&Delivery)) -> Schedul
 }
 
 /// How deliveries reach the tracker in a real-time replay.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum Transport {
     /// A delay queue between the two cores.
     Inproc,
@@ -348,38 +276,50 @@ pub fn run_realtime(
     on_event: impl FnMut(&Event),
     on_progress: impl FnMut(i64),
 ) -> anyhow::Result<(Results, realtime::Measured)> {
-    let (truth, truth_kind) = truth_for(opts)?;
-    let cams = read_cameras(&opts.session)?;
-    let tracker = make_tracker(opts.estimator, &cams, opts)?;
-    let engine = engine_for(opts, tracker, truth.clone())?;
-    let schedule = Schedule::new(
-        SessionReader::open(&opts.session)?,
-        truth.epoch_ns,
-        opts.network,
-    );
+    let p = Prepared::new(opts, &rt.clock)?;
+    run_realtime_prepared(&p, opts, rt, transport, on_event, on_progress)
+}
+
+/// [`run_realtime`] of a prepared session.
+pub fn run_realtime_prepared(
+    p: &Prepared,
+    opts: &ReplayOptions,
+    rt: &realtime::RealtimeOptions,
+    transport: Transport,
+    mut on_event: impl FnMut(&Event),
+    on_progress: impl FnMut(i64),
+) -> anyhow::Result<(Results, realtime::Measured)> {
+    let driver = p.driver(opts, p.tracker(opts), rt.clock.clone());
+    let schedule = Schedule::new(p.file.reader()?, p.truth.epoch_ns, opts.network);
     let n = &opts.network;
     let max_delay = n.latency_ns + n.reorder_delay_ns + 8 * n.jitter_ns + 1_000_000;
-    let started = Instant::now();
+    let started = rt.clock.now();
     let steal0 = ballrig_timing::pinning::steal_ms();
-    let (mut engine, schedule, m, serve) = match transport {
+    let mut run = Consumers::new(p);
+    let mut consume = |e: &Event| {
+        run.on_event(e);
+        on_event(e);
+    };
+    let (mut driver, schedule, m, serve) = match transport {
         Transport::Inproc => {
-            let (e, s, m) = realtime::run(schedule, engine, max_delay, rt, on_event, on_progress);
-            (e, s, m, None)
+            let (d, s, m) =
+                realtime::run(schedule, driver, max_delay, rt, &mut consume, on_progress);
+            (d, s, m, None)
         }
         Transport::Udp => {
-            let (e, s, m, c) = realtime::run_udp(
+            let (d, s, m, c) = realtime::run_udp(
                 schedule,
-                engine,
-                cams.iter().map(|c| c.id).collect(),
+                driver,
+                p.cameras.iter().map(|c| c.id).collect(),
                 rt,
-                on_event,
+                &mut consume,
                 on_progress,
             )?;
-            (e, s, m, Some(c))
+            (d, s, m, Some(c))
         }
     };
-    engine.finish();
-    let mut r = results(opts, &engine, "realtime", &schedule);
+    driver.finish(&mut |e| consume(&e));
+    let mut r = results(opts, &run, Mode::Realtime, &schedule, p.truth_kind);
     r.serve = serve;
     r.steal_ms = steal0
         .zip(ballrig_timing::pinning::steal_ms())
@@ -403,25 +343,31 @@ pub fn run_realtime(
         }
     }
     r.complete = !m.interrupted;
-    r.truth = truth_kind.into();
-    r.wall_s = started.elapsed().as_secs_f64();
+    r.wall_s = secs(rt.clock.now() - started);
     r.speed_x = rt.rate;
     Ok((r, m))
 }
 
-fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedule) -> Results {
-    let mut counts = engine.counts;
+fn results(
+    opts: &ReplayOptions,
+    run: &Consumers,
+    mode: Mode,
+    schedule: &Schedule,
+    truth: TruthKind,
+) -> Results {
+    let (tally, scorer) = (&run.tally, &run.scorer);
+    let mut counts = tally.counts;
     counts.lost_in_network = schedule.counts.lost;
-    let landing = landing_rmse(&engine.scores);
+    let landing = landing_rmse(&scorer.scores);
     let (camera_residuals_px, suspect_cameras) =
-        crate::results::camera_health(engine.tracker.camera_residuals(), &engine.per_camera, 5.0);
+        crate::results::camera_health(&tally.camera_residuals, &tally.per_camera, 5.0);
     Results {
         ballrig_results: 1,
         session: opts.session.display().to_string(),
-        estimator: opts.estimator.name().into(),
-        spin_prior: opts.spin_prior.name().into(),
-        mode: mode.into(),
-        shots: engine.scores.iter().filter(|s| s.has_truth).count() as u64,
+        estimator: opts.estimator,
+        spin_prior: opts.spin_prior,
+        mode,
+        shots: scorer.scored().count() as u64,
         detections: counts,
         latency_us: LatencyBlock {
             compute: None,
@@ -431,17 +377,11 @@ fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedul
         work_us: None,
         deadline_misses: 0,
         landing_rmse_m: LandingBlock::from(&landing),
-        spin_prior_rmse_hz: engine.spin_prior_rmse_hz(),
-        truth: "session".into(),
+        spin_prior_rmse_hz: scorer.spin_prior_rmse_hz(),
+        truth,
         complete: true,
-        track_resets: engine.resets.clone(),
-        session_problems: schedule
-            .reader()
-            .problems
-            .counts
-            .iter()
-            .map(|(k, v)| (format!("{k:?}"), *v))
-            .collect(),
+        track_resets: tally.resets.clone(),
+        session_problems: schedule.reader().problems.counts.clone(),
         wall_s: 0.0,
         speed_x: 0.0,
         serve: None,
@@ -450,64 +390,19 @@ fn results(opts: &ReplayOptions, engine: &Engine, mode: &str, schedule: &Schedul
         out_of_order: None,
         camera_residuals_px,
         suspect_cameras,
-        excluded: engine.excluded,
-        shots_detail: engine
-            .scores
-            .iter()
-            .filter(|s| s.has_truth)
-            .map(|s| s.detail.clone())
-            .collect(),
+        excluded: tally.excluded,
+        shots_detail: scorer.scored().map(|s| s.detail.clone()).collect(),
         latency_cdf_us: Default::default(),
         incomplete: None,
-        tcn: tcn_block(engine, opts),
+        tcn: tcn_block(tally, opts),
     }
-}
-
-/// The committed TCN, built into the binary so `--spin-prior tcn` works
-/// anywhere.
-const BUILTIN_TCN: &[u8] = include_bytes!("../../../fixtures/models/spin_tcn.onnx");
-const BUILTIN_TCN_META: &str = include_str!("../../../fixtures/models/spin_tcn.json");
-
-/// The TCN at `path`, or the built-in one (loaded and optimised once per
-/// process).
-pub fn load_tcn(path: Option<&Path>) -> anyhow::Result<std::sync::Arc<SpinTcn>> {
-    static BUILTIN: std::sync::OnceLock<std::sync::Arc<SpinTcn>> = std::sync::OnceLock::new();
-    match path {
-        Some(p) => Ok(std::sync::Arc::new(SpinTcn::load(p)?)),
-        None => {
-            if let Some(m) = BUILTIN.get() {
-                return Ok(m.clone());
-            }
-            let m = std::sync::Arc::new(SpinTcn::from_bytes(
-                BUILTIN_TCN,
-                BUILTIN_TCN_META,
-                Path::new("fixtures/models/spin_tcn.onnx"),
-            )?);
-            Ok(BUILTIN.get_or_init(|| m).clone())
-        }
-    }
-}
-
-/// The engine a replay drives: its tracker, truth, exclusions and, for
-/// `--spin-prior tcn`, the network.
-pub fn engine_for(
-    opts: &ReplayOptions,
-    tracker: Box<dyn Tracker + Send>,
-    truth: SessionTruth,
-) -> anyhow::Result<Engine> {
-    let mut e = Engine::new(tracker, truth, opts.spin_prior);
-    e.exclude(&opts.exclude_cameras);
-    if opts.spin_prior == SpinPriorMode::Tcn {
-        e = e.with_tcn(load_tcn(opts.tcn_model.as_deref())?);
-    }
-    Ok(e)
 }
 
 /// What the TCN did in a run with `--spin-prior tcn`: the model, the shots
 /// it gave a prior to and those it could not, its time per shot.
-pub fn tcn_block(engine: &Engine, opts: &ReplayOptions) -> Option<crate::results::TcnBlock> {
+pub fn tcn_block(tally: &Tally, opts: &ReplayOptions) -> Option<crate::results::TcnBlock> {
     (opts.spin_prior == SpinPriorMode::Tcn).then(|| {
-        let mut ns = engine.tcn_ns.clone();
+        let mut ns = tally.tcn_ns.clone();
         ns.sort_unstable();
         crate::results::TcnBlock {
             model: opts
@@ -515,11 +410,11 @@ pub fn tcn_block(engine: &Engine, opts: &ReplayOptions) -> Option<crate::results
                 .as_ref()
                 .map(|p| p.display().to_string())
                 .unwrap_or_else(|| "built-in fixtures/models/spin_tcn.onnx".into()),
-            priors: (ns.len() - engine.tcn_failures.len()) as u64,
-            failures: engine.tcn_failures.clone(),
+            priors: (ns.len() - tally.tcn_failures.len()) as u64,
+            failures: tally.tcn_failures.clone(),
             inference_us_p50: ns.get(ns.len() / 2).map(|v| *v as f64 / 1e3),
             inference_us_max: ns.last().map(|v| *v as f64 / 1e3),
-            pose_frames: engine.pose_frames,
+            pose_frames: tally.pose_frames,
         }
     })
 }

@@ -8,59 +8,17 @@
 //! heap restores arrival order without reading the session ahead further.
 
 use super::network::{fate, NetworkOptions};
+use crate::drive::delivery::ByKey;
+pub use crate::drive::{Delivery, Kind};
 use crate::session::{Payload, SessionReader};
 use ballrig_estimator::tcn::{Layout, PoseSample};
+use ballrig_timing::time::SessionTime;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-/// What is delivered to the tracker.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Kind {
-    Detection {
-        camera: u8,
-        stamp_ns: i64,
-        frame: u32,
-        u: f64,
-        v: f64,
-    },
-    Shot {
-        id: u32,
-        contact_ns: i64,
-    },
-    /// One person in one pose frame (the keypoints the TCN reads); `t` of
-    /// the sample is s from the session epoch.
-    Pose {
-        camera: u8,
-        sample: PoseSample,
-    },
-}
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Delivery {
-    /// Position in the session's stream (the network's sequence number).
-    pub seq: u64,
-    /// Scheduled send time, ns from the session epoch.
-    pub send_ns: i64,
-    /// Scheduled arrival at the tracker, ns from the session epoch.
-    pub arrival_ns: i64,
-    /// 0 for the original, 1 for a duplicate.
-    pub copy: u8,
-    pub kind: Kind,
-}
-
-#[derive(PartialEq)]
-struct Keyed(i64, u64, u8, Delivery);
-impl Eq for Keyed {}
-impl PartialOrd for Keyed {
-    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(o))
-    }
-}
-impl Ord for Keyed {
-    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
-        (self.0, self.1, self.2).cmp(&(o.0, o.1, o.2))
-    }
-}
+/// Deliveries in the look-ahead heap by arrival; a pose frame sorts after
+/// the detection of its sequence number (tiebreak 2).
+type Keyed = ByKey<(SessionTime, u64, u8), Delivery>;
 
 /// Counts of what the network did.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
@@ -142,7 +100,7 @@ impl Schedule {
         let kind = match rec.payload {
             Payload::Detection { camera, det } => Kind::Detection {
                 camera,
-                stamp_ns: det.header.stamp_ns.saturating_sub(self.epoch_ns),
+                stamp: SessionTime::of_stamp(det.header.stamp_ns, self.epoch_ns),
                 frame: det.frame,
                 u: det.u,
                 v: det.v,
@@ -152,16 +110,16 @@ impl Schedule {
                 // network: delivered at their log time.
                 let d = Delivery {
                     seq: self.seq,
-                    send_ns: log,
-                    arrival_ns: log,
+                    send: SessionTime(log),
+                    arrival: SessionTime(log),
                     copy: 0,
                     kind: Kind::Shot {
                         id: s.shot_id,
-                        contact_ns: s.header.stamp_ns.saturating_sub(self.epoch_ns),
+                        contact: SessionTime::of_stamp(s.header.stamp_ns, self.epoch_ns),
                     },
                 };
                 self.seq += 1;
-                self.heap.push(Reverse(Keyed(d.arrival_ns, d.seq, 0, d)));
+                self.heap.push(Reverse(ByKey((d.arrival, d.seq, 0), d)));
                 return;
             }
             Payload::Pose(p) => {
@@ -171,7 +129,7 @@ impl Schedule {
                 let Some(layout) = Layout::parse(&p.layout) else {
                     return;
                 };
-                let t = (p.header.stamp_ns - self.epoch_ns) as f64 * 1e-9;
+                let t = SessionTime::of_stamp(p.header.stamp_ns, self.epoch_ns).secs();
                 let Some(sample) =
                     PoseSample::from_keypoints(t, p.track_id, layout, &p.x, &p.y, &p.score)
                 else {
@@ -186,12 +144,12 @@ impl Schedule {
                 let send = publish;
                 let d = Delivery {
                     seq: self.seq,
-                    send_ns: send,
-                    arrival_ns: send + self.net.latency_ns,
+                    send: SessionTime(send),
+                    arrival: SessionTime(send + self.net.latency_ns),
                     copy: 0,
                     kind: Kind::Pose { camera, sample },
                 };
-                self.heap.push(Reverse(Keyed(d.arrival_ns, d.seq, 2, d)));
+                self.heap.push(Reverse(ByKey((d.arrival, d.seq, 2), d)));
                 return;
             }
             _ => return,
@@ -205,20 +163,20 @@ impl Schedule {
             Some((d0, dup)) => {
                 let d = Delivery {
                     seq,
-                    send_ns: send,
-                    arrival_ns: send + d0,
+                    send: SessionTime(send),
+                    arrival: SessionTime(send + d0),
                     copy: 0,
                     kind,
                 };
-                self.heap.push(Reverse(Keyed(d.arrival_ns, seq, 0, d)));
+                self.heap.push(Reverse(ByKey((d.arrival, seq, 0), d)));
                 if let Some(d1) = dup {
                     self.counts.duplicated += 1;
                     let d = Delivery {
-                        arrival_ns: send + d1,
+                        arrival: SessionTime(send + d1),
                         copy: 1,
                         ..d
                     };
-                    self.heap.push(Reverse(Keyed(d.arrival_ns, seq, 1, d)));
+                    self.heap.push(Reverse(ByKey((d.arrival, seq, 1), d)));
                 }
             }
         }
@@ -229,11 +187,11 @@ impl Schedule {
     pub fn next(&mut self) -> Option<Delivery> {
         loop {
             let ready = match self.heap.peek() {
-                Some(Reverse(k)) => self.done || self.horizon_ns > k.0 + LOOKAHEAD_NS,
+                Some(Reverse(k)) => self.done || self.horizon_ns > k.0 .0.ns() + LOOKAHEAD_NS,
                 None => self.done,
             };
             if ready {
-                return self.heap.pop().map(|Reverse(k)| k.3);
+                return self.heap.pop().map(|Reverse(k)| k.1);
             }
             self.pull();
         }

@@ -375,7 +375,7 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
     let with_detail = |r: &Results| r.shots_detail.iter().any(|s| !s.error_series.is_empty());
     let chosen = runs
         .iter()
-        .find(|(_, r)| r.estimator == "fg" && with_detail(r))
+        .find(|(_, r)| r.estimator == crate::drive::EstimatorKind::Fg && with_detail(r))
         .or_else(|| runs.iter().find(|(_, r)| with_detail(r)));
     if let Some((name, r)) = chosen {
         let mut series = Vec::new();

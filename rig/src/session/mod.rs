@@ -12,5 +12,5 @@ pub mod viz;
 pub mod writer;
 
 pub use problems::{Problem, ProblemKind, Problems};
-pub use reader::{Payload, Record, SessionReader, Topic};
+pub use reader::{Payload, Record, SessionFile, SessionReader, Topic};
 pub use writer::SessionWriter;

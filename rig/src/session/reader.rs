@@ -23,6 +23,7 @@ use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// What a topic carries.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -176,10 +177,77 @@ struct LinearScan {
     pending: BTreeMap<u32, (MessageHeader, Vec<u8>)>,
 }
 
+/// A session file, opened once: every pass over it (the truth, the
+/// schedule, a hindsight replay) reads it through its own [`SessionReader`]
+/// without opening it again.
+#[derive(Clone)]
+pub struct SessionFile {
+    path: PathBuf,
+    file: Arc<File>,
+}
+
+impl SessionFile {
+    pub fn open(path: &Path) -> Result<Self, OpenError> {
+        let file = File::open(path).map_err(|source| OpenError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            file: Arc::new(file),
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// A reader from the start of the file.
+    pub fn reader(&self) -> Result<SessionReader, OpenError> {
+        SessionReader::from_file(&self.path, &self.file)
+    }
+}
+
+/// The shared file with a position of its own (positional reads), so
+/// readers of one open file never move each other.
+struct SharedFile {
+    file: Arc<File>,
+    pos: u64,
+}
+
+impl SharedFile {
+    fn len(&self) -> std::io::Result<u64> {
+        Ok(self.file.metadata()?.len())
+    }
+}
+
+impl Read for SharedFile {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        use std::os::unix::fs::FileExt;
+        let n = self.file.read_at(buf, self.pos)?;
+        self.pos += n as u64;
+        Ok(n)
+    }
+}
+
+impl Seek for SharedFile {
+    fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
+        let at = match to {
+            SeekFrom::Start(n) => Some(n),
+            SeekFrom::End(d) => self.len()?.checked_add_signed(d),
+            SeekFrom::Current(d) => self.pos.checked_add_signed(d),
+        };
+        self.pos = at.ok_or_else(|| {
+            std::io::Error::new(std::io::ErrorKind::InvalidInput, "seek before the start")
+        })?;
+        Ok(self.pos)
+    }
+}
+
 /// Opens and streams one session.
 pub struct SessionReader {
     path: PathBuf,
-    file: File,
+    file: SharedFile,
     source: Source,
     pub profile: String,
     pub library: String,
@@ -319,12 +387,19 @@ pub fn record_limit(file_len: u64) -> usize {
 
 impl SessionReader {
     pub fn open(path: &Path) -> Result<Self, OpenError> {
+        SessionFile::open(path)?.reader()
+    }
+
+    fn from_file(path: &Path, file: &Arc<File>) -> Result<Self, OpenError> {
         let name = path.display().to_string();
         let io = |source| OpenError::Io {
             path: name.clone(),
             source,
         };
-        let mut file = File::open(path).map_err(io)?;
+        let mut file = SharedFile {
+            file: file.clone(),
+            pos: 0,
+        };
         let (profile, library) = read_header(&mut file).map_err(|detail| OpenError::NotMcap {
             path: name.clone(),
             detail,
@@ -338,7 +413,7 @@ impl SessionReader {
                 format!("header profile `{profile}`, expected `ros2`"),
             );
         }
-        let file_len = file.metadata().map(|m| m.len()).unwrap_or(0);
+        let file_len = file.len().unwrap_or(0);
         let mut me = Self {
             path: path.to_path_buf(),
             file,
@@ -431,8 +506,8 @@ impl SessionReader {
     /// Walks the summary section (from the footer's summary_start) and
     /// checks that each record lies inside it and passes [`record_fits`].
     fn summary_fits(&mut self) -> bool {
-        let walk = |file: &mut File| -> std::io::Result<bool> {
-            let len = file.metadata()?.len();
+        let walk = |file: &mut SharedFile| -> std::io::Result<bool> {
+            let len = file.len()?;
             // Footer: opcode, length, summary_start, summary_offset_start,
             // summary_crc (29 bytes), then the magic.
             if len < 8 + 29 {
@@ -832,7 +907,8 @@ impl SessionReader {
             }
             let mut got = None;
             let msg_buf = &mut self.msg_buf;
-            let res = pump(&mut scan.reader, &mut scan.feed, |opcode, data| {
+            // An error that stops this pass was reported by the first.
+            pump(&mut scan.reader, &mut scan.feed, |opcode, data| {
                 if opcode != 0x05 || !record_fits(opcode, data) {
                     return ControlFlow::Continue(());
                 }
@@ -844,10 +920,10 @@ impl SessionReader {
                 msg_buf.extend_from_slice(&data);
                 got = Some(header);
                 ControlFlow::Break(())
-            });
+            })
+            .ok();
             let Some(header) = got else {
-                // The first pass reported why the file ended; deliver what waits.
-                let _ = res;
+                // The file ended (the first pass said why): deliver what waits.
                 scan.messages = scan.taken;
                 continue;
             };
@@ -1023,11 +1099,6 @@ impl SessionReader {
             payload,
         })
     }
-
-    /// Message count from the file's statistics, when it has a summary.
-    pub fn message_count(&self) -> Option<u64> {
-        self.stated_messages
-    }
 }
 
 /// Why the summary is not enough for the indexed path, or `None` when it
@@ -1104,15 +1175,17 @@ fn linear_reader(file_len: u64) -> LinearReader {
 /// The file from its start, buffered (an unchunked file is one small read
 /// per record otherwise), with the position kept here.
 struct Feed {
-    file: std::io::BufReader<File>,
+    file: std::io::BufReader<SharedFile>,
     pos: u64,
     len: u64,
 }
 
 impl Feed {
-    fn new(file: &File, len: u64) -> std::io::Result<Feed> {
-        let mut file = file.try_clone()?;
-        file.seek(SeekFrom::Start(0))?;
+    fn new(file: &SharedFile, len: u64) -> std::io::Result<Feed> {
+        let file = SharedFile {
+            file: file.file.clone(),
+            pos: 0,
+        };
         Ok(Feed {
             file: std::io::BufReader::with_capacity(1 << 16, file),
             pos: 0,
@@ -1156,7 +1229,7 @@ fn pump(
     Ok(())
 }
 
-fn read_header(file: &mut File) -> Result<(String, String), String> {
+fn read_header(file: &mut impl Read) -> Result<(String, String), String> {
     let mut head = [0u8; 17];
     file.read_exact(&mut head)
         .map_err(|e| format!("cannot read the magic and header: {e}"))?;

@@ -12,7 +12,7 @@ pub fn residual(v0: &Vec3, v1: &Vec3, a: &Vec3, ja: &AeroJacobians, dt: f64) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fg::factors::check;
+    use crate::fd;
     use crate::physics::{acceleration, acceleration_jacobians, BallParams};
     use nalgebra::{DMatrix, DVector};
 
@@ -34,10 +34,10 @@ mod tests {
         };
         let x = DVector::from_vec(vec![25.0, -1.0, 3.0, -50.0, 220.0, 15.0]);
         let (_, dv, dw) = eval(&x);
-        let num = check::numeric(|x| DVector::from_column_slice(eval(x).0.as_slice()), &x);
+        let num = fd::jacobian(|x| DVector::from_column_slice(eval(x).0.as_slice()), &x);
         let mut ana = DMatrix::zeros(3, 6);
         ana.view_mut((0, 0), (3, 3)).copy_from(&dv);
         ana.view_mut((0, 3), (3, 3)).copy_from(&dw);
-        check::close(&ana, &num, 1e-6);
+        fd::assert_close(&ana, &num, fd::SMOOTH, "aerodynamic");
     }
 }

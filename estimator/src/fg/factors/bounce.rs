@@ -10,20 +10,6 @@
 
 use crate::physics::{bounce, bounce_jacobians, BallParams, BounceJacobians, Vec3};
 
-/// Time from a state to the contact height, within [0, dt].
-pub fn time_to_contact(l: &Vec3, v: &Vec3, dt: f64, params: &BallParams) -> f64 {
-    let dz = l.z - params.contact_z();
-    let g = params.gravity;
-    // dz + vz t - g t^2 / 2 = 0, smallest positive root.
-    let disc = v.z * v.z + 2.0 * g * dz;
-    let t = if disc > 0.0 {
-        (v.z + disc.sqrt()) / g
-    } else {
-        0.0
-    };
-    t.clamp(0.0, dt)
-}
-
 pub struct BounceResidual {
     pub r_l: Vec3,
     pub r_v: Vec3,
@@ -59,6 +45,7 @@ pub fn residual(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::physics::time_to_contact;
 
     #[test]
     fn zero_residual_on_an_exact_bounce_and_contact_time_is_right() {

@@ -26,7 +26,7 @@ pub fn residual(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fg::factors::check;
+    use crate::fd;
     use crate::physics::{acceleration, acceleration_jacobians, BallParams};
     use nalgebra::{DMatrix, DVector};
 
@@ -49,10 +49,10 @@ mod tests {
         };
         let x = DVector::from_vec(vec![v0.x, v0.y, v0.z, w.x, w.y, w.z]);
         let (_, dv, dw) = eval(&x);
-        let num = check::numeric(|x| DVector::from_column_slice(eval(x).0.as_slice()), &x);
+        let num = fd::jacobian(|x| DVector::from_column_slice(eval(x).0.as_slice()), &x);
         let mut ana = DMatrix::zeros(3, 6);
         ana.view_mut((0, 0), (3, 3)).copy_from(&dv);
         ana.view_mut((0, 3), (3, 3)).copy_from(&dw);
-        check::close(&ana, &num, 1e-6);
+        fd::assert_close(&ana, &num, fd::SMOOTH, "location");
     }
 }

@@ -29,7 +29,7 @@ pub fn pose_jacobian(cam: &Camera, l: &Vec3, j_l: &Matrix2x3<f64>) -> SMatrix<f6
 mod tests {
     use super::*;
     use crate::camera::{Distortion, Intrinsics};
-    use crate::fg::factors::check;
+    use crate::fd;
     use nalgebra::{DMatrix, DVector};
 
     #[test]
@@ -51,8 +51,13 @@ mod tests {
             let (r, _) = residual(&cam, &Vec3::new(x[0], x[1], x[2]), &z).unwrap();
             DVector::from_column_slice(r.as_slice())
         };
-        let num = check::numeric(f, &DVector::from_column_slice(l.as_slice()));
-        check::close(&DMatrix::from_column_slice(2, 3, j.as_slice()), &num, 1e-5);
+        let num = fd::jacobian(f, &DVector::from_column_slice(l.as_slice()));
+        fd::assert_close(
+            &DMatrix::from_column_slice(2, 3, j.as_slice()),
+            &num,
+            fd::PIXELS,
+            "projection",
+        );
         // And with respect to the camera's pose.
         let jp = pose_jacobian(&cam, &l, &j);
         let g = |x: &DVector<f64>| {
@@ -65,7 +70,12 @@ mod tests {
             let (r, _) = residual(&moved, &l, &z).unwrap();
             DVector::from_column_slice(r.as_slice())
         };
-        let num = check::numeric(g, &DVector::zeros(6));
-        check::close(&DMatrix::from_column_slice(2, 6, jp.as_slice()), &num, 1e-4);
+        let num = fd::jacobian(g, &DVector::zeros(6));
+        fd::assert_close(
+            &DMatrix::from_column_slice(2, 6, jp.as_slice()),
+            &num,
+            fd::POSE,
+            "projection",
+        );
     }
 }

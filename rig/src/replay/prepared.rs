@@ -1,0 +1,217 @@
+//! A prepared run: the session opened once, its cameras, truth and shots
+//! read in one pass, the truth to score against (hindsight truth for a
+//! field recording) and the TCN loaded, before anything is replayed.
+
+use super::{fast_pass, make_tracker, EstimatorKind, ReplayOptions};
+use crate::drive::{Driver, SpinPriorMode, SpinPriors};
+use crate::results::TruthKind;
+use crate::session::SessionFile;
+use crate::truth::{SessionTruth, ShotTruth};
+use ballrig_estimator::camera::Camera;
+use ballrig_estimator::fg::{FgConfig, FgTracker, TrackRecord};
+use ballrig_estimator::tcn::SpinTcn;
+use ballrig_estimator::tracker::Tracker;
+use ballrig_timing::clock::Clock;
+use ballrig_timing::time::SessionTime;
+use std::path::Path;
+use std::sync::Arc;
+
+pub struct Prepared {
+    pub file: SessionFile,
+    /// The calibration at the head of the session (before its first
+    /// detection).
+    pub cameras: Vec<Camera>,
+    /// The session's own truth.
+    pub session_truth: SessionTruth,
+    /// The truth scored against: the session's, or hindsight truth.
+    pub truth: SessionTruth,
+    pub truth_kind: TruthKind,
+    pub tcn: Option<Arc<SpinTcn>>,
+}
+
+impl Prepared {
+    /// Opens the session and reads it once; for a session without bounce
+    /// truth (a field recording), replays it once more for hindsight truth:
+    /// each flight the factor graph tracked, smoothed in batch, its bounces
+    /// taken as the truth.
+    pub fn new(opts: &ReplayOptions, clock: &Arc<dyn Clock>) -> anyhow::Result<Self> {
+        let file = SessionFile::open(&opts.session)?;
+        let mut r = file.reader()?;
+        let mut at_first = None;
+        let truth = SessionTruth::collect(&mut r, |r| at_first = Some(r.cameras()));
+        let cameras: Vec<Camera> = at_first
+            .unwrap_or_else(|| r.cameras())
+            .into_values()
+            .collect();
+        if cameras.is_empty() {
+            anyhow::bail!(
+                "{}: no camera has a calibration (camera_info and /tf_static): nothing to replay",
+                opts.session.display()
+            );
+        }
+        let tcn = match opts.spin_prior {
+            SpinPriorMode::Tcn => Some(load_tcn(opts.tcn_model.as_deref())?),
+            _ => None,
+        };
+        let mut p = Prepared {
+            file,
+            cameras,
+            session_truth: truth.clone(),
+            truth,
+            truth_kind: TruthKind::Session,
+            tcn,
+        };
+        if !p.truth.has_bounces() {
+            let fg_opts = ReplayOptions {
+                estimator: EstimatorKind::Fg,
+                ..opts.clone()
+            };
+            let (_, tracks) = p.tracks(&fg_opts, &p.session_truth, TruthKind::Session, clock)?;
+            p.truth = hindsight(&p.session_truth, &tracks, &p.cameras, &opts.fg);
+            p.truth_kind = TruthKind::Hindsight;
+        }
+        Ok(p)
+    }
+
+    /// The driver of a run: the tracker, the spin priors from the truth
+    /// scored against, the excluded cameras and the TCN.
+    pub fn driver<T: Tracker + ?Sized>(
+        &self,
+        opts: &ReplayOptions,
+        tracker: Box<T>,
+        clock: Arc<dyn Clock>,
+    ) -> Driver<T> {
+        let labels = self
+            .truth
+            .shots
+            .iter()
+            .filter_map(|(id, s)| s.spin.map(|w| (*id, w)))
+            .collect();
+        let d = Driver::new(tracker, SpinPriors::new(opts.spin_prior, labels), clock)
+            .exclude(&opts.exclude_cameras);
+        match &self.tcn {
+            Some(t) => d.with_tcn(t.clone()),
+            None => d,
+        }
+    }
+
+    /// The tracker `opts` names, for these cameras.
+    pub fn tracker(&self, opts: &ReplayOptions) -> Box<dyn Tracker + Send> {
+        make_tracker(opts.estimator, &self.cameras, opts)
+    }
+
+    /// The factor graph's tracks over the whole session (every state, as
+    /// the incremental smoother left it), from a fast replay scored against
+    /// (and with spin labels from) `truth`.
+    pub fn tracks(
+        &self,
+        opts: &ReplayOptions,
+        truth: &SessionTruth,
+        truth_kind: TruthKind,
+        clock: &Arc<dyn Clock>,
+    ) -> anyhow::Result<(crate::results::Results, Vec<TrackRecord>)> {
+        let fg = FgConfig {
+            record_history: true,
+            ..opts.fg
+        };
+        let against = Prepared {
+            file: self.file.clone(),
+            cameras: self.cameras.clone(),
+            session_truth: self.session_truth.clone(),
+            truth: truth.clone(),
+            truth_kind,
+            tcn: self.tcn.clone(),
+        };
+        let driver = against.driver(
+            opts,
+            Box::new(FgTracker::new(&self.cameras, fg)),
+            clock.clone(),
+        );
+        let (r, driver) = fast_pass(&against, opts, driver, clock, |_| {})?;
+        let mut fg = driver.into_tracker();
+        fg.reset();
+        Ok((r, std::mem::take(&mut fg.finished)))
+    }
+}
+
+fn hindsight(
+    base: &SessionTruth,
+    tracks: &[TrackRecord],
+    cams: &[Camera],
+    fg: &FgConfig,
+) -> SessionTruth {
+    use ballrig_estimator::fg::batch::{self, BatchConfig};
+    use ballrig_estimator::physics::time_to_contact;
+    let all = ballrig_estimator::camera::by_id(cams);
+    let mut t = SessionTruth {
+        epoch_ns: base.epoch_ns,
+        ..Default::default()
+    };
+    let params = fg.model.params;
+    for tr in tracks.iter().filter(|tr| tr.nodes.len() >= 200) {
+        let Ok(b) = batch::solve(
+            &tr.nodes,
+            tr.spins,
+            &all,
+            &fg.model,
+            tr.spin_mean,
+            tr.spin_sigma,
+            &BatchConfig::default(),
+        ) else {
+            continue;
+        };
+        let mut bounces = [None; 2];
+        for w in b.nodes.windows(2) {
+            if w[1].seg > w[0].seg && (w[0].seg as usize) < 2 {
+                let tau = time_to_contact(&w[0].l(), &w[0].v(), w[1].t - w[0].t, &params);
+                let mut p = w[0].l() + w[0].v() * tau;
+                p.z = params.contact_z();
+                bounces[w[0].seg as usize] = Some(p);
+            }
+        }
+        if bounces[0].is_none() {
+            continue;
+        }
+        let id = t.shots.len() as u32;
+
+        t.shots.insert(
+            id,
+            ShotTruth {
+                id,
+                contact: SessionTime::from_secs(b.nodes[0].t),
+                hitter: "hindsight".into(),
+                spin: Some(b.spins[0]),
+                bounces,
+                end: Some(SessionTime::from_secs(b.nodes[b.nodes.len() - 1].t)),
+                path: Vec::new(),
+            },
+        );
+        t.order.push(id);
+    }
+    t
+}
+
+/// The committed TCN, built into the binary so `--spin-prior tcn` works
+/// anywhere.
+const BUILTIN_TCN: &[u8] = include_bytes!("../../../fixtures/models/spin_tcn.onnx");
+const BUILTIN_TCN_META: &str = include_str!("../../../fixtures/models/spin_tcn.json");
+
+/// The TCN at `path`, or the built-in one (loaded and optimised once per
+/// process).
+pub fn load_tcn(path: Option<&Path>) -> anyhow::Result<Arc<SpinTcn>> {
+    static BUILTIN: std::sync::OnceLock<Arc<SpinTcn>> = std::sync::OnceLock::new();
+    match path {
+        Some(p) => Ok(Arc::new(SpinTcn::load(p)?)),
+        None => {
+            if let Some(m) = BUILTIN.get() {
+                return Ok(m.clone());
+            }
+            let m = Arc::new(SpinTcn::from_bytes(
+                BUILTIN_TCN,
+                BUILTIN_TCN_META,
+                Path::new("fixtures/models/spin_tcn.onnx"),
+            )?);
+            Ok(BUILTIN.get_or_init(|| m).clone())
+        }
+    }
+}
