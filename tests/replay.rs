@@ -750,3 +750,91 @@ fn serve_runs_the_tcn_on_the_pose_frames_it_is_sent() {
         assert!(t["inference_us_p50"].as_f64().unwrap() > 0.0);
     }
 }
+
+/// How many times `args` (a ballrig command) opens `session`, by strace.
+fn opens_of(session: &Path, args: &[&std::ffi::OsStr]) -> usize {
+    let log = tmp(&format!(
+        "strace-{}.log",
+        session.file_stem().unwrap().to_string_lossy()
+    ));
+    let status = Command::new("strace")
+        .args(["-f", "-qq", "-e", "trace=open,openat,openat2", "-o"])
+        .arg(&log)
+        .arg(bin())
+        .args(args)
+        .stdout(Stdio::null())
+        .status()
+        .expect("strace runs");
+    assert!(status.success(), "{args:?}: {status:?}");
+    let name = format!("\"{}\"", session.display());
+    std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .filter(|l| l.contains(&name))
+        .count()
+}
+
+/// A replay reads its cameras, truth, shots and hindsight truth from one
+/// open of the session (strace counts the opens): a real-time replay with
+/// every output and the TCN, and a fast one of a field recording, whose
+/// hindsight truth takes a replay of its own.
+#[test]
+#[ignore = "needs strace (.ci/run installs it and runs this test)"]
+fn a_replay_opens_its_session_file_once() {
+    let _one = serial();
+    let s = short();
+    let o = |name: &str| tmp(name).into_os_string();
+    let realtime = opens_of(
+        s,
+        &[
+            "replay".as_ref(),
+            s.as_os_str(),
+            "--rate".as_ref(),
+            "4".as_ref(),
+            "--quiet".as_ref(),
+            "--spin-prior".as_ref(),
+            "tcn".as_ref(),
+            "--json".as_ref(),
+            &o("opens.json"),
+            "--out".as_ref(),
+            &o("opens.mcap"),
+            "--trace".as_ref(),
+            &o("opens.jsonl"),
+            "--export-tracks".as_ref(),
+            &o("opens-tracks.json"),
+        ],
+    );
+    assert_eq!(realtime, 1, "real-time replay with every output");
+    let slice = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/mcf4ball-slice");
+    let field = tmp("opens-field.mcap");
+    let ok = Command::new(bin())
+        .args(["import", "csv"])
+        .arg(slice.join("detections.csv"))
+        .arg("--calibration")
+        .arg(slice.join("calibration"))
+        .args(["--format", "mcf4ball", "--out"])
+        .arg(&field)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let fast = opens_of(
+        &field,
+        &[
+            "replay".as_ref(),
+            field.as_os_str(),
+            "--fast".as_ref(),
+            "--json".as_ref(),
+            &o("opens-field.json"),
+            "--out".as_ref(),
+            &o("opens-field-estimates.mcap"),
+        ],
+    );
+    assert_eq!(
+        fast, 1,
+        "fast replay of a field recording (hindsight truth)"
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp("opens-field.json")).unwrap()).unwrap();
+    assert_eq!(r["truth"], "hindsight");
+}

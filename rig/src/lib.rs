@@ -1,7 +1,21 @@
 //! ballrig: sessions, the simulator, replay, scoring, gates and reports.
 //!
-//! Data flow: session (read / simulated) -> replay (pacer, injected network,
-//! tracker) -> events -> scoring -> gates and reports.
+//! The layers, each using only those above it:
+//!
+//! 1. **Data**: `session` (MCAP, CDR, the streaming reader and writer),
+//!    `datagram` (the wire format), `truth` (a session's shots, labels and
+//!    bounces), `sim` (sessions made up).
+//! 2. **Driver**: `drive` takes deliveries (detections, shot events, pose
+//!    frames) in arrival order, feeds the tracker and emits one event
+//!    stream.
+//! 3. **Consumers of the stream**: `scoring` (landing error by stage, spin
+//!    prior error), `tally` (what became of the detections), `results` (the
+//!    results file they fill).
+//! 4. **Runners**: `replay` (a prepared session, its schedule and injected
+//!    network, fast or in real time, the estimates MCAP and the trace) and
+//!    `serve` (the field service on datagrams; the replay's udp transport
+//!    runs it).
+//! 5. **Commands**: `calibrate`, `label`, `gate`, `report` and `cli`.
 
 pub mod calibrate;
 pub mod cli;

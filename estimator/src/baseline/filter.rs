@@ -20,6 +20,25 @@ pub enum Measurement {
     Pixels,
 }
 
+impl Measurement {
+    /// Every measurement, by its name.
+    pub const ALL: [(&'static str, Measurement); 2] = [
+        ("pairs", Measurement::Pairs),
+        ("pixels", Measurement::Pixels),
+    ];
+}
+
+impl std::str::FromStr for Measurement {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .iter()
+            .find(|(n, _)| *n == s)
+            .map(|(_, m)| *m)
+            .ok_or_else(|| format!("`{s}`: pairs or pixels"))
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 pub struct FilterConfig {
     pub measurement: Measurement,

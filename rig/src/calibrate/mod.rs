@@ -28,6 +28,7 @@ use ballrig_estimator::fg::batch::{self, BatchConfig};
 use ballrig_estimator::fg::init::Ballistic;
 use ballrig_estimator::fg::system::Node;
 use ballrig_estimator::physics::{BallParams, Vec3};
+use ballrig_timing::time::{ns, SessionTime};
 use geometry::{fit_ballistic, ray, Ray};
 use nalgebra::UnitQuaternion;
 use resection::{median_residual, ransac, refine, Correspondence, Priors};
@@ -158,7 +159,7 @@ fn detections(session: &Path, epoch_ns: i64) -> anyhow::Result<Vec<(u8, f64, [f6
         if let Payload::Detection { camera, det } = rec.payload {
             out.push((
                 camera,
-                (det.header.stamp_ns - epoch_ns) as f64 * 1e-9,
+                SessionTime::of_stamp(det.header.stamp_ns, epoch_ns).secs(),
                 [det.u, det.v],
             ));
         }
@@ -407,7 +408,7 @@ fn write_session(
             }
             Payload::Detection { camera, det } => {
                 if let Some(off) = offsets.get(camera) {
-                    det.header.stamp_ns -= (off * 1e9).round() as i64;
+                    det.header.stamp_ns -= ns(*off);
                 }
             }
             Payload::TruthBall(b) => {
@@ -472,37 +473,20 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         // rounds let a side's cameras drift 10 cm together).
         let views = (opts.reconcile && round < opts.rounds.div_ceil(2))
             .then(|| flight_views(&cams, &fl, &dets_shifted(&dets, &offsets), g));
-        for (i, cam) in cams.iter_mut().enumerate() {
-            let off = offsets.get(&cam.id).copied().unwrap_or(0.0);
-            let cs: Vec<Correspondence> = dets
-                .iter()
-                .filter(|d| d.0 == cam.id)
-                .filter_map(|&(_, t, px)| {
-                    match &views {
-                        Some(v) => other_views_point(&fl, v, cam.id, t - off, g),
-                        None => fl.iter().find_map(|f| ball_at(f, t - off, g)).map(|b| b.0),
-                    }
-                    .map(|l| Correspondence { px, l })
-                })
-                .collect();
-            counts[i] = cs.len();
-            if cs.len() < 20 {
-                continue;
-            }
-            let mut start = *cam;
-            if round == 0 && median_residual(cam, &cs) > 15.0 {
-                // The recorded pose explains too little: start afresh, and
-                // anchor to the fresh start.
-                if let Some(c) = ransac(cam, &cs, 8.0, 7 + cam.id as u64) {
-                    if median_residual(&c, &cs) < median_residual(cam, &cs) {
-                        start = c;
-                        anchors[i] = c;
-                        reinit[i] = true;
-                    }
-                }
-            }
-            *cam = refine(&start, &anchors[i], &cs, &opts.priors);
-        }
+        resect(
+            &mut cams,
+            &mut Anchors {
+                anchors: &mut anchors,
+                reinit: &mut reinit,
+                counts: &mut counts,
+            },
+            &fl,
+            views.as_ref(),
+            &dets,
+            &offsets,
+            round,
+            opts,
+        );
         write_session(session, &tmp, &cams, &offsets, &identity, "round")?;
         fl = flights(&tmp)?.0;
         anyhow::ensure!(!fl.is_empty(), "round {round}: no flight tracked");
@@ -530,14 +514,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
     let plane = fitted.map(|f| f.0);
     let radius = BallParams::default().radius;
     let frame = match (opts.level, plane) {
-        (true, Some((a, b, c, _))) => {
-            let n = Vec3::new(-a, -b, 1.0).normalize();
-            let q = UnitQuaternion::rotation_between(&n, &Vec3::z())
-                .unwrap_or_else(UnitQuaternion::identity);
-            // The court lies R below the contact plane, along its normal.
-            let o = Vec3::new(0.0, 0.0, c) - n * radius;
-            (q, o)
-        }
+        (true, Some(p)) => level(p, radius),
         _ => identity,
     };
     let levelled: Vec<Camera> = cams
@@ -556,23 +533,9 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
     );
     write_session(session, out, &levelled, &offsets, &frame, &note)?;
     let _ = std::fs::remove_file(&tmp);
-    let mut cameras = BTreeMap::new();
-    for (i, c) in cams.iter().enumerate() {
-        let r0 = &recorded[i];
-        cameras.insert(
-            format!("camera_{}", c.id),
-            CameraReport {
-                before: before.get(&c.id).copied().unwrap_or_default(),
-                after: after.get(&c.id).copied().unwrap_or_default(),
-                correspondences: counts[i],
-                reinitialised: reinit[i],
-                rotation_change_deg: r0.rotation.angle_to(&c.rotation).to_degrees(),
-                center_change_m: (c.center - r0.center).norm(),
-                clock_offset_ms: offsets.get(&c.id).copied().unwrap_or(0.0) * 1e3,
-                focal_change_pct: (c.intrinsics.fx / r0.intrinsics.fx - 1.0) * 100.0,
-            },
-        );
-    }
+    let cameras = camera_reports(
+        &recorded, &cams, &before, &after, &offsets, &counts, &reinit,
+    );
     let flights_out = fl
         .iter()
         .enumerate()
@@ -691,6 +654,105 @@ fn other_views_point(
         fit = fit_ballistic(&near, t, g)?;
     }
     Some(fit.0)
+}
+
+/// Per camera: its anchor (where its priors pull), whether it was started
+/// afresh, and how many correspondences its last resection had.
+struct Anchors<'a> {
+    anchors: &'a mut [Camera],
+    reinit: &'a mut [bool],
+    counts: &'a mut [usize],
+}
+
+/// One round of resection: each camera against the smoothed flights, or
+/// against the other cameras' views where `views` are given; a camera
+/// whose recorded pose explains too little in the first round starts
+/// afresh from RANSAC.
+#[allow(clippy::too_many_arguments)] // one round's whole state
+fn resect(
+    cams: &mut [Camera],
+    a: &mut Anchors,
+    fl: &[Vec<Node>],
+    views: Option<&Vec<Vec<Ray>>>,
+    dets: &[(u8, f64, [f64; 2])],
+    offsets: &BTreeMap<u8, f64>,
+    round: usize,
+    opts: &Options,
+) {
+    let g = BallParams::default().gravity;
+    for (i, cam) in cams.iter_mut().enumerate() {
+        let off = offsets.get(&cam.id).copied().unwrap_or(0.0);
+        let cs: Vec<Correspondence> = dets
+            .iter()
+            .filter(|d| d.0 == cam.id)
+            .filter_map(|&(_, t, px)| {
+                match views {
+                    Some(v) => other_views_point(fl, v, cam.id, t - off, g),
+                    None => fl.iter().find_map(|f| ball_at(f, t - off, g)).map(|b| b.0),
+                }
+                .map(|l| Correspondence { px, l })
+            })
+            .collect();
+        a.counts[i] = cs.len();
+        if cs.len() < 20 {
+            continue;
+        }
+        let mut start = *cam;
+        if round == 0 && median_residual(cam, &cs) > 15.0 {
+            // The recorded pose explains too little: start afresh, and
+            // anchor to the fresh start.
+            if let Some(c) = ransac(cam, &cs, 8.0, 7 + cam.id as u64) {
+                if median_residual(&c, &cs) < median_residual(cam, &cs) {
+                    start = c;
+                    a.anchors[i] = c;
+                    a.reinit[i] = true;
+                }
+            }
+        }
+        *cam = refine(&start, &a.anchors[i], &cs, &opts.priors);
+    }
+}
+
+/// The levelled world: the court plane (a, b, c of z = a x + b y + c, the
+/// contact plane of the bounces) made z = 0, as a rotation and an origin.
+fn level(plane: (f64, f64, f64, f64), radius: f64) -> (UnitQuaternion<f64>, Vec3) {
+    let (a, b, c, _) = plane;
+    let n = Vec3::new(-a, -b, 1.0).normalize();
+    let q =
+        UnitQuaternion::rotation_between(&n, &Vec3::z()).unwrap_or_else(UnitQuaternion::identity);
+    // The court lies R below the contact plane, along its normal.
+    let o = Vec3::new(0.0, 0.0, c) - n * radius;
+    (q, o)
+}
+
+/// What calibrate did to each camera.
+fn camera_reports(
+    recorded: &[Camera],
+    cams: &[Camera],
+    before: &BTreeMap<u8, Loo>,
+    after: &BTreeMap<u8, Loo>,
+    offsets: &BTreeMap<u8, f64>,
+    counts: &[usize],
+    reinit: &[bool],
+) -> BTreeMap<String, CameraReport> {
+    let mut cameras = BTreeMap::new();
+    for (i, c) in cams.iter().enumerate() {
+        let r0 = &recorded[i];
+        cameras.insert(
+            format!("camera_{}", c.id),
+            CameraReport {
+                before: before.get(&c.id).copied().unwrap_or_default(),
+                after: after.get(&c.id).copied().unwrap_or_default(),
+                correspondences: counts[i],
+                reinitialised: reinit[i],
+                rotation_change_deg: r0.rotation.angle_to(&c.rotation).to_degrees(),
+                center_change_m: (c.center - r0.center).norm(),
+                clock_offset_ms: offsets.get(&c.id).copied().unwrap_or(0.0) * 1e3,
+                focal_change_pct: (c.intrinsics.fx / r0.intrinsics.fx - 1.0) * 100.0,
+            },
+        );
+    }
+    cameras
 }
 
 #[cfg(test)]

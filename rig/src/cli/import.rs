@@ -319,7 +319,7 @@ pub fn parse_csv(text: &str, format: CsvFormat) -> (Vec<CsvRow>, Vec<usize>) {
             // Times in seconds, not negative, and within what a log time
             // in nanoseconds holds (i64: 292 years).
             (t.is_finite() && (0.0..MAX_TIME_S).contains(&t) && u.is_finite() && v.is_finite())
-                .then_some(((t * 1e9).round() as i64, c, u, v))
+                .then_some((ballrig_timing::time::ns(t), c, u, v))
         })();
         match parsed {
             Some(r) => rows.push(r),
@@ -440,7 +440,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         out.display(),
         rows.len(),
         cams.len(),
-        (rows[rows.len() - 1].0 - rows[0].0) as f64 * 1e-9
+        ballrig_timing::time::secs(rows[rows.len() - 1].0 - rows[0].0)
     );
     for line in bad.iter().take(10) {
         eprintln!(

@@ -2,6 +2,7 @@
 
 use crate::session::reader::ReadPath;
 use crate::session::{Payload, SessionReader};
+use ballrig_timing::time::secs;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -109,7 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
                 c.last_ns = rec.log_time;
                 if let Some((f, t)) = c.last {
                     let df = det.frame.wrapping_sub(f) as f64;
-                    let dt = (det.header.stamp_ns - t) as f64 * 1e-9;
+                    let dt = secs(det.header.stamp_ns - t);
                     if (1.0..50.0).contains(&df) && dt > 0.0 {
                         c.rates.push(df / dt);
                     }
@@ -129,7 +130,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         spin_labels
     };
     s.duration_s = if last >= first {
-        (last - first) as f64 * 1e-9
+        secs((last - first) as i64)
     } else {
         0.0
     };

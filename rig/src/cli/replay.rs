@@ -39,8 +39,8 @@ pub struct Args {
     pub budget: i64,
     /// What the EKF and AEKF are updated with: triangulated pairs of
     /// detections (as published) or each pixel.
-    #[arg(long, value_enum, default_value_t = BaselineMeasurement::Pairs)]
-    pub baseline_measurement: BaselineMeasurement,
+    #[arg(long, default_value = "pairs", value_parser = measurement())]
+    pub baseline_measurement: ballrig_estimator::baseline::filter::Measurement,
     /// Two detections of different cameras pair within this window.
     #[arg(long, default_value = "4ms", value_parser = parse_duration_ns)]
     pub pairing_window: i64,
@@ -124,13 +124,19 @@ fn parse_pose_priors(s: &str) -> Result<ballrig_estimator::fg::poses::PosePriors
     })
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum BaselineMeasurement {
-    Pairs,
-    Pixels,
-}
-
 pub use crate::cli::values::duration_ns as parse_duration_ns;
+
+/// The estimator's own `Measurement`, by its names (clap lists them).
+fn measurement(
+) -> impl clap::builder::TypedValueParser<Value = ballrig_estimator::baseline::filter::Measurement>
+{
+    use ballrig_estimator::baseline::filter::Measurement;
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(Measurement::ALL.map(|(n, _)| n)).map(|s| {
+        s.parse::<Measurement>()
+            .expect("one of the possible values")
+    })
+}
 
 fn parse_stall(s: &str) -> Result<(i64, i64), String> {
     let (a, b) = s
@@ -209,7 +215,33 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             signal_hook::flag::register(sig, stop.clone())?;
         }
     }
-    let opts = ReplayOptions {
+    let opts = replay_options(&args, session);
+    let clock = machine_clock();
+    let prepared = Prepared::new(&opts, &clock)?;
+    let json_stdout = crate::cli::json::is_stdout(args.json.as_deref());
+    let mut outputs = Outputs::create(&args, &opts, &prepared, clock.clone(), json_stdout)?;
+    let mut record = |e: &crate::replay::Event| outputs.on_event(e);
+    let results = if args.fast {
+        run_fast_prepared(&prepared, &opts, clock.clone(), &mut record)?
+    } else {
+        realtime(&args, &prepared, &opts, stop, json_stdout, &mut record)?
+    };
+    if let Some(p) = &args.export_tracks {
+        crate::replay::export::export_tracks(&prepared, &opts, p, args.batch_poses)?;
+    }
+    let results = outputs.finish(&args, results)?;
+    if json_stdout {
+        crate::cli::json::write(std::path::Path::new("-"), &results)?;
+    } else {
+        print_summary(&results);
+    }
+    Ok(exit_code(&results, args.serve_addr.is_none()))
+}
+
+/// The replay the arguments ask for.
+fn replay_options(args: &Args, session: PathBuf) -> ReplayOptions {
+    use ballrig_estimator::baseline::filter::FilterConfig;
+    ReplayOptions {
         session,
         estimator: args.estimator,
         spin_prior: args.spin_prior,
@@ -223,87 +255,107 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             seed: args.net_seed,
         },
         fg: Default::default(),
-        baseline: ballrig_estimator::baseline::filter::FilterConfig {
-            measurement: match args.baseline_measurement {
-                BaselineMeasurement::Pairs => {
-                    ballrig_estimator::baseline::filter::Measurement::Pairs
-                }
-                BaselineMeasurement::Pixels => {
-                    ballrig_estimator::baseline::filter::Measurement::Pixels
-                }
-            },
+        baseline: FilterConfig {
+            measurement: args.baseline_measurement,
             pairing_window: ballrig_timing::time::secs(args.pairing_window),
             ..Default::default()
         },
         exclude_cameras: args.exclude_camera.clone(),
         tcn_model: args.tcn_model.clone(),
-    };
-    let clock = machine_clock();
-    let prepared = Prepared::new(&opts, &clock)?;
-    let mut trace = Vec::new();
-    let want_trace = args.trace.is_some();
-    let mut estimates = match &args.out {
-        Some(p) => {
-            let mut meta = std::collections::BTreeMap::new();
-            meta.insert("session".into(), opts.session.display().to_string());
-            meta.insert("estimator".into(), opts.estimator.name().into());
-            meta.insert("spin_prior".into(), opts.spin_prior.name().into());
-            Some(crate::replay::estimates::EstimatesWriter::create(
+    }
+}
+
+/// The replay's outputs, each a consumer of the event stream: the trace,
+/// the estimates MCAP and the provisional results (rewritten once a
+/// second with how far the run got).
+struct Outputs {
+    trace: Option<Vec<serde_json::Value>>,
+    estimates: Option<crate::replay::estimates::EstimatesWriter>,
+    /// The first write the estimates MCAP failed (a full disk): the run
+    /// goes on, the results say so.
+    write_error: Option<anyhow::Error>,
+    reserved: Option<crate::results::ReservedResults>,
+    session: String,
+    opts: (EstimatorKind, SpinPriorMode, Mode),
+    received: u64,
+    used: u64,
+    clock: std::sync::Arc<dyn ballrig_timing::clock::Clock>,
+    last_checkpoint: ballrig_timing::time::MonoTime,
+}
+
+impl Outputs {
+    fn create(
+        args: &Args,
+        opts: &ReplayOptions,
+        prepared: &Prepared,
+        clock: std::sync::Arc<dyn ballrig_timing::clock::Clock>,
+        json_stdout: bool,
+    ) -> anyhow::Result<Self> {
+        let estimates = match &args.out {
+            Some(p) => {
+                let mut meta = std::collections::BTreeMap::new();
+                meta.insert("session".into(), opts.session.display().to_string());
+                meta.insert("estimator".into(), opts.estimator.name().into());
+                meta.insert("spin_prior".into(), opts.spin_prior.name().into());
+                Some(crate::replay::estimates::EstimatesWriter::create(
+                    p,
+                    &prepared.cameras,
+                    &prepared.session_truth,
+                    meta,
+                )?)
+            }
+            None => None,
+        };
+        let mode = if args.fast {
+            Mode::Fast
+        } else {
+            Mode::Realtime
+        };
+        let session = opts.session.display().to_string();
+        let kinds = (opts.estimator, opts.spin_prior, mode);
+        // The provisional results are a file's; standard output gets the
+        // final JSON only.
+        let reserved = match args.json.as_ref().filter(|_| !json_stdout) {
+            Some(p) => Some(crate::results::ReservedResults::create(
                 p,
-                &prepared.cameras,
-                &prepared.session_truth,
-                meta,
-            )?)
-        }
-        None => None,
-    };
-    let mode = if args.fast {
-        Mode::Fast
-    } else {
-        Mode::Realtime
-    };
-    let session_name = opts.session.display().to_string();
-    let json_stdout = crate::cli::json::is_stdout(args.json.as_deref());
-    // The provisional results are a file's; standard output gets the final
-    // JSON only.
-    let mut reserved = match args.json.as_ref().filter(|_| !json_stdout) {
-        Some(p) => Some(crate::results::ReservedResults::create(
-            p,
-            &crate::results::provisional(
-                &session_name,
-                opts.estimator,
-                opts.spin_prior,
-                mode,
-                0,
-                0,
-                0.0,
-            ),
-        )?),
-        None => None,
-    };
-    let (mut received, mut used) = (0u64, 0u64);
-    let mut last_checkpoint = clock.now();
-    let mut write_error: Option<anyhow::Error> = None;
-    let mut record = |e: &crate::replay::Event| {
+                &crate::results::provisional(&session, kinds.0, kinds.1, kinds.2, 0, 0, 0.0),
+            )?),
+            None => None,
+        };
+        Ok(Self {
+            trace: args.trace.as_ref().map(|_| Vec::new()),
+            estimates,
+            write_error: None,
+            reserved,
+            session,
+            opts: kinds,
+            received: 0,
+            used: 0,
+            last_checkpoint: clock.now(),
+            clock,
+        })
+    }
+
+    fn on_event(&mut self, e: &crate::replay::Event) {
         if let Some(o) = e.fed().and_then(|p| p.outcome()) {
-            received += 1;
+            self.received += 1;
             if o == ballrig_estimator::tracker::Outcome::Used {
-                used += 1;
+                self.used += 1;
             }
         }
-        // Once a second, the provisional results say how far the run got.
-        if let Some(r) = reserved.as_mut() {
-            let now = clock.now();
-            if now - last_checkpoint >= CHECKPOINT_NS {
-                last_checkpoint = now;
+        if let Some(r) = self.reserved.as_mut() {
+            let now = self.clock.now();
+            if now - self.last_checkpoint >= CHECKPOINT_NS {
+                self.last_checkpoint = now;
                 let at = e.delivery().map_or(0.0, |d| d.arrival.secs());
+                let (est, spin, mode) = self.opts;
                 let v = crate::results::provisional(
-                    &session_name,
-                    opts.estimator,
-                    opts.spin_prior,
+                    &self.session,
+                    est,
+                    spin,
                     mode,
-                    received,
-                    used,
+                    self.received,
+                    self.used,
                     at,
                 );
                 // A failed checkpoint costs only that checkpoint: the final
@@ -311,116 +363,115 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
                 r.update(&v).ok();
             }
         }
-        if want_trace {
+        if let Some(t) = self.trace.as_mut() {
             if let Some(l) = crate::replay::export::trace_line(e) {
-                trace.push(l);
+                t.push(l);
             }
         }
-        if let Some(w) = estimates.as_mut() {
-            if write_error.is_none() {
-                if let Err(err) = w.on_event(e) {
-                    write_error = Some(err);
-                }
+        if let (Some(w), None) = (self.estimates.as_mut(), &self.write_error) {
+            if let Err(err) = w.on_event(e) {
+                self.write_error = Some(err);
             }
         }
-    };
-    let results = if args.fast {
-        run_fast_prepared(&prepared, &opts, clock.clone(), &mut record)?
-    } else {
-        let rt = RealtimeOptions {
-            rate: args.rate,
-            cores: Some(args.cores),
-            budget_ns: args.budget,
-            external: args.serve_addr,
-            stall: args
-                .inject_stall
-                .map(|(at, d)| (ballrig_timing::time::SessionTime(at), d)),
-            ..RealtimeOptions::new(stop)
-        };
-        if args.serve_addr.is_some() && args.transport != Transport::Udp {
-            anyhow::bail!("--serve-addr needs --transport udp");
-        }
-        let total = &prepared.session_truth;
-        let span_ns = total
-            .shots
-            .values()
-            .filter_map(|s| s.end)
-            .max()
-            .map_or(0, |t| t.ns());
-        let bar = if args.quiet {
-            indicatif::ProgressBar::hidden()
-        } else {
-            let b = indicatif::ProgressBar::new((span_ns.max(1) / 1_000_000) as u64);
-            b.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{elapsed_precise} [{bar:40}] {pos}/{len} ms of session {msg}",
-                )
-                .expect("template")
-                .progress_chars("=> "),
-            );
-            b
-        };
-        let (r, m) =
-            run_realtime_prepared(&prepared, &opts, &rt, args.transport, &mut record, |t| {
-                bar.set_position((t / 1_000_000).max(0) as u64)
-            })?;
-        bar.finish_and_clear();
-        let core = |c: Option<usize>| {
-            c.map(|c| c.to_string())
-                .unwrap_or_else(|| "not pinned".into())
-        };
-        let line = format!(
-            "cores: replayer on {} (asked {}{}), tracker on {} (asked {}); max queue depth {}; {} out of order{}",
-            core(m.cores_given.0),
-            args.cores.0,
-            if m.fifo { ", SCHED_FIFO" } else { "" },
-            core(m.cores_given.1),
-            args.cores.1,
-            m.queue_depth_max,
-            m.out_of_order,
-            if m.interrupted { "; INTERRUPTED" } else { "" }
-        );
-        // Standard output holds the JSON alone under `--json -`.
-        if json_stdout {
-            eprintln!("{line}");
-        } else {
-            println!("{line}");
-        }
-        r
-    };
-    if let Some(p) = &args.trace {
-        crate::replay::export::write_trace(p, &trace)?;
     }
-    if let Some(p) = &args.export_tracks {
-        crate::replay::export::export_tracks(&prepared, &opts, p, args.batch_poses)?;
-    }
-    let mut results = results;
-    if let Some(w) = estimates.take() {
-        // After a failed write (a full disk) the estimates stay in
-        // FILE.partial, which reads up to the failure.
-        if write_error.is_none() {
+
+    /// Writes the trace, closes the estimates MCAP (after a failed write
+    /// it stays in FILE.partial, which reads up to the failure) and the
+    /// results file; the results say whether every output is complete.
+    fn finish(mut self, args: &Args, mut results: Results) -> anyhow::Result<Results> {
+        if let (Some(p), Some(t)) = (&args.trace, &self.trace) {
+            crate::replay::export::write_trace(p, t)?;
+        }
+        if let (Some(w), None) = (self.estimates.take(), &self.write_error) {
             if let Err(e) = w.finish(results.complete) {
-                write_error = Some(e);
+                self.write_error = Some(e);
             }
         }
+        if let Some(e) = &self.write_error {
+            results.complete = false;
+            results.incomplete = Some(format!("estimates MCAP: {e:#}"));
+        }
+        if let Some(r) = self.reserved.take() {
+            r.finish(&results)?;
+        }
+        if let Some(e) = self.write_error {
+            if crate::cli::json::is_stdout(args.json.as_deref()) {
+                crate::cli::json::write(std::path::Path::new("-"), &results)?;
+            }
+            return Err(e.context("writing the estimates"));
+        }
+        Ok(results)
     }
-    if let Some(e) = &write_error {
-        results.complete = false;
-        results.incomplete = Some(format!("estimates MCAP: {e:#}"));
+}
+
+/// The real-time replay with its progress bar; prints the cores it ran on.
+fn realtime(
+    args: &Args,
+    prepared: &Prepared,
+    opts: &ReplayOptions,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    json_stdout: bool,
+    record: &mut impl FnMut(&crate::replay::Event),
+) -> anyhow::Result<Results> {
+    let rt = RealtimeOptions {
+        rate: args.rate,
+        cores: Some(args.cores),
+        budget_ns: args.budget,
+        external: args.serve_addr,
+        stall: args
+            .inject_stall
+            .map(|(at, d)| (ballrig_timing::time::SessionTime(at), d)),
+        ..RealtimeOptions::new(stop)
+    };
+    if args.serve_addr.is_some() && args.transport != Transport::Udp {
+        anyhow::bail!("--serve-addr needs --transport udp");
     }
-    if let Some(r) = reserved.take() {
-        r.finish(&results)?;
-    }
+    let span_ns = prepared
+        .session_truth
+        .shots
+        .values()
+        .filter_map(|s| s.end)
+        .max()
+        .map_or(0, |t| t.ns());
+    let bar = if args.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let b = indicatif::ProgressBar::new((span_ns.max(1) / 1_000_000) as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {pos}/{len} ms of session {msg}",
+            )
+            .expect("template")
+            .progress_chars("=> "),
+        );
+        b
+    };
+    let (r, m) = run_realtime_prepared(prepared, opts, &rt, args.transport, record, |t| {
+        bar.set_position((t / 1_000_000).max(0) as u64)
+    })?;
+    bar.finish_and_clear();
+    let core = |c: Option<usize>| {
+        c.map(|c| c.to_string())
+            .unwrap_or_else(|| "not pinned".into())
+    };
+    let line = format!(
+        "cores: replayer on {} (asked {}{}), tracker on {} (asked {}); max queue depth {}; {} out of order{}",
+        core(m.cores_given.0),
+        args.cores.0,
+        if m.fifo { ", SCHED_FIFO" } else { "" },
+        core(m.cores_given.1),
+        args.cores.1,
+        m.queue_depth_max,
+        m.out_of_order,
+        if m.interrupted { "; INTERRUPTED" } else { "" }
+    );
+    // Standard output holds the JSON alone under `--json -`.
     if json_stdout {
-        crate::cli::json::write(std::path::Path::new("-"), &results)?;
+        eprintln!("{line}");
+    } else {
+        println!("{line}");
     }
-    if let Some(e) = write_error {
-        return Err(e.context("writing the estimates"));
-    }
-    if !json_stdout {
-        print_summary(&results);
-    }
-    Ok(exit_code(&results, args.serve_addr.is_none()))
+    Ok(r)
 }
 
 /// The README's exit codes for a replay that ran: 1 when it was stopped

@@ -16,7 +16,7 @@ pub fn duration_ns(s: &str) -> Result<i64, String> {
     } else if let Some(n) = s.strip_suffix("ns") {
         (n, 1.0)
     } else if let Some(n) = s.strip_suffix('s') {
-        (n, 1e9)
+        (n, ballrig_timing::time::NS_PER_S as f64)
     } else {
         (s, 1.0)
     };

@@ -50,7 +50,7 @@ pub struct Schedule {
 const LOOKAHEAD_NS: i64 = 50_000_000;
 
 /// What a gap of more than an hour in log time closes to, ns.
-pub const CLOSED_GAP_NS: i64 = 1_000_000_000;
+pub const CLOSED_GAP_NS: i64 = ballrig_timing::time::NS_PER_S;
 
 impl Schedule {
     pub fn new(reader: SessionReader, epoch_ns: i64, net: NetworkOptions) -> Self {

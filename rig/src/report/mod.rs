@@ -297,6 +297,22 @@ pub fn markdown(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
 
 pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
     let mut body = String::from("<h1>ballrig report</h1>");
+    html_tables(&mut body, runs, deltas);
+    body.push_str("<h2>Plots</h2><div class=grid>");
+    landing_plots(&mut body, runs);
+    latency_plots(&mut body, runs);
+    shot_views(&mut body, runs);
+    body.push_str("</div>");
+    format!(
+        "<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>ballrig report</title><style>\
+body{{font-family:sans-serif;margin:24px;color:#222}}table{{border-collapse:collapse;margin:8px 0 18px}}\
+td,th{{border:1px solid #ccc;padding:3px 8px;font-size:13px}}th{{background:#f3f3f3}}.reg{{color:#c00}}\
+.grid{{display:flex;flex-wrap:wrap;gap:12px}}svg{{border:1px solid #eee;background:#fff}}</style></head><body>{body}</body></html>\n"
+    )
+}
+
+/// The tables, as HTML.
+fn html_tables(body: &mut String, runs: &BTreeMap<String, Results>, deltas: &[Delta]) {
     for t in tables(runs, deltas) {
         let _ = write!(body, "<h2>{}</h2><table><tr>", svg::esc(&t.heading));
         for h in &t.head {
@@ -316,7 +332,10 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
         }
         body.push_str("</table>");
     }
-    body.push_str("<h2>Plots</h2><div class=grid>");
+}
+
+/// Landing RMSE by stage, second and first landing, every run.
+fn landing_plots(body: &mut String, runs: &BTreeMap<String, Results>) {
     let stages = ["1", "2", "3", "4"];
     for (which, title) in [
         (1usize, "Second landing: RMSE by stage"),
@@ -337,6 +356,10 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
             .collect();
         body.push_str(&svg::bars(title, "RMSE (m, log)", &stages, &series, true));
     }
+}
+
+/// The compute and end-to-end CDFs of the runs that have them.
+fn latency_plots(body: &mut String, runs: &BTreeMap<String, Results>) {
     let cdf: Vec<(String, Vec<(f64, f64)>)> = runs
         .iter()
         .filter_map(|(n, r)| {
@@ -371,6 +394,11 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
             (true, false),
         ));
     }
+}
+
+/// One run's shots (the factor graph's when there is one): error against
+/// detections, a top view of the landings and a side view of the paths.
+fn shot_views(body: &mut String, runs: &BTreeMap<String, Results>) {
     // The shot views show the factor graph's run when there is one.
     let with_detail = |r: &Results| r.shots_detail.iter().any(|s| !s.error_series.is_empty());
     let chosen = runs
@@ -454,13 +482,6 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
             ));
         }
     }
-    body.push_str("</div>");
-    format!(
-        "<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>ballrig report</title><style>\
-body{{font-family:sans-serif;margin:24px;color:#222}}table{{border-collapse:collapse;margin:8px 0 18px}}\
-td,th{{border:1px solid #ccc;padding:3px 8px;font-size:13px}}th{{background:#f3f3f3}}.reg{{color:#c00}}\
-.grid{{display:flex;flex-wrap:wrap;gap:12px}}svg{{border:1px solid #eee;background:#fff}}</style></head><body>{body}</body></html>\n"
-    )
 }
 
 /// Merges shard folders into one; a run present twice must be identical.

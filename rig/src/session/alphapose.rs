@@ -151,7 +151,7 @@ fn entry(
     let t = times
         .get(&image)
         .ok_or_else(|| format!("image_id `{image}` has no time in the frame times"))?;
-    let ns = (t * 1e9).round() as i64;
+    let ns = ballrig_timing::time::ns(t);
     let mut msg = PoseKeypoints {
         header: Header::new(ns, frame_id.to_string()),
         layout: layout.name().into(),

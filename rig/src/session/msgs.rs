@@ -1,6 +1,7 @@
 //! The messages of a session (session-format.md), with their CDR layouts.
 
 use super::cdr::{CdrError, CdrReader, CdrWriter};
+use ballrig_timing::time::NS_PER_S;
 
 /// A ROS 2 message ballrig writes.
 pub trait RosEncode {
@@ -39,8 +40,8 @@ impl Header {
         }
     }
     fn encode(&self, w: &mut CdrWriter) {
-        let sec = self.stamp_ns.div_euclid(1_000_000_000);
-        let nsec = self.stamp_ns.rem_euclid(1_000_000_000);
+        let sec = self.stamp_ns.div_euclid(NS_PER_S);
+        let nsec = self.stamp_ns.rem_euclid(NS_PER_S);
         w.i32(sec as i32);
         w.u32(nsec as u32);
         w.string(&self.frame_id);
@@ -48,14 +49,14 @@ impl Header {
     fn decode(r: &mut CdrReader) -> Result<Self, CdrError> {
         let sec = r.i32("header.stamp.sec")? as i64;
         let nsec = r.u32("header.stamp.nanosec")? as i64;
-        if nsec >= 1_000_000_000 {
+        if nsec >= NS_PER_S {
             return Err(CdrError::Invalid {
                 field: "header.stamp.nanosec",
                 detail: format!("{nsec} is not below 1e9"),
             });
         }
         Ok(Self {
-            stamp_ns: sec * 1_000_000_000 + nsec,
+            stamp_ns: sec * NS_PER_S + nsec,
             frame_id: r.string("header.frame_id")?,
         })
     }

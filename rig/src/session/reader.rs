@@ -800,7 +800,7 @@ impl SessionReader {
                     Some(r.log_time),
                     format!(
                         "{:.1} s after the message before it (more than an hour: a clock that jumped); a replay closes the gap",
-                        gap as f64 * 1e-9
+                        ballrig_timing::time::secs(gap as i64)
                     ),
                 );
             }

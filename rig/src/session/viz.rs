@@ -3,6 +3,7 @@
 
 use super::cdr::CdrWriter;
 use super::msgs::{Header, RosEncode};
+use ballrig_timing::time::NS_PER_S;
 
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LandingPrediction {
@@ -15,8 +16,8 @@ pub struct LandingPrediction {
 }
 
 fn time(w: &mut CdrWriter, ns: i64) {
-    w.i32(ns.div_euclid(1_000_000_000) as i32);
-    w.u32(ns.rem_euclid(1_000_000_000) as u32);
+    w.i32(ns.div_euclid(NS_PER_S) as i32);
+    w.u32(ns.rem_euclid(NS_PER_S) as u32);
 }
 
 fn header(w: &mut CdrWriter, h: &Header) {

@@ -12,6 +12,7 @@ use crate::session::calibration::{camera_info_of, frame_name, transform_of};
 use crate::session::msgs::*;
 use crate::session::SessionWriter;
 use ballrig_estimator::physics::{BallParams, Vec3};
+use ballrig_timing::time::SessionTime;
 use detections::{CameraStream, Emitted, StreamOptions, StreamStats};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -116,7 +117,7 @@ impl Ord for Pending {
 }
 
 fn ns(t: f64) -> i64 {
-    EPOCH_NS + (t * 1e9).round() as i64
+    SessionTime::from_secs(t).stamp(EPOCH_NS)
 }
 
 fn rng(seed: u64, stream: u64) -> ChaCha8Rng {
@@ -219,42 +220,10 @@ pub fn simulate(opts: &SimOptions, out: &Path) -> anyhow::Result<SimReport> {
     let mut shot_rng = rng(opts.seed, 2);
     let mut pose_rng = rng(opts.seed, 3);
 
-    let mut meta = BTreeMap::new();
-    meta.insert("source".into(), "simulator".into());
-    meta.insert("seed".into(), opts.seed.to_string());
-    meta.insert("profile".into(), opts.profile.name().into());
-    meta.insert("shots".into(), opts.shots.to_string());
-    meta.insert("cameras".into(), opts.rig.cameras.to_string());
-    meta.insert("pose_camera".into(), frame_name(pose_cam.truth.id));
-    meta.insert(
-        "players".into(),
-        players
-            .iter()
-            .map(|p| p.name.clone())
-            .collect::<Vec<_>>()
-            .join(","),
-    );
-    meta.insert("description".into(), "simulated by ballrig simulate".into());
-    let mut w = SessionWriter::create(out, &meta)?;
-
+    let mut w = SessionWriter::create(out, &metadata(opts, &players, &pose_cam))?;
     // Calibration first, before any detection.
     let all: Vec<&SimCamera> = cams.iter().chain(std::iter::once(&pose_cam)).collect();
-    let tf = TfMessage {
-        transforms: all
-            .iter()
-            .map(|c| transform_of(&c.recorded, ns(0.0)))
-            .collect(),
-    };
-    w.write("/tf_static", ns(0.0) as u64, ns(0.0) as u64, &tf)?;
-    for c in &all {
-        let topic = format!("/{}/camera_info", frame_name(c.recorded.id));
-        w.write(
-            &topic,
-            ns(0.0) as u64,
-            ns(0.0) as u64,
-            &camera_info_of(&c.recorded, ns(0.0)),
-        )?;
-    }
+    write_calibration(&mut w, &all)?;
 
     let mut q = Queue {
         heap: BinaryHeap::new(),
@@ -264,26 +233,10 @@ pub fn simulate(opts: &SimOptions, out: &Path) -> anyhow::Result<SimReport> {
     let mut messages = 1 + all.len() as u64;
     let mut window_start = 0.05;
     let pose_lead = 2.0;
-    let bystander = Vec3::new(-16.0, 5.5, 0.0);
     let mut emitted = Vec::new();
     for id in 0..opts.shots {
         let contact = window_start + pose_lead;
-        let player_idx = shot_rng.random_range(0..players.len());
-        let mut shot: Option<Shot> = None;
-        for _ in 0..200 {
-            shot = shots::plan_shot(
-                id,
-                player_idx,
-                &players[player_idx],
-                contact,
-                base,
-                &mut shot_rng,
-            );
-            if shot.is_some() {
-                break;
-            }
-        }
-        let shot = shot.ok_or_else(|| anyhow::anyhow!("shot {id}: no draw lands in the court"))?;
+        let shot = draw_shot(id, &players, contact, base, &mut shot_rng)?;
         let (_, flight_end) = shot.flight.span();
         report.in_flight_s += flight_end - contact;
         let window_end = flight_end + shot_rng.random_range(0.2..1.2);
@@ -304,84 +257,16 @@ pub fn simulate(opts: &SimOptions, out: &Path) -> anyhow::Result<SimReport> {
                 q.push(log_time, publish_time, Body::Det(det, camera));
             }
         }
-        // Pose frames: hitter and bystander, from the lead to 0.6 s after.
-        let dt = 1.0 / opts.pose_rate_hz;
-        let mut k = (window_start / dt).ceil() as i64;
-        loop {
-            let t = k as f64 * dt;
-            k += 1;
-            if t >= (contact + 0.6).min(window_end) {
-                break;
-            }
-            if pose_rng.random_bool(0.02) {
-                continue; // a frame AlphaPose dropped
-            }
-            let latency = 0.035 + pose_rng.random_range(0.0..0.01);
-            let hitter =
-                pose::hitter_keypoints(&shot.swing, &shot.hitter_pos, player.height, t - contact);
-            let m = pose_message(
-                &pose_cam,
-                &hitter,
-                player.keypoint_noise,
-                t,
-                1,
-                &mut pose_rng,
-            );
-            q.push(t + latency, t + latency - 1e-3, Body::Pose(m));
-            let b = pose::bystander_keypoints(&bystander, t);
-            let m = pose_message(&pose_cam, &b, player.keypoint_noise, t, 2, &mut pose_rng);
-            q.push(t + latency, t + latency - 1e-3, Body::Pose(m));
-        }
-        // Truth.
-        q.push(
-            contact,
-            contact,
-            Body::Shot(ShotEvent {
-                header: Header::new(ns(contact), "world"),
-                shot_id: id,
-                hitter: player.name.clone(),
-            }),
+        queue_poses(
+            &mut q,
+            &shot,
+            player,
+            &pose_cam,
+            (window_start, window_end),
+            opts.pose_rate_hz,
+            &mut pose_rng,
         );
-        let w0 = shot.launch.w;
-        q.push(
-            contact,
-            contact,
-            Body::Spin(SpinLabel {
-                header: Header::new(ns(contact), "world"),
-                shot_id: id,
-                spin: [w0.x, w0.y, w0.z],
-                source: "simulator".into(),
-            }),
-        );
-        let tdt = 1.0 / opts.truth_rate_hz;
-        let mut k = 0;
-        while let Some(s) = shot.flight.state_at(contact + k as f64 * tdt) {
-            let t = contact + k as f64 * tdt;
-            k += 1;
-            q.push(
-                t,
-                t,
-                Body::Truth(BallStateMsg {
-                    header: Header::new(ns(t), "world"),
-                    shot_id: id,
-                    position: s.p.into(),
-                    velocity: s.v.into(),
-                    spin: s.w.into(),
-                }),
-            );
-        }
-        for (i, b) in shot.flight.bounces.iter().enumerate() {
-            q.push(
-                b.t,
-                b.t,
-                Body::Bounce(BallBounce {
-                    header: Header::new(ns(b.t), "world"),
-                    shot_id: id,
-                    index: i as u32 + 1,
-                    position: b.p.into(),
-                }),
-            );
-        }
+        queue_truth(&mut q, &shot, id, &player.name, opts.truth_rate_hz);
         messages += q.flush(&mut w, Some(window_end))?;
         window_start = window_end;
     }
@@ -402,4 +287,162 @@ pub fn simulate(opts: &SimOptions, out: &Path) -> anyhow::Result<SimReport> {
         );
     }
     Ok(report)
+}
+
+/// The session's metadata record.
+fn metadata(
+    opts: &SimOptions,
+    players: &[Player],
+    pose_cam: &SimCamera,
+) -> BTreeMap<String, String> {
+    let mut meta = BTreeMap::new();
+    meta.insert("source".into(), "simulator".into());
+    meta.insert("seed".into(), opts.seed.to_string());
+    meta.insert("profile".into(), opts.profile.name().into());
+    meta.insert("shots".into(), opts.shots.to_string());
+    meta.insert("cameras".into(), opts.rig.cameras.to_string());
+    meta.insert("pose_camera".into(), frame_name(pose_cam.truth.id));
+    meta.insert(
+        "players".into(),
+        players
+            .iter()
+            .map(|p| p.name.clone())
+            .collect::<Vec<_>>()
+            .join(","),
+    );
+    meta.insert("description".into(), "simulated by ballrig simulate".into());
+    meta
+}
+
+/// Every camera's calibration as recorded (/tf_static, camera_info), at
+/// the session's start.
+fn write_calibration(w: &mut SessionWriter, all: &[&SimCamera]) -> anyhow::Result<()> {
+    let tf = TfMessage {
+        transforms: all
+            .iter()
+            .map(|c| transform_of(&c.recorded, ns(0.0)))
+            .collect(),
+    };
+    w.write("/tf_static", ns(0.0) as u64, ns(0.0) as u64, &tf)?;
+    for c in all {
+        let topic = format!("/{}/camera_info", frame_name(c.recorded.id));
+        w.write(
+            &topic,
+            ns(0.0) as u64,
+            ns(0.0) as u64,
+            &camera_info_of(&c.recorded, ns(0.0)),
+        )?;
+    }
+    Ok(())
+}
+
+/// A shot by a drawn player that lands in the court (up to 200 draws).
+fn draw_shot(
+    id: u32,
+    players: &[Player],
+    contact: f64,
+    base: BallParams,
+    rng: &mut ChaCha8Rng,
+) -> anyhow::Result<Shot> {
+    let player_idx = rng.random_range(0..players.len());
+    for _ in 0..200 {
+        if let Some(shot) =
+            shots::plan_shot(id, player_idx, &players[player_idx], contact, base, rng)
+        {
+            return Ok(shot);
+        }
+    }
+    anyhow::bail!("shot {id}: no draw lands in the court")
+}
+
+/// The pose camera's frames of the shot: the hitter and a bystander, from
+/// the window's start to 0.6 s after the contact.
+fn queue_poses(
+    q: &mut Queue,
+    shot: &Shot,
+    player: &Player,
+    pose_cam: &SimCamera,
+    (window_start, window_end): (f64, f64),
+    pose_rate_hz: f64,
+    pose_rng: &mut ChaCha8Rng,
+) {
+    let contact = shot.contact_time;
+    let bystander = Vec3::new(-16.0, 5.5, 0.0);
+    // Pose frames: hitter and bystander, from the lead to 0.6 s after.
+    let dt = 1.0 / pose_rate_hz;
+    let mut k = (window_start / dt).ceil() as i64;
+    loop {
+        let t = k as f64 * dt;
+        k += 1;
+        if t >= (contact + 0.6).min(window_end) {
+            break;
+        }
+        if pose_rng.random_bool(0.02) {
+            continue; // a frame AlphaPose dropped
+        }
+        let latency = 0.035 + pose_rng.random_range(0.0..0.01);
+        let hitter =
+            pose::hitter_keypoints(&shot.swing, &shot.hitter_pos, player.height, t - contact);
+        let m = pose_message(pose_cam, &hitter, player.keypoint_noise, t, 1, pose_rng);
+        q.push(t + latency, t + latency - 1e-3, Body::Pose(m));
+        let b = pose::bystander_keypoints(&bystander, t);
+        let m = pose_message(pose_cam, &b, player.keypoint_noise, t, 2, pose_rng);
+        q.push(t + latency, t + latency - 1e-3, Body::Pose(m));
+    }
+}
+
+/// The shot's truth: its event, its spin label, the ball at `truth_rate_hz`
+/// and its bounces.
+fn queue_truth(q: &mut Queue, shot: &Shot, id: u32, hitter: &str, truth_rate_hz: f64) {
+    let contact = shot.contact_time;
+    // Truth.
+    q.push(
+        contact,
+        contact,
+        Body::Shot(ShotEvent {
+            header: Header::new(ns(contact), "world"),
+            shot_id: id,
+            hitter: hitter.to_string(),
+        }),
+    );
+    let w0 = shot.launch.w;
+    q.push(
+        contact,
+        contact,
+        Body::Spin(SpinLabel {
+            header: Header::new(ns(contact), "world"),
+            shot_id: id,
+            spin: [w0.x, w0.y, w0.z],
+            source: "simulator".into(),
+        }),
+    );
+    let tdt = 1.0 / truth_rate_hz;
+    let mut k = 0;
+    while let Some(s) = shot.flight.state_at(contact + k as f64 * tdt) {
+        let t = contact + k as f64 * tdt;
+        k += 1;
+        q.push(
+            t,
+            t,
+            Body::Truth(BallStateMsg {
+                header: Header::new(ns(t), "world"),
+                shot_id: id,
+                position: s.p.into(),
+                velocity: s.v.into(),
+                spin: s.w.into(),
+            }),
+        );
+    }
+    for (i, b) in shot.flight.bounces.iter().enumerate() {
+        q.push(
+            b.t,
+            b.t,
+            Body::Bounce(BallBounce {
+                header: Header::new(ns(b.t), "world"),
+                shot_id: id,
+                index: i as u32 + 1,
+                position: b.p.into(),
+            }),
+        );
+    }
 }
