@@ -265,17 +265,16 @@ fn undecodable_and_non_finite_detections_are_named_counted_and_skipped() {
     assert_eq!(v["problems"]["non_finite"], 1);
     assert_eq!(v["problems"]["decode"], 2);
     let lines = problems(&v);
+    assert!(lines.iter().any(
+        |l| l.contains("bad-messages.mcap: channel /camera_0/ball at log time 5000 ns: non_finite")
+    ));
     assert!(lines
         .iter()
-        .any(|l| l
-            .contains("bad-messages.mcap: channel /camera_0/ball at log time 5000 ns: NonFinite")));
-    assert!(lines
-        .iter()
-        .any(|l| l.contains("at log time 5001 ns: Decode") && l.contains("truncated")));
+        .any(|l| l.contains("at log time 5001 ns: decode") && l.contains("truncated")));
     assert!(
         lines
             .iter()
-            .any(|l| l.contains("at log time 5002 ns: Decode")
+            .any(|l| l.contains("at log time 5002 ns: decode")
                 && l.contains("expected little-endian")),
         "{lines:?}"
     );
@@ -330,20 +329,20 @@ fn wrong_encoding_bad_schema_and_uncalibrated_camera_are_refused_by_channel() {
     let lines = problems(&v);
     assert!(
         lines.iter().any(|l| l.contains("channel /camera_1/ball")
-            && l.contains("Encoding")
+            && l.contains(": encoding: ")
             && l.contains("`json`")),
         "{lines:?}"
     );
     assert!(
         lines
             .iter()
-            .any(|l| l.contains("channel /camera_2/ball") && l.contains("Schema")),
+            .any(|l| l.contains("channel /camera_2/ball") && l.contains(": schema: ")),
         "{lines:?}"
     );
     assert!(
         lines
             .iter()
-            .any(|l| l.contains("channel /camera_9/ball at log time 9000 ns: NoCalibration")),
+            .any(|l| l.contains("channel /camera_9/ball at log time 9000 ns: no_calibration")),
         "{lines:?}"
     );
 }
@@ -370,7 +369,7 @@ fn a_truncated_session_reads_up_to_the_cut_and_says_so() {
     assert!(
         lines
             .iter()
-            .any(|l| l.contains("truncated.mcap") && l.contains("Truncated")),
+            .any(|l| l.contains("truncated.mcap") && l.contains(": truncated: ")),
         "{lines:?}"
     );
     let dets = detections_in(&v);
@@ -566,7 +565,7 @@ fn mcap_conformance_files_read_with_their_record_counts() {
 
 /// `import csv --format generic`: times that start below 1 ms still put the
 /// calibration before the first detection (it was written at a wrapped
-/// log time and every detection read `NoCalibration`); rows with camera
+/// log time and every detection read `no_calibration`); rows with camera
 /// 255, a negative or non-finite time are skipped and named; a distortion
 /// that is not a list of numbers is refused naming the file and camera.
 #[test]

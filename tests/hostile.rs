@@ -225,8 +225,8 @@ fn a_run_that_scores_nothing_fails() {
 /// Six seconds of the fixture plus one detection logged years later: `info`
 /// names it, and a real-time replay closes the gap and ends (it waited
 /// until killed). In 2037 (a stamp ROS's int32 seconds still hold) the gap
-/// is named `TimeGap`; in 2200 the header's stamp cannot follow and the
-/// detection is refused as `BadStamp`.
+/// is named `time_gap`; in 2200 the header's stamp cannot follow and the
+/// detection is refused as `bad_stamp`.
 #[test]
 fn a_far_future_log_time_is_named_and_does_not_hang_a_real_time_replay() {
     for (name, log_ns, stamp_follows, kind) in [
@@ -282,7 +282,7 @@ fn a_far_future_log_time_is_named_and_does_not_hang_a_real_time_replay() {
 }
 
 /// A shot event whose contact is at i64::MIN or i64::MAX (it made every
-/// detection of the session `late`) is refused as `BadStamp`; the shots
+/// detection of the session `late`) is refused as `bad_stamp`; the shots
 /// still replay as without it.
 #[test]
 fn a_shot_contact_at_the_ends_of_time_is_refused() {

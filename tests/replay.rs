@@ -128,6 +128,39 @@ fn a_real_time_replay_with_nothing_late_gives_the_fast_estimates() {
     panic!("no real-time run without late deliveries in 3 attempts");
 }
 
+/// The fast runner and the driver time everything by the clock they are
+/// given: on a manual clock that never moves, every compute and work time
+/// is exactly 0 and the run takes no time, and the estimates are those of
+/// the machine's clock.
+#[test]
+fn a_fast_replay_on_a_manual_clock_measures_nothing_and_states_the_same() {
+    let o = ReplayOptions {
+        spin_prior: SpinPriorMode::Tcn,
+        ..opts(short())
+    };
+    let mut real = Trace::new();
+    let r = run_fast(&o, |e| collect(e, &mut real)).unwrap();
+    let clock = std::sync::Arc::new(ballrig_timing::clock::Manual::default());
+    clock.set(123_456_789);
+    let mut manual = Trace::new();
+    let m = rig::replay::run_fast_clocked(&o, clock, |e| collect(e, &mut manual)).unwrap();
+    assert!(!manual.is_empty() && manual == real, "the same estimates");
+    let c = m.latency_us.compute.expect("compute recorded");
+    let w = m.work_us.expect("work recorded");
+    // 1 ns, 0.001 us, is the histogram's least value.
+    assert_eq!((c.max, w.max, m.wall_s), (0.001, 0.001, 0.0));
+    assert!(
+        r.latency_us.compute.unwrap().max > 0.0,
+        "the machine's clock moves"
+    );
+    let tcn = m.tcn.expect("tcn block");
+    assert_eq!(
+        (tcn.priors, tcn.inference_us_max),
+        (2, Some(0.0)),
+        "raw ns, not a histogram"
+    );
+}
+
 #[test]
 fn the_udp_transport_delivers_every_datagram_to_the_service() {
     let _one = serial();

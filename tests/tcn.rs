@@ -174,7 +174,7 @@ fn alphapose_results_import_into_a_session_and_bad_entries_are_named() {
     assert!((p1[2].x[10] - p1[0].x[10] - 8.0).abs() < 1e-3);
     // Everything else in the session is still there and reads; the one
     // problem named is the sample's clock: its frame times start at 1 s,
-    // the simulated session's in 2026 (`TimeGap`).
+    // the simulated session's in 2026 (`time_gap`).
     let mut r = SessionReader::open(&out).unwrap();
     while r.next().is_some() {}
     assert_eq!(r.problems.total(), 1, "{}", r.problems);

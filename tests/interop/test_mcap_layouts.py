@@ -240,5 +240,5 @@ def test_statistics_claiming_more_messages_is_a_named_problem(ballrig, original,
     run = subprocess.run([ballrig, "info", str(path), "--json", "-"], capture_output=True, text=True)
     summary = json.loads(run.stdout)
     assert summary["problems"].get("incomplete") == 1, summary["problem_lines"]
-    line = next(l for l in summary["problem_lines"] if "Incomplete" in l)
+    line = next(l for l in summary["problem_lines"] if ": incomplete: " in l)
     assert f"count {written + 3} messages" in line and str(written) in line, line

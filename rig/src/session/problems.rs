@@ -40,6 +40,24 @@ pub enum ProblemKind {
 }
 
 impl ProblemKind {
+    /// The kind's name, as the JSON outputs key it.
+    pub fn name(self) -> &'static str {
+        match self {
+            ProblemKind::Truncated => "truncated",
+            ProblemKind::Profile => "profile",
+            ProblemKind::Encoding => "encoding",
+            ProblemKind::Schema => "schema",
+            ProblemKind::Decode => "decode",
+            ProblemKind::NonFinite => "non_finite",
+            ProblemKind::NoCalibration => "no_calibration",
+            ProblemKind::BadCalibration => "bad_calibration",
+            ProblemKind::Metadata => "metadata",
+            ProblemKind::Incomplete => "incomplete",
+            ProblemKind::TimeGap => "time_gap",
+            ProblemKind::BadStamp => "bad_stamp",
+        }
+    }
+
     /// Whether this kind alone makes the session unreplayable.
     pub fn fatal(self) -> bool {
         matches!(self, ProblemKind::Profile)
@@ -118,7 +136,13 @@ impl Problems {
         if let Some(t) = p.log_time {
             s.push_str(&format!(" at log time {t} ns"));
         }
-        format!("{s}: {:?}: {}", p.kind, p.detail)
+        format!("{s}: {}: {}", p.kind, p.detail)
+    }
+}
+
+impl fmt::Display for ProblemKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
     }
 }
 
