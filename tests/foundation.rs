@@ -961,3 +961,86 @@ fn rosidl_translates_the_ballrig_msgs_package_to_the_fields_ballrig_writes() {
         assert_eq!(fields, want, "{name}.idl");
     }
 }
+
+/// The rig's layers (rig/src/lib.rs), top first.
+const LAYERS: [&[&str]; 5] = [
+    &["session", "datagram", "truth", "sim"],
+    &["drive"],
+    &["scoring", "tally", "results"],
+    &["replay", "serve"],
+    &["calibrate", "label", "gate", "report", "cli"],
+];
+
+/// Every top-level module of rig/src and the others its code (tests left
+/// out) names as `crate::MODULE`.
+fn rig_imports() -> BTreeMap<String, std::collections::BTreeSet<String>> {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(&p, out);
+            } else if p.extension().is_some_and(|x| x == "rs") {
+                out.push(p);
+            }
+        }
+    }
+    let src = root().join("rig/src");
+    let mut files = Vec::new();
+    walk(&src, &mut files);
+    let mut g: BTreeMap<String, std::collections::BTreeSet<String>> = BTreeMap::new();
+    for f in files {
+        let rel = f.strip_prefix(&src).unwrap().to_string_lossy().into_owned();
+        let top = rel
+            .split('/')
+            .next()
+            .unwrap()
+            .trim_end_matches(".rs")
+            .to_string();
+        if top == "lib" || top == "main" {
+            continue;
+        }
+        let text = std::fs::read_to_string(&f).unwrap();
+        let code = text.split("#[cfg(test)]\nmod tests").next().unwrap();
+        let uses = g.entry(top.clone()).or_default();
+        for (i, _) in code.match_indices("crate::") {
+            let name: String = code[i + 7..]
+                .chars()
+                .take_while(|c| c.is_alphanumeric() || *c == '_')
+                .collect();
+            if name != top {
+                uses.insert(name);
+            }
+        }
+    }
+    g
+}
+
+#[test]
+fn every_rig_module_uses_only_its_layer_and_those_above_and_there_is_no_circle() {
+    let g = rig_imports();
+    let layer = |m: &str| LAYERS.iter().position(|l| l.contains(&m));
+    for (m, uses) in &g {
+        let lm = layer(m).unwrap_or_else(|| panic!("rig/src/{m} is in no layer of lib.rs"));
+        for u in uses {
+            let lu = layer(u).unwrap_or_else(|| panic!("{m} uses {u}, in no layer"));
+            assert!(
+                lu <= lm,
+                "{m} (layer {}) uses {u} (layer {}), below it",
+                lm + 1,
+                lu + 1
+            );
+        }
+    }
+    // Within a layer too, no module reaches back to itself.
+    for start in g.keys() {
+        let mut stack: Vec<&String> = g[start].iter().collect();
+        let mut seen = std::collections::BTreeSet::new();
+        while let Some(m) = stack.pop() {
+            assert!(m != start, "{start} reaches itself through {seen:?}");
+            if seen.insert(m.clone()) {
+                stack.extend(g.get(m).into_iter().flatten());
+            }
+        }
+    }
+    assert!(g.len() >= 15, "{:?}", g.keys());
+}
