@@ -30,10 +30,18 @@
 //!
 //! Predictions (`BRGP`, version 1, 164 bytes): 0 magic, 4 version, 5 flags
 //! (bit 0 first known, 1 first observed, 2 second known, 3 second
-//! observed), 6 bounces seen, 7 reserved byte, 8 sequence of the newest
-//! detection used (u64), 16 estimate time (f64, s), 24 position, 48
-//! velocity, 72 spin (3 x f64 each), 96 first landing (x, y, z, t), 128
-//! second landing (x, y, z, t), 160 CRC-32 of bytes 0..160.
+//! observed, 4 no track: the tracker states nothing), 6 bounces seen, 7
+//! reserved byte, 8 sequence of the newest detection used (u64), 16
+//! estimate time (f64, s), 24 position, 48 velocity, 72 spin (3 x f64
+//! each), 96 first landing (x, y, z, t), 128 second landing (x, y, z, t),
+//! 160 CRC-32 of bytes 0..160.
+//!
+//! Hello (`BRGH`, version 1, 56 bytes), optional, from a tracker: 0 magic,
+//! 4 version, 5..8 reserved, 8 name (UTF-8, zero-padded, 32 bytes), 40
+//! version (UTF-8, zero-padded, 12 bytes), 52 CRC-32 of bytes 0..52.
+//!
+//! docs/protocol.md is the contract written out; this file is its
+//! reference implementation.
 
 pub const DETECTION_SIZE: usize = 72;
 pub const POSE_SIZE: usize = 104;
@@ -42,6 +50,10 @@ pub const MAX_SIZE: usize = POSE_SIZE;
 pub const PREDICTION_SIZE: usize = 164;
 pub const MAGIC: &[u8; 4] = b"BRGD";
 pub const PREDICTION_MAGIC: &[u8; 4] = b"BRGP";
+pub const HELLO_MAGIC: &[u8; 4] = b"BRGH";
+pub const HELLO_SIZE: usize = 56;
+/// Prediction flag: no track stands, the tracker states nothing.
+pub const NO_TRACK: u8 = 16;
 pub const VERSION: u8 = 1;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -342,6 +354,112 @@ impl Prediction {
     }
 }
 
+/// A prediction that states nothing: no track stands after detection `seq`.
+pub fn encode_no_track(seq: u64) -> [u8; PREDICTION_SIZE] {
+    let mut b = [0u8; PREDICTION_SIZE];
+    b[0..4].copy_from_slice(PREDICTION_MAGIC);
+    b[4] = VERSION;
+    b[5] = NO_TRACK;
+    b[8..16].copy_from_slice(&seq.to_le_bytes());
+    let crc = crc32fast::hash(&b[..PREDICTION_SIZE - 4]);
+    b[PREDICTION_SIZE - 4..].copy_from_slice(&crc.to_le_bytes());
+    b
+}
+
+impl Prediction {
+    /// What the tracker stated, as the rig's own trackers state it; `None`
+    /// when no track stands.
+    pub fn estimate(&self) -> Option<ballrig_estimator::tracker::Estimate> {
+        use ballrig_estimator::physics::{BallState, Vec3};
+        use ballrig_estimator::tracker::{Estimate, LandingEstimate};
+        if self.flags & NO_TRACK != 0 {
+            return None;
+        }
+        let v = |a: [f64; 3]| Vec3::new(a[0], a[1], a[2]);
+        let landing = |l: [f64; 4], known: u8, observed: u8| {
+            (self.flags & known != 0).then(|| LandingEstimate {
+                p: Vec3::new(l[0], l[1], l[2]),
+                t: l[3],
+                observed: self.flags & observed != 0,
+            })
+        };
+        Some(Estimate {
+            t: self.t,
+            state: BallState {
+                p: v(self.p),
+                v: v(self.v),
+                w: v(self.w),
+            },
+            first: landing(self.first, 1, 2),
+            second: landing(self.second, 4, 8),
+            bounces: self.bounces,
+        })
+    }
+}
+
+/// A tracker's name and version, which it may send the rig first.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Hello {
+    pub name: String,
+    pub version: String,
+}
+
+impl Hello {
+    pub fn encode(&self) -> [u8; HELLO_SIZE] {
+        let mut b = [0u8; HELLO_SIZE];
+        b[0..4].copy_from_slice(HELLO_MAGIC);
+        b[4] = VERSION;
+        let put = |b: &mut [u8; HELLO_SIZE], at: usize, n: usize, s: &str| {
+            // Cut on a character boundary so the field stays UTF-8.
+            let mut end = s.len().min(n);
+            while !s.is_char_boundary(end) {
+                end -= 1;
+            }
+            b[at..at + end].copy_from_slice(&s.as_bytes()[..end]);
+        };
+        put(&mut b, 8, 32, &self.name);
+        put(&mut b, 40, 12, &self.version);
+        let crc = crc32fast::hash(&b[..HELLO_SIZE - 4]);
+        b[HELLO_SIZE - 4..].copy_from_slice(&crc.to_le_bytes());
+        b
+    }
+
+    pub fn decode(b: &[u8]) -> Result<Hello, DatagramError> {
+        if b.len() != HELLO_SIZE {
+            return Err(if b.len() < HELLO_SIZE {
+                DatagramError::Truncated {
+                    got: b.len(),
+                    want: HELLO_SIZE,
+                }
+            } else {
+                DatagramError::Oversized {
+                    got: b.len(),
+                    want: HELLO_SIZE,
+                }
+            });
+        }
+        if &b[0..4] != HELLO_MAGIC {
+            return Err(DatagramError::WrongMagic(b[0..4].try_into().unwrap()));
+        }
+        if b[4] != VERSION {
+            return Err(DatagramError::Version(b[4]));
+        }
+        let got = u32::from_le_bytes(b[HELLO_SIZE - 4..].try_into().unwrap());
+        let want = crc32fast::hash(&b[..HELLO_SIZE - 4]);
+        if got != want {
+            return Err(DatagramError::Checksum { got, want });
+        }
+        let text = |r: &[u8]| {
+            let end = r.iter().position(|&c| c == 0).unwrap_or(r.len());
+            String::from_utf8_lossy(&r[..end]).into_owned()
+        };
+        Ok(Hello {
+            name: text(&b[8..40]),
+            version: text(&b[40..52]),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -460,5 +578,138 @@ mod tests {
             Datagram::decode(&pb[..72]),
             Err(DatagramError::Truncated { got: 72, want: 104 })
         );
+    }
+}
+
+/// The golden datagrams: the same values the Python client
+/// (clients/python/ballrig_wire.py, checked by tests/interop/test_wire.py)
+/// encodes to the same bytes and decodes back.
+#[cfg(test)]
+mod golden {
+    use super::*;
+    use ballrig_estimator::physics::{BallState, Vec3};
+    use ballrig_estimator::tracker::{Estimate, LandingEstimate};
+    use serde_json::json;
+
+    fn hex(b: &[u8]) -> String {
+        b.iter().map(|x| format!("{x:02x}")).collect()
+    }
+
+    fn cases() -> serde_json::Value {
+        let det = Datagram {
+            seq: 77,
+            wire_ns: 123_456_789,
+            copy: 1,
+            payload: Payload::Detection {
+                camera: 4,
+                stamp_ns: 5_000_000_001,
+                frame: 9,
+                u: 700.5,
+                v: 12.25,
+                radius: 3.5,
+                confidence: 0.75,
+            },
+        };
+        let shot = Datagram {
+            seq: 78,
+            wire_ns: -5,
+            copy: 0,
+            payload: Payload::Shot {
+                id: 3,
+                contact_ns: 2_000_000_000,
+            },
+        };
+        let pose = Datagram {
+            seq: 79,
+            wire_ns: 42,
+            copy: 0,
+            payload: Payload::Pose {
+                camera: 6,
+                stamp_ns: 1_000_000_007,
+                track: -1,
+                kp: [
+                    [1.5, 2.5, 0.5],
+                    [3.0, 4.0, 0.25],
+                    [5.5, 6.5, 1.0],
+                    [7.0, 8.0, 0.125],
+                    [9.5, 10.5, 0.0],
+                ],
+            },
+        };
+        let est = Estimate {
+            t: 1.25,
+            state: BallState {
+                p: Vec3::new(1.0, 2.0, 3.0),
+                v: Vec3::new(-20.0, 0.5, 4.0),
+                w: Vec3::new(10.0, -30.0, 5.0),
+            },
+            first: Some(LandingEstimate {
+                p: Vec3::new(-5.0, 1.0, 0.033),
+                t: 1.6,
+                observed: true,
+            }),
+            second: Some(LandingEstimate {
+                p: Vec3::new(-11.0, 2.0, 0.033),
+                t: 2.4,
+                observed: false,
+            }),
+            bounces: 1,
+        };
+        let hello = Hello {
+            name: "ballrig serve".into(),
+            version: "0.1.0".into(),
+        };
+        json!([
+            {"kind": "detection", "seq": 77, "wire_ns": 123456789, "copy": 1, "camera": 4,
+             "stamp_ns": 5000000001i64, "frame": 9, "u": 700.5, "v": 12.25, "radius": 3.5,
+             "confidence": 0.75, "hex": hex(&det.encode())},
+            {"kind": "shot", "seq": 78, "wire_ns": -5, "copy": 0, "id": 3,
+             "contact_ns": 2000000000i64, "hex": hex(&shot.encode())},
+            {"kind": "pose", "seq": 79, "wire_ns": 42, "copy": 0, "camera": 6,
+             "stamp_ns": 1000000007i64, "track": -1,
+             "kp": [[1.5, 2.5, 0.5], [3.0, 4.0, 0.25], [5.5, 6.5, 1.0], [7.0, 8.0, 0.125], [9.5, 10.5, 0.0]],
+             "hex": hex(&pose.encode())},
+            {"kind": "prediction", "seq": 41, "t": 1.25, "p": [1.0, 2.0, 3.0],
+             "v": [-20.0, 0.5, 4.0], "w": [10.0, -30.0, 5.0], "first": [-5.0, 1.0, 0.033, 1.6],
+             "first_observed": true, "second": [-11.0, 2.0, 0.033, 2.4],
+             "second_observed": false, "bounces": 1, "no_track": false,
+             "hex": hex(&encode_prediction(41, &est))},
+            {"kind": "prediction", "seq": 42, "no_track": true, "hex": hex(&encode_no_track(42))},
+            {"kind": "hello", "name": "ballrig serve", "version": "0.1.0", "hex": hex(&hello.encode())},
+        ])
+    }
+
+    #[test]
+    fn the_committed_golden_datagrams_are_what_this_codec_writes_and_reads() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../clients/python/golden.json");
+        let want = cases();
+        if std::env::var_os("BALLRIG_BLESS").is_some() {
+            std::fs::write(&path, serde_json::to_string_pretty(&want).unwrap() + "\n").unwrap();
+        }
+        let got: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        assert_eq!(
+            got,
+            want,
+            "{} (BALLRIG_BLESS=1 rewrites it)",
+            path.display()
+        );
+        // And they decode back to what they were made from.
+        let bytes = |i: usize| -> Vec<u8> {
+            let h = want[i]["hex"].as_str().unwrap();
+            (0..h.len())
+                .step_by(2)
+                .map(|k| u8::from_str_radix(&h[k..k + 2], 16).unwrap())
+                .collect()
+        };
+        assert_eq!(Datagram::decode(&bytes(0)).unwrap().seq, 77);
+        let p = Prediction::decode(&bytes(3)).unwrap().estimate().unwrap();
+        assert_eq!(
+            (p.first.unwrap().observed, p.second.unwrap().t),
+            (true, 2.4)
+        );
+        assert!(Prediction::decode(&bytes(4)).unwrap().estimate().is_none());
+        assert_eq!(Hello::decode(&bytes(5)).unwrap().name, "ballrig serve");
     }
 }
