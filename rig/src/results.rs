@@ -174,6 +174,9 @@ pub struct Results {
     /// With `--spin-prior tcn`: what the network did.
     #[serde(default)]
     pub tcn: Option<TcnBlock>,
+    /// With `--dut`: the tracker under test and what it did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dut: Option<DutBlock>,
     /// Why the run's outputs are not complete (e.g. the estimates MCAP hit
     /// a full disk), where they are not.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -203,6 +206,41 @@ pub struct ServeCounters {
     /// measured.
     #[serde(default)]
     pub kernel_drops: Option<u64>,
+}
+
+/// A tracker under test (`--dut`), as the rig saw it from outside.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct DutBlock {
+    /// Where the rig sent the datagrams.
+    pub addr: String,
+    /// What its hello said, if it sent one.
+    pub name: Option<String>,
+    pub version: Option<String>,
+    /// `--dut-cmd`: the command the rig started, whether it said it was
+    /// ready (a line on standard output) and how it ended.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ready: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ended: Option<String>,
+    /// Its standard error, kept beside the results.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stderr: Option<String>,
+    /// Detections sent (first copies) and valid predictions received.
+    pub detections_sent: u64,
+    pub predictions: u64,
+    /// Detections no prediction named.
+    pub never_answered: u64,
+    /// Predictions naming an older detection than one already answered.
+    pub stale: u64,
+    /// Predictions naming a sequence number the rig never sent.
+    pub unknown_seq: u64,
+    /// Datagrams that were not a prediction or a hello, by kind of damage.
+    pub malformed: BTreeMap<String, u64>,
+    /// Seconds from the first detection sent to the first valid
+    /// prediction; `None`: none came.
+    pub first_prediction_s: Option<f64>,
 }
 
 /// The TCN spin prior's part of a replay.

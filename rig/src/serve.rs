@@ -2,7 +2,9 @@
 //! landing predictions out. `ballrig serve` runs it on a socket; the
 //! replay's `udp` transport drives exactly this code.
 
-use crate::datagram::{encode_prediction, Datagram, DatagramError, Payload};
+use crate::datagram::{
+    encode_no_track, encode_prediction, Datagram, DatagramError, Hello, Payload,
+};
 use crate::drive::{Delivery, Driver, Event, Kind};
 pub use crate::results::ServeCounters;
 use ballrig_timing::clock::Clock;
@@ -37,13 +39,26 @@ pub fn kernel_drops(socket: &UdpSocket) -> Option<u64> {
     None
 }
 
+/// Where the service sends its landing predictions.
+pub enum Predictions {
+    None,
+    /// To this address, one per statement.
+    To(UdpSocket, SocketAddr),
+    /// Back to each detection's sender, from this socket (the one the
+    /// service listens on), one per detection fed to the tracker: its
+    /// estimate, or no track. A new sender first gets the hello.
+    ToSender(UdpSocket),
+}
+
 pub struct Service {
     pub driver: Driver,
     /// CLOCK_MONOTONIC or a clock on the same axis: datagrams carry the
     /// sender's reading of it (`wire_ns`).
     clock: Arc<dyn Clock>,
     known: [bool; 256],
-    predictions: Option<(UdpSocket, SocketAddr)>,
+    predictions: Predictions,
+    /// The last sender greeted with the hello.
+    greeted: Option<SocketAddr>,
     /// Subtracted from stamps to get the tracker's time axis (0 when the
     /// sender already uses session time).
     epoch_ns: Option<i64>,
@@ -65,7 +80,7 @@ impl Service {
         driver: Driver,
         clock: Arc<dyn Clock>,
         cameras: &[u8],
-        predictions: Option<(UdpSocket, SocketAddr)>,
+        predictions: Predictions,
         epoch_ns: Option<i64>,
     ) -> Self {
         let mut known = [false; 256];
@@ -77,6 +92,7 @@ impl Service {
             clock,
             known,
             predictions,
+            greeted: None,
             epoch_ns,
             counters: ServeCounters::default(),
             compute: Latency::new(),
@@ -99,10 +115,21 @@ impl Service {
         }
     }
 
-    /// Handles one datagram; malformed ones are counted and dropped.
-    /// `emit` sees the driver's events for it.
-    pub fn handle(&mut self, bytes: &[u8], emit: &mut impl FnMut(Event)) {
+    /// Handles one datagram from `from`; malformed ones are counted and
+    /// dropped. `emit` sees the driver's events for it.
+    pub fn handle(&mut self, bytes: &[u8], from: Option<SocketAddr>, emit: &mut impl FnMut(Event)) {
         self.counters.datagrams += 1;
+        if let (Predictions::ToSender(sock), Some(to)) = (&self.predictions, from) {
+            if self.greeted != Some(to) {
+                self.greeted = Some(to);
+                let hello = Hello {
+                    name: "ballrig serve".into(),
+                    version: env!("CARGO_PKG_VERSION").into(),
+                };
+                // A hello that cannot be sent costs only the hello.
+                sock.send_to(&hello.encode(), to).ok();
+            }
+        }
         let d = match Datagram::decode(bytes) {
             Ok(d) => d,
             Err(e) => {
@@ -194,10 +221,20 @@ impl Service {
                         *deadline_misses += 1;
                     }
                 }
-                if let (Some((sock, to)), Some(est)) = (&predictions, p.estimate) {
-                    if sock.send_to(&encode_prediction(d.seq, &est), to).is_ok() {
-                        counters.predictions_sent += 1;
+                let sent = match (&*predictions, p.estimate, from) {
+                    (Predictions::To(sock, to), Some(est), _) => {
+                        Some(sock.send_to(&encode_prediction(d.seq, &est), to))
                     }
+                    (Predictions::ToSender(sock), Some(est), Some(to)) => {
+                        Some(sock.send_to(&encode_prediction(d.seq, &est), to))
+                    }
+                    (Predictions::ToSender(sock), None, Some(to)) => {
+                        Some(sock.send_to(&encode_no_track(d.seq), to))
+                    }
+                    _ => None,
+                };
+                if sent.is_some_and(|r| r.is_ok()) {
+                    counters.predictions_sent += 1;
                 }
             }
             emit(e)
@@ -218,10 +255,10 @@ pub fn run(
     let mut buf = [0u8; 2048];
     let mut idle_since: Option<MonoTime> = None;
     while !stop.load(Ordering::Relaxed) {
-        match socket.recv(&mut buf) {
-            Ok(n) => {
+        match socket.recv_from(&mut buf) {
+            Ok((n, from)) => {
                 idle_since = None;
-                service.handle(&buf[..n], &mut on_event);
+                service.handle(&buf[..n], Some(from), &mut on_event);
                 // Deferred work, once the prediction is sent.
                 service.driver.idle();
             }
@@ -265,7 +302,7 @@ mod tests {
             SpinPriors::new(SpinPriorMode::None, Default::default()),
             clock.clone(),
         );
-        Service::new(driver, clock, &ids, None, Some(0))
+        Service::new(driver, clock, &ids, Predictions::None, Some(0))
     }
 
     fn detection(seq: u64, wire_ns: i64) -> crate::datagram::Encoded {
@@ -296,8 +333,8 @@ mod tests {
         let mut count = |e: Event| fed += e.fed().is_some() as u32;
         // 60 ms old by the service's clock: shed; 40 ms: processed, its
         // end-to-end time what that clock says.
-        s.handle(&detection(1, 9_940_000_000), &mut count);
-        s.handle(&detection(2, 9_960_000_000), &mut count);
+        s.handle(&detection(1, 9_940_000_000), None, &mut count);
+        s.handle(&detection(2, 9_960_000_000), None, &mut count);
         assert_eq!((s.counters.valid, s.counters.shed_stale, fed), (2, 1, 1));
         let e2e = s.end_to_end.percentiles().expect("one recorded");
         assert!((e2e.max - 40_000.0).abs() < 40.0, "{e2e:?} us");

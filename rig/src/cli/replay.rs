@@ -53,6 +53,17 @@ pub struct Args {
     /// figures are then in that service's report.
     #[arg(long)]
     pub serve_addr: Option<std::net::SocketAddr>,
+    /// A tracker under test outside the rig (docs/protocol.md): a real-time
+    /// replay sends it the datagrams from one socket and scores the
+    /// predictions it sends back there.
+    #[arg(long, conflicts_with_all = ["fast", "serve_addr"])]
+    pub dut: Option<std::net::SocketAddr>,
+    /// With --dut: start the tracker with this shell command first, wait
+    /// for a line on its standard output, stop it (SIGTERM, then SIGKILL
+    /// after 2 s) after the run; its standard error is kept beside the
+    /// results JSON (FILE.dut-stderr.log).
+    #[arg(long, requires = "dut")]
+    pub dut_cmd: Option<String>,
     /// Fault injection: stall the tracker, e.g. `5s:50ms` stops it for 50 ms
     /// at 5 s of session time (inproc).
     #[arg(long, value_parser = parse_stall)]
@@ -446,9 +457,23 @@ fn realtime(
         );
         b
     };
-    let (r, m) = run_realtime_prepared(prepared, opts, &rt, args.transport, record, |t| {
-        bar.set_position((t / 1_000_000).max(0) as u64)
-    })?;
+    let (r, m) = match args.dut {
+        Some(addr) => {
+            let dut = crate::replay::dut::DutOptions {
+                cmd: args.dut_cmd.clone(),
+                stderr: args
+                    .json
+                    .as_ref()
+                    .filter(|_| !json_stdout)
+                    .map(|j| j.with_extension("dut-stderr.log")),
+                ..crate::replay::dut::DutOptions::new(addr)
+            };
+            crate::replay::dut::run(prepared, opts, &rt, &dut)?
+        }
+        None => run_realtime_prepared(prepared, opts, &rt, args.transport, record, |t| {
+            bar.set_position((t / 1_000_000).max(0) as u64)
+        })?,
+    };
     bar.finish_and_clear();
     let core = |c: Option<usize>| {
         c.map(|c| c.to_string())
@@ -566,6 +591,28 @@ pub fn print_summary(r: &Results) {
     }
     if let Some(s) = r.spin_prior_rmse_hz {
         println!("spin prior RMSE: {s:.2} Hz");
+    }
+    if let Some(d) = &r.dut {
+        println!(
+            "tracker under test {} ({}): {} predictions for {} detections, {} never answered, {} stale, {} unknown, malformed {:?}{}{}",
+            d.addr,
+            match (&d.name, &d.version) {
+                (Some(n), Some(v)) => format!("{n} {v}"),
+                _ => "no hello".into(),
+            },
+            d.predictions,
+            d.detections_sent,
+            d.never_answered,
+            d.stale,
+            d.unknown_seq,
+            d.malformed,
+            d.ended.as_deref().map(|e| format!("; {e}")).unwrap_or_default(),
+            if d.predictions == 0 {
+                format!("\nNO VALID PREDICTION from {} in {:.1} s", d.addr, r.wall_s)
+            } else {
+                String::new()
+            }
+        );
     }
     for reset in &r.track_resets {
         println!("track reset: {reset}");

@@ -2,7 +2,7 @@
 
 use crate::drive::{Driver, EstimatorKind, SpinPriorMode, SpinPriors};
 use crate::replay::{make_tracker, read_cameras};
-use crate::serve::{run, Service};
+use crate::serve::{run, Predictions, Service};
 use crate::tally::Tally;
 use ballrig_timing::clock::{Clock, SystemMonotonic};
 use std::net::{SocketAddr, UdpSocket};
@@ -20,8 +20,13 @@ pub struct Args {
     #[arg(long, default_value = "127.0.0.1:9870")]
     pub listen: SocketAddr,
     /// Where to send landing predictions (one datagram per detection).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "reply")]
     pub predictions_to: Option<SocketAddr>,
+    /// Answer each detection's sender from the listening socket, as a
+    /// device under test answers the rig (docs/protocol.md): a hello
+    /// first, then one prediction (or no track) per detection.
+    #[arg(long)]
+    pub reply: bool,
     /// Which tracker serves.
     #[arg(long, value_enum, default_value_t = EstimatorKind::Fg)]
     pub estimator: EstimatorKind,
@@ -76,9 +81,10 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
     }
     let socket =
         UdpSocket::bind(args.listen).map_err(|e| anyhow::anyhow!("{}: {e}", args.listen))?;
-    let predictions = match args.predictions_to {
-        Some(to) => Some((UdpSocket::bind("0.0.0.0:0")?, to)),
-        None => None,
+    let predictions = match (args.predictions_to, args.reply) {
+        (Some(to), _) => Predictions::To(UdpSocket::bind("0.0.0.0:0")?, to),
+        (None, true) => Predictions::ToSender(socket.try_clone()?),
+        (None, false) => Predictions::None,
     };
     let ids: Vec<u8> = cams.iter().map(|c| c.id).collect();
     set_recv_buffer(&socket, args.recv_buffer as usize);

@@ -3,6 +3,7 @@
 //! and the caller's consumers -> results. `--fast` runs it as fast as
 //! possible, deterministically; real time paces it against the clock.
 
+pub mod dut;
 pub mod estimates;
 pub mod export;
 pub mod network;
@@ -147,19 +148,19 @@ pub fn truth_for(opts: &ReplayOptions) -> anyhow::Result<(crate::truth::SessionT
 }
 
 /// Consumers every run has: scoring and counts.
-struct Consumers {
+pub(crate) struct Consumers {
     scorer: Scorer,
     tally: Tally,
 }
 
 impl Consumers {
-    fn new(p: &Prepared) -> Self {
+    pub(crate) fn new(p: &Prepared) -> Self {
         Self {
             scorer: Scorer::new(p.truth.clone()),
             tally: Tally::default(),
         }
     }
-    fn on_event(&mut self, e: &Event) {
+    pub(crate) fn on_event(&mut self, e: &Event) {
         self.tally.on_event(e);
         self.scorer.on_event(e);
     }
@@ -348,7 +349,7 @@ pub fn run_realtime_prepared(
     Ok((r, m))
 }
 
-fn results(
+pub(crate) fn results(
     opts: &ReplayOptions,
     run: &Consumers,
     mode: Mode,
@@ -395,6 +396,7 @@ fn results(
         latency_cdf_us: Default::default(),
         incomplete: None,
         tcn: tcn_block(tally, opts),
+        dut: None,
     }
 }
 

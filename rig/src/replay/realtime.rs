@@ -86,7 +86,7 @@ struct Sent {
 /// Where session time falls on the monotonic clock: `origin` is session
 /// time 0, and session time runs `rate` times as fast.
 #[derive(Clone, Copy)]
-struct Timeline {
+pub(crate) struct Timeline {
     origin: MonoTime,
     rate: f64,
 }
@@ -102,18 +102,18 @@ impl Timeline {
 
 /// What both transports set up: the session read ahead, the clock's
 /// origin, the cores, and the ring of events to the main thread.
-struct Setup {
-    reader: Reader,
-    timeline: Timeline,
-    cores: (Option<usize>, Option<usize>),
+pub(crate) struct Setup {
+    pub reader: Reader,
+    pub timeline: Timeline,
+    pub cores: (Option<usize>, Option<usize>),
     to_main: spsc::Producer<Event>,
     events: spsc::Consumer<Event>,
-    done_sending: Arc<AtomicBool>,
+    pub done_sending: Arc<AtomicBool>,
     done_tracking: Arc<AtomicBool>,
 }
 
 impl Setup {
-    fn new(schedule: Schedule, rt: &RealtimeOptions) -> Self {
+    pub fn new(schedule: Schedule, rt: &RealtimeOptions) -> Self {
         let (to_main, events) = spsc::channel::<Event>(1 << 16);
         let cores = rt.cores.map_or((None, None), |(a, b)| (Some(a), Some(b)));
         let reader = Reader::spawn(schedule, cores.0, rt.stop.clone());
@@ -150,7 +150,7 @@ type ByArrival = BinaryHeap<Reverse<ByKey<ArrivalKey, Sent>>>;
 
 /// Reads the session ahead on its own thread (beside the replayer, at
 /// normal priority), so that chunk decompression never delays a send.
-struct Reader {
+pub(crate) struct Reader {
     rx: spsc::Consumer<Delivery>,
     done: Arc<AtomicBool>,
     handle: std::thread::JoinHandle<Schedule>,
@@ -237,12 +237,15 @@ fn drain(
 }
 
 /// What the replayer thread hands back.
-struct Replayed {
-    schedule: Schedule,
-    pacing: Latency,
-    core: Option<usize>,
+pub(crate) struct Replayed {
+    pub schedule: Schedule,
+    pub pacing: Latency,
+    pub core: Option<usize>,
     backpressure: u64,
-    fifo: bool,
+    pub fifo: bool,
+    /// With one socket for everything (a device under test): each
+    /// detection sent, with when it entered the network.
+    pub sent: Vec<(Delivery, MonoTime)>,
 }
 
 /// The inproc replayer: each delivery onto the ring at its send time,
@@ -307,6 +310,7 @@ fn send_inproc(
         core: given,
         backpressure,
         fifo,
+        sent: Vec::new(),
     }
 }
 
@@ -462,16 +466,18 @@ pub fn run(
 }
 
 /// The udp replayer: each delivery as a real datagram, one socket per
-/// camera host (and one for the rig's shot events and poses), sent at its
-/// arrival time (the injected delay applied at the sender, as netem on its
-/// egress would), stamped with when it entered the network.
-fn send_udp(
+/// camera host (and one for the rig's shot events and poses), or all from
+/// `one` (a device under test answers there), sent at its arrival time (the
+/// injected delay applied at the sender, as netem on its egress would),
+/// stamped with when it entered the network.
+pub(crate) fn send_udp(
     mut reader: Reader,
     addr: std::net::SocketAddr,
     timeline: Timeline,
     core: Option<usize>,
     rt: &RealtimeOptions,
     done: &AtomicBool,
+    one: Option<&std::net::UdpSocket>,
 ) -> std::io::Result<Replayed> {
     use crate::datagram::{Datagram, Payload};
     use std::net::UdpSocket;
@@ -483,7 +489,9 @@ fn send_udp(
     } else {
         "0.0.0.0:0"
     };
-    let rig = UdpSocket::bind(any)?;
+    let own = UdpSocket::bind(any)?;
+    let rig = one.unwrap_or(&own);
+    let mut sent = Vec::with_capacity(if one.is_some() { 1 << 16 } else { 0 });
     let mut pacing = Latency::new();
     let pacer = Pacer::new(&*rt.clock, OsSleeper);
     let stopped = || rt.stop.load(Ordering::Relaxed);
@@ -502,9 +510,15 @@ fn send_udp(
                 u,
                 v,
             } => {
-                let s = match socks.entry(camera) {
-                    std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-                    std::collections::hash_map::Entry::Vacant(e) => e.insert(UdpSocket::bind(any)?),
+                if one.is_some() {
+                    sent.push((d, wire));
+                }
+                let s = match (one, socks.entry(camera)) {
+                    (Some(s), _) => s,
+                    (None, std::collections::hash_map::Entry::Occupied(e)) => &*e.into_mut(),
+                    (None, std::collections::hash_map::Entry::Vacant(e)) => {
+                        &*e.insert(UdpSocket::bind(any)?)
+                    }
                 };
                 (
                     Payload::Detection {
@@ -516,7 +530,7 @@ fn send_udp(
                         radius: 0.0,
                         confidence: 1.0,
                     },
-                    &*s,
+                    s,
                 )
             }
             Kind::Shot { id, contact } => (
@@ -524,7 +538,7 @@ fn send_udp(
                     id,
                     contact_ns: contact.ns(),
                 },
-                &rig,
+                rig,
             ),
             Kind::Pose { camera, sample } => (
                 Payload::Pose {
@@ -533,7 +547,7 @@ fn send_udp(
                     track: sample.track,
                     kp: sample.kp,
                 },
-                &rig,
+                rig,
             ),
         };
         let dg = Datagram {
@@ -551,6 +565,7 @@ fn send_udp(
         core: given,
         backpressure: 0,
         fifo,
+        sent,
     })
 }
 
@@ -578,12 +593,18 @@ pub fn run_udp(
         done_tracking,
     } = Setup::new(schedule, rt);
     std::thread::scope(|s| {
-        let replayer = s.spawn(|| send_udp(reader, addr, timeline, cores.0, rt, &done_sending));
+        let replayer =
+            s.spawn(|| send_udp(reader, addr, timeline, cores.0, rt, &done_sending, None));
         let tracker = s.spawn(|| -> std::io::Result<_> {
             let given = cores.1.and_then(pin_current);
             set_fifo_priority(10);
-            let mut service =
-                crate::serve::Service::new(driver, rt.clock.clone(), &cameras, None, Some(0));
+            let mut service = crate::serve::Service::new(
+                driver,
+                rt.clock.clone(),
+                &cameras,
+                crate::serve::Predictions::None,
+                Some(0),
+            );
             service.budget_ns = rt.budget_ns;
             let res = if rt.external.is_some() {
                 // The tracker runs elsewhere: nothing to receive here.

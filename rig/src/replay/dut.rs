@@ -1,0 +1,355 @@
+//! A tracker under test outside the rig (`ballrig replay --dut HOST:PORT`):
+//! the real-time replay sends it the session's datagrams from one socket
+//! and listens on that socket for its predictions (docs/protocol.md). The
+//! rig scores it from outside, on its own clock: each detection is scored
+//! with the prediction in force at its deadline (its send plus the budget),
+//! the newest valid one the tracker had sent by then about a detection no
+//! later than it of the same shot, so a slow tracker's stale predictions
+//! cost it accuracy, as on court. The same scorer as the rig's own trackers
+//! turns those into landing error by stage.
+
+use super::realtime::{send_udp, Measured, RealtimeOptions, Setup};
+use super::{results, Consumers, Prepared, ReplayOptions};
+use crate::datagram::{DatagramError, Hello, Prediction, HELLO_MAGIC};
+use crate::drive::{Delivery, Event, Fate, Kind, Processed};
+use crate::results::{DutBlock, Mode, Results};
+use ballrig_estimator::tracker::{Estimate, Outcome};
+use ballrig_timing::histogram::Latency;
+use ballrig_timing::time::{secs, MonoTime};
+use std::collections::{BTreeMap, HashMap};
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+/// The tracker under test and, optionally, how to start it.
+#[derive(Clone, Debug)]
+pub struct DutOptions {
+    pub addr: SocketAddr,
+    /// A shell command that starts the tracker (`sh -c`); the rig waits for
+    /// a line on its standard output (or its hello) before the replay.
+    pub cmd: Option<String>,
+    /// Where its standard error is kept.
+    pub stderr: Option<PathBuf>,
+    /// How long to wait for it to say it is ready.
+    pub ready_timeout: Duration,
+    /// How long it has after SIGTERM before SIGKILL.
+    pub grace: Duration,
+    /// How long the rig keeps listening after the last send.
+    pub linger: Duration,
+}
+
+impl DutOptions {
+    pub fn new(addr: SocketAddr) -> Self {
+        Self {
+            addr,
+            cmd: None,
+            stderr: None,
+            ready_timeout: Duration::from_secs(30),
+            grace: Duration::from_secs(2),
+            linger: Duration::from_millis(300),
+        }
+    }
+}
+
+/// What arrived on the rig's socket, when.
+enum Heard {
+    Prediction(Prediction),
+    Hello(Hello),
+    Malformed(DatagramError),
+}
+
+/// A started tracker.
+struct Started {
+    child: Child,
+    ready: bool,
+}
+
+/// Starts the command, its standard error into `stderr`, and waits for its
+/// first line of standard output (the rest is drained and dropped).
+fn start(cmd: &str, stderr: Option<&PathBuf>, timeout: Duration) -> anyhow::Result<Started> {
+    let err = match stderr {
+        Some(p) => Stdio::from(
+            std::fs::File::create(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
+        ),
+        None => Stdio::null(),
+    };
+    use std::os::unix::process::CommandExt;
+    // Its own process group: the stop reaches whatever the shell started.
+    let mut child = Command::new("sh")
+        .args(["-c", cmd])
+        .process_group(0)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(err)
+        .spawn()
+        .map_err(|e| anyhow::anyhow!("--dut-cmd {cmd:?}: {e}"))?;
+    let out = child.stdout.take().expect("piped");
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        let mut lines = std::io::BufReader::new(out).lines();
+        if lines.next().is_some_and(|l| l.is_ok()) {
+            tx.send(()).ok();
+        }
+        // Keep reading so the tracker never blocks on a full pipe.
+        for _ in lines {}
+    });
+    let ready = rx.recv_timeout(timeout).is_ok();
+    Ok(Started { child, ready })
+}
+
+/// SIGTERM, then SIGKILL after `grace`; how it ended.
+fn stop(mut s: Started, grace: Duration) -> String {
+    if let Ok(Some(st)) = s.child.try_wait() {
+        // SAFETY: as below; what the shell left running goes with it.
+        unsafe { libc::kill(-(s.child.id() as i32), libc::SIGKILL) };
+        return format!("had exited before the end of the run: {st}");
+    }
+    let group = -(s.child.id() as i32);
+    // SAFETY: kill(2) on the child's process group, which still exists (the
+    // child, its leader, is not reaped).
+    unsafe { libc::kill(group, libc::SIGTERM) };
+    let until = std::time::Instant::now() + grace;
+    while std::time::Instant::now() < until {
+        if let Ok(Some(st)) = s.child.try_wait() {
+            return format!("stopped by SIGTERM: {st}");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // SAFETY: as above.
+    unsafe { libc::kill(group, libc::SIGKILL) };
+    match s.child.wait() {
+        Ok(st) => format!("killed (SIGKILL) after {} s: {st}", grace.as_secs_f64()),
+        Err(e) => format!("could not be reaped: {e}"),
+    }
+}
+
+/// Replays `p` in real time to the tracker at `dut.addr` and scores it.
+pub fn run(
+    p: &Prepared,
+    opts: &ReplayOptions,
+    rt: &RealtimeOptions,
+    dut: &DutOptions,
+) -> anyhow::Result<(Results, Measured)> {
+    let any = if dut.addr.ip().is_loopback() {
+        "127.0.0.1:0"
+    } else {
+        "0.0.0.0:0"
+    };
+    let socket = UdpSocket::bind(any)?;
+    socket.set_read_timeout(Some(Duration::from_millis(2)))?;
+    let started = match &dut.cmd {
+        Some(c) => Some(start(c, dut.stderr.as_ref(), dut.ready_timeout)?),
+        None => None,
+    };
+    let ready = started.as_ref().map(|s| s.ready);
+    let schedule = super::schedule::Schedule::new(p.file.reader()?, p.truth.epoch_ns, opts.network);
+    let setup = Setup::new(schedule, rt);
+    let (timeline, cores) = (setup.timeline, setup.cores);
+    let listening = AtomicBool::new(true);
+    let steal0 = ballrig_timing::pinning::steal_ms();
+    let began = rt.clock.now();
+    let (sent, heard) = std::thread::scope(|s| -> anyhow::Result<_> {
+        let listener = s.spawn(|| {
+            let mut heard = Vec::with_capacity(1 << 16);
+            let mut buf = [0u8; 2048];
+            while listening.load(Ordering::Relaxed) {
+                let Ok(n) = socket.recv(&mut buf) else {
+                    continue;
+                };
+                let at = rt.clock.now();
+                let b = &buf[..n];
+                let h = if b.get(..4) == Some(HELLO_MAGIC) {
+                    Hello::decode(b).map(Heard::Hello)
+                } else {
+                    Prediction::decode(b).map(Heard::Prediction)
+                };
+                heard.push((at, h.unwrap_or_else(Heard::Malformed)));
+            }
+            heard
+        });
+        let r = send_udp(
+            setup.reader,
+            dut.addr,
+            timeline,
+            cores.0,
+            rt,
+            &setup.done_sending,
+            Some(&socket),
+        );
+        std::thread::sleep(dut.linger);
+        listening.store(false, Ordering::Relaxed);
+        let heard = listener.join().expect("listener thread");
+        Ok((r?, heard))
+    })?;
+    let ended = started.map(|s| stop(s, dut.grace));
+    let mut block = DutBlock {
+        addr: dut.addr.to_string(),
+        command: dut.cmd.clone(),
+        ready,
+        ended,
+        stderr: dut
+            .stderr
+            .as_ref()
+            .filter(|_| dut.cmd.is_some())
+            .map(|p| p.display().to_string()),
+        ..Default::default()
+    };
+    let scored = score(p, &sent.sent, &heard, rt.budget_ns, &mut block);
+    let mut run = Consumers::new(p);
+    for e in &scored.events {
+        run.on_event(e);
+    }
+    let mut r = results(opts, &run, Mode::Realtime, &sent.schedule, p.truth_kind);
+    r.detections.received = block.detections_sent;
+    r.detections.used = block.detections_sent - block.never_answered;
+    r.latency_us.end_to_end = scored.end_to_end.percentiles().map(Into::into);
+    r.latency_us.pacing_error = sent.pacing.percentiles().map(Into::into);
+    for (name, h) in [
+        ("end_to_end", &scored.end_to_end),
+        ("pacing_error", &sent.pacing),
+    ] {
+        if let Some(c) = crate::results::cdf(h) {
+            r.latency_cdf_us.insert(name.into(), c);
+        }
+    }
+    r.deadline_misses = scored.deadline_misses;
+    r.steal_ms = steal0
+        .zip(ballrig_timing::pinning::steal_ms())
+        .map(|(a, b)| b - a);
+    r.complete = !rt.stop.load(Ordering::Relaxed);
+    r.speed_x = rt.rate;
+    r.wall_s = secs(rt.clock.now() - began);
+    // The tracker's own residuals are not the rig's to see.
+    r.camera_residuals_px.clear();
+    r.suspect_cameras.clear();
+    r.dut = Some(block);
+    let m = Measured {
+        end_to_end: scored.end_to_end,
+        pacing: sent.pacing,
+        deadline_misses: scored.deadline_misses,
+        cores_given: (sent.core, None),
+        interrupted: rt.stop.load(Ordering::Relaxed),
+        fifo: sent.fifo,
+        ..Measured::default()
+    };
+    Ok((r, m))
+}
+
+struct Scored {
+    /// A detection event per detection sent, with the estimate in force.
+    events: Vec<Event>,
+    end_to_end: Latency,
+    deadline_misses: u64,
+}
+
+/// Counts what the tracker sent and finds, for each detection, the
+/// prediction in force at its deadline.
+fn score(
+    p: &Prepared,
+    sent: &[(Delivery, MonoTime)],
+    heard: &[(MonoTime, Heard)],
+    budget_ns: i64,
+    block: &mut DutBlock,
+) -> Scored {
+    // Each detection once, at its first copy sent.
+    let mut index: HashMap<u64, usize> = HashMap::with_capacity(sent.len());
+    let mut first: Vec<(Delivery, MonoTime)> = Vec::with_capacity(sent.len());
+    for &(d, at) in sent {
+        index.entry(d.seq).or_insert_with(|| {
+            first.push((d, at));
+            first.len() - 1
+        });
+    }
+    block.detections_sent = first.len() as u64;
+    let shot_of = |d: &Delivery| match d.kind {
+        Kind::Detection { stamp, .. } => p.truth.shot_at(stamp).map(|s| s.id),
+        _ => None,
+    };
+    // The predictions in force, in arrival order: each names a later
+    // detection than the one before (a stale one does not replace it).
+    let mut in_force: Vec<(MonoTime, usize, Option<Estimate>)> = Vec::new();
+    let mut answered: Vec<Option<MonoTime>> = vec![None; first.len()];
+    let mut malformed: BTreeMap<String, u64> = BTreeMap::new();
+    for (at, h) in heard {
+        match h {
+            Heard::Hello(hello) => {
+                block.name = Some(hello.name.clone());
+                block.version = Some(hello.version.clone());
+            }
+            Heard::Malformed(e) => *malformed.entry(damage(e).into()).or_default() += 1,
+            Heard::Prediction(pr) => {
+                let Some(&i) = index.get(&pr.seq) else {
+                    block.unknown_seq += 1;
+                    continue;
+                };
+                block.predictions += 1;
+                if block.first_prediction_s.is_none() {
+                    let t0 = first.first().map_or(*at, |f| f.1);
+                    block.first_prediction_s = Some(secs(*at - t0));
+                }
+                answered[i].get_or_insert(*at);
+                if in_force.last().is_some_and(|l| l.1 >= i) {
+                    block.stale += 1;
+                    continue;
+                }
+                in_force.push((*at, i, pr.estimate()));
+            }
+        }
+    }
+    block.malformed = malformed;
+    let mut end_to_end = Latency::new();
+    let mut deadline_misses = 0;
+    let mut events = Vec::with_capacity(first.len() + 1);
+    for (i, (d, at)) in first.iter().enumerate() {
+        match answered[i] {
+            Some(a) => {
+                end_to_end.record(a - *at);
+                if a - *at > budget_ns {
+                    deadline_misses += 1;
+                }
+            }
+            None => {
+                block.never_answered += 1;
+                deadline_misses += 1;
+            }
+        }
+        let deadline = *at + budget_ns;
+        // Both arrival and the detection named grow along `in_force`: the
+        // predictions that qualify are the shorter of two prefixes.
+        let by_time = in_force.partition_point(|f| f.0 <= deadline);
+        let by_index = in_force.partition_point(|f| f.1 <= i);
+        let estimate = match by_time.min(by_index).checked_sub(1) {
+            Some(k) if shot_of(&first[in_force[k].1].0) == shot_of(d) => in_force[k].2,
+            _ => None,
+        };
+        events.push(Event::Detection(Processed {
+            delivery: *d,
+            fate: Fate::Fed(Outcome::Used),
+            estimate,
+            compute_ns: 0,
+        }));
+    }
+    events.push(Event::Finished {
+        camera_residuals: Vec::new(),
+    });
+    Scored {
+        events,
+        end_to_end,
+        deadline_misses,
+    }
+}
+
+/// A datagram's damage, by the name the service's counters use.
+fn damage(e: &DatagramError) -> &'static str {
+    match e {
+        DatagramError::Truncated { .. } => "truncated",
+        DatagramError::Oversized { .. } => "oversized",
+        DatagramError::WrongMagic(_) => "wrong_magic",
+        DatagramError::Version(_) => "bad_version",
+        DatagramError::Checksum { .. } => "bad_checksum",
+        DatagramError::Kind(_) => "unknown_kind",
+    }
+}

@@ -1,0 +1,180 @@
+//! Trackers under test outside the rig (`ballrig replay --dut`,
+//! docs/protocol.md), each a real child process answering over UDP:
+//! `ballrig serve --reply`, and a faulty tracker in every way it can fail.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_ballrig")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ballrig-dut-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+/// A two-shot session, made once.
+fn session() -> &'static Path {
+    static P: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    P.get_or_init(|| {
+        let p = tmp("two.mcap");
+        let ok = Command::new(bin())
+            .args(["simulate", "--shots", "2", "--seed", "11", "--out"])
+            .arg(&p)
+            .status()
+            .unwrap();
+        assert!(ok.success());
+        p
+    })
+}
+
+/// One run at a time: a flooding tracker and a real-time replay beside it
+/// would measure the machine, not the trackers.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static M: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    M.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A loopback port nobody holds now.
+fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Replays the session to `cmd` listening on `port`; the exit code and the
+/// results JSON.
+fn replay_to(name: &str, port: u16, cmd: &str, rate: &str) -> (i32, serde_json::Value) {
+    let json = tmp(&format!("{name}.json"));
+    let out = Command::new(bin())
+        .arg("replay")
+        .arg(session())
+        .args([
+            "--quiet",
+            "--rate",
+            rate,
+            "--dut",
+            &format!("127.0.0.1:{port}"),
+        ])
+        .args(["--dut-cmd", cmd, "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    (out.status.code().unwrap_or(-1), v)
+}
+
+/// `ballrig serve` as the tracker under test: with nothing late, its
+/// landing errors scored from outside are exactly the in-process fast
+/// replay's, and its end-to-end times include the injected 1 ms and the
+/// loopback round trip. The service sheds nothing (`--shed-after 0`), so a
+/// loaded machine cannot change what it states.
+#[test]
+fn ballrig_serve_under_test_scores_from_outside_as_the_fast_replay_in_process() {
+    let _one = serial();
+    let port = free_port();
+    let cmd = format!(
+        "{} serve --reply --session-time --shed-after 0 --listen 127.0.0.1:{port} --calibration {}",
+        bin(),
+        session().display()
+    );
+    let (code, r) = replay_to("serve", port, &cmd, "1");
+    assert_eq!(code, 0, "{r}");
+    let fast = Command::new(bin())
+        .arg("replay")
+        .arg(session())
+        .args(["--fast", "--json", "-"])
+        .output()
+        .unwrap();
+    let f: serde_json::Value = serde_json::from_slice(&fast.stdout).unwrap();
+    assert_eq!(r["complete"], true);
+    assert_eq!(
+        r["landing_rmse_m"], f["landing_rmse_m"],
+        "scored from outside"
+    );
+    assert_eq!(r["shots"], f["shots"]);
+    let d = &r["dut"];
+    assert_eq!(
+        (d["name"].as_str(), d["ready"].as_bool()),
+        (Some("ballrig serve"), Some(true))
+    );
+    assert_eq!(d["never_answered"], 0);
+    assert_eq!(d["stale"], 0);
+    assert_eq!(d["detections_sent"], f["detections"]["received"]);
+    assert!(d["ended"].as_str().unwrap().contains("SIGTERM"), "{d}");
+    let e2e = r["latency_us"]["end_to_end"]["p50"].as_f64().unwrap();
+    assert!(
+        e2e > 1000.0 && e2e < 3000.0,
+        "1 ms injected plus the round trip: {e2e} us"
+    );
+}
+
+/// A tracker that fails in any way never stops the run: it completes, the
+/// results are complete and say what the tracker did, and a run in which
+/// it stated nothing exits 1 (a failure, not an error).
+#[test]
+fn a_faulty_tracker_never_stops_the_run_and_the_results_say_what_it_did() {
+    let _one = serial();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/dut/faulty_tracker.py");
+    for mode in ["silent", "die", "late", "garbage", "unknown", "flood"] {
+        let port = free_port();
+        let cmd = format!("python3 {} {mode} {port}", script.display());
+        let (code, r) = replay_to(mode, port, &cmd, "4");
+        let d = &r["dut"];
+        let n = |k: &str| d[k].as_u64().unwrap();
+        assert_eq!(r["complete"], true, "{mode}: {r}");
+        assert_eq!(code, 1, "{mode}: it never states a landing");
+        let sent = n("detections_sent");
+        assert!(sent > 2000, "{mode}: {d}");
+        match mode {
+            "silent" => {
+                assert_eq!((n("predictions"), n("never_answered")), (0, sent));
+                assert_eq!(r["deadline_misses"].as_u64(), Some(sent));
+                assert!(d["first_prediction_s"].is_null());
+            }
+            "die" => {
+                assert!(d["ended"].as_str().unwrap().contains("exited"), "{d}");
+                assert!(
+                    n("never_answered") > sent / 4 && n("predictions") > 0,
+                    "{d}"
+                );
+            }
+            "late" => {
+                assert_eq!(n("never_answered"), 0, "{d}");
+                assert_eq!(r["deadline_misses"].as_u64(), Some(sent), "50 ms > 5 ms");
+                let p50 = r["latency_us"]["end_to_end"]["p50"].as_f64().unwrap();
+                assert!((50_000.0..60_000.0).contains(&p50), "{p50} us");
+            }
+            "garbage" => {
+                assert_eq!(n("predictions"), 0);
+                let m = d["malformed"].as_object().unwrap();
+                for kind in [
+                    "truncated",
+                    "oversized",
+                    "wrong_magic",
+                    "bad_version",
+                    "bad_checksum",
+                ] {
+                    assert!(m[kind].as_u64().unwrap() > sent / 6, "{kind}: {m:?}");
+                }
+            }
+            "unknown" => assert_eq!((n("unknown_seq"), n("predictions")), (sent, 0)),
+            "flood" => {
+                // Twenty answers a detection; what a full socket buffer
+                // drops is never answered, every repeat is stale.
+                let answered = sent - n("never_answered");
+                assert!(
+                    answered > sent / 2 && n("predictions") > 5 * answered,
+                    "{d}"
+                );
+                assert_eq!(n("stale"), n("predictions") - answered, "{d}");
+            }
+            _ => unreachable!(),
+        }
+    }
+}
