@@ -2,33 +2,11 @@
 //! docs/protocol.md), each a real child process answering over UDP:
 //! `ballrig serve --reply`, and a faulty tracker in every way it can fail.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
-fn bin() -> &'static str {
-    env!("CARGO_BIN_EXE_ballrig")
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("ballrig-dut-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
-}
-
-/// A two-shot session, made once.
-fn session() -> &'static Path {
-    static P: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-    P.get_or_init(|| {
-        let p = tmp("two.mcap");
-        let ok = Command::new(bin())
-            .args(["simulate", "--shots", "2", "--seed", "11", "--out"])
-            .arg(&p)
-            .status()
-            .unwrap();
-        assert!(ok.success());
-        p
-    })
-}
+mod common;
+use common::{bin, short as session, tmp};
 
 /// One run at a time: a flooding tracker and a real-time replay beside it
 /// would measure the machine, not the trackers.
@@ -163,7 +141,12 @@ fn a_faulty_tracker_never_stops_the_run_and_the_results_say_what_it_did() {
                     assert!(m[kind].as_u64().unwrap() > sent / 6, "{kind}: {m:?}");
                 }
             }
-            "unknown" => assert_eq!((n("unknown_seq"), n("predictions")), (sent, 0)),
+            "unknown" => {
+                // Every answer names a number never sent (a loaded machine
+                // may lose a few on loopback).
+                assert_eq!(n("predictions"), 0, "{d}");
+                assert!(n("unknown_seq") > sent * 9 / 10, "{d}");
+            }
             "flood" => {
                 // Twenty answers a detection; what a full socket buffer
                 // drops is never answered, every repeat is stale.

@@ -16,7 +16,7 @@ use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::atomic::AtomicBool;
-use std::sync::{Arc, OnceLock};
+use std::sync::Arc;
 use std::time::Duration;
 
 /// Real-time runs and the tests that time or sample a process share the
@@ -42,30 +42,8 @@ fn listening(cmd: &mut Command) -> (std::process::Child, String) {
     (child, addr)
 }
 
-fn bin() -> &'static str {
-    env!("CARGO_BIN_EXE_ballrig")
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("ballrig-replay-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
-
-/// A short simulated session (2 shots, ~9 s), made once.
-fn short() -> &'static Path {
-    static P: OnceLock<PathBuf> = OnceLock::new();
-    P.get_or_init(|| {
-        let p = tmp("short.mcap");
-        let ok = Command::new(bin())
-            .args(["simulate", "--shots", "2", "--seed", "11", "--out"])
-            .arg(&p)
-            .status()
-            .unwrap();
-        assert!(ok.success());
-        p
-    })
-}
+mod common;
+use common::{bin, short, tmp};
 
 fn opts(session: &Path) -> ReplayOptions {
     ReplayOptions {

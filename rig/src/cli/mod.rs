@@ -32,7 +32,7 @@ pub enum Command {
     /// Show what a session holds and every problem found in it.
     Info(info::Args),
     /// Replay a session through a tracker; print latency and landing error.
-    Replay(replay::Args),
+    Replay(Box<replay::Args>),
     /// Run the tracker as the field service on UDP datagrams.
     Serve(serve::Args),
     /// Replay what a budget file lists and check every limit (CI gates).
@@ -53,7 +53,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
         Command::Simulate(a) => simulate::run(a),
         Command::Info(a) => info::run(a),
-        Command::Replay(a) => replay::run(a),
+        Command::Replay(a) => replay::run(*a),
         Command::Serve(a) => serve::run_cli(a),
         Command::Gate(a) => gate::run(a),
         Command::Report(a) => report::run(a),
