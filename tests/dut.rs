@@ -161,3 +161,72 @@ fn a_faulty_tracker_never_stops_the_run_and_the_results_say_what_it_did() {
         }
     }
 }
+
+/// A budgets run can gate a tracker that is not ballrig: `ballrig serve`
+/// under test passes its limits, a silent tracker fails them with named
+/// checks (exit 1, a failure, not an error), and the results say why.
+#[test]
+fn the_gate_holds_a_tracker_under_test_to_its_budgets() {
+    let _one = serial();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/dut/faulty_tracker.py");
+    let (good, bad) = (free_port(), free_port());
+    // serve misses none at real time here (2,823 detections); 30 is 1 % for
+    // a shared machine's stalls.
+    let limits = "[run.budgets.ci]\nnever_answered_max = 0\ndeadline_misses_max = 30\nlanding_second_m = [3.0, 2.0, 1.0, 0.5]\n";
+    let budgets = format!(
+        "[[run]]\nname = 'serve'\nsession = '{s}'\nmode = 'realtime'\ndut = '127.0.0.1:{good}'\n\
+         dut_cmd = '{bin} serve --reply --session-time --shed-after 0 --listen 127.0.0.1:{good} --calibration {s}'\n{limits}\
+         [[run]]\nname = 'silent'\nsession = '{s}'\nmode = 'realtime'\nrate = 4.0\ndut = '127.0.0.1:{bad}'\n\
+         dut_cmd = 'python3 {py} silent {bad}'\n{limits}",
+        s = session().display(),
+        bin = bin(),
+        py = script.display(),
+    );
+    let file = tmp("dut-budgets.toml");
+    std::fs::write(&file, budgets).unwrap();
+    let results = tmp("dut-gate");
+    let out = Command::new(bin())
+        .args(["gate", "--profile", "ci", "--budgets"])
+        .arg(&file)
+        .arg("--results")
+        .arg(&results)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let verdict = |run: &str, check: &str| {
+        text.lines()
+            .find(|l| l.starts_with(run) && l.contains(check))
+            .unwrap_or_else(|| panic!("no {run} {check} line in\n{text}"))
+            .to_string()
+    };
+    for check in [
+        "never_answered",
+        "deadline_misses",
+        "landing_second_stage4_m",
+    ] {
+        assert!(
+            verdict("serve", check).ends_with("pass"),
+            "{}",
+            verdict("serve", check)
+        );
+        assert!(
+            verdict("silent", check).ends_with("FAIL"),
+            "{}",
+            verdict("silent", check)
+        );
+    }
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(results.join("silent.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        (r["complete"].as_bool(), r["dut"]["predictions"].as_u64()),
+        (Some(true), Some(0))
+    );
+    assert!(results.join("silent.dut-stderr.log").is_file());
+}

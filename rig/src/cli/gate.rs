@@ -53,6 +53,7 @@ fn replay(
     spec: &crate::gate::RunSpec,
     session: &Path,
     stop: &Arc<AtomicBool>,
+    results: Option<&Path>,
 ) -> anyhow::Result<Results> {
     let opts = ReplayOptions {
         estimator: spec.estimator,
@@ -67,6 +68,15 @@ fn replay(
         cores: Some((0, 1)),
         ..RealtimeOptions::new(stop.clone())
     };
+    if let Some(addr) = spec.dut {
+        let dut = crate::replay::dut::DutOptions {
+            cmd: spec.dut_cmd.clone(),
+            stderr: results.map(|d| d.join(format!("{}.dut-stderr.log", spec.name))),
+            ..crate::replay::dut::DutOptions::new(addr)
+        };
+        let p = crate::replay::Prepared::new(&opts, &rt.clock)?;
+        return Ok(crate::replay::dut::run(&p, &opts, &rt, &dut)?.0);
+    }
     let transport = spec.transport.unwrap_or(Transport::Inproc);
     Ok(run_realtime(&opts, &rt, transport, |_| {}, |_| {})?.0)
 }
@@ -197,7 +207,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             session.display()
         );
         let started = clock.now();
-        let r = replay(spec, &session, &stop);
+        let r = replay(spec, &session, &stop, args.results.as_deref());
         seconds.insert(spec.name.clone(), secs(clock.now() - started));
         let r = match r {
             Ok(r) => r,

@@ -35,6 +35,13 @@ pub struct RunSpec {
     pub rate: Option<f64>,
     #[serde(default)]
     pub transport: Option<Transport>,
+    /// A tracker under test outside the rig (docs/protocol.md): the run is
+    /// a real-time replay to it, scored from outside.
+    #[serde(default)]
+    pub dut: Option<std::net::SocketAddr>,
+    /// The command that starts it (as `replay --dut-cmd`).
+    #[serde(default)]
+    pub dut_cmd: Option<String>,
     /// Limits per profile name.
     #[serde(default)]
     pub budgets: BTreeMap<String, Limits>,
@@ -67,6 +74,8 @@ pub struct Limits {
     pub deadline_misses_max: Option<u64>,
     pub late_max: Option<u64>,
     pub rejected_max: Option<u64>,
+    /// A tracker under test: detections it never answered.
+    pub never_answered_max: Option<u64>,
     /// Upper limits on the mean landing RMSE per stage, m.
     pub landing_first_m: Option<[f64; 4]>,
     pub landing_second_m: Option<[f64; 4]>,
@@ -143,6 +152,14 @@ impl BudgetFile {
             };
             if !seen.insert(r.name.clone()) {
                 return Err(bad("the name is used twice".into()));
+            }
+            if r.dut_cmd.is_some() && r.dut.is_none() {
+                return Err(bad("dut_cmd needs dut, the address it listens on".into()));
+            }
+            if r.dut.is_some() && r.mode == Mode::Fast {
+                return Err(bad(
+                    "a tracker under test (dut) runs in real time: mode = \"realtime\"".into(),
+                ));
             }
             if r.rate.is_some_and(|x| !(x > 0.0 && x.is_finite())) {
                 return Err(bad("rate must be positive".into()));

@@ -60,6 +60,10 @@ pub fn figures(r: &Results) -> Vec<Figure> {
         lower("deadline_misses", Some(r.deadline_misses as f64)),
         lower("late", Some(r.detections.late as f64)),
         lower("rejected", Some(r.detections.rejected as f64)),
+        lower(
+            "never_answered",
+            r.dut.as_ref().map(|d| d.never_answered as f64),
+        ),
     ];
     for (which, stages) in [
         ("first", &r.landing_rmse_m.first.mean),
@@ -104,6 +108,7 @@ fn limit_of(limits: &Limits, name: &str) -> Option<f64> {
         "deadline_misses" => count(limits.deadline_misses_max),
         "late" => count(limits.late_max),
         "rejected" => count(limits.rejected_max),
+        "never_answered" => count(limits.never_answered_max),
         "spin_prior_rmse_hz" => limits.spin_prior_rmse_hz,
         "speed_x" => limits.speed_x_min,
         _ => None,
