@@ -39,6 +39,10 @@ pub fn kernel_drops(socket: &UdpSocket) -> Option<u64> {
     None
 }
 
+/// Senders the service greets at most (one per camera host; a flood of
+/// spoofed sources costs no more than this).
+const GREETED: usize = 64;
+
 /// Where the service sends its landing predictions.
 pub enum Predictions {
     None,
@@ -57,8 +61,8 @@ pub struct Service {
     clock: Arc<dyn Clock>,
     known: [bool; 256],
     predictions: Predictions,
-    /// The last sender greeted with the hello.
-    greeted: Option<SocketAddr>,
+    /// Senders greeted with the hello (at most [`GREETED`]).
+    greeted: Vec<SocketAddr>,
     /// Subtracted from stamps to get the tracker's time axis (0 when the
     /// sender already uses session time).
     epoch_ns: Option<i64>,
@@ -92,7 +96,7 @@ impl Service {
             clock,
             known,
             predictions,
-            greeted: None,
+            greeted: Vec::with_capacity(16),
             epoch_ns,
             counters: ServeCounters::default(),
             compute: Latency::new(),
@@ -120,8 +124,8 @@ impl Service {
     pub fn handle(&mut self, bytes: &[u8], from: Option<SocketAddr>, emit: &mut impl FnMut(Event)) {
         self.counters.datagrams += 1;
         if let (Predictions::ToSender(sock), Some(to)) = (&self.predictions, from) {
-            if self.greeted != Some(to) {
-                self.greeted = Some(to);
+            if !self.greeted.contains(&to) && self.greeted.len() < GREETED {
+                self.greeted.push(to);
                 let hello = Hello {
                     name: "ballrig serve".into(),
                     version: env!("CARGO_PKG_VERSION").into(),
