@@ -25,7 +25,7 @@ fn free_port() -> u16 {
 }
 
 /// Replays the session to `cmd` listening on `port`; the exit code and the
-/// results JSON.
+/// results JSON (with what the replay printed, under `_stderr`).
 fn replay_to(name: &str, port: u16, cmd: &str, rate: &str) -> (i32, serde_json::Value) {
     let json = tmp(&format!("{name}.json"));
     let out = Command::new(bin())
@@ -42,8 +42,11 @@ fn replay_to(name: &str, port: u16, cmd: &str, rate: &str) -> (i32, serde_json::
         .arg(&json)
         .output()
         .unwrap();
-    let v: serde_json::Value =
+    let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    v["_stderr"] = String::from_utf8_lossy(&out.stderr).into();
+    let log = json.with_extension("dut-stderr.log");
+    v["_dut_stderr"] = std::fs::read_to_string(log).unwrap_or_default().into();
     (out.status.code().unwrap_or(-1), v)
 }
 

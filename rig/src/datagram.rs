@@ -133,6 +133,20 @@ pub enum DatagramError {
     Kind(u8),
 }
 
+impl DatagramError {
+    /// The damage's name, as the counters and the results call it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            DatagramError::Truncated { .. } => "truncated",
+            DatagramError::Oversized { .. } => "oversized",
+            DatagramError::WrongMagic(_) => "wrong_magic",
+            DatagramError::Version(_) => "bad_version",
+            DatagramError::Checksum { .. } => "bad_checksum",
+            DatagramError::Kind(_) => "unknown_kind",
+        }
+    }
+}
+
 impl Datagram {
     pub fn encode(&self) -> Encoded {
         let mut b = [0u8; MAX_SIZE];
@@ -312,31 +326,38 @@ pub struct Prediction {
     pub second: [f64; 4],
 }
 
+/// Checks a tracker's datagram of one fixed size: its length, magic,
+/// version and CRC-32.
+fn fixed(b: &[u8], magic: &[u8; 4], size: usize) -> Result<(), DatagramError> {
+    if b.len() < size {
+        return Err(DatagramError::Truncated {
+            got: b.len(),
+            want: size,
+        });
+    }
+    if b.len() > size {
+        return Err(DatagramError::Oversized {
+            got: b.len(),
+            want: size,
+        });
+    }
+    if &b[0..4] != magic {
+        return Err(DatagramError::WrongMagic(b[0..4].try_into().unwrap()));
+    }
+    if b[4] != VERSION {
+        return Err(DatagramError::Version(b[4]));
+    }
+    let got = u32::from_le_bytes(b[size - 4..].try_into().unwrap());
+    let want = crc32fast::hash(&b[..size - 4]);
+    if got != want {
+        return Err(DatagramError::Checksum { got, want });
+    }
+    Ok(())
+}
+
 impl Prediction {
     pub fn decode(b: &[u8]) -> Result<Prediction, DatagramError> {
-        if b.len() < PREDICTION_SIZE {
-            return Err(DatagramError::Truncated {
-                got: b.len(),
-                want: PREDICTION_SIZE,
-            });
-        }
-        if b.len() > PREDICTION_SIZE {
-            return Err(DatagramError::Oversized {
-                got: b.len(),
-                want: PREDICTION_SIZE,
-            });
-        }
-        if &b[0..4] != PREDICTION_MAGIC {
-            return Err(DatagramError::WrongMagic(b[0..4].try_into().unwrap()));
-        }
-        if b[4] != VERSION {
-            return Err(DatagramError::Version(b[4]));
-        }
-        let want = u32::from_le_bytes(b[PREDICTION_SIZE - 4..].try_into().unwrap());
-        let got = crc32fast::hash(&b[..PREDICTION_SIZE - 4]);
-        if want != got {
-            return Err(DatagramError::Checksum { want, got });
-        }
+        fixed(b, PREDICTION_MAGIC, PREDICTION_SIZE)?;
         let f = |o: usize| f64::from_le_bytes(b[o..o + 8].try_into().unwrap());
         let v3 = |o: usize| [f(o), f(o + 8), f(o + 16)];
         let v4 = |o: usize| [f(o), f(o + 8), f(o + 16), f(o + 24)];
@@ -425,30 +446,7 @@ impl Hello {
     }
 
     pub fn decode(b: &[u8]) -> Result<Hello, DatagramError> {
-        if b.len() != HELLO_SIZE {
-            return Err(if b.len() < HELLO_SIZE {
-                DatagramError::Truncated {
-                    got: b.len(),
-                    want: HELLO_SIZE,
-                }
-            } else {
-                DatagramError::Oversized {
-                    got: b.len(),
-                    want: HELLO_SIZE,
-                }
-            });
-        }
-        if &b[0..4] != HELLO_MAGIC {
-            return Err(DatagramError::WrongMagic(b[0..4].try_into().unwrap()));
-        }
-        if b[4] != VERSION {
-            return Err(DatagramError::Version(b[4]));
-        }
-        let got = u32::from_le_bytes(b[HELLO_SIZE - 4..].try_into().unwrap());
-        let want = crc32fast::hash(&b[..HELLO_SIZE - 4]);
-        if got != want {
-            return Err(DatagramError::Checksum { got, want });
-        }
+        fixed(b, HELLO_MAGIC, HELLO_SIZE)?;
         let text = |r: &[u8]| {
             let end = r.iter().position(|&c| c == 0).unwrap_or(r.len());
             String::from_utf8_lossy(&r[..end]).into_owned()

@@ -279,7 +279,7 @@ fn score(
                 block.name = Some(hello.name.clone());
                 block.version = Some(hello.version.clone());
             }
-            Heard::Malformed(e) => *malformed.entry(damage(e).into()).or_default() += 1,
+            Heard::Malformed(e) => *malformed.entry(e.name().into()).or_default() += 1,
             Heard::Prediction(pr) => {
                 let Some(&i) = index.get(&pr.seq) else {
                     block.unknown_seq += 1;
@@ -339,17 +339,5 @@ fn score(
         events,
         end_to_end,
         deadline_misses,
-    }
-}
-
-/// A datagram's damage, by the name the service's counters use.
-fn damage(e: &DatagramError) -> &'static str {
-    match e {
-        DatagramError::Truncated { .. } => "truncated",
-        DatagramError::Oversized { .. } => "oversized",
-        DatagramError::WrongMagic(_) => "wrong_magic",
-        DatagramError::Version(_) => "bad_version",
-        DatagramError::Checksum { .. } => "bad_checksum",
-        DatagramError::Kind(_) => "unknown_kind",
     }
 }
