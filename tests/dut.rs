@@ -26,7 +26,13 @@ fn free_port() -> u16 {
 
 /// Replays the session to `cmd` listening on `port`; the exit code and the
 /// results JSON (with what the replay printed, under `_stderr`).
-fn replay_to(name: &str, port: u16, cmd: &str, rate: &str) -> (i32, serde_json::Value) {
+fn replay_to(
+    name: &str,
+    port: u16,
+    cmd: &str,
+    rate: &str,
+    budget: &str,
+) -> (i32, serde_json::Value) {
     let json = tmp(&format!("{name}.json"));
     let out = Command::new(bin())
         .arg("replay")
@@ -35,6 +41,8 @@ fn replay_to(name: &str, port: u16, cmd: &str, rate: &str) -> (i32, serde_json::
             "--quiet",
             "--rate",
             rate,
+            "--budget",
+            budget,
             "--dut",
             &format!("127.0.0.1:{port}"),
         ])
@@ -54,7 +62,11 @@ fn replay_to(name: &str, port: u16, cmd: &str, rate: &str) -> (i32, serde_json::
 /// landing errors scored from outside are exactly the in-process fast
 /// replay's, and its end-to-end times include the injected 1 ms and the
 /// loopback round trip. The service sheds nothing (`--shed-after 0`), so a
-/// loaded machine cannot change what it states.
+/// loaded machine cannot change what it states; and the deadline is 250 ms
+/// (the worst answer measured here took 8.3 ms, a loaded CI machine has
+/// taken more than the default 5 ms), so that nothing is late is made true
+/// and then checked, not hoped for: a prediction past its deadline would be
+/// scored by an older one.
 #[test]
 fn ballrig_serve_under_test_scores_from_outside_as_the_fast_replay_in_process() {
     let _one = serial();
@@ -64,8 +76,9 @@ fn ballrig_serve_under_test_scores_from_outside_as_the_fast_replay_in_process() 
         bin(),
         session().display()
     );
-    let (code, r) = replay_to("serve", port, &cmd, "1");
+    let (code, r) = replay_to("serve", port, &cmd, "1", "250ms");
     assert_eq!(code, 0, "{r}");
+    assert_eq!(r["deadline_misses"], 0, "nothing late at 250 ms: {r}");
     let fast = Command::new(bin())
         .arg("replay")
         .arg(session())
@@ -105,7 +118,7 @@ fn a_faulty_tracker_never_stops_the_run_and_the_results_say_what_it_did() {
     for mode in ["silent", "die", "late", "garbage", "unknown", "flood"] {
         let port = free_port();
         let cmd = format!("python3 {} {mode} {port}", script.display());
-        let (code, r) = replay_to(mode, port, &cmd, "4");
+        let (code, r) = replay_to(mode, port, &cmd, "4", "5ms");
         let d = &r["dut"];
         let n = |k: &str| d[k].as_u64().unwrap();
         assert_eq!(r["complete"], true, "{mode}: {r}");
