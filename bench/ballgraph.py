@@ -29,27 +29,51 @@ class Model:
         self.contact_z = self.ground_z + self.radius
 
     def accel(self, v, w):
-        """Acceleration and its Jacobians wrt v and w."""
-        g = np.array([0.0, 0.0, -self.gravity])
-        s_ = np.linalg.norm(v)
+        """Acceleration and its Jacobians wrt v and w (in plain floats, then
+        one array each: numpy's per-call overhead on 3-vectors was 97 % of
+        this function's time, and it runs once per factor linearisation)."""
+        vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
+        wx, wy, wz = float(w[0]), float(w[1]), float(w[2])
+        s_ = math.sqrt(vx * vx + vy * vy + vz * vz)
         if s_ < 1e-9:
-            return g, np.zeros((3, 3)), np.zeros((3, 3))
-        r = self.radius
-        wn = np.linalg.norm(w)
-        S = r * wn / s_
-        h = 1.0 / (1.0 + 2.0 * S)
+            return np.array([0.0, 0.0, -self.gravity]), np.zeros((3, 3)), np.zeros((3, 3))
+        r, c, cd = self.radius, self.c, self.c_d
+        wn = math.sqrt(wx * wx + wy * wy + wz * wz)
+        h = 1.0 / (1.0 + 2.0 * r * wn / s_)
         dh = -2.0 * h * h
-        u = np.cross(w, v)
-        a = g + self.c * (-self.c_d * s_ * v + r * u * h)
-        drag_dv = -self.c_d * (np.eye(3) * s_ + np.outer(v, v) / s_)
-        ds_dv = -(r * wn / s_ ** 3) * v
-        lift_dv = r * (h * skew(w) + dh * np.outer(u, ds_dv))
-        if wn > 0:
-            ds_dw = (r / (wn * s_)) * w
-            lift_dw = r * (-h * skew(v) + dh * np.outer(u, ds_dw))
-        else:
-            lift_dw = -r * skew(v)
-        return a, self.c * (drag_dv + lift_dv), self.c * lift_dw
+        ux, uy, uz = wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx  # w x v
+        a = np.array([c * (-cd * s_ * vx + r * ux * h), c * (-cd * s_ * vy + r * uy * h),
+                      -self.gravity + c * (-cd * s_ * vz + r * uz * h)])
+        vv, uu, ww = (vx, vy, vz), (ux, uy, uz), (wx, wy, wz)
+        # d|v|/dv = v/|v|; dS/dv = -(r |w| / |v|^3) v; dS/dw = (r / (|w| |v|)) w
+        sv = -(r * wn / s_ ** 3)
+        sw = r / (wn * s_) if wn > 0 else 0.0
+        kw = ((0.0, -wz, wy), (wz, 0.0, -wx), (-wy, wx, 0.0))  # skew(w)
+        kv = ((0.0, -vz, vy), (vz, 0.0, -vx), (-vy, vx, 0.0))  # skew(v)
+        av = np.array([[c * (-cd * ((s_ if i == j else 0.0) + vv[i] * vv[j] / s_)
+                             + r * (h * kw[i][j] + dh * uu[i] * sv * vv[j])) for j in range(3)] for i in range(3)])
+        aw = np.array([[c * r * (-h * kv[i][j] + dh * uu[i] * sw * ww[j]) if wn > 0 else -c * r * kv[i][j]
+                        for j in range(3)] for i in range(3)])
+        return a, av, aw
+
+    def acceleration(self, v, w):
+        """The acceleration alone, in plain floats: the landing prediction
+        and a tracker's carried states call it hundreds of times per
+        detection, where numpy's per-call overhead is most of accel's time."""
+        vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
+        wx, wy, wz = float(w[0]), float(w[1]), float(w[2])
+        s_ = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if s_ < 1e-9:
+            return np.array([0.0, 0.0, -self.gravity])
+        r = self.radius
+        h = 1.0 / (1.0 + 2.0 * r * math.sqrt(wx * wx + wy * wy + wz * wz) / s_)
+        d, q = -self.c_d * s_, r * h
+        c = self.c
+        return np.array([
+            c * (d * vx + q * (wy * vz - wz * vy)),
+            c * (d * vy + q * (wz * vx - wx * vz)),
+            -self.gravity + c * (d * vz + q * (wx * vy - wy * vx)),
+        ])
 
     def bounce_mats(self):
         a = self.k / (1 + self.k)
@@ -71,6 +95,55 @@ class Model:
         sl = max(0.5 * self.accel_sigma * dt * dt, self.min_sigma_l)
         sv = max(self.accel_sigma * dt, self.min_sigma_v)
         return np.array([sl, sl, sl, sv, sv, sv])
+
+
+def hermite(p0, v0, p1, v1, h, s):
+    s2, s3 = s * s, s * s * s
+    p = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * h * v0 + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * h * v1
+    v = ((6 * s2 - 6 * s) / h) * p0 + (3 * s2 - 4 * s + 1) * v0 + ((-6 * s2 + 6 * s) / h) * p1 + (3 * s2 - 2 * s) * v1
+    return p, v
+
+
+def predict_landings(m, p, v, w, t=0.0, dt=0.015, horizon=6.0):
+    """Port of ballrig's predict_landings (estimator/src/physics/predict.rs):
+    the next two landings from the state (p, v, w) at time t, each
+    (x, y, z, t) or None."""
+    out = []
+    p = p.copy()
+    p[2] = max(p[2], m.contact_z)
+    dv_dv, dv_dw, dw_dv, dw_dw = m.bounce_mats()
+    for _ in range(int(math.ceil(horizon / dt))):
+        def a(v):
+            return m.acceleration(v, w)
+        a1 = a(v); v2 = v + a1 * dt / 2; a2 = a(v2); v3 = v + a2 * dt / 2; a3 = a(v3); v4 = v + a3 * dt; a4 = a(v4)
+        p1 = p + (v + 2 * v2 + 2 * v3 + v4) * dt / 6
+        v1 = v + (a1 + 2 * a2 + 2 * a3 + a4) * dt / 6
+        if p1[2] <= m.contact_z and v1[2] < 0:
+            lo, hi = 0.0, 1.0
+            for _ in range(30):
+                mid = 0.5 * (lo + hi)
+                if hermite(p, v, p1, v1, dt, mid)[0][2] > m.contact_z:
+                    lo = mid
+                else:
+                    hi = mid
+            s = 0.5 * (lo + hi)
+            pc, vc = hermite(p, v, p1, v1, dt, s)
+            t = t + s * dt
+            out.append((pc[0], pc[1], m.contact_z, t))
+            if len(out) == 2:
+                return out
+            v, w = dv_dv @ vc + dv_dw @ w, dw_dv @ vc + dw_dw @ w
+            pc[2] = m.contact_z
+            p = pc
+            continue
+        p, v = p1, v1
+        t += dt
+    return out + [None] * (2 - len(out))
+
+
+def predict(m, p, v, w):
+    """The next two landings' (x, y) (or None), as bench/gtsam_compare.py scores them."""
+    return [None if x is None else np.array(x[:2]) for x in predict_landings(m, p, v, w)]
 
 
 def motion_factor(m, k0, k1, kw, dt):

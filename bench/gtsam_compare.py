@@ -33,6 +33,7 @@ from gtsam.symbol_shorthand import L, V, W
 
 sys.path.insert(0, str(Path(__file__).parent))
 from ballgraph import Model, add_cameras, bounce_factor, motion_factor, projection_factor  # noqa: E402
+from ballgraph import predict  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -52,45 +53,6 @@ def truth_of(session):
             else:
                 ends[m.shot_id] = max(ends.get(m.shot_id, 0), t)
     return shots, bounces, ends
-
-
-def hermite(p0, v0, p1, v1, h, s):
-    s2, s3 = s * s, s * s * s
-    p = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * h * v0 + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * h * v1
-    v = ((6 * s2 - 6 * s) / h) * p0 + (3 * s2 - 4 * s + 1) * v0 + ((-6 * s2 + 6 * s) / h) * p1 + (3 * s2 - 2 * s) * v1
-    return p, v
-
-
-def predict(m, p, v, w, dt=0.015, horizon=6.0):
-    """Port of ballrig's predict_landings: the next two landings' (x, y)."""
-    out = []
-    p = p.copy()
-    p[2] = max(p[2], m.contact_z)
-    dv_dv, dv_dw, dw_dv, dw_dw = m.bounce_mats()
-    for _ in range(int(math.ceil(horizon / dt))):
-        def a(v):
-            return m.accel(v, w)[0]
-        a1 = a(v); v2 = v + a1 * dt / 2; a2 = a(v2); v3 = v + a2 * dt / 2; a3 = a(v3); v4 = v + a3 * dt; a4 = a(v4)
-        p1 = p + (v + 2 * v2 + 2 * v3 + v4) * dt / 6
-        v1 = v + (a1 + 2 * a2 + 2 * a3 + a4) * dt / 6
-        if p1[2] <= m.contact_z and v1[2] < 0:
-            lo, hi = 0.0, 1.0
-            for _ in range(30):
-                mid = 0.5 * (lo + hi)
-                if hermite(p, v, p1, v1, dt, mid)[0][2] > m.contact_z:
-                    lo = mid
-                else:
-                    hi = mid
-            pc, vc = hermite(p, v, p1, v1, dt, 0.5 * (lo + hi))
-            out.append(pc[:2].copy())
-            if len(out) == 2:
-                return out
-            v, w = dv_dv @ vc + dv_dw @ w, dw_dv @ vc + dw_dw @ w
-            pc[2] = m.contact_z
-            p = pc
-            continue
-        p, v = p1, v1
-    return out + [None] * (2 - len(out))
 
 
 def key_of(t, cam):

@@ -161,3 +161,19 @@ pub fn export_tracks(
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    /// bench/model.json is what a tracker outside ballrig (the GTSAM one,
+    /// bench/gtsam_tracker.py) builds its graph from: it must be the
+    /// replay's model, or the comparison would measure two models.
+    #[test]
+    fn the_benchs_model_file_is_the_replays_model() {
+        let file: serde_json::Value =
+            serde_json::from_str(include_str!("../../../bench/model.json")).unwrap();
+        let model = super::ReplayOptions::new(std::path::Path::new("x"))
+            .fg
+            .model;
+        assert_eq!(file, super::model_json(&model));
+    }
+}
