@@ -10,13 +10,13 @@
 //! Clock offsets, when asked for, are searched first in each round
 //! (`clock`), against the other cameras' rays.
 //!
-//! Why resection rounds rather than one joint adjustment of cameras and
-//! ball states: the cameras decouple given the ball, so each round is
-//! block-coordinate descent with 7x7 systems instead of one sparse system
-//! over every state.
+//! Without `--rounds`, `plan` decides: whether to reconcile the camera
+//! groups first, each phase's rounds until the residuals stop improving,
+//! and another pass in the levelled world while levelling moves it.
 
 pub mod clock;
 pub mod geometry;
+pub mod plan;
 pub mod resection;
 
 use crate::replay::{collect_tracks, ReplayOptions};
@@ -41,11 +41,11 @@ pub const MIN_BOUNCES: usize = 5;
 #[derive(Clone, Debug)]
 pub struct Options {
     pub time_offsets: bool,
-    pub rounds: usize,
+    pub rounds: plan::Rounds,
     pub level: bool,
     pub priors: Priors,
     /// Resect against the other cameras' views first (see `flight_views`).
-    pub reconcile: bool,
+    pub reconcile: plan::Reconcile,
     /// Write each detection's leave-one-out residual after calibrating
     /// (CSV) here.
     pub residuals: Option<PathBuf>,
@@ -113,13 +113,47 @@ impl CameraReport {
     }
 }
 
+/// Rounds of one kind in a pass, and how far the cameras moved in the
+/// last of them.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Phase {
+    /// `views` (the other cameras' views) or `flights` (the smoothed
+    /// flights).
+    pub against: &'static str,
+    pub rounds: usize,
+    pub converged: bool,
+    /// Its last round made the typical camera worse and was undone.
+    pub undone: bool,
+    /// How far the cameras moved in its last round.
+    pub moved_deg: f64,
+    pub moved_m: f64,
+    /// The typical camera's leave-one-out median after it (px; measured
+    /// only when rounds run until converged).
+    pub typical_px: Option<f64>,
+}
+
+/// One pass: its rounds, then the levelling it found.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Pass {
+    /// `recorded` or `levelled`.
+    pub world: &'static str,
+    pub phases: Vec<Phase>,
+    pub levelled_deg: f64,
+    pub levelled_m: f64,
+}
+
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Report {
+    /// Whether the camera groups were reconciled first, and why.
+    pub reconcile: bool,
+    pub reconcile_why: String,
+    pub passes: Vec<Pass>,
     pub cameras: BTreeMap<String, CameraReport>,
     pub flights: Vec<Flight>,
     pub bounce_points: Vec<[f64; 3]>,
-    /// Court plane fit over the bounces: RMS (m) and tilt (deg) in the
-    /// recorded frame, and its height under the recorded origin (m).
+    /// Court plane fit over the last pass's bounces: RMS (m) and tilt
+    /// (deg) in that pass's world (the recorded one, or the levelled one
+    /// it went on in), and its height under that world's origin (m).
     pub plane_rms_m: Option<f64>,
     pub plane_tilt_deg: Option<f64>,
     pub plane_height_m: Option<f64>,
@@ -425,6 +459,194 @@ fn write_session(
     w.finish()
 }
 
+/// What one calibration works on, read once.
+struct Input<'a> {
+    session: &'a Path,
+    /// Each round's re-tracked session.
+    tmp: PathBuf,
+    dets: Vec<(u8, f64, [f64; 2])>,
+    opts: &'a Options,
+    /// The clocks' reference: the camera the flights lean on most.
+    reference: u8,
+}
+
+/// The calibration as it stands between rounds.
+#[derive(Clone)]
+struct Work {
+    cams: Vec<Camera>,
+    anchors: Vec<Camera>,
+    reinit: Vec<bool>,
+    counts: Vec<usize>,
+    offsets: BTreeMap<u8, f64>,
+    fl: Vec<Vec<Node>>,
+    /// The recorded world to this one.
+    frame: (UnitQuaternion<f64>, Vec3),
+    rounds: usize,
+}
+
+impl Work {
+    /// One round: clock offsets (if asked), resection, re-tracking; how
+    /// far the cameras moved.
+    fn round(&mut self, inp: &Input, views: bool) -> anyhow::Result<(f64, f64)> {
+        let g = BallParams::default().gravity;
+        if inp.opts.time_offsets {
+            self.offsets = clock::search(
+                &self.cams,
+                &self.fl,
+                &inp.dets,
+                &self.offsets,
+                inp.reference,
+                g,
+                &clock::Search::default(),
+            );
+        }
+        let views = views.then(|| {
+            flight_views(
+                &self.cams,
+                &self.fl,
+                &dets_shifted(&inp.dets, &self.offsets),
+                g,
+            )
+        });
+        let before = self.cams.clone();
+        resect(
+            &mut self.cams,
+            &mut Anchors {
+                anchors: &mut self.anchors,
+                reinit: &mut self.reinit,
+                counts: &mut self.counts,
+            },
+            &self.fl,
+            views.as_ref(),
+            &inp.dets,
+            &self.offsets,
+            self.rounds,
+            inp.opts,
+        );
+        self.rounds += 1;
+        write_session(
+            inp.session,
+            &inp.tmp,
+            &self.cams,
+            &self.offsets,
+            &self.frame,
+            "round",
+        )?;
+        self.fl = flights(&inp.tmp)?.0;
+        anyhow::ensure!(
+            !self.fl.is_empty(),
+            "round {}: no flight tracked",
+            self.rounds
+        );
+        Ok(plan::moved(&before, &self.cams))
+    }
+
+    /// The typical camera's leave-one-out median (px): the median over the
+    /// cameras of theirs, in this world.
+    fn typical(&self, inp: &Input) -> f64 {
+        let by_cam = loo(
+            &self.cams,
+            &self.fl,
+            &dets_shifted(&inp.dets, &self.offsets),
+            BallParams::default().gravity,
+            None,
+        );
+        let mut m: Vec<f64> = by_cam.values().filter_map(|l| l.median).collect();
+        quantile(&mut m, 0.5).unwrap_or(f64::INFINITY)
+    }
+
+    /// Rounds against the views or the flights: `max` of them, or (`until`)
+    /// until a round improves the typical camera's leave-one-out median by
+    /// less than `plan::CONVERGED_REL`; a round that made it worse is
+    /// undone.
+    fn phase(
+        &mut self,
+        inp: &Input,
+        views: bool,
+        max: usize,
+        until: bool,
+    ) -> anyhow::Result<Phase> {
+        let mut p = Phase {
+            against: if views { "views" } else { "flights" },
+            rounds: 0,
+            converged: false,
+            undone: false,
+            moved_deg: 0.0,
+            moved_m: 0.0,
+            typical_px: None,
+        };
+        let mut best = if until && max > 0 {
+            self.typical(inp)
+        } else {
+            f64::INFINITY
+        };
+        for _ in 0..max {
+            let before = until.then(|| self.clone());
+            (p.moved_deg, p.moved_m) = self.round(inp, views)?;
+            p.rounds += 1;
+            let Some(before) = before else { continue };
+            let now = self.typical(inp);
+            if now > best * (1.0 - plan::CONVERGED_REL) {
+                p.converged = true;
+                if now > best {
+                    *self = before;
+                    p.undone = true;
+                } else {
+                    best = now;
+                }
+                break;
+            }
+            best = now;
+        }
+        p.typical_px = best.is_finite().then_some(best);
+        Ok(p)
+    }
+
+    /// Moves everything to the world `f` makes of this one.
+    fn level(&mut self, f: &(UnitQuaternion<f64>, Vec3)) {
+        let moved = |c: &Camera| Camera {
+            rotation: f.0 * c.rotation,
+            center: f.0 * (c.center - f.1),
+            ..*c
+        };
+        self.cams = self.cams.iter().map(moved).collect();
+        self.anchors = self.anchors.iter().map(moved).collect();
+        // p'' = q2 (q1 (p - o1) - o2) = q2 q1 (p - (o1 + q1^-1 o2))
+        let (q1, o1) = self.frame;
+        self.frame = (f.0 * q1, o1 + q1.inverse() * f.1);
+    }
+}
+
+/// The court plane from the bounces of these flights, and the levelling
+/// it asks for.
+struct Court {
+    bounces: Vec<(usize, f64, Vec3)>,
+    fitted: Option<((f64, f64, f64, f64), bool)>,
+    outliers: usize,
+}
+
+impl Court {
+    fn find(cams: &[Camera], fl: &[Vec<Node>], g: f64) -> Self {
+        let bounces = bounces(cams, fl, g);
+        let pts: Vec<Vec3> = bounces.iter().map(|b| b.2).collect();
+        // Fewer than five bounces fit any plane too well to be trusted; a
+        // bounce more than max(3 sigma, 2 cm) off the others' plane is
+        // left out.
+        let robust = geometry::fit_plane_robust(&pts, 0.5, 0.02, MIN_BOUNCES);
+        Court {
+            fitted: robust.as_ref().map(|r| r.0),
+            outliers: robust
+                .as_ref()
+                .map_or(0, |r| r.1.iter().filter(|k| !**k).count()),
+            bounces,
+        }
+    }
+
+    fn plane(&self) -> Option<(f64, f64, f64, f64)> {
+        self.fitted.map(|f| f.0)
+    }
+}
+
 /// Calibrates `session` into `out`.
 pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<Report> {
     let g = BallParams::default().gravity;
@@ -438,126 +660,141 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         session.display()
     );
     let before = loo(&recorded, &fl0, &dets, g, None);
-    let mut cams = recorded.clone();
-    let mut offsets: BTreeMap<u8, f64> = BTreeMap::new();
-    let mut anchors = recorded.clone();
-    let mut reinit = vec![false; cams.len()];
-    let mut counts = vec![0usize; cams.len()];
-    let tmp = out.with_extension("round.mcap");
-    let mut fl = fl0.clone();
-    let identity = (UnitQuaternion::identity(), Vec3::zeros());
-    // The clocks' reference: the camera the flights lean on most.
-    let reference = cams
+    let (reconcile, reconcile_why) = plan::reconcile(opts.reconcile, &before);
+    let reference = recorded
         .iter()
         .map(|c| c.id)
         .max_by_key(|id| fl0.iter().flatten().filter(|n| n.cam == *id).count())
         .unwrap_or(0);
-    for round in 0..opts.rounds {
-        if opts.time_offsets {
-            offsets = clock::search(
-                &cams,
-                &fl,
-                &dets,
-                &offsets,
-                reference,
-                g,
-                &clock::Search::default(),
-            );
-        }
-        // With `reconcile`, the first half of the rounds resect each
-        // camera against the other cameras' views, which reconciles groups
-        // of cameras that disagree (see `flight_views`); the rest, and
-        // every round without it, against the smoothed flights: more
-        // precise once every camera's views are in them, and steadier in
-        // the gauge the priors hold (on the simulated rig, views-only
-        // rounds let a side's cameras drift 10 cm together).
-        let views = (opts.reconcile && round < opts.rounds.div_ceil(2))
-            .then(|| flight_views(&cams, &fl, &dets_shifted(&dets, &offsets), g));
-        resect(
-            &mut cams,
-            &mut Anchors {
-                anchors: &mut anchors,
-                reinit: &mut reinit,
-                counts: &mut counts,
+    let inp = Input {
+        session,
+        tmp: out.with_extension("round.mcap"),
+        dets,
+        opts,
+        reference,
+    };
+    let identity = (UnitQuaternion::identity(), Vec3::zeros());
+    let mut w = Work {
+        cams: recorded.clone(),
+        anchors: recorded.clone(),
+        reinit: vec![false; recorded.len()],
+        counts: vec![0; recorded.len()],
+        offsets: BTreeMap::new(),
+        fl: fl0,
+        frame: identity,
+        rounds: 0,
+    };
+    let radius = BallParams::default().radius;
+    let mut passes = Vec::new();
+    let (court, after, rows) = loop {
+        let phases = match opts.rounds {
+            plan::Rounds::Fixed(n) => {
+                let v = if reconcile { n.div_ceil(2) } else { 0 };
+                vec![
+                    w.phase(&inp, true, v, false)?,
+                    w.phase(&inp, false, n - v, false)?,
+                ]
+            }
+            plan::Rounds::Auto => {
+                let v = if reconcile { plan::MAX_ROUNDS } else { 0 };
+                vec![
+                    w.phase(&inp, true, v, true)?,
+                    w.phase(&inp, false, plan::MAX_ROUNDS, true)?,
+                ]
+            }
+        };
+        let court = Court::find(&w.cams, &w.fl, g);
+        let f = match (opts.level, court.plane()) {
+            (true, Some(p)) => level(p, radius),
+            _ => identity,
+        };
+        let turned = f.0.angle().to_degrees();
+        passes.push(Pass {
+            world: if passes.is_empty() {
+                "recorded"
+            } else {
+                "levelled"
             },
-            &fl,
-            views.as_ref(),
-            &dets,
-            &offsets,
-            round,
-            opts,
-        );
-        write_session(session, &tmp, &cams, &offsets, &identity, "round")?;
-        fl = flights(&tmp)?.0;
-        anyhow::ensure!(!fl.is_empty(), "round {round}: no flight tracked");
-    }
-    let mut rows = Vec::new();
-    let after = loo(
-        &cams,
-        &fl,
-        &dets_shifted(&dets, &offsets),
-        g,
-        opts.residuals.as_ref().map(|_| &mut rows),
-    );
+            phases: phases.into_iter().filter(|p| p.rounds > 0).collect(),
+            levelled_deg: turned,
+            levelled_m: f.1.norm(),
+        });
+        let again = opts.rounds == plan::Rounds::Auto
+            && passes.len() < plan::MAX_PASSES
+            && (turned > plan::LEVEL_DEG || f.1.norm() > plan::LEVEL_M);
+        if !again {
+            // Measured in this pass's world, before its levelling (which
+            // moves cameras and ball alike).
+            let mut rows = Vec::new();
+            let after = loo(
+                &w.cams,
+                &w.fl,
+                &dets_shifted(&inp.dets, &w.offsets),
+                g,
+                opts.residuals.as_ref().map(|_| &mut rows),
+            );
+            w.level(&f);
+            break (court, after, rows);
+        }
+        w.level(&f);
+        write_session(session, &inp.tmp, &w.cams, &w.offsets, &w.frame, "round")?;
+        w.fl = flights(&inp.tmp)?.0;
+        anyhow::ensure!(!w.fl.is_empty(), "no flight tracked in the levelled world");
+    };
     if let Some(path) = &opts.residuals {
         write_residuals(path, &rows)?;
     }
-    let bps = bounces(&cams, &fl, g);
-    let pts: Vec<Vec3> = bps.iter().map(|b| b.2).collect();
-    // Fewer than five bounces fit any plane too well to be trusted; a
-    // bounce more than max(3 sigma, 2 cm) off the others' plane is left out.
-    let robust = geometry::fit_plane_robust(&pts, 0.5, 0.02, MIN_BOUNCES);
-    let fitted = robust.as_ref().map(|r| r.0);
-    let plane_outliers = robust
-        .as_ref()
-        .map_or(0, |r| r.1.iter().filter(|k| !**k).count());
-    let plane = fitted.map(|f| f.0);
-    let radius = BallParams::default().radius;
-    let frame = match (opts.level, plane) {
-        (true, Some(p)) => level(p, radius),
-        _ => identity,
-    };
-    let levelled: Vec<Camera> = cams
-        .iter()
-        .map(|c| Camera {
-            rotation: frame.0 * c.rotation,
-            center: frame.0 * (c.center - frame.1),
-            ..*c
-        })
-        .collect();
+    let plane = court.plane();
     let note = format!(
-        "ballrig calibrate: {} rounds, time offsets {}, levelled {}",
-        opts.rounds,
+        "ballrig calibrate: {} rounds in {} passes, reconcile {reconcile}, time offsets {}, levelled {}",
+        w.rounds,
+        passes.len(),
         opts.time_offsets,
         opts.level && plane.is_some()
     );
-    write_session(session, out, &levelled, &offsets, &frame, &note)?;
-    let _ = std::fs::remove_file(&tmp);
+    write_session(session, out, &w.cams, &w.offsets, &w.frame, &note)?;
+    let _ = std::fs::remove_file(&inp.tmp);
+    // The changes are reported in the recorded world.
+    let unlevel = |c: &Camera| Camera {
+        rotation: w.frame.0.inverse() * c.rotation,
+        center: w.frame.0.inverse() * c.center + w.frame.1,
+        ..*c
+    };
+    let final_in_recorded: Vec<Camera> = w.cams.iter().map(unlevel).collect();
     let cameras = camera_reports(
-        &recorded, &cams, &before, &after, &offsets, &counts, &reinit,
+        &recorded,
+        &final_in_recorded,
+        &before,
+        &after,
+        &w.offsets,
+        &w.counts,
+        &w.reinit,
     );
-    let flights_out = fl
-        .iter()
-        .enumerate()
-        .map(|(k, f)| {
-            let b = bps.iter().find(|b| b.0 == k);
-            Flight {
-                launch_t: f[0].t,
-                launch: f[0].l().into(),
-                first_bounce_t: b.map(|b| b.1),
-                first_bounce: b.map(|b| b.2.into()),
-            }
-        })
-        .collect();
+    let flights_out =
+        w.fl.iter()
+            .enumerate()
+            .map(|(k, f)| {
+                let b = court.bounces.iter().find(|b| b.0 == k);
+                Flight {
+                    launch_t: f[0].t,
+                    launch: f[0].l().into(),
+                    first_bounce_t: b.map(|b| b.1),
+                    first_bounce: b.map(|b| b.2.into()),
+                }
+            })
+            .collect();
     Ok(Report {
+        reconcile,
+        reconcile_why,
+        passes,
         cameras,
         flights: flights_out,
-        bounce_points: pts.iter().map(|p| (*p).into()).collect(),
+        bounce_points: court.bounces.iter().map(|b| b.2.into()).collect(),
         plane_rms_m: plane.map(|p| p.3),
         plane_tilt_deg: plane.map(|(a, b, _, _)| (a * a + b * b).sqrt().atan().to_degrees()),
         plane_height_m: plane.map(|p| p.2 - radius),
-        plane_along_a_line: fitted.is_some_and(|f| f.1),
-        plane_outliers,
+        plane_along_a_line: court.fitted.is_some_and(|f| f.1),
+        plane_outliers: court.outliers,
     })
 }
 

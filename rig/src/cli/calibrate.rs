@@ -2,6 +2,7 @@
 //! ball's flights, finds the court plane, levels the world; prints each
 //! camera's leave-one-out residual before and after.
 
+use crate::calibrate::plan::{Reconcile, Rounds};
 use crate::calibrate::{calibrate, resection::Priors, Loo, Options, Report};
 use std::path::PathBuf;
 
@@ -15,9 +16,13 @@ pub struct Args {
     /// Also estimate a clock offset per camera (applied to its stamps).
     #[arg(long)]
     pub time_offsets: bool,
-    /// Rounds of resection and re-tracking.
-    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u16).range(1..=100))]
-    pub rounds: u16,
+    /// Rounds of resection and re-tracking, in one pass. Without it: each
+    /// phase until a round improves the typical camera's leave-one-out
+    /// median by less than 1 % (at most 6), and another pass in the
+    /// levelled world while levelling moves it by more than 0.1 deg or 1
+    /// cm (at most 3 passes).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=100))]
+    pub rounds: Option<u16>,
     /// Keep the recorded world frame (do not level it to the court).
     #[arg(long)]
     pub no_level: bool,
@@ -37,8 +42,11 @@ pub struct Args {
     /// First resect each camera against where the other cameras see the
     /// ball, also their views the tracker gated out: for rigs where one
     /// group of cameras disagrees with another (the real recording).
-    #[arg(long)]
-    pub reconcile: bool,
+    /// `auto`: when the typical camera is more than 10 px from the
+    /// others' view with the recorded calibration; `--reconcile` alone is
+    /// `always`.
+    #[arg(long, value_enum, default_value_t = Reconcile::Auto, num_args = 0..=1, default_missing_value = "always")]
+    pub reconcile: Reconcile,
     /// Write each detection's leave-one-out residual after calibrating
     /// here (CSV: camera, time, pixel, the other cameras' reprojection,
     /// the ball's image velocity).
@@ -67,7 +75,9 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         .check()?;
     let opts = Options {
         time_offsets: args.time_offsets,
-        rounds: usize::from(args.rounds),
+        rounds: args
+            .rounds
+            .map_or(Rounds::Auto, |n| Rounds::Fixed(usize::from(n))),
         level: !args.no_level,
         priors: Priors {
             rotation_rad: args.prior_rotation_deg.to_radians(),
@@ -102,6 +112,45 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
 }
 
 fn print_report(r: &Report, args: &Args) {
+    println!(
+        "reconcile the camera groups first: {} ({})",
+        if r.reconcile { "yes" } else { "no" },
+        r.reconcile_why
+    );
+    for (i, p) in r.passes.iter().enumerate() {
+        let phases: Vec<String> = p
+            .phases
+            .iter()
+            .map(|ph| {
+                format!(
+                    "{} round{} against the {}{}{}{}",
+                    ph.rounds,
+                    if ph.rounds == 1 { "" } else { "s" },
+                    if ph.against == "views" {
+                        "other cameras' views"
+                    } else {
+                        "smoothed flights"
+                    },
+                    if ph.converged { ", converged" } else { "" },
+                    if ph.undone {
+                        " (the last undone: it made the typical camera worse)"
+                    } else {
+                        ""
+                    },
+                    ph.typical_px
+                        .map_or(String::new(), |t| format!(", typical camera {t:.2} px"))
+                )
+            })
+            .collect();
+        println!(
+            "pass {} in the {} world: {}; levelling {:.2} deg, {:.3} m",
+            i + 1,
+            p.world,
+            phases.join(", "),
+            p.levelled_deg,
+            p.levelled_m
+        );
+    }
     println!("leave-one-out residual (px)   before: median      p90      n   after: median      p90      n   moved deg / m   clock ms");
     for (name, c) in &r.cameras {
         println!(
@@ -134,7 +183,7 @@ fn print_report(r: &Report, args: &Args) {
     }
     match (r.plane_rms_m, r.plane_tilt_deg, r.plane_height_m) {
         (Some(rms), Some(tilt), Some(h)) => println!(
-            "court plane over {} bounces{}: fit RMS {:.1} mm, tilt {:.2} deg, {:.3} m at the recorded origin{}",
+            "court plane over {} bounces{}: fit RMS {:.1} mm, tilt {:.2} deg, {:.3} m at the origin (the last pass's world){}",
             r.bounce_points.len() - r.plane_outliers,
             if r.plane_outliers > 0 {
                 format!(" ({} more left out as outliers)", r.plane_outliers)

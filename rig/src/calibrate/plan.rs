@@ -1,0 +1,137 @@
+//! What `ballrig calibrate` decides from the data when it is not told:
+//! whether the camera groups must be reconciled, how many rounds, and
+//! whether to go on in the levelled world. Each rule is stated here and
+//! its outcome is in the report.
+
+use super::Loo;
+use ballrig_estimator::camera::Camera;
+use std::collections::BTreeMap;
+
+/// How many rounds of resection and re-tracking.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Rounds {
+    /// Each phase until converged (`CONVERGED_REL`, at most `MAX_ROUNDS`),
+    /// and another pass in the levelled world while levelling moves it
+    /// (at most `MAX_PASSES`).
+    Auto,
+    /// Exactly this many, in one pass (the first half against the other
+    /// cameras' views when reconciling).
+    Fixed(usize),
+}
+
+/// Whether to resect against the other cameras' views first.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Reconcile {
+    /// By `RECONCILE_PX`.
+    Auto,
+    Always,
+    Never,
+}
+
+/// Reconcile when the typical camera (the median over the cameras of
+/// their leave-one-out medians with the recorded calibration) is further
+/// than this from where the other cameras put the ball: then groups of
+/// cameras disagree, and tracked flights carry one group's view, which
+/// resection against them cannot undo. One camera off (a typical camera
+/// still near the pixel noise) is what resection against the flights
+/// mends. Measured: the real recording 77.5 px typical (57-171 px for
+/// every camera with a residual); the default fixture with one camera
+/// turned 2 deg and another moved 15 cm, 2.1 px typical (8.1 px for the
+/// turned one).
+pub const RECONCILE_PX: f64 = 10.0;
+
+/// A phase has converged when a round improves the typical camera's
+/// leave-one-out median by less than this fraction. Not the cameras'
+/// movement: against the views, the priors alone hold the gauge, and the
+/// cameras go on drifting together (0.8 deg and 0.45 m in a fourth round
+/// on the real recording) long after the residuals stopped changing.
+pub const CONVERGED_REL: f64 = 0.01;
+
+/// At most this many rounds in a phase.
+pub const MAX_ROUNDS: usize = 6;
+
+/// Levelling that turned the world by more than this, or moved the court
+/// by more than `LEVEL_M`, changes what the tracker sees (its court is z =
+/// 0): the flights are tracked again in the levelled world and refined
+/// there.
+pub const LEVEL_DEG: f64 = 0.1;
+pub const LEVEL_M: f64 = 0.01;
+
+/// The decision and its reason.
+pub fn reconcile(mode: Reconcile, before: &BTreeMap<u8, Loo>) -> (bool, String) {
+    let mut medians: Vec<f64> = before.values().filter_map(|l| l.median).collect();
+    medians.sort_by(f64::total_cmp);
+    let typical = medians.get(medians.len() / 2).copied();
+    let measured = match typical {
+        Some(t) => format!(
+            "the typical camera is {t:.1} px from the others' view with the recorded calibration ({} cameras measured; the rule's threshold {RECONCILE_PX} px)",
+            medians.len()
+        ),
+        None => "no camera's leave-one-out residual could be measured".into(),
+    };
+    match mode {
+        Reconcile::Always => (true, format!("asked for; {measured}")),
+        Reconcile::Never => (false, format!("asked not to; {measured}")),
+        Reconcile::Auto => (typical.is_some_and(|t| t > RECONCILE_PX), measured),
+    }
+}
+
+/// How far the cameras moved between two calibrations: the largest
+/// rotation (deg) and centre shift (m) over the cameras.
+pub fn moved(a: &[Camera], b: &[Camera]) -> (f64, f64) {
+    a.iter().zip(b).fold((0.0, 0.0), |(d, m), (x, y)| {
+        (
+            f64::max(d, x.rotation.angle_to(&y.rotation).to_degrees()),
+            f64::max(m, (x.center - y.center).norm()),
+        )
+    })
+}
+
+/// At most this many passes.
+pub const MAX_PASSES: usize = 3;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn loo(m: Option<f64>) -> Loo {
+        Loo {
+            median: m,
+            p90: m,
+            n: usize::from(m.is_some()),
+        }
+    }
+
+    #[test]
+    fn groups_that_disagree_are_reconciled_one_camera_off_is_not() {
+        let of = |v: &[Option<f64>]| -> BTreeMap<u8, Loo> {
+            v.iter()
+                .enumerate()
+                .map(|(i, m)| (i as u8, loo(*m)))
+                .collect()
+        };
+        let real = of(&[
+            Some(170.6),
+            None,
+            Some(57.1),
+            Some(76.3),
+            Some(77.5),
+            Some(90.0),
+        ]);
+        assert!(reconcile(Reconcile::Auto, &real).0);
+        let one_off = of(&[
+            Some(1.3),
+            Some(2.1),
+            Some(1.3),
+            Some(8.1),
+            Some(1.3),
+            Some(1.4),
+        ]);
+        let (yes, why) = reconcile(Reconcile::Auto, &one_off);
+        assert!(!yes, "{why}");
+        assert!(why.contains("1.4 px"), "{why}");
+        assert!(reconcile(Reconcile::Always, &one_off).0);
+        assert!(!reconcile(Reconcile::Never, &real).0);
+        assert!(!reconcile(Reconcile::Auto, &of(&[None, None])).0);
+    }
+}
