@@ -425,7 +425,22 @@ fn tight_priors_hold_the_recorded_cameras() {
         calibrate(
             &bad,
             &tmp(&format!("{name}.mcap")),
-            &[args, &["--no-level", "--json", json.to_str().unwrap()]].concat(),
+            // Three rounds each and no joint adjustment, so that only the
+            // rounds' priors differ (the adjustment takes them too, but
+            // with every flight's views against them: it turns the held
+            // camera 3 from 0.87 to 1.01 deg).
+            &[
+                args,
+                &[
+                    "--rounds",
+                    "3",
+                    "--no-bundle",
+                    "--no-level",
+                    "--json",
+                    json.to_str().unwrap(),
+                ],
+            ]
+            .concat(),
         )
     };
     let free = run("priors-default", &["--focal"]);
@@ -485,4 +500,63 @@ fn tight_priors_hold_the_recorded_cameras() {
         f_held < 0.05 && f_held < f_free / 5.0,
         "{f_free} vs {f_held} %"
     );
+}
+
+/// A camera that saw too little of the ball to be resected is named, left
+/// as recorded, and calibrate exits 1; the input is untouched and the rest
+/// is calibrated.
+#[test]
+fn a_camera_with_too_few_views_is_named_and_left_as_recorded() {
+    let src = default_fixture();
+    let thin = tmp("thin.mcap");
+    let mut r = SessionReader::open(&src).unwrap();
+    let mut w = SessionWriter::create(&thin, &r.metadata.clone()).unwrap();
+    let mut kept = 0;
+    while let Some(rec) = r.next() {
+        if let Payload::Detection { camera: 5, .. } = rec.payload {
+            kept += 1;
+            if kept > 15 {
+                continue;
+            }
+        }
+        w.write_record(&rec).unwrap();
+    }
+    w.finish().unwrap();
+    let before = std::fs::read(&thin).unwrap();
+    let (out, json) = (tmp("thin-cal.mcap"), tmp("thin.json"));
+    let o = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .arg("calibrate")
+        .arg(&thin)
+        .arg("--out")
+        .arg(&out)
+        // One round is enough to show it (and keeps the test short).
+        .args(["--rounds", "1", "--no-bundle", "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("camera_5: too few views of the ball during the flights"),
+        "{err}"
+    );
+    assert!(!err.contains("camera_0:"), "only camera 5 is named: {err}");
+    assert_eq!(
+        std::fs::read(&thin).unwrap(),
+        before,
+        "the input is untouched"
+    );
+    let rep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let c5 = &rep["cameras"]["camera_5"];
+    assert!(c5["left_as_recorded"].is_string(), "{c5}");
+    // As recorded, in the recorded world (levelling moves the world, not
+    // the calibration).
+    assert!(
+        c5["rotation_change_deg"].as_f64().unwrap() < 1e-6
+            && c5["center_change_m"].as_f64().unwrap() < 1e-6,
+        "{c5}"
+    );
+    assert!(rep["cameras"]["camera_0"]["left_as_recorded"].is_null());
+    assert!(out.exists());
 }

@@ -194,7 +194,9 @@ fn calibrate_refuses_a_refinement_that_made_cameras_worse_naming_them() {
         .arg(&session)
         .arg("--out")
         .arg(&out)
-        .args(["--time-offsets", "--reconcile", "--json"])
+        // Three rounds in one pass, as an expert would ask: the case where
+        // a camera is lost outright.
+        .args(["--time-offsets", "--reconcile", "--rounds", "3", "--json"])
         .arg(&json)
         .output()
         .unwrap();

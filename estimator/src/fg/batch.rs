@@ -156,7 +156,7 @@ fn solve_stage(
 }
 
 /// What a Levenberg-Marquardt trial step came to.
-pub(super) enum Step {
+pub enum Step {
     Accepted { done: bool },
     Rejected { give_up: bool },
 }
@@ -164,7 +164,7 @@ pub(super) enum Step {
 /// Accepts a trial whose cost did not grow (and relaxes the damping) or
 /// rejects it (and stiffens it); `done` once the step or the decrease is
 /// negligible, `give_up` once the damping is beyond use.
-pub(super) fn judge(trial: Option<f64>, step: f64, cost: &mut f64, lambda: &mut f64) -> Step {
+pub fn judge(trial: Option<f64>, step: f64, cost: &mut f64, lambda: &mut f64) -> Step {
     match trial {
         Some(c) if c.is_finite() && c <= *cost => {
             let done = (*cost - c) < 1e-9 * cost.max(1.0) || step < 1e-7;
@@ -182,7 +182,7 @@ pub(super) fn judge(trial: Option<f64>, step: f64, cost: &mut f64, lambda: &mut 
 }
 
 /// The weak prior on the first state, centred on `first`.
-pub(super) fn first_prior(first: &super::arrow::Vec6, spins: &Spins, cfg: &BatchConfig) -> Prior {
+pub fn first_prior(first: &super::arrow::Vec6, spins: &Spins, cfg: &BatchConfig) -> Prior {
     let mut h = SMatrix::<f64, 15, 15>::zeros();
     for k in 0..3 {
         h[(k, k)] = 1.0 / cfg.first_sigma_l.powi(2);

@@ -46,14 +46,14 @@ pub struct PosedResult {
 }
 
 /// (rotation of `cam` from `anchor`, in the camera frame; centre shift).
-fn delta(cam: &Camera, anchor: &Camera) -> (Vec3, Vec3) {
+pub fn delta(cam: &Camera, anchor: &Camera) -> (Vec3, Vec3) {
     (
         (anchor.rotation.inverse() * cam.rotation).scaled_axis(),
         cam.center - anchor.center,
     )
 }
 
-fn apply(cam: &Camera, step: &[f64]) -> Camera {
+pub fn apply(cam: &Camera, step: &[f64]) -> Camera {
     Camera {
         rotation: cam.rotation
             * UnitQuaternion::from_scaled_axis(Vec3::new(step[0], step[1], step[2])),
@@ -62,7 +62,7 @@ fn apply(cam: &Camera, step: &[f64]) -> Camera {
     }
 }
 
-fn prior_cost(cams: &[Option<Camera>], anchors: &[Option<Camera>], p: &PosePriors) -> f64 {
+pub fn prior_cost(cams: &[Option<Camera>], anchors: &[Option<Camera>], p: &PosePriors) -> f64 {
     cams.iter()
         .zip(anchors)
         .filter_map(|(c, a)| Some(delta(c.as_ref()?, a.as_ref()?)))
@@ -167,6 +167,28 @@ pub fn solve(
     })
 }
 
+/// A projection's terms in the pose X of its camera, weighted as `build`
+/// weighs the projection (robust kernel included): J_L' W J_X (the
+/// location's coupling to the pose), J_X' W J_X and J_X' W r.
+pub struct PoseTerms {
+    pub lp: nalgebra::SMatrix<f64, 3, 6>,
+    pub pp: Mat6,
+    pub gp: Vec6,
+}
+
+pub fn pose_terms(n: &Node, cam: &Camera, m: &Model) -> Option<PoseTerms> {
+    let (r, jl) = projection::residual(cam, &n.l(), &n.px)?;
+    let s = r.norm() / m.pixel_sigma;
+    let w = m.kernel.weight(s) / (m.pixel_sigma * m.pixel_sigma);
+    let jx = projection::pose_jacobian(cam, &n.l(), &jl);
+    let jxt = jx.transpose();
+    Some(PoseTerms {
+        lp: jl.transpose() * jx * w,
+        pp: jxt * jx * w,
+        gp: jxt * r * w,
+    })
+}
+
 /// The pose part of the system: per state its coupling to the poses
 /// (6 x np), the pose block and its gradient.
 struct Wide {
@@ -202,22 +224,15 @@ impl Wide {
             else {
                 continue;
             };
-            let Some((r, jl)) = projection::residual(cam, &n.l(), &n.px) else {
+            let Some(PoseTerms { lp, pp, gp }) = pose_terms(n, cam, m) else {
                 continue;
             };
-            let s = r.norm() / m.pixel_sigma;
-            let w = m.kernel.weight(s) / (m.pixel_sigma * m.pixel_sigma);
-            let jx = projection::pose_jacobian(cam, &n.l(), &jl);
-            let jxt = jx.transpose();
-            let lp = jl.transpose() * jx * w;
             let o = 6 * i;
             for a in 0..3 {
                 for b in 0..6 {
                     self.p[k][(a, o + b)] += lp[(a, b)];
                 }
             }
-            let pp = jxt * jx * w;
-            let gp = jxt * r * w;
             for a in 0..6 {
                 for b in 0..6 {
                     self.e[(o + a, o + b)] += pp[(a, b)];

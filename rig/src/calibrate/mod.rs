@@ -14,6 +14,7 @@
 //! groups first, each phase's rounds until the residuals stop improving,
 //! and another pass in the levelled world while levelling moves it.
 
+pub mod bundle;
 pub mod clock;
 pub mod geometry;
 pub mod plan;
@@ -26,6 +27,7 @@ use anyhow::Context;
 use ballrig_estimator::camera::{by_id, Camera};
 use ballrig_estimator::fg::batch::{self, BatchConfig};
 use ballrig_estimator::fg::init::Ballistic;
+use ballrig_estimator::fg::poses::PosePriors;
 use ballrig_estimator::fg::system::Node;
 use ballrig_estimator::physics::{BallParams, Vec3};
 use ballrig_timing::time::{ns, SessionTime};
@@ -46,6 +48,8 @@ pub struct Options {
     pub priors: Priors,
     /// Resect against the other cameras' views first (see `flight_views`).
     pub reconcile: plan::Reconcile,
+    /// Finish with the joint bundle adjustment (`bundle`).
+    pub bundle: bool,
     /// Write each detection's leave-one-out residual after calibrating
     /// (CSV) here.
     pub residuals: Option<PathBuf>,
@@ -84,6 +88,10 @@ pub struct CameraReport {
     pub after: Loo,
     pub correspondences: usize,
     pub reinitialised: bool,
+    /// Why the camera was never refined although it saw the ball (too few
+    /// views of it during the flights): its calibration is the recorded
+    /// one, and calibrate fails.
+    pub left_as_recorded: Option<String>,
     pub rotation_change_deg: f64,
     pub center_change_m: f64,
     pub clock_offset_ms: f64,
@@ -142,12 +150,37 @@ pub struct Pass {
     pub levelled_m: f64,
 }
 
+/// The joint bundle adjustment: its size, its time, and what it changed.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BundleReport {
+    pub flights: usize,
+    pub states: usize,
+    pub unknowns: usize,
+    /// Stored entries of the normal matrix's lower triangle.
+    pub nonzeros: usize,
+    pub iterations: usize,
+    /// The adjustment alone (not the smoothing before it nor the
+    /// re-tracking after it), s.
+    pub seconds: f64,
+    pub cost_before: f64,
+    pub cost_after: f64,
+    /// The typical camera's leave-one-out median before and after (px).
+    pub typical_before_px: f64,
+    pub typical_after_px: f64,
+    /// How far it moved the cameras (largest over them).
+    pub moved_deg: f64,
+    pub moved_m: f64,
+    /// It made the typical camera worse and was undone.
+    pub undone: bool,
+}
+
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Report {
     /// Whether the camera groups were reconciled first, and why.
     pub reconcile: bool,
     pub reconcile_why: String,
     pub passes: Vec<Pass>,
+    pub bundle: Option<BundleReport>,
     pub cameras: BTreeMap<String, CameraReport>,
     pub flights: Vec<Flight>,
     pub bounce_points: Vec<[f64; 3]>,
@@ -163,8 +196,9 @@ pub struct Report {
     pub plane_outliers: usize,
 }
 
-/// Each flight's states, smoothed in batch with these cameras.
-fn flights(session: &Path) -> anyhow::Result<(Vec<Vec<Node>>, Vec<Camera>)> {
+/// Each flight's states and spins, smoothed in batch with the session's
+/// cameras.
+fn smoothed(session: &Path) -> anyhow::Result<Vec<bundle::Flight>> {
     let opts = ReplayOptions::new(session);
     let (_, tracks, cams) = collect_tracks(&opts)?;
     let all = by_id(&cams);
@@ -179,10 +213,20 @@ fn flights(session: &Path) -> anyhow::Result<(Vec<Vec<Node>>, Vec<Camera>)> {
             tr.spin_sigma,
             &BatchConfig::default(),
         ) {
-            out.push(b.nodes);
+            out.push(bundle::Flight {
+                nodes: b.nodes,
+                spins: b.spins,
+                spin_mean: tr.spin_mean,
+                spin_sigma: tr.spin_sigma,
+            });
         }
     }
-    Ok((out, cams))
+    Ok(out)
+}
+
+/// Each flight's states, smoothed in batch with the session's cameras.
+fn flights(session: &Path) -> anyhow::Result<Vec<Vec<Node>>> {
+    Ok(smoothed(session)?.into_iter().map(|f| f.nodes).collect())
 }
 
 /// Every detection of the session: (camera, t from epoch, pixel).
@@ -477,6 +521,7 @@ struct Work {
     anchors: Vec<Camera>,
     reinit: Vec<bool>,
     counts: Vec<usize>,
+    refined: Vec<bool>,
     offsets: BTreeMap<u8, f64>,
     fl: Vec<Vec<Node>>,
     /// The recorded world to this one.
@@ -485,6 +530,25 @@ struct Work {
 }
 
 impl Work {
+    /// This calibration's session, for tracking (`inp.tmp`).
+    fn write_tmp(&self, inp: &Input) -> anyhow::Result<PathBuf> {
+        write_session(
+            inp.session,
+            &inp.tmp,
+            &self.cams,
+            &self.offsets,
+            &self.frame,
+            "round",
+        )
+    }
+
+    /// The flights tracked again with this calibration.
+    fn retrack(&mut self, inp: &Input) -> anyhow::Result<()> {
+        self.write_tmp(inp)?;
+        self.fl = flights(&inp.tmp)?;
+        Ok(())
+    }
+
     /// One round: clock offsets (if asked), resection, re-tracking; how
     /// far the cameras moved.
     fn round(&mut self, inp: &Input, views: bool) -> anyhow::Result<(f64, f64)> {
@@ -515,6 +579,7 @@ impl Work {
                 anchors: &mut self.anchors,
                 reinit: &mut self.reinit,
                 counts: &mut self.counts,
+                refined: &mut self.refined,
             },
             &self.fl,
             views.as_ref(),
@@ -524,15 +589,7 @@ impl Work {
             inp.opts,
         );
         self.rounds += 1;
-        write_session(
-            inp.session,
-            &inp.tmp,
-            &self.cams,
-            &self.offsets,
-            &self.frame,
-            "round",
-        )?;
-        self.fl = flights(&inp.tmp)?.0;
+        self.retrack(inp)?;
         anyhow::ensure!(
             !self.fl.is_empty(),
             "round {}: no flight tracked",
@@ -602,6 +659,79 @@ impl Work {
         Ok(p)
     }
 
+    /// The joint bundle adjustment from this calibration, on its flights
+    /// smoothed afresh, each pose held around where the rounds left it
+    /// (`plan::BUNDLE_PRIOR_DEG`, `plan::BUNDLE_PRIOR_M`) and around its
+    /// anchor as in the rounds; undone where it made the typical camera
+    /// worse.
+    fn bundle(&mut self, inp: &Input) -> anyhow::Result<BundleReport> {
+        self.write_tmp(inp)?;
+        let fl = smoothed(&inp.tmp)?;
+        let typical_before_px = self.typical(inp);
+        let model = ReplayOptions::new(inp.session).fg.model;
+        // Around the rounds' result, and (as in the rounds) around the
+        // recorded calibration with the asked-for priors.
+        let finish = PosePriors {
+            rotation_rad: plan::BUNDLE_PRIOR_DEG.to_radians(),
+            center_m: plan::BUNDLE_PRIOR_M,
+        };
+        let asked = PosePriors {
+            rotation_rad: inp.opts.priors.rotation_rad,
+            center_m: inp.opts.priors.center_m,
+        };
+        let (now, anchors) = (by_id(&self.cams), by_id(&self.anchors));
+        let clock = crate::replay::machine_clock();
+        let t0 = clock.now();
+        let adj = bundle::adjust(
+            &fl,
+            &now,
+            &[(&now, finish), (&anchors, asked)],
+            &model,
+            &BatchConfig::default(),
+        )?;
+        let seconds = ballrig_timing::time::secs(clock.now() - t0);
+        let before = self.clone();
+        // A camera the rounds never refined stays as recorded.
+        self.cams = self
+            .cams
+            .iter()
+            .zip(&self.refined)
+            .map(|(c, &r)| {
+                if r {
+                    adj.cameras[c.id as usize].unwrap_or(*c)
+                } else {
+                    *c
+                }
+            })
+            .collect();
+        let (moved_deg, moved_m) = plan::moved(&before.cams, &self.cams);
+        self.retrack(inp)?;
+        let typical_after_px = self.typical(inp);
+        // Worse, or nothing measured.
+        let undone = !matches!(
+            typical_after_px.partial_cmp(&typical_before_px),
+            Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+        );
+        if undone {
+            *self = before;
+        }
+        Ok(BundleReport {
+            flights: fl.len(),
+            states: fl.iter().map(|f| f.nodes.len()).sum(),
+            unknowns: adj.unknowns,
+            nonzeros: adj.nonzeros,
+            iterations: adj.iterations,
+            seconds,
+            cost_before: adj.cost_before,
+            cost_after: adj.cost,
+            typical_before_px,
+            typical_after_px,
+            moved_deg,
+            moved_m,
+            undone,
+        })
+    }
+
     /// Moves everything to the world `f` makes of this one.
     fn level(&mut self, f: &(UnitQuaternion<f64>, Vec3)) {
         let moved = |c: &Camera| Camera {
@@ -653,7 +783,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
     let epoch = SessionTruth::read(session)?.epoch_ns;
     let dets = detections(session, epoch)?;
     let recorded = crate::replay::read_cameras(session)?;
-    let (fl0, _) = flights(session)?;
+    let fl0 = flights(session)?;
     anyhow::ensure!(
         !fl0.is_empty(),
         "{}: no flight tracked with the recorded calibration: nothing to calibrate against",
@@ -679,6 +809,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         anchors: recorded.clone(),
         reinit: vec![false; recorded.len()],
         counts: vec![0; recorded.len()],
+        refined: vec![false; recorded.len()],
         offsets: BTreeMap::new(),
         fl: fl0,
         frame: identity,
@@ -686,6 +817,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
     };
     let radius = BallParams::default().radius;
     let mut passes = Vec::new();
+    let mut bundled = None;
     let (court, after, rows) = loop {
         let phases = match opts.rounds {
             plan::Rounds::Fixed(n) => {
@@ -703,11 +835,12 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
                 ]
             }
         };
-        let court = Court::find(&w.cams, &w.fl, g);
-        let f = match (opts.level, court.plane()) {
+        let mut court = Court::find(&w.cams, &w.fl, g);
+        let level_to = |court: &Court| match (opts.level, court.plane()) {
             (true, Some(p)) => level(p, radius),
             _ => identity,
         };
+        let mut f = level_to(&court);
         let turned = f.0.angle().to_degrees();
         passes.push(Pass {
             world: if passes.is_empty() {
@@ -723,6 +856,11 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
             && passes.len() < plan::MAX_PASSES
             && (turned > plan::LEVEL_DEG || f.1.norm() > plan::LEVEL_M);
         if !again {
+            if opts.bundle {
+                bundled = Some(w.bundle(&inp)?);
+                court = Court::find(&w.cams, &w.fl, g);
+                f = level_to(&court);
+            }
             // Measured in this pass's world, before its levelling (which
             // moves cameras and ball alike).
             let mut rows = Vec::new();
@@ -737,8 +875,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
             break (court, after, rows);
         }
         w.level(&f);
-        write_session(session, &inp.tmp, &w.cams, &w.offsets, &w.frame, "round")?;
-        w.fl = flights(&inp.tmp)?.0;
+        w.retrack(&inp)?;
         anyhow::ensure!(!w.fl.is_empty(), "no flight tracked in the levelled world");
     };
     if let Some(path) = &opts.residuals {
@@ -761,7 +898,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         ..*c
     };
     let final_in_recorded: Vec<Camera> = w.cams.iter().map(unlevel).collect();
-    let cameras = camera_reports(
+    let mut cameras = camera_reports(
         &recorded,
         &final_in_recorded,
         &before,
@@ -770,6 +907,17 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         &w.counts,
         &w.reinit,
     );
+    for (c, refined) in recorded.iter().zip(&w.refined) {
+        let seen = inp.dets.iter().filter(|d| d.0 == c.id).count();
+        if seen > 0 && !refined {
+            if let Some(r) = cameras.get_mut(&format!("camera_{}", c.id)) {
+                r.left_as_recorded = Some(format!(
+                    "too few views of the ball during the flights: {} correspondences of its {seen} detections, {MIN_CORRESPONDENCES} needed; left as recorded",
+                    r.correspondences
+                ));
+            }
+        }
+    }
     let flights_out =
         w.fl.iter()
             .enumerate()
@@ -787,6 +935,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         reconcile,
         reconcile_why,
         passes,
+        bundle: bundled,
         cameras,
         flights: flights_out,
         bounce_points: court.bounces.iter().map(|b| b.2.into()).collect(),
@@ -894,12 +1043,17 @@ fn other_views_point(
 }
 
 /// Per camera: its anchor (where its priors pull), whether it was started
-/// afresh, and how many correspondences its last resection had.
+/// afresh, how many correspondences its last resection had and whether it
+/// was ever refined.
 struct Anchors<'a> {
     anchors: &'a mut [Camera],
     reinit: &'a mut [bool],
     counts: &'a mut [usize],
+    refined: &'a mut [bool],
 }
+
+/// Correspondences a camera needs to be resected.
+pub const MIN_CORRESPONDENCES: usize = 20;
 
 /// One round of resection: each camera against the smoothed flights, or
 /// against the other cameras' views where `views` are given; a camera
@@ -931,9 +1085,10 @@ fn resect(
             })
             .collect();
         a.counts[i] = cs.len();
-        if cs.len() < 20 {
+        if cs.len() < MIN_CORRESPONDENCES {
             continue;
         }
+        a.refined[i] = true;
         let mut start = *cam;
         if round == 0 && median_residual(cam, &cs) > 15.0 {
             // The recorded pose explains too little: start afresh, and
@@ -982,6 +1137,7 @@ fn camera_reports(
                 after: after.get(&c.id).copied().unwrap_or_default(),
                 correspondences: counts[i],
                 reinitialised: reinit[i],
+                left_as_recorded: None,
                 rotation_change_deg: r0.rotation.angle_to(&c.rotation).to_degrees(),
                 center_change_m: (c.center - r0.center).norm(),
                 clock_offset_ms: offsets.get(&c.id).copied().unwrap_or(0.0) * 1e3,
@@ -1007,6 +1163,7 @@ mod tests {
             after: loo(after),
             correspondences: 0,
             reinitialised: false,
+            left_as_recorded: None,
             rotation_change_deg: 0.0,
             center_change_m: 0.0,
             clock_offset_ms: 0.0,

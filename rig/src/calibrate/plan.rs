@@ -87,6 +87,19 @@ pub fn moved(a: &[Camera], b: &[Camera]) -> (f64, f64) {
     })
 }
 
+/// The joint adjustment's prior on each pose, around the rounds' result
+/// (std). It finishes the rounds, it does not redo them: with the rounds'
+/// weak priors (5 deg, 0.5 m) the real recording's adjustment lowered its
+/// cost by 7 % while moving the cameras 1.0-1.5 m and 1.2-1.3 deg together
+/// along a direction the data hardly see (every flight in nearly one
+/// vertical plane, the bounces along one line), and the leave-one-out got
+/// worse (1.155 -> 1.267 px typical). Chosen among three tried there (5 deg
+/// / 0.5 m, 0.2 deg / 2 cm, 0.05 deg / 5 mm: typical 1.267, 1.110, 1.135
+/// px), so that recording's figure with it is not held-out evidence; the
+/// simulated checks (tests/calibrate.rs) are.
+pub const BUNDLE_PRIOR_DEG: f64 = 0.2;
+pub const BUNDLE_PRIOR_M: f64 = 0.02;
+
 /// At most this many passes.
 pub const MAX_PASSES: usize = 3;
 

@@ -47,6 +47,9 @@ pub struct Args {
     /// `always`.
     #[arg(long, value_enum, default_value_t = Reconcile::Auto, num_args = 0..=1, default_missing_value = "always")]
     pub reconcile: Reconcile,
+    /// Leave out the joint bundle adjustment that finishes the rounds.
+    #[arg(long)]
+    pub no_bundle: bool,
     /// Write each detection's leave-one-out residual after calibrating
     /// here (CSV: camera, time, pixel, the other cameras' reprojection,
     /// the ball's image velocity).
@@ -86,6 +89,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         },
         residuals: args.residuals.clone(),
         reconcile: args.reconcile,
+        bundle: !args.no_bundle,
     };
     let r = calibrate(&args.session, &args.out, &opts)?;
     if let Some(p) = &args.json {
@@ -93,6 +97,25 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     }
     if !crate::cli::json::is_stdout(args.json.as_deref()) {
         print_report(&r, &args);
+    }
+    // A camera that could not be refined is a failure too: its calibration
+    // is not what calibrate was asked for.
+    let left: Vec<String> = r
+        .cameras
+        .iter()
+        .filter_map(|(n, c)| c.left_as_recorded.as_ref().map(|why| format!("{n}: {why}")))
+        .collect();
+    if !left.is_empty() {
+        eprintln!(
+            "ballrig calibrate: {} not calibrated ({}); the rest of {} is",
+            if left.len() == 1 {
+                "a camera was"
+            } else {
+                "cameras were"
+            },
+            left.join("; "),
+            args.out.display()
+        );
     }
     // A refinement that made a camera worse is a failure, not a result.
     let worse: Vec<String> = r
@@ -108,7 +131,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         );
         return Ok(1);
     }
-    Ok(0)
+    Ok(if left.is_empty() { 0 } else { 1 })
 }
 
 fn print_report(r: &Report, args: &Args) {
@@ -149,6 +172,14 @@ fn print_report(r: &Report, args: &Args) {
             phases.join(", "),
             p.levelled_deg,
             p.levelled_m
+        );
+    }
+    if let Some(b) = &r.bundle {
+        println!(
+            "joint bundle adjustment: {} flights, {} states, {} unknowns, {} stored entries; {} iterations in {:.1} s; cost {:.0} -> {:.0}; typical camera {:.3} -> {:.3} px; cameras moved up to {:.3} deg / {:.1} mm{}",
+            b.flights, b.states, b.unknowns, b.nonzeros, b.iterations, b.seconds, b.cost_before, b.cost_after,
+            b.typical_before_px, b.typical_after_px, b.moved_deg, b.moved_m * 1e3,
+            if b.undone { " (undone: it made the typical camera worse)" } else { "" }
         );
     }
     println!("leave-one-out residual (px)   before: median      p90      n   after: median      p90      n   moved deg / m   clock ms");

@@ -1,0 +1,422 @@
+//! The joint bundle adjustment that finishes `ballrig calibrate`: every
+//! flight's states and spins and every camera's pose in one sparse
+//! least-squares problem, solved by Levenberg-Marquardt with faer's sparse
+//! Cholesky.
+//!
+//! The factors are the tracker's (`fg::system::build`: projection with its
+//! robust kernel, location, aerodynamic, bounce, the first state's weak
+//! prior, the spin priors) plus each projection's Jacobian in its camera's
+//! pose (`fg::poses::pose_terms`) and a prior on each pose around its
+//! anchor. The gauge: the court, z = 0 in the levelled world, enters
+//! through the bounce factors (a bounce happens at the ball's contact
+//! height), so height and tilt are fixed by the bounces; the horizontal
+//! position and heading by the pose priors.
+//!
+//! The unknowns are ordered flight by flight (its states, then its nine
+//! spin components) and the poses last; the normal matrix's lower
+//! triangle is assembled from each flight's blocks (`fg::arrow::Arrow`)
+//! and the pose couplings, and faer orders and factors it.
+
+use ballrig_estimator::camera::Camera;
+use ballrig_estimator::fg::arrow::{Arrow, NB};
+use ballrig_estimator::fg::batch::{first_prior, judge, BatchConfig, Step};
+use ballrig_estimator::fg::poses::{apply, pose_terms, prior_cost, PosePriors, PoseTerms};
+use ballrig_estimator::fg::system::{build, Context, Model, Node, Prior, Spins};
+use ballrig_estimator::physics::Vec3;
+use faer::prelude::Solve;
+use faer::sparse::{SparseColMat, Triplet};
+
+/// One flight as the batch smoother left it.
+#[derive(Clone, Debug)]
+pub struct Flight {
+    pub nodes: Vec<Node>,
+    pub spins: Spins,
+    pub spin_mean: Vec3,
+    pub spin_sigma: f64,
+}
+
+impl Flight {
+    /// The tracker's factors over this flight, as the batch smoother
+    /// builds them.
+    fn context<'a>(
+        &self,
+        cams: &'a [Option<Camera>],
+        model: &'a Model,
+        prior: &'a Prior,
+    ) -> Context<'a> {
+        Context {
+            cams,
+            model,
+            prior: Some(prior),
+            spin_mean: self.spin_mean,
+            spin_sigma: self.spin_sigma,
+            anchor: None,
+        }
+    }
+}
+
+/// What the adjustment did.
+#[derive(Clone, Debug)]
+pub struct Adjusted {
+    pub flights: Vec<Flight>,
+    pub cameras: Vec<Option<Camera>>,
+    pub cost_before: f64,
+    pub cost: f64,
+    pub iterations: usize,
+    /// Unknowns, and the normal matrix's stored (lower-triangle) entries.
+    pub unknowns: usize,
+    pub nonzeros: usize,
+}
+
+/// Why it could not run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum BundleError {
+    #[error("no flight to adjust")]
+    Empty,
+    #[error("a state is behind its camera with the starting calibration")]
+    BehindCamera,
+}
+
+struct Layout {
+    /// First unknown of each flight (its states, then its spins).
+    flight: Vec<usize>,
+    /// First unknown of each camera's pose (cameras with a calibration).
+    pose: Vec<Option<usize>>,
+    n: usize,
+}
+
+impl Layout {
+    fn new(flights: &[Flight], cams: &[Option<Camera>]) -> Self {
+        let mut at = 0;
+        let flight = flights
+            .iter()
+            .map(|f| {
+                let o = at;
+                at += 6 * f.nodes.len() + NB;
+                o
+            })
+            .collect();
+        let pose = cams
+            .iter()
+            .map(|c| {
+                c.as_ref().map(|_| {
+                    at += 6;
+                    at - 6
+                })
+            })
+            .collect();
+        Layout {
+            flight,
+            pose,
+            n: at,
+        }
+    }
+}
+
+/// The normal equations H dx = g (H's lower triangle as triplets) and
+/// the cost they were linearised at.
+struct System {
+    h: Vec<Triplet<usize, usize, f64>>,
+    diag: Vec<f64>,
+    g: Vec<f64>,
+    cost: f64,
+}
+
+impl System {
+    fn new(n: usize) -> Self {
+        Self {
+            h: Vec::new(),
+            diag: vec![0.0; n],
+            g: vec![0.0; n],
+            cost: 0.0,
+        }
+    }
+
+    /// Adds block `m` (rows `r0`.., columns `c0`..), which lies in the
+    /// lower triangle when r0 > c0; on the diagonal (r0 == c0) only its
+    /// lower half is stored.
+    fn block<const R: usize, const C: usize>(
+        &mut self,
+        r0: usize,
+        c0: usize,
+        m: &nalgebra::SMatrix<f64, R, C>,
+    ) {
+        for j in 0..C {
+            for i in 0..R {
+                let (r, c) = (r0 + i, c0 + j);
+                if r < c || m[(i, j)] == 0.0 {
+                    continue;
+                }
+                if r == c {
+                    self.diag[r] += m[(i, j)];
+                }
+                self.h.push(Triplet::new(r, c, m[(i, j)]));
+            }
+        }
+    }
+}
+
+fn priors_of(flights: &[Flight]) -> Vec<Prior> {
+    // Centred where each flight started, as the batch smoother's.
+    flights
+        .iter()
+        .map(|f| first_prior(&f.nodes[0].x, &f.spins, &BatchConfig::default()))
+        .collect()
+}
+
+/// Priors on the poses: each set of anchors (by camera id) with its std.
+pub type PosePriorSets<'a> = [(&'a [Option<Camera>], PosePriors)];
+
+/// Linearises everything at (flights, cams); None where a state is behind
+/// its camera.
+fn assemble(
+    flights: &[Flight],
+    cams: &[Option<Camera>],
+    pose_priors: &PosePriorSets,
+    priors: &[Prior],
+    model: &Model,
+    lay: &Layout,
+) -> Option<System> {
+    let mut sys = System::new(lay.n);
+    let mut ar = Arrow::with_capacity(flights.iter().map(|f| f.nodes.len()).max()?);
+    for (k, f) in flights.iter().enumerate() {
+        sys.cost += build(
+            &mut ar,
+            &f.nodes,
+            &f.spins,
+            &f.context(cams, model, &priors[k]),
+        )?;
+        let o = lay.flight[k];
+        let spins = o + 6 * f.nodes.len();
+        for (i, n) in f.nodes.iter().enumerate() {
+            let si = o + 6 * i;
+            sys.block(si, si, &ar.d[i]);
+            if i + 1 < f.nodes.len() {
+                sys.block(si + 6, si, &ar.c[i].transpose());
+            }
+            sys.block(spins, si, &ar.b[i].transpose());
+            for r in 0..6 {
+                sys.g[si + r] += ar.g[i][r];
+            }
+            let (Some(cam), Some(po)) = (cams[n.cam as usize].as_ref(), lay.pose[n.cam as usize])
+            else {
+                continue;
+            };
+            let Some(PoseTerms { lp, pp, gp }) = pose_terms(n, cam, model) else {
+                continue;
+            };
+            sys.block(po, si, &lp.transpose());
+            sys.block(po, po, &pp);
+            for r in 0..6 {
+                sys.g[po + r] -= gp[r];
+            }
+        }
+        sys.block(spins, spins, &ar.e);
+        for r in 0..NB {
+            sys.g[spins + r] += ar.ge[r];
+        }
+    }
+    for (anchors, pp) in pose_priors {
+        let (wr, wc) = (pp.rotation_rad.powi(-2), pp.center_m.powi(-2));
+        for (c, a) in cams.iter().zip(anchors.iter()) {
+            let (Some(c), Some(a)) = (c, a) else { continue };
+            let Some(po) = lay.pose[c.id as usize] else {
+                continue;
+            };
+            // The rotation's prior linearised as the identity in the
+            // camera frame (exact at the anchor, as fg::poses does).
+            let (dw, dc) = ballrig_estimator::fg::poses::delta(c, a);
+            for k in 0..3 {
+                sys.block(po + k, po + k, &nalgebra::SMatrix::<f64, 1, 1>::new(wr));
+                sys.g[po + k] -= wr * dw[k];
+                sys.block(
+                    po + 3 + k,
+                    po + 3 + k,
+                    &nalgebra::SMatrix::<f64, 1, 1>::new(wc),
+                );
+                sys.g[po + 3 + k] -= wc * dc[k];
+            }
+        }
+        sys.cost += prior_cost(cams, anchors, pp);
+    }
+    Some(sys)
+}
+
+/// The cost alone at (flights, cams).
+fn cost(
+    flights: &[Flight],
+    cams: &[Option<Camera>],
+    pose_priors: &PosePriorSets,
+    priors: &[Prior],
+    model: &Model,
+) -> Option<f64> {
+    let mut ar = Arrow::with_capacity(flights.iter().map(|f| f.nodes.len()).max()?);
+    let mut c: f64 = pose_priors
+        .iter()
+        .map(|(anchors, pp)| prior_cost(cams, anchors, pp))
+        .sum();
+    for (k, f) in flights.iter().enumerate() {
+        c += build(
+            &mut ar,
+            &f.nodes,
+            &f.spins,
+            &f.context(cams, model, &priors[k]),
+        )?;
+    }
+    Some(c)
+}
+
+/// Solves H dx = g with `lambda` Marquardt damping; None where H is not
+/// positive definite.
+fn solve(sys: &System, lambda: f64, n: usize) -> Option<Vec<f64>> {
+    let mut h = sys.h.clone();
+    h.extend(
+        sys.diag
+            .iter()
+            .enumerate()
+            .map(|(i, d)| Triplet::new(i, i, lambda * d.max(1e-9))),
+    );
+    let m = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &h).ok()?;
+    let llt = m.sp_cholesky(faer::Side::Lower).ok()?;
+    let mut x = faer::Mat::<f64>::from_fn(n, 1, |i, _| sys.g[i]);
+    llt.solve_in_place(x.as_mut());
+    let x: Vec<f64> = (0..n).map(|i| x[(i, 0)]).collect();
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
+fn step(
+    flights: &[Flight],
+    cams: &[Option<Camera>],
+    lay: &Layout,
+    dx: &[f64],
+) -> (Vec<Flight>, Vec<Option<Camera>>) {
+    let fl = flights
+        .iter()
+        .zip(&lay.flight)
+        .map(|(f, &o)| {
+            let mut f = f.clone();
+            for (i, n) in f.nodes.iter_mut().enumerate() {
+                for r in 0..6 {
+                    n.x[r] += dx[o + 6 * i + r];
+                }
+            }
+            let s = o + 6 * f.nodes.len();
+            for (k, w) in f.spins.iter_mut().enumerate() {
+                *w += Vec3::new(dx[s + 3 * k], dx[s + 3 * k + 1], dx[s + 3 * k + 2]);
+            }
+            f
+        })
+        .collect();
+    let cams = cams
+        .iter()
+        .zip(&lay.pose)
+        .map(|(c, po)| match (c, po) {
+            (Some(c), Some(po)) => Some(apply(c, &dx[*po..*po + 6])),
+            (c, _) => *c,
+        })
+        .collect();
+    (fl, cams)
+}
+
+/// Adjusts the flights and the cameras (their poses under `pose_priors`)
+/// together.
+pub fn adjust(
+    flights: &[Flight],
+    cams: &[Option<Camera>],
+    pose_priors: &PosePriorSets,
+    model: &Model,
+    cfg: &BatchConfig,
+) -> Result<Adjusted, BundleError> {
+    if flights.is_empty() || flights.iter().any(|f| f.nodes.is_empty()) {
+        return Err(BundleError::Empty);
+    }
+    let lay = Layout::new(flights, cams);
+    let priors = priors_of(flights);
+    let (mut fl, mut cur) = (flights.to_vec(), cams.to_vec());
+    let mut sys =
+        assemble(&fl, &cur, pose_priors, &priors, model, &lay).ok_or(BundleError::BehindCamera)?;
+    let (cost_before, nonzeros) = (sys.cost, sys.h.len());
+    let mut cost = sys.cost;
+    let mut lambda = cfg.initial_lambda;
+    let mut iterations = 0;
+    for _ in 0..cfg.max_iterations {
+        iterations += 1;
+        let Some(dx) = solve(&sys, lambda, lay.n) else {
+            lambda *= 10.0;
+            if lambda > 1e8 {
+                break;
+            }
+            continue;
+        };
+        let (tf, tc) = step(&fl, &cur, &lay, &dx);
+        let amax = dx.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        match judge(
+            self::cost(&tf, &tc, pose_priors, &priors, model),
+            amax,
+            &mut cost,
+            &mut lambda,
+        ) {
+            Step::Accepted { done } => {
+                (fl, cur) = (tf, tc);
+                if done {
+                    break;
+                }
+                sys = assemble(&fl, &cur, pose_priors, &priors, model, &lay)
+                    .ok_or(BundleError::BehindCamera)?;
+            }
+            Step::Rejected { give_up: true } => break,
+            Step::Rejected { give_up: false } => {}
+        }
+    }
+    Ok(Adjusted {
+        flights: fl,
+        cameras: cur,
+        cost_before,
+        cost,
+        iterations,
+        unknowns: lay.n,
+        nonzeros,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lower triangle given as blocks, repeated entries summed, with
+    /// the damping on the diagonal: faer's solution is the dense one.
+    #[test]
+    fn the_sparse_solve_is_the_dense_solve_of_the_same_system() {
+        let n = 9;
+        let mut sys = System::new(n);
+        let a = nalgebra::DMatrix::<f64>::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 5) as f64 - 2.0);
+        let h = &a * a.transpose() + nalgebra::DMatrix::<f64>::identity(n, n);
+        // Each lower entry in two halves, as blocks of two sizes.
+        for j in 0..n {
+            for i in j..n {
+                let half = nalgebra::SMatrix::<f64, 1, 1>::new(h[(i, j)] / 2.0);
+                sys.block(i, j, &half);
+                sys.block(i, j, &half);
+            }
+        }
+        sys.g = (0..n).map(|i| i as f64 - 4.0).collect();
+        let lambda = 0.5;
+        let x = solve(&sys, lambda, n).unwrap();
+        let mut damped = h.clone();
+        for i in 0..n {
+            damped[(i, i)] += lambda * h[(i, i)];
+        }
+        let want = damped
+            .cholesky()
+            .unwrap()
+            .solve(&nalgebra::DVector::from_vec(sys.g.clone()));
+        for i in 0..n {
+            assert!(
+                (x[i] - want[i]).abs() < 1e-9,
+                "{i}: {} vs {}",
+                x[i],
+                want[i]
+            );
+        }
+    }
+}
