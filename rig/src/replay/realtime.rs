@@ -491,7 +491,7 @@ pub(crate) fn send_udp(
     };
     let own = UdpSocket::bind(any)?;
     let rig = one.unwrap_or(&own);
-    let mut sent = Vec::with_capacity(if one.is_some() { 1 << 16 } else { 0 });
+    let mut sent = SentLog::new(one.is_some());
     let mut pacing = Latency::new();
     let pacer = Pacer::new(&*rt.clock, OsSleeper);
     let stopped = || rt.stop.load(Ordering::Relaxed);
@@ -510,9 +510,7 @@ pub(crate) fn send_udp(
                 u,
                 v,
             } => {
-                if one.is_some() {
-                    sent.push((d, wire));
-                }
+                sent.push((d, wire));
                 let s = match (one, socks.entry(camera)) {
                     (Some(s), _) => s,
                     (None, std::collections::hash_map::Entry::Occupied(e)) => &*e.into_mut(),
@@ -565,8 +563,46 @@ pub(crate) fn send_udp(
         core: given,
         backpressure: 0,
         fifo,
-        sent,
+        sent: sent.joined(),
     })
+}
+
+/// What was sent to a tracker under test, kept in chunks: a long session
+/// adds a chunk where a single Vec would copy everything sent so far on the
+/// replayer's thread (a pacing outlier at each doubling); joined after the
+/// replay, off the clock.
+struct SentLog<T> {
+    on: bool,
+    chunks: Vec<Vec<T>>,
+}
+
+impl<T: Clone> SentLog<T> {
+    const CHUNK: usize = 1 << 16;
+
+    fn new(on: bool) -> Self {
+        let chunks = if on {
+            vec![Vec::with_capacity(Self::CHUNK)]
+        } else {
+            Vec::new()
+        };
+        Self { on, chunks }
+    }
+
+    fn push(&mut self, item: T) {
+        if !self.on {
+            return;
+        }
+        if self.chunks.last().is_none_or(|c| c.len() == Self::CHUNK) {
+            self.chunks.push(Vec::with_capacity(Self::CHUNK));
+        }
+        if let Some(c) = self.chunks.last_mut() {
+            c.push(item);
+        }
+    }
+
+    fn joined(self) -> Vec<T> {
+        self.chunks.concat()
+    }
 }
 
 /// The `udp` transport: the replayer sends real datagrams over loopback
@@ -639,4 +675,29 @@ pub fn run_udp(
         };
         Ok((service.driver, r.schedule, m, service.counters))
     })
+}
+
+#[cfg(test)]
+mod sent_log_tests {
+    use super::SentLog;
+
+    #[test]
+    fn a_sent_log_keeps_every_item_in_order_across_chunks_and_nothing_when_off() {
+        let n = SentLog::<u32>::CHUNK * 2 + 3;
+        let mut on = SentLog::new(true);
+        let mut off = SentLog::new(false);
+        for i in 0..n as u32 {
+            on.push(i);
+            off.push(i);
+        }
+        assert_eq!(on.chunks.len(), 3);
+        assert!(on
+            .chunks
+            .iter()
+            .all(|c| c.capacity() == SentLog::<u32>::CHUNK));
+        let all = on.joined();
+        assert_eq!(all.len(), n);
+        assert!(all.iter().enumerate().all(|(i, v)| *v == i as u32));
+        assert!(off.joined().is_empty());
+    }
 }
