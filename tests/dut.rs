@@ -158,10 +158,13 @@ fn a_faulty_tracker_never_stops_the_run_and_the_results_say_what_it_did() {
                 }
             }
             "unknown" => {
-                // Every answer names a number never sent (a loaded machine
-                // may lose a few on loopback).
+                // Every answer names a number never sent: each one that
+                // arrives is counted unknown, none as a prediction. How
+                // many arrive depends on the machine (all of them here
+                // idle; 2,459 of 2,823 in one loaded CI run, the rest lost
+                // on loopback): the bound is half.
                 assert_eq!(n("predictions"), 0, "{d}");
-                assert!(n("unknown_seq") > sent * 9 / 10, "{d}");
+                assert!(n("unknown_seq") > sent / 2, "{d}");
             }
             "flood" => {
                 // Twenty answers a detection; what a full socket buffer
