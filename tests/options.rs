@@ -729,3 +729,75 @@ fn a_ball_carried_in_the_session_is_used_and_given_way_to() {
         "--ball first"
     );
 }
+
+/// The learnable bounce factor (`--court learned`, the default): started
+/// from a ball whose restitution at 8 m/s is 0.72 (e0 0.80 +- 0.08) where
+/// the simulator's is 0.81, the default fixture's flights take the
+/// learned restitution most of the way there and narrow its prior, and the
+/// second landing at stage 2 is far better than with the court held at
+/// the file's values (measured: e(8 m/s) 0.833 after 20 flights, e0's
+/// sigma 0.045; stage 2 0.310 against 1.210 m); `--court fixed` reports no
+/// learned court.
+#[test]
+fn a_learned_court_moves_toward_the_sessions_restitution() {
+    let built_in = concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/ball.toml");
+    let text = std::fs::read_to_string(built_in).unwrap();
+    let off = tmp("dead-court.toml");
+    let dead = text.replacen(
+        "[restitution_e0]\nvalue = 0.893\nsigma = 0.04",
+        "[restitution_e0]\nvalue = 0.80\nsigma = 0.08",
+        1,
+    );
+    assert_ne!(
+        dead, text,
+        "the built-in ball's e0 is where the test expects"
+    );
+    std::fs::write(&off, dead).unwrap();
+    let session = concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/default.mcap");
+    let results = |court: &[&str]| {
+        let o = ballrig(
+            &[
+                &[
+                    "replay",
+                    session,
+                    "--fast",
+                    "--quiet",
+                    "--spin-prior",
+                    "label",
+                    "--ball",
+                    off.to_str().unwrap(),
+                    "--json",
+                    "-",
+                ],
+                court,
+            ]
+            .concat(),
+        );
+        serde_json::from_slice::<serde_json::Value>(&o.stdout)
+            .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stderr)))
+    };
+    let learned = results(&[]);
+    let fixed = results(&["--court", "fixed"]);
+    let c = &learned["ball"]["learned"];
+    let (e0, e1) = (
+        c["restitution_e0"]["value"].as_f64().unwrap(),
+        c["restitution_e1"]["value"].as_f64().unwrap(),
+    );
+    // The simulator's law, 0.95 - 0.0175 v_n, at 8 m/s.
+    let truth = 0.95 - 0.0175 * 8.0;
+    let (start, now) = (0.80 - 0.01 * 8.0, e0 - 8.0 * e1);
+    assert!(
+        (now - truth).abs() < 0.4 * (start - truth).abs(),
+        "e(8 m/s) learned {now:.3}, from {start:.3}, truth {truth:.3}"
+    );
+    assert!(c["flights"].as_u64().unwrap() >= 15, "{c}");
+    assert!(c["restitution_e0"]["sigma"].as_f64().unwrap() < 0.08, "{c}");
+    assert!(fixed["ball"].get("learned").is_none(), "{}", fixed["ball"]);
+    let stage2 = |r: &serde_json::Value| r["landing_rmse_m"]["second"]["mean"][1].as_f64().unwrap();
+    assert!(
+        stage2(&learned) < 0.5 * stage2(&fixed),
+        "second landing at stage 2: learned {} fixed {}",
+        stage2(&learned),
+        stage2(&fixed)
+    );
+}

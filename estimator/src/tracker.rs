@@ -185,4 +185,20 @@ pub trait Tracker {
     fn camera_residuals(&self) -> &[ResidualHistogram] {
         &[]
     }
+    /// What the tracker learned of the court over the session, where it
+    /// learns it (the factor graph's learnable bounce).
+    fn learned_court(&self) -> Option<LearnedCourt> {
+        None
+    }
+}
+
+/// A tracker's estimate of the court's bounce constants (e_0, e_1, mu)
+/// after the flights it has seen: what it starts the next flight from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LearnedCourt {
+    pub mean: crate::physics::Vec3,
+    /// Marginal std of each.
+    pub sigma: crate::physics::Vec3,
+    /// Flights with a bounce that informed it.
+    pub flights: u32,
 }

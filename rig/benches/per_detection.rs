@@ -86,22 +86,23 @@ fn pass(
 }
 
 fn bench(c: &mut Criterion) {
-    use rig::ball::{Ball, BounceKind};
+    use rig::ball::{Ball, BounceKind, CourtKind};
     let (cams, steps) = load();
     let n = steps.iter().filter(|s| matches!(s, Step::Det(_))).count() as u32;
     let mut g = c.benchmark_group("per_detection");
     g.sample_size(10).measurement_time(Duration::from_secs(8));
     let ball = Ball::built_in();
-    let fg = |b: BounceKind| {
+    let fg = |b: BounceKind, c: CourtKind| {
         let mut cfg = FgConfig::default();
-        cfg.model.params = ball.params(b);
+        cfg.model = ball.model(b, c, cfg.model);
         Box::new(FgTracker::new(&cams, cfg)) as Box<dyn Tracker>
     };
-    // The default bounce (slip) and the published grip side by side, in
-    // one run.
+    // The slip bounce with the court held and learned, and the published
+    // grip, side by side in one run.
     let trackers: Vec<(&str, Box<dyn Tracker>)> = vec![
-        ("fg", fg(BounceKind::Slip)),
-        ("fg-grip", fg(BounceKind::Grip)),
+        ("fg", fg(BounceKind::Slip, CourtKind::Fixed)),
+        ("fg-learned", fg(BounceKind::Slip, CourtKind::Learned)),
+        ("fg-grip", fg(BounceKind::Grip, CourtKind::Fixed)),
         (
             "ekf",
             Box::new(ballrig_estimator::baseline::ekf(

@@ -24,6 +24,38 @@ pub const MAX_NORMAL_SPEED: f64 = 30.0;
 /// spin prior, first landings within 0.3 mm; README).
 pub const DEFAULT_BOUNCE: BounceKind = BounceKind::Slip;
 
+/// Whether the factor graph learns the court's constants (e_0, e_1, mu)
+/// online, as variables under the ball file's values and sigmas, each
+/// flight's posterior the next one's prior (the learnable bounce factor);
+/// only with the friction-limited bounce.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum CourtKind {
+    /// Held at the ball file's values.
+    Fixed,
+    /// Variables of the graph, refined flight by flight.
+    Learned,
+}
+
+impl CourtKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            CourtKind::Fixed => "fixed",
+            CourtKind::Learned => "learned",
+        }
+    }
+}
+
+/// Smallest prior std of a learned constant: a sigma of 0 in a ball file
+/// holds its value (this tight) rather than dividing by zero.
+const MIN_COURT_SIGMA: f64 = 1e-6;
+
+/// Whether replays, `serve` and the gate learn the court unless told:
+/// they do (on the training seeds it takes the factor graph's second
+/// landing at stage 2 from 0.286 to 0.226 m with the true spin as the
+/// prior, every session better; docs/figures.md).
+pub const DEFAULT_COURT: CourtKind = CourtKind::Learned;
+
 /// Which bounce the estimator's model applies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
@@ -191,6 +223,33 @@ impl Ball {
             ("restitution_e1", &self.restitution_e1),
             ("friction", &self.friction),
         ]
+    }
+
+    /// The prior std of the court's constants (e_0, e_1, mu) where the
+    /// graph learns them.
+    pub fn court_sigma(&self) -> ballrig_estimator::physics::Vec3 {
+        let s = |v: &Value| v.sigma.max(MIN_COURT_SIGMA);
+        ballrig_estimator::physics::Vec3::new(
+            s(&self.restitution_e0),
+            s(&self.restitution_e1),
+            s(&self.friction),
+        )
+    }
+
+    /// The estimator's factor-graph model with this ball, `bounce` and
+    /// `court` (the rest of `base` kept).
+    pub fn model(
+        &self,
+        bounce: BounceKind,
+        court: CourtKind,
+        base: ballrig_estimator::fg::system::Model,
+    ) -> ballrig_estimator::fg::system::Model {
+        ballrig_estimator::fg::system::Model {
+            params: self.params(bounce),
+            court_sigma: (court == CourtKind::Learned && bounce == BounceKind::Slip)
+                .then(|| self.court_sigma()),
+            ..base
+        }
     }
 
     /// The estimator's model constants with this ball and `bounce`. The grip

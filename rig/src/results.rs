@@ -127,6 +127,44 @@ pub struct BallBlock {
     /// The grip bounce's constant restitution.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub e_z: Option<f64>,
+    /// Where the factor graph learned the court (`--court learned`): its
+    /// estimate after the session's flights; the values above are the
+    /// prior it started from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learned: Option<LearnedBlock>,
+}
+
+/// The court's constants a factor graph learned over a session: each
+/// value with its marginal std, and the flights (with a bounce) that
+/// informed them.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct LearnedBlock {
+    pub restitution_e0: Estimate,
+    pub restitution_e1: Estimate,
+    pub friction: Estimate,
+    pub flights: u32,
+}
+
+/// A value and its std.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Estimate {
+    pub value: f64,
+    pub sigma: f64,
+}
+
+impl LearnedBlock {
+    pub fn of(c: &ballrig_estimator::tracker::LearnedCourt) -> Self {
+        let e = |k: usize| Estimate {
+            value: c.mean[k],
+            sigma: c.sigma[k],
+        };
+        Self {
+            restitution_e0: e(0),
+            restitution_e1: e(1),
+            friction: e(2),
+            flights: c.flights,
+        }
+    }
 }
 
 impl BallBlock {
@@ -144,6 +182,7 @@ impl BallBlock {
             restitution_e1: slip.map(|s| s.e1),
             friction: slip.map(|s| s.mu),
             e_z: slip.is_none().then_some(p.e_z),
+            learned: None,
         }
     }
 }

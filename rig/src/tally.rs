@@ -20,6 +20,8 @@ pub struct Tally {
     pub pose_frames: u64,
     /// The tracker's per-camera residuals, once the run finished.
     pub camera_residuals: Vec<ResidualHistogram>,
+    /// What the tracker learned of the court, where it learns it.
+    pub court: Option<ballrig_estimator::tracker::LearnedCourt>,
 }
 
 impl Default for Tally {
@@ -33,6 +35,7 @@ impl Default for Tally {
             tcn_ns: Vec::new(),
             pose_frames: 0,
             camera_residuals: Vec::new(),
+            court: None,
         }
     }
 }
@@ -79,8 +82,12 @@ impl Tally {
                 }
             }
             Event::PoseFrame { .. } => self.pose_frames += 1,
-            Event::Finished { camera_residuals } => {
-                self.camera_residuals = camera_residuals.clone()
+            Event::Finished {
+                camera_residuals,
+                court,
+            } => {
+                self.camera_residuals = camera_residuals.clone();
+                self.court = *court;
             }
             Event::ShotStarted { .. } => {}
         }

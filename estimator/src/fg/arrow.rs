@@ -14,9 +14,24 @@
 use super::dense::{self, col, dot};
 use nalgebra::{SMatrix, SVector};
 
-/// Border size: the spins of up to three segments (hit, first bounce,
-/// second bounce).
-pub const NB: usize = 9;
+/// Border size: four 3-blocks, the spins of up to three segments (hit,
+/// first bounce, second bounce) and the court's bounce constants
+/// (e_0, e_1, mu), which a bounce factor touches with the spins on either
+/// side of it.
+pub const NB: usize = 12;
+/// The border block of the court's constants (blocks 0..3 are the spins
+/// of segments 0..3).
+pub const COURT: usize = 3;
+
+/// Offset of border block `k` in the border. The court sits between the
+/// hit's spin and the first bounce's: every state before the first bounce
+/// touches the hit's spin only, and the first bounce brings in the court
+/// and the next spin together, so the columns a state's elimination works
+/// on stay a prefix of the border (`active_border`) whether the court is
+/// learned or not.
+pub const fn border_offset(k: usize) -> usize {
+    [0, 6, 9, 3][k]
+}
 /// Size of the last block: newest state and border.
 pub const NL: usize = 6 + NB;
 
@@ -261,6 +276,7 @@ mod tests {
     fn matches_a_dense_solve() {
         check(|_| NB);
         check(|i| [3, 3, 3, 6, 6, 9, 9][i]);
+        check(|i| [3, 3, 9, 9, 12, 12, 12][i]);
         check(|i| [3, 3, 3, 3, 3, 3, 3][i]);
     }
 

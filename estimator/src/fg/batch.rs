@@ -3,8 +3,9 @@
 //! hindsight truth and spin labels.
 
 use super::arrow::Arrow;
+use super::arrow::NL;
 use super::smoother::SolveError;
-use super::system::{build, stack, Context, Model, Node, Prior, Spins};
+use super::system::{add_step, build, stack, Border, Context, Model, Node, Prior};
 use crate::camera::Camera;
 use crate::physics::Vec3;
 use nalgebra::{SMatrix, SVector};
@@ -32,7 +33,7 @@ impl Default for BatchConfig {
 #[derive(Clone, Debug)]
 pub struct BatchResult {
     pub nodes: Vec<Node>,
-    pub spins: Spins,
+    pub spins: Border,
     pub cost: f64,
     pub iterations: usize,
 }
@@ -47,7 +48,7 @@ pub struct BatchResult {
 /// settle in a worse minimum.
 pub fn solve(
     nodes: &[Node],
-    spins: Spins,
+    spins: Border,
     cams: &[Option<Camera>],
     model: &Model,
     spin_mean: Vec3,
@@ -86,14 +87,14 @@ pub fn solve(
 #[allow(clippy::too_many_arguments)]
 fn solve_stage(
     nodes: &[Node],
-    spins: Spins,
+    spins: Border,
     cams: &[Option<Camera>],
     model: &Model,
     spin_mean: Vec3,
     spin_sigma: f64,
     cfg: &BatchConfig,
     first: &super::arrow::Vec6,
-    anchor: Option<(Spins, f64)>,
+    anchor: Option<(Border, f64)>,
 ) -> Result<BatchResult, SolveError> {
     let mut nodes = nodes.to_vec();
     let mut spins = spins;
@@ -106,6 +107,7 @@ fn solve_stage(
         spin_sigma,
         anchor,
         time_shift: None,
+        court: None,
     };
     let mut ar = Arrow::with_capacity(nodes.len());
     let mut lambda = cfg.initial_lambda;
@@ -124,9 +126,7 @@ fn solve_stage(
             n.x += dx;
         }
         let mut tw = spins;
-        for (k, w) in tw.iter_mut().enumerate() {
-            *w += ar.dw.fixed_rows::<3>(3 * k);
-        }
+        add_step(&mut tw, ar.dw.as_slice());
         let step = ar.dx.iter().map(|d| d.amax()).fold(ar.dw.amax(), f64::max);
         match judge(
             build(&mut ar, &trial, &tw, &cx),
@@ -183,8 +183,8 @@ pub fn judge(trial: Option<f64>, step: f64, cost: &mut f64, lambda: &mut f64) ->
 }
 
 /// The weak prior on the first state, centred on `first`.
-pub fn first_prior(first: &super::arrow::Vec6, spins: &Spins, cfg: &BatchConfig) -> Prior {
-    let mut h = SMatrix::<f64, 15, 15>::zeros();
+pub fn first_prior(first: &super::arrow::Vec6, spins: &Border, cfg: &BatchConfig) -> Prior {
+    let mut h = SMatrix::<f64, NL, NL>::zeros();
     for k in 0..3 {
         h[(k, k)] = 1.0 / cfg.first_sigma_l.powi(2);
         h[(k + 3, k + 3)] = 1.0 / cfg.first_sigma_v.powi(2);

@@ -2,20 +2,21 @@
 //! the pair's structure.
 //!
 //! The general path (`build_first` and `Arrow::eliminate_first`) assembles
-//! a two-state arrow with the full 9-spin border and eliminates it. Folds
+//! a two-state arrow with the full border and eliminates it. Folds
 //! are most of the smoother's work (the re-folds repeat them over the
 //! history at every spin change), and most of that work is on zeros: the
 //! motion factor's second-state Jacobian is diagonal, it touches only its
 //! segment's spin, and before a bounce has been folded the prior holds
-//! nothing on the later segments' spins. This eliminates the same system
-//! over the spins that are touched (3 before the first bounce, 6 before
-//! the second), in less than half the general path's instructions
+//! nothing on the later segments' spins (nor on the court's constants,
+//! which come in with the first bounce). This eliminates the same system
+//! over the border's prefix that is touched (3 before the first bounce, 9
+//! before the second), in less than half the general path's instructions
 //! (callgrind); `matches_the_general_fold` checks both paths agree.
 
-use super::arrow::{NB, NL};
+use super::arrow::{border_offset, NB, NL};
 use super::dense::{col, dot, Col, Factor6};
 use super::smoother::SolveError;
-use super::system::{motion, stack, Binary, Model, Node, Prior, Spins};
+use super::system::{motion, stack, Binary, Border, Model, Node, Prior};
 use crate::physics::{Mat3, Vec3};
 use nalgebra::SMatrix;
 
@@ -28,7 +29,7 @@ use nalgebra::SMatrix;
 pub(super) fn fold_motion(
     prior: &mut Prior,
     pair: &[Node; 2],
-    w: &Spins,
+    w: &Border,
     (pj, pg): &(Mat3, Vec3),
     m: &Model,
 ) -> Result<(), SolveError> {
@@ -36,12 +37,14 @@ pub(super) fn fold_motion(
     let seg = n0.seg as usize;
     debug_assert_eq!(n0.seg, n1.seg, "a motion pair lies in one segment");
     let f = motion(n0, n1, w, m);
-    let ws = 6 + 3 * seg; // the factor's spin columns: ws..ws + 3
-                          // Active size: the state and the spins of segments 0..=top, a constant
-                          // for the compiler (loops of known length unroll).
-    match seg.max(top_spin(&prior.h)) {
+    // The factor's spin columns: ws..ws + 3.
+    let ws = 6 + border_offset(seg);
+    // Active size: the state and the border's blocks up to the last one
+    // touched, a constant for the compiler (loops of known length unroll).
+    match (border_offset(seg) / 3).max(top_block(&prior.h)) {
         0 => eliminate::<9>(prior, pair, &f, (pj, pg), ws, w),
         1 => eliminate::<12>(prior, pair, &f, (pj, pg), ws, w),
+        2 => eliminate::<15>(prior, pair, &f, (pj, pg), ws, w),
         _ => eliminate::<NL>(prior, pair, &f, (pj, pg), ws, w),
     }
 }
@@ -53,7 +56,7 @@ fn eliminate<const N: usize>(
     f: &Binary<6>,
     (pj, pg): (&Mat3, &Vec3),
     ws: usize,
-    w: &Spins,
+    w: &Border,
 ) -> Result<(), SolveError> {
     let n = N;
     // Columns of the factor's Jacobians (column-major storage).
@@ -123,7 +126,7 @@ fn eliminate<const N: usize>(
     // triangle, mirrored: exactly symmetric). b holds -g.
     let (h, b) = (&mut prior.h, &mut prior.b);
     for i in 0..6 {
-        // Columns n.. are zero already: no spin there is held (`top_spin`).
+        // Columns n.. are zero already: nothing there is held (`top_block`).
         for j in 0..n {
             h[(i, j)] = 0.0;
         }
@@ -154,10 +157,10 @@ fn eliminate<const N: usize>(
     Ok(())
 }
 
-/// The last segment whose spin the prior holds anything on (0 when none).
-/// The prior is positive semidefinite, so a spin with a zero diagonal has
-/// a zero row and column.
-fn top_spin(h: &SMatrix<f64, NL, NL>) -> usize {
+/// The position (border offset / 3) of the last border block the prior
+/// holds anything on (0 when none). The prior is positive semidefinite, so
+/// a block with a zero diagonal has zero rows and columns.
+fn top_block(h: &SMatrix<f64, NL, NL>) -> usize {
     (1..NB / 3)
         .rev()
         .find(|&s| (0..3).any(|k| h[(6 + 3 * s + k, 6 + 3 * s + k)] != 0.0))
@@ -183,7 +186,7 @@ mod tests {
     fn general(
         prior: &Prior,
         pair: &[Node; 2],
-        w: &Spins,
+        w: &Border,
         cams: &[Option<Camera>],
         m: &Model,
     ) -> Prior {
@@ -195,6 +198,7 @@ mod tests {
             spin_sigma: 1.0,
             anchor: None,
             time_shift: None,
+            court: None,
         };
         let mut ar = Arrow::with_capacity(2);
         build_first(&mut ar, pair, w, &cx).unwrap();
@@ -222,15 +226,17 @@ mod tests {
     fn matches_the_general_fold() {
         let cams = [Some(camera())];
         let m = Model::default();
-        let w: Spins = [
+        let w: Border = [
             Vec3::new(-150.0, 60.0, 20.0),
             Vec3::new(-80.0, 30.0, 5.0),
             Vec3::new(-40.0, 10.0, 2.0),
+            Vec3::new(0.95, 0.0175, 0.6),
         ];
         for seg in 0..3u8 {
-            // A prior with the spins of segments 0..=seg coupled.
+            // A prior with the border coupled up to segment seg's spin
+            // (from the first bounce on, the court's constants too).
             let mut h = SMatrix::<f64, NL, NL>::zeros();
-            let k = 6 + 3 * (seg as usize + 1);
+            let k = 6 + border_offset(seg as usize) + 3;
             for i in 0..k {
                 for j in 0..k {
                     h[(i, j)] = 0.3 / (1.0 + (i as f64 - j as f64).abs());

@@ -17,7 +17,7 @@ use super::batch::{self, BatchConfig, BatchResult};
 use super::dense;
 use super::factors::projection;
 use super::smoother::SolveError;
-use super::system::{build, Context, Model, Node, Spins};
+use super::system::{add_step, build, Border, Context, Model, Node};
 use crate::camera::Camera;
 use crate::physics::Vec3;
 use nalgebra::{DMatrix, DVector, UnitQuaternion};
@@ -100,7 +100,7 @@ pub fn solve(
     let np = 6 * index.iter().flatten().count();
     let first = fixed.nodes.first().ok_or(SolveError::NonFinite)?.x;
     let prior = batch::first_prior(&first, &fixed.spins, cfg);
-    let cost_of = |ar: &mut Arrow, nodes: &[Node], w: &Spins, cams: &[Option<Camera>]| {
+    let cost_of = |ar: &mut Arrow, nodes: &[Node], w: &Border, cams: &[Option<Camera>]| {
         let cx = Context {
             cams,
             model,
@@ -109,6 +109,7 @@ pub fn solve(
             spin_sigma,
             anchor: None,
             time_shift: None,
+            court: None,
         };
         build(ar, nodes, w, &cx)
     };
@@ -135,9 +136,7 @@ pub fn solve(
             n.x += d;
         }
         let mut tw = spins;
-        for (k, w) in tw.iter_mut().enumerate() {
-            *w += Vec3::new(dz[3 * k], dz[3 * k + 1], dz[3 * k + 2]);
-        }
+        add_step(&mut tw, &dz.as_slice()[..NB]);
         let tc: Vec<Option<Camera>> = cur
             .iter()
             .zip(&index)

@@ -5,10 +5,11 @@
 //! A detection is placed by its stamp, anywhere inside the window, so
 //! out-of-order arrivals within the reorder window are used, not dropped.
 
-use super::arrow::{Arrow, Mat6, Vec6, NB, NL};
+use super::arrow::{border_offset, Arrow, Mat6, Vec6, COURT, NB, NL};
 use super::fold::fold_motion;
 use super::system::{
-    build, build_first, projection_normal, stack, Context, Model, Node, Prior, Spins,
+    add_step, build, build_first, projection_normal, stack, Border, Context, CourtPrior, Model,
+    Node, Prior,
 };
 use crate::camera::Camera;
 use crate::physics::{
@@ -60,7 +61,7 @@ pub fn propagate(x: &Vec6, w: &Vec3, dt: f64, params: &BallParams) -> (Vec6, Opt
 
 pub struct Smoother {
     pub nodes: Vec<Node>,
-    pub spins: Spins,
+    pub spins: Border,
     prior: Prior,
     arrow: Arrow,
     marg: Arrow,
@@ -71,13 +72,15 @@ pub struct Smoother {
     pub bounces: [Option<(f64, Vec3)>; 2],
     pub spin_mean: Vec3,
     pub spin_sigma: f64,
+    /// The prior on the court's constants, where the model learns them.
+    pub court: CourtPrior,
     /// The newest marginalised states (at most `refold.history`) and the
     /// prior on the oldest of them: what the window's prior is folded from,
     /// kept so it can be folded again at the current spins.
     hist: VecDeque<Folded>,
     base: Prior,
-    /// Spins the window's prior was last folded around.
-    w_ref: Spins,
+    /// Border the window's prior was last folded around.
+    w_ref: Border,
     since_refold: usize,
     /// A re-fold under way: the next kept state to fold into `job_prior`,
     /// the prior so far.
@@ -147,7 +150,7 @@ impl Smoother {
     pub fn new(window: usize) -> Self {
         Self {
             nodes: Vec::with_capacity(window + 2),
-            spins: [Vec3::zeros(); 3],
+            spins: [Vec3::zeros(); 4],
             prior: Prior {
                 h: SMatrix::zeros(),
                 b: SVector::zeros(),
@@ -159,13 +162,17 @@ impl Smoother {
             bounces: [None; 2],
             spin_mean: Vec3::zeros(),
             spin_sigma: 1.0,
+            court: CourtPrior {
+                mean: Vec3::zeros(),
+                info: Mat3::identity(),
+            },
             hist: VecDeque::with_capacity(Refold::default().history + 1),
             base: Prior {
                 h: SMatrix::zeros(),
                 b: SVector::zeros(),
                 lin: SVector::zeros(),
             },
-            w_ref: [Vec3::zeros(); 3],
+            w_ref: [Vec3::zeros(); 4],
             since_refold: 0,
             job: None,
             job_prior: Prior {
@@ -186,22 +193,29 @@ impl Smoother {
     }
 
     /// Starts a track from initialised nodes (sorted by time), with a prior
-    /// of std `sigma_l` (m) and `sigma_v` (m/s) on the first state.
+    /// of std `sigma_l` (m) and `sigma_v` (m/s) on the first state and
+    /// `court` on the court's constants (whose mean starts the border's
+    /// court block).
+    #[allow(clippy::too_many_arguments)] // the track's priors, one by one
     pub fn start(
         &mut self,
         nodes: &[Node],
-        spins: Spins,
+        spins: Border,
         sigma_l: f64,
         sigma_v: f64,
         spin_mean: Vec3,
         spin_sigma: f64,
+        court: CourtPrior,
     ) {
         self.nodes.clear();
         self.nodes.extend_from_slice(nodes);
+        let mut spins = spins;
+        spins[COURT] = court.mean;
         self.spins = spins;
         self.bounces = [None; 2];
         self.spin_mean = spin_mean;
         self.spin_sigma = spin_sigma;
+        self.court = court;
         let mut h = SMatrix::<f64, NL, NL>::zeros();
         for k in 0..3 {
             h[(k, k)] = 1.0 / (sigma_l * sigma_l);
@@ -229,11 +243,24 @@ impl Smoother {
         self.arrow.last_state_cov().unwrap_or_else(Mat6::identity)
     }
 
-    /// Marginal covariance of the spins from the last solve.
+    /// Marginal covariance of the border (laid out by
+    /// [`border_offset`]) from the last solve.
     pub fn spin_cov(&self) -> Option<SMatrix<f64, NB, NB>> {
         self.arrow
             .last_cov()
             .map(|c| c.fixed_view::<NB, NB>(6, 6).into_owned())
+    }
+
+    /// The court's constants after the last solve, as a prior for the
+    /// session's next flight: their estimate and marginal information;
+    /// None when the last solve left no definite covariance.
+    pub fn court_posterior(&self) -> Option<CourtPrior> {
+        let o = 6 + border_offset(COURT);
+        let cov = self.arrow.last_cov()?.fixed_view::<3, 3>(o, o).into_owned();
+        let info = cov.try_inverse()?;
+        let mean = self.spins[COURT];
+        let finite = info.iter().chain(mean.iter()).all(|v| v.is_finite());
+        (finite && info.cholesky().is_some()).then_some(CourtPrior { mean, info })
     }
 
     /// Gauss-Newton, at most `iters` iterations, stopping once the step is
@@ -253,6 +280,7 @@ impl Smoother {
                 spin_sigma: self.spin_sigma,
                 anchor: None,
                 time_shift: None,
+                court: Some(&self.court),
             };
             build(&mut self.arrow, &self.nodes, &self.spins, &cx)
                 .ok_or(SolveError::BehindCamera)?;
@@ -264,9 +292,7 @@ impl Smoother {
                 n.x += dx;
                 biggest = biggest.max(dx.amax());
             }
-            for k in 0..3 {
-                self.spins[k] += self.arrow.dw.fixed_rows::<3>(3 * k);
-            }
+            add_step(&mut self.spins, self.arrow.dw.as_slice());
             if !self.nodes.iter().all(|n| n.x.iter().all(|v| v.is_finite()))
                 || !self.arrow.dw.iter().all(|v| v.is_finite())
             {
@@ -434,8 +460,7 @@ impl Smoother {
     ) -> Result<bool, SolveError> {
         self.since_refold += 1;
         if self.job.is_none() {
-            let moved = self
-                .spins
+            let moved = self.spins[..COURT]
                 .iter()
                 .zip(&self.w_ref)
                 .map(|(a, b)| (a - b).norm())
@@ -491,7 +516,7 @@ impl Smoother {
 /// ([`projection_normal`]); `marg` is the two-state system's storage.
 fn fold(
     marg: &mut Arrow,
-    spins: &Spins,
+    spins: &Border,
     prior: &mut Prior,
     pair: &[Node; 2],
     proj: &Normal3,
@@ -511,6 +536,7 @@ fn fold(
         spin_sigma: 1.0,
         anchor: None,
         time_shift: None,
+        court: None,
     };
     build_first(marg, pair, spins, &cx).ok_or(SolveError::BehindCamera)?;
     marg.eliminate_first()

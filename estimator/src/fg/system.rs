@@ -1,7 +1,7 @@
 //! Builds the Gauss-Newton system of a chain of states from the factors:
 //! whitening by each factor's noise, reweighting by the robust kernel.
 
-use super::arrow::{Arrow, Vec6, NB, NL};
+use super::arrow::{border_offset, Arrow, Vec6, COURT, NB, NL};
 use super::dense::{col, dot, Col};
 use super::factors::{aerodynamic, bounce, location, projection};
 use super::robust::Kernel;
@@ -29,6 +29,10 @@ pub struct Model {
     pub bounce_sigma_l: f64,
     /// Weak prior on spins with no factor yet, rad/s.
     pub free_spin_sigma: f64,
+    /// Prior std of the court's constants (e_0, e_1, mu) when the graph
+    /// learns them (the friction-limited bounce: the learnable bounce
+    /// factor), centred on `params`' values; None holds them there.
+    pub court_sigma: Option<Vec3>,
 }
 
 impl Default for Model {
@@ -44,8 +48,51 @@ impl Default for Model {
             bounce_sigma_w: 40.0,
             bounce_sigma_l: 5e-3,
             free_spin_sigma: 1e3,
+            court_sigma: None,
         }
     }
+}
+
+impl Model {
+    /// Whether the court's constants are variables (a friction-limited
+    /// bounce with a prior on them).
+    pub fn learns_court(&self) -> bool {
+        self.court_sigma.is_some() && self.params.court().is_some()
+    }
+
+    /// The ball's constants with the court's at the border's estimate
+    /// where the graph learns them.
+    pub fn params_at(&self, w: &Border) -> BallParams {
+        if self.learns_court() {
+            self.params.with_court(&w[COURT])
+        } else {
+            self.params
+        }
+    }
+
+    /// The prior on the court's constants before any flight: the ball
+    /// file's values and sigmas (identity information where not learned,
+    /// which holds variables no factor touches).
+    pub fn court_prior(&self) -> CourtPrior {
+        match (self.params.court(), self.court_sigma) {
+            (Some(mean), Some(s)) if self.learns_court() => CourtPrior {
+                mean,
+                info: Mat3::from_diagonal(&s.map(|x| 1.0 / (x * x))),
+            },
+            (mean, _) => CourtPrior {
+                mean: mean.unwrap_or_else(Vec3::zeros),
+                info: Mat3::identity(),
+            },
+        }
+    }
+}
+
+/// A Gaussian prior on the court's constants (e_0, e_1, mu): the ball
+/// file's, or the posterior of the session's flights so far.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CourtPrior {
+    pub mean: Vec3,
+    pub info: Mat3,
 }
 
 /// One state of the chain: a detection's time, camera and pixel, its
@@ -77,19 +124,29 @@ pub struct Prior {
     pub lin: SVector<f64, NL>,
 }
 
-pub type Spins = [Vec3; 3];
+/// The border's variables by block: the spins of segments 0, 1, 2 and, at
+/// [`COURT`], the court's constants (e_0, e_1, mu).
+pub type Border = [Vec3; 4];
 
-pub fn stack(x: &Vec6, w: &Spins) -> SVector<f64, NL> {
+pub fn stack(x: &Vec6, w: &Border) -> SVector<f64, NL> {
     let mut s = SVector::<f64, NL>::zeros();
     s.fixed_rows_mut::<6>(0).copy_from(x);
     for (k, wk) in w.iter().enumerate() {
-        s.fixed_rows_mut::<3>(6 + 3 * k).copy_from(wk);
+        s.fixed_rows_mut::<3>(6 + border_offset(k)).copy_from(wk);
     }
     s
 }
 
+/// Adds a border step `dw` (laid out as the border, [`border_offset`]).
+pub fn add_step(w: &mut Border, dw: &[f64]) {
+    for (k, wk) in w.iter_mut().enumerate() {
+        let o = border_offset(k);
+        *wk += Vec3::new(dw[o], dw[o + 1], dw[o + 2]);
+    }
+}
+
 /// Adds the prior at node 0.
-pub fn add_prior(ar: &mut Arrow, prior: &Prior, x0: &Vec6, w: &Spins) -> f64 {
+pub fn add_prior(ar: &mut Arrow, prior: &Prior, x0: &Vec6, w: &Border) -> f64 {
     let d = stack(x0, w) - prior.lin;
     let grad = prior.h * d + prior.b;
     ar.d[0] += prior.h.fixed_view::<6, 6>(0, 0);
@@ -154,13 +211,13 @@ pub fn add_projection_shifted(
 }
 
 /// A factor between states i and i+1: whitened residual and Jacobians
-/// wrt x_i, x_{i+1} and up to two spins.
+/// wrt x_i, x_{i+1} and up to three border blocks.
 pub(super) struct Binary<const M: usize> {
     pub r: SVector<f64, M>,
     pub ja: SMatrix<f64, M, 6>,
     pub jb: SMatrix<f64, M, 6>,
-    /// (spin index, Jacobian)
-    pub jw: [(usize, SMatrix<f64, M, 3>); 2],
+    /// (border block, Jacobian)
+    pub jw: [(usize, SMatrix<f64, M, 3>); 3],
     pub nw: usize,
 }
 
@@ -175,16 +232,17 @@ impl<const M: usize> Binary<M> {
         ar.g[i + 1] -= jbt * self.r;
         for a in 0..self.nw {
             let (sa, ja) = &self.jw[a];
+            let oa = border_offset(*sa);
             let jwt = ja.transpose();
-            let mut bi = ar.b[i].fixed_view_mut::<6, 3>(0, 3 * sa);
+            let mut bi = ar.b[i].fixed_view_mut::<6, 3>(0, oa);
             bi += jat * ja;
-            let mut bj = ar.b[i + 1].fixed_view_mut::<6, 3>(0, 3 * sa);
+            let mut bj = ar.b[i + 1].fixed_view_mut::<6, 3>(0, oa);
             bj += jbt * ja;
-            let mut ge = ar.ge.fixed_rows_mut::<3>(3 * sa);
+            let mut ge = ar.ge.fixed_rows_mut::<3>(oa);
             ge -= jwt * self.r;
             for b in 0..self.nw {
                 let (sb, jb) = &self.jw[b];
-                let mut e = ar.e.fixed_view_mut::<3, 3>(3 * sa, 3 * sb);
+                let mut e = ar.e.fixed_view_mut::<3, 3>(oa, border_offset(*sb));
                 e += jwt * jb;
             }
         }
@@ -208,14 +266,14 @@ fn whiten<const M: usize>(f: &mut Binary<M>, sig: &[f64; M]) {
 }
 
 /// Location and aerodynamic factors between two states of one segment.
-pub fn add_motion(ar: &mut Arrow, i: usize, n0: &Node, n1: &Node, w: &Spins, m: &Model) -> f64 {
+pub fn add_motion(ar: &mut Arrow, i: usize, n0: &Node, n1: &Node, w: &Border, m: &Model) -> f64 {
     let f = motion(n0, n1, w, m);
     // `Binary::add` with the factor's structure: jb diagonal, one spin.
     let a: [Col; 6] = std::array::from_fn(|j| col(f.ja.column(j).as_slice()));
     let jw: [Col; 3] = std::array::from_fn(|c| col(f.jw[0].1.column(c).as_slice()));
     let r = col(f.r.as_slice());
     let bd: Col = std::array::from_fn(|k| f.jb[(k, k)]);
-    let ws = 3 * f.jw[0].0;
+    let ws = border_offset(f.jw[0].0);
     let (d0, g0, c0, b0) = (&mut ar.d[i], &mut ar.g[i], &mut ar.c[i], &mut ar.b[i]);
     for p in 0..6 {
         for q in p..6 {
@@ -257,7 +315,7 @@ pub fn add_motion(ar: &mut Arrow, i: usize, n0: &Node, n1: &Node, w: &Spins, m: 
 /// The whitened location and aerodynamic factor between two states of one
 /// segment. Its `jb` is diagonal (the identity, whitened) and its one spin
 /// Jacobian is on the segment's spin.
-pub(super) fn motion(n0: &Node, n1: &Node, w: &Spins, m: &Model) -> Binary<6> {
+pub(super) fn motion(n0: &Node, n1: &Node, w: &Border, m: &Model) -> Binary<6> {
     let s = n0.seg as usize;
     let dt = n1.t - n0.t;
     let (l0, v0, l1, v1) = (n0.l(), n0.v(), n1.l(), n1.v());
@@ -269,7 +327,11 @@ pub(super) fn motion(n0: &Node, n1: &Node, w: &Spins, m: &Model) -> Binary<6> {
         r: SVector::zeros(),
         ja: SMatrix::zeros(),
         jb: SMatrix::identity(),
-        jw: [(s, SMatrix::zeros()), (0, SMatrix::zeros())],
+        jw: [
+            (s, SMatrix::zeros()),
+            (0, SMatrix::zeros()),
+            (0, SMatrix::zeros()),
+        ],
         nw: 1,
     };
     f.r.fixed_rows_mut::<3>(0).copy_from(&rl);
@@ -287,21 +349,33 @@ pub(super) fn motion(n0: &Node, n1: &Node, w: &Spins, m: &Model) -> Binary<6> {
     f
 }
 
-/// The bounce factor between the states that straddle a ground crossing.
-pub fn add_bounce(ar: &mut Arrow, i: usize, n0: &Node, n1: &Node, w: &Spins, m: &Model) -> f64 {
+/// The bounce factor between the states that straddle a ground crossing;
+/// where the graph learns the court's constants it is the learnable
+/// bounce factor, on them too.
+pub fn add_bounce(ar: &mut Arrow, i: usize, n0: &Node, n1: &Node, w: &Border, m: &Model) -> f64 {
+    bounce_factor(n0, n1, w, m).add(ar, i)
+}
+
+/// The whitened bounce factor of [`add_bounce`].
+pub(super) fn bounce_factor(n0: &Node, n1: &Node, w: &Border, m: &Model) -> Binary<9> {
     let s = n0.seg as usize;
     let dt = (n1.t - n0.t).max(0.0);
     let (l0, v0, l1, v1) = (n0.l(), n0.v(), n1.l(), n1.v());
-    let tau1 = crate::physics::time_to_contact(&l0, &v0, dt, &m.params);
+    let params = m.params_at(w);
+    let tau1 = crate::physics::time_to_contact(&l0, &v0, dt, &params);
     let tau2 = dt - tau1;
-    let b = bounce::residual(&l0, &v0, &w[s], &l1, &v1, &w[s + 1], tau1, tau2, &m.params);
+    let b = bounce::residual(&l0, &v0, &w[s], &l1, &v1, &w[s + 1], tau1, tau2, &params);
     let id = Mat3::identity();
     let mut f = Binary::<9> {
         r: SVector::zeros(),
         ja: SMatrix::zeros(),
         jb: SMatrix::zeros(),
-        jw: [(s, SMatrix::zeros()), (s + 1, SMatrix::zeros())],
-        nw: 2,
+        jw: [
+            (s, SMatrix::zeros()),
+            (s + 1, SMatrix::zeros()),
+            (COURT, SMatrix::zeros()),
+        ],
+        nw: if m.learns_court() { 3 } else { 2 },
     };
     f.r.fixed_rows_mut::<3>(0).copy_from(&b.r_l);
     f.r.fixed_rows_mut::<3>(3).copy_from(&b.r_v);
@@ -322,20 +396,40 @@ pub fn add_bounce(ar: &mut Arrow, i: usize, n0: &Node, n1: &Node, w: &Spins, m: 
         .fixed_view_mut::<3, 3>(6, 0)
         .copy_from(&(-b.jac.dw_dw));
     f.jw[1].1.fixed_view_mut::<3, 3>(6, 0).copy_from(&id);
+    f.jw[2]
+        .1
+        .fixed_view_mut::<3, 3>(3, 0)
+        .copy_from(&(-b.jac.dv_dc));
+    f.jw[2]
+        .1
+        .fixed_view_mut::<3, 3>(6, 0)
+        .copy_from(&(-b.jac.dw_dc));
     let (sl, sv, sw) = (m.bounce_sigma_l, m.bounce_sigma_v, m.bounce_sigma_w);
     whiten(&mut f, &[sl, sl, sl, sv, sv, sv, sw, sw, sw]);
-    f.add(ar, i)
+    f
 }
 
 /// A unary prior on spin `s`.
 pub fn add_spin_prior(ar: &mut Arrow, s: usize, w: &Vec3, mean: &Vec3, sigma: f64) -> f64 {
     let r = super::factors::priors::spin(w, mean);
     let k = 1.0 / (sigma * sigma);
-    let mut e = ar.e.fixed_view_mut::<3, 3>(3 * s, 3 * s);
+    let o = border_offset(s);
+    let mut e = ar.e.fixed_view_mut::<3, 3>(o, o);
     e += Mat3::identity() * k;
-    let mut g = ar.ge.fixed_rows_mut::<3>(3 * s);
+    let mut g = ar.ge.fixed_rows_mut::<3>(o);
     g -= r * k;
     0.5 * r.norm_squared() * k
+}
+
+/// The prior on the court's constants `c`.
+pub fn add_court_prior(ar: &mut Arrow, c: &Vec3, prior: &CourtPrior) -> f64 {
+    let r = c - prior.mean;
+    let o = border_offset(COURT);
+    let mut e = ar.e.fixed_view_mut::<3, 3>(o, o);
+    e += prior.info;
+    let mut g = ar.ge.fixed_rows_mut::<3>(o);
+    g -= prior.info * r;
+    0.5 * r.dot(&(prior.info * r))
 }
 
 /// Everything a chain needs besides its nodes.
@@ -346,7 +440,11 @@ pub struct Context<'a> {
     pub spin_mean: Vec3,
     pub spin_sigma: f64,
     /// Holds every spin near given values (the batch smoother's first stage).
-    pub anchor: Option<(Spins, f64)>,
+    pub anchor: Option<(Border, f64)>,
+    /// The prior on the court's constants (None: the model's,
+    /// [`Model::court_prior`]); it counts once in every solve, like the
+    /// hit's spin prior, and is never folded.
+    pub court: Option<&'a CourtPrior>,
     /// Per camera id, how far (s) its clock is ahead of the nodes' times
     /// (`add_projection_shifted`); None, as in the tracker, for none.
     pub time_shift: Option<&'a [f64]>,
@@ -354,7 +452,7 @@ pub struct Context<'a> {
 
 /// Assembles the whole chain; returns its cost, or None when a state is
 /// behind its camera (a diverged solve).
-pub fn build(ar: &mut Arrow, nodes: &[Node], w: &Spins, cx: &Context) -> Option<f64> {
+pub fn build(ar: &mut Arrow, nodes: &[Node], w: &Border, cx: &Context) -> Option<f64> {
     ar.reset(nodes.len());
     let mut cost = 0.0;
     if let Some(p) = cx.prior {
@@ -385,22 +483,32 @@ pub fn build(ar: &mut Arrow, nodes: &[Node], w: &Spins, cx: &Context) -> Option<
     // The hit's spin prior counts once, in every solve (it is not folded
     // into the marginal prior).
     cost += add_spin_prior(ar, 0, &w[0], &cx.spin_mean, cx.spin_sigma);
-    for (s, ws) in w.iter().enumerate().skip(1) {
+    for (s, ws) in w.iter().enumerate().take(COURT).skip(1) {
         if s > last || (s < first && cx.prior.is_none()) {
             cost += add_spin_prior(ar, s, ws, ws, cx.model.free_spin_sigma);
         }
     }
     if let Some((anchor, sigma)) = &cx.anchor {
-        for s in 0..3 {
+        for s in 0..COURT {
             cost += add_spin_prior(ar, s, &w[s], &anchor[s], *sigma);
         }
+    }
+    if cx.model.learns_court() {
+        let model = cx.model.court_prior();
+        cost += add_court_prior(ar, &w[COURT], cx.court.unwrap_or(&model));
+    } else {
+        // Held: no factor touches the court's block; the identity keeps the
+        // system definite and its step zero.
+        let mut e =
+            ar.e.fixed_view_mut::<3, 3>(border_offset(COURT), border_offset(COURT));
+        e += Mat3::identity();
     }
     Some(cost)
 }
 
 /// The factors that touch node 0, on a two-node system, for
 /// marginalisation (no spin priors: they stay in every solve).
-pub fn build_first(ar: &mut Arrow, nodes: &[Node], w: &Spins, cx: &Context) -> Option<()> {
+pub fn build_first(ar: &mut Arrow, nodes: &[Node], w: &Border, cx: &Context) -> Option<()> {
     ar.reset(2);
     if let Some(p) = cx.prior {
         add_prior(ar, p, &nodes[0].x, w);
@@ -424,10 +532,11 @@ mod tests {
     #[test]
     fn add_motion_matches_the_general_add() {
         let m = Model::default();
-        let w: Spins = [
+        let w: Border = [
             Vec3::new(-40.0, 150.0, 20.0),
             Vec3::new(-10.0, 80.0, 5.0),
             Vec3::new(0.0, 30.0, 2.0),
+            Vec3::new(0.95, 0.0175, 0.6),
         ];
         for seg in 0..3u8 {
             let node = |t: f64, x: [f64; 6]| Node {
@@ -468,6 +577,60 @@ mod tests {
             assert!((fast.ge - general.ge).amax() <= tol, "ge, segment {seg}");
             assert!(general.b[1].amax() > 0.0, "the factor touches the spins");
         }
+    }
+
+    /// The learnable bounce factor's Jacobian on the court's constants is
+    /// its residual's (central differences), sliding and gripping; with the
+    /// court held the factor does not touch them.
+    #[test]
+    fn the_learnable_bounce_factor_has_its_residuals_court_jacobian() {
+        use crate::physics::{Bounce, SlipBounce, SLIP_SMOOTH};
+        let mut m = Model::default();
+        m.params.bounce = Bounce::Slip(SlipBounce {
+            e0: 0.9,
+            e1: 0.012,
+            mu: 0.6,
+            smooth: SLIP_SMOOTH,
+        });
+        m.court_sigma = Some(Vec3::new(0.04, 0.01, 0.06));
+        let zc = m.params.contact_z();
+        let node = |t: f64, x: [f64; 6], seg: u8| Node {
+            t,
+            cam: 0,
+            px: [0.0; 2],
+            seg,
+            x: Vec6::from_column_slice(&x),
+        };
+        let n0 = node(0.1, [5.0, 0.0, zc + 0.008, 20.0, 1.0, -8.0], 0);
+        let n1 = node(0.1015, [5.03, 0.0015, zc + 0.004, 15.0, 0.8, 6.2], 1);
+        // Flat (it slides) and heavy topspin (it grips).
+        for w0 in [Vec3::new(0.0, 20.0, 0.0), Vec3::new(-30.0, 560.0, 10.0)] {
+            let w: Border = [
+                w0,
+                Vec3::new(5.0, 300.0, 0.0),
+                Vec3::zeros(),
+                m.params.court().unwrap(),
+            ];
+            let f = bounce_factor(&n0, &n1, &w, &m);
+            assert_eq!((f.nw, f.jw[2].0), (3, COURT));
+            for k in 0..3 {
+                let h = 1e-6;
+                let (mut wp, mut wm) = (w, w);
+                wp[COURT][k] += h;
+                wm[COURT][k] -= h;
+                let fd = (bounce_factor(&n0, &n1, &wp, &m).r - bounce_factor(&n0, &n1, &wm, &m).r)
+                    / (2.0 * h);
+                let an = f.jw[2].1.column(k);
+                assert!(
+                    (an - fd).amax() <= 1e-5 * (1.0 + fd.amax()),
+                    "constant {k}: analytic {an} numeric {fd}"
+                );
+            }
+            assert!(f.jw[2].1.amax() > 0.0, "the bounce depends on its court");
+        }
+        m.court_sigma = None;
+        let w: Border = [Vec3::zeros(), Vec3::zeros(), Vec3::zeros(), Vec3::zeros()];
+        assert_eq!(bounce_factor(&n0, &n1, &w, &m).nw, 2);
     }
 
     /// A shifted projection is the plain one at L - V shift, its gradient

@@ -3,7 +3,7 @@
 
 use super::init::{try_start, InitConfig};
 use super::smoother::{propagate, Refold, Smoother};
-use super::system::{Model, Node, Spins};
+use super::system::{Border, CourtPrior, Model, Node};
 use crate::camera::Camera;
 use crate::physics::{predict_landings, BallState, PredictOptions, Vec3};
 use crate::tracker::{Detection, Estimate, Outcome, Refusal, SpinPrior, Tracker};
@@ -72,9 +72,11 @@ pub struct TrackRecord {
     /// centre of the prior on it, which a cross-check must use too, not
     /// the state's later, better estimate in `nodes`.
     pub start: super::arrow::Vec6,
-    pub spins: Spins,
+    pub spins: Border,
     pub spin_mean: Vec3,
     pub spin_sigma: f64,
+    /// The prior on the court's constants the track started with.
+    pub court: CourtPrior,
 }
 
 pub struct FgTracker {
@@ -90,6 +92,12 @@ pub struct FgTracker {
     inliers: Vec<usize>,
     init_nodes: Vec<Node>,
     prior: SpinPrior,
+    /// The prior on the court's constants for the next track: the model's,
+    /// then, where the graph learns them, the posterior of the session's
+    /// last flight that bounced (each flight's detections counted once).
+    court: CourtPrior,
+    /// Flights whose posterior the court prior is.
+    court_flights: u32,
     shot_start: f64,
     gated_run: usize,
     est: Option<Estimate>,
@@ -121,6 +129,8 @@ impl FgTracker {
             inliers: Vec::with_capacity(BUF_CAP),
             init_nodes: Vec::with_capacity(BUF_CAP),
             prior: SpinPrior::none(),
+            court: cfg.model.court_prior(),
+            court_flights: 0,
             shot_start: f64::NEG_INFINITY,
             gated_run: 0,
             est: None,
@@ -145,8 +155,19 @@ impl FgTracker {
         self.tracking
     }
 
+    /// The court's constants the tracker would start the next track from.
+    pub fn court(&self) -> CourtPrior {
+        self.court
+    }
+
     fn end_track(&mut self, reason: Option<&'static str>) {
         self.refold_due = false;
+        if self.tracking && self.cfg.model.learns_court() && self.sm.bounces[0].is_some() {
+            if let Some(p) = self.sm.court_posterior() {
+                self.court = p;
+                self.court_flights += 1;
+            }
+        }
         if self.tracking && self.cfg.record_history {
             self.current.extend_from_slice(&self.sm.nodes);
             self.finished.push(TrackRecord {
@@ -155,6 +176,7 @@ impl FgTracker {
                 spins: self.sm.spins,
                 spin_mean: self.sm.spin_mean,
                 spin_sigma: self.sm.spin_sigma,
+                court: self.sm.court,
             });
         }
         self.current.clear();
@@ -191,7 +213,7 @@ impl FgTracker {
             &prev.x,
             &self.sm.spins[prev.seg as usize],
             dt,
-            &self.cfg.model.params,
+            &self.cfg.model.params_at(&self.sm.spins),
         );
         let l = x.fixed_rows::<3>(0).into_owned();
         let Some((px, j)) = cam.project_with_jacobian(&l) else {
@@ -220,7 +242,8 @@ impl FgTracker {
             v: n.v(),
             w: self.sm.spins[s],
         };
-        let pred = predict_landings(&state, n.t, &self.cfg.model.params, &self.cfg.predict);
+        let params = self.cfg.model.params_at(&self.sm.spins);
+        let pred = predict_landings(&state, n.t, &params, &self.cfg.predict);
         let (first, second) = crate::tracker::landing_statement(s, &self.sm.bounces, &pred);
         self.est = Some(Estimate {
             t: n.t,
@@ -270,7 +293,12 @@ impl FgTracker {
             });
         }
         self.init_nodes.sort_unstable_by(|a, b| a.t.total_cmp(&b.t));
-        let spins = [self.prior.mean, Vec3::zeros(), Vec3::zeros()];
+        let spins = [
+            self.prior.mean,
+            Vec3::zeros(),
+            Vec3::zeros(),
+            self.court.mean,
+        ];
         self.start = self.init_nodes[0].x;
         self.sm.start(
             &self.init_nodes,
@@ -279,6 +307,7 @@ impl FgTracker {
             5.0,
             self.prior.mean,
             self.prior.sigma,
+            self.court,
         );
         self.tracking = true;
         self.gated_run = 0;
@@ -400,7 +429,8 @@ impl Tracker for FgTracker {
                 return Outcome::Refused(Refusal::Gated);
             }
             self.gated_run = 0;
-            if !self.sm.insert(d.t, d.camera, d.px, &self.cfg.model.params) {
+            let params = self.cfg.model.params_at(&self.sm.spins);
+            if !self.sm.insert(d.t, d.camera, d.px, &params) {
                 self.end_track(None);
                 return Outcome::Used;
             }
@@ -429,6 +459,8 @@ impl Tracker for FgTracker {
 
     fn reset(&mut self) {
         self.end_track(None);
+        self.court = self.cfg.model.court_prior();
+        self.court_flights = 0;
         self.quiet_since = None;
         self.est = None;
         self.shot_start = f64::NEG_INFINITY;
@@ -441,5 +473,17 @@ impl Tracker for FgTracker {
 
     fn camera_residuals(&self) -> &[crate::tracker::ResidualHistogram] {
         &self.residuals
+    }
+
+    fn learned_court(&self) -> Option<crate::tracker::LearnedCourt> {
+        if !self.cfg.model.learns_court() {
+            return None;
+        }
+        let cov = self.court.info.try_inverse()?;
+        Some(crate::tracker::LearnedCourt {
+            mean: self.court.mean,
+            sigma: cov.diagonal().map(f64::sqrt),
+            flights: self.court_flights,
+        })
     }
 }

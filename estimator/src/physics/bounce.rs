@@ -33,13 +33,18 @@ pub fn bounce_jacobians(v: &Vec3, w: &Vec3, params: &BallParams) -> BounceJacobi
     }
 }
 
-/// d(V', W') / d(V, W), four 3x3 blocks.
+/// d(V', W') / d(V, W), four 3x3 blocks, and d(V', W') with respect to
+/// the court's constants (e_0, e_1, mu) of the friction-limited bounce,
+/// which the factor graph can learn ([`BallParams::with_court`]); zero for
+/// the grip bounce, whose constant is not learned.
 #[derive(Clone, Copy, Debug)]
 pub struct BounceJacobians {
     pub dv_dv: Mat3,
     pub dv_dw: Mat3,
     pub dw_dv: Mat3,
     pub dw_dw: Mat3,
+    pub dv_dc: Mat3,
+    pub dw_dc: Mat3,
 }
 
 /// Analytic Jacobians of the paper's bounce (constant: it is linear).
@@ -58,6 +63,8 @@ pub fn grip_jacobians(params: &BallParams) -> BounceJacobians {
         dv_dw,
         dw_dv: roll * dv_dv,
         dw_dw: roll * dv_dw + keep_z,
+        dv_dc: Mat3::zeros(),
+        dw_dc: Mat3::zeros(),
     }
 }
 

@@ -71,6 +71,27 @@ impl BallParams {
         1.5 * self.radius * self.radius / (self.inner_radius * self.inner_radius)
     }
 
+    /// The court's constants (e_0, e_1, mu) of a friction-limited bounce;
+    /// None for the grip bounce.
+    pub fn court(&self) -> Option<super::Vec3> {
+        match self.bounce {
+            Bounce::Grip => None,
+            Bounce::Slip(s) => Some(s.constants()),
+        }
+    }
+
+    /// These constants with the court's (e_0, e_1, mu) replaced by `c`
+    /// (the grip bounce has none: unchanged).
+    pub fn with_court(&self, c: &super::Vec3) -> Self {
+        match self.bounce {
+            Bounce::Grip => *self,
+            Bounce::Slip(s) => Self {
+                bounce: Bounce::Slip(s.with_constants(c)),
+                ..*self
+            },
+        }
+    }
+
     /// Height of the ball centre at contact with the court.
     pub fn contact_z(&self) -> f64 {
         self.ground_z + self.radius

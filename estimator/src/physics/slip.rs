@@ -41,6 +41,21 @@ pub const SLIP_SMOOTH: f64 = 0.02;
 pub use super::BounceJacobians as SlipJacobians;
 
 impl SlipBounce {
+    /// The constants a factor graph can learn, c = (e_0, e_1, mu).
+    pub fn constants(&self) -> Vec3 {
+        Vec3::new(self.e0, self.e1, self.mu)
+    }
+
+    /// This bounce with the constants c = (e_0, e_1, mu).
+    pub fn with_constants(&self, c: &Vec3) -> Self {
+        Self {
+            e0: c[0],
+            e1: c[1],
+            mu: c[2],
+            smooth: self.smooth,
+        }
+    }
+
     /// Restitution at normal speed vn.
     pub fn e(&self, vn: f64) -> f64 {
         self.e0 - self.e1 * vn
@@ -89,15 +104,16 @@ impl SlipBounce {
         let s = [v.x - r * w.y, v.y + r * w.x];
         let sn = s[0].hypot(s[1]);
         // f = a soft_min(u), u = mu jn / (a |s|); at |s| = 0 the ball grips.
-        let (f, df_dsn, df_djn, grips) = if sn < 1e-12 {
-            (a, 0.0, 0.0, true)
+        let (f, df_dsn, df_djn, df_dmu, grips) = if sn < 1e-12 {
+            (a, 0.0, 0.0, 0.0, true)
         } else {
             let u = self.mu * jn / (a * sn);
             let (m, dm) = self.soft_min1(u);
             (
                 a * m,
                 -a * dm * u / sn,
-                a * dm * self.mu / (a * sn),
+                dm * self.mu / sn,
+                dm * jn / sn,
                 u >= 1.0,
             )
         };
@@ -155,6 +171,20 @@ impl SlipBounce {
         dv_dv[(1, 1)] += 1.0;
         // V'_z = e(vn) vn, vn = -V_z: d/dV_z = -(e - e_1 vn).
         dv_dv[(2, 2)] = -(e - self.e1 * vn);
+        // The court's constants c = (e_0, e_1, mu): d e / d c = (1, -vn, 0),
+        // so d jn / d c = vn (1, -vn, 0), and f moves with jn and mu.
+        let de_dc = [1.0, -vn, 0.0];
+        let df_dc = [df_djn * vn * de_dc[0], df_djn * vn * de_dc[1], df_dmu];
+        let mut dv_dc = Mat3::zeros();
+        let mut dw_dc = Mat3::zeros();
+        for c in 0..3 {
+            let djt = [-s[0] * df_dc[c], -s[1] * df_dc[c]];
+            dv_dc[(0, c)] = djt[0];
+            dv_dc[(1, c)] = djt[1];
+            dv_dc[(2, c)] = vn * de_dc[c];
+            dw_dc[(0, c)] = k * djt[1];
+            dw_dc[(1, c)] = -k * djt[0];
+        }
         (
             v2,
             w2,
@@ -164,6 +194,8 @@ impl SlipBounce {
                 dv_dw,
                 dw_dv,
                 dw_dw,
+                dv_dc,
+                dw_dc,
             }),
         )
     }
@@ -250,6 +282,11 @@ mod tests {
             assert_close3(&j.dv_dw, &vw, SMOOTH, "dV'/dW");
             assert_close3(&j.dw_dv, &wv, SMOOTH, "dW'/dV");
             assert_close3(&j.dw_dw, &ww, SMOOTH, "dW'/dW");
+            let at = |k: &Vec3| c.with_constants(k).apply(&v, &w, &p);
+            let cv = jacobian3(|k| at(k).0, &c.constants());
+            let cw = jacobian3(|k| at(k).1, &c.constants());
+            assert_close3(&j.dv_dc, &cv, SMOOTH, "dV'/dc");
+            assert_close3(&j.dw_dc, &cw, SMOOTH, "dW'/dc");
         }
     }
 }

@@ -26,7 +26,7 @@ use ballrig_estimator::fg::arrow::{Arrow, NB};
 use ballrig_estimator::fg::batch::{first_prior, judge, BatchConfig, Step};
 use ballrig_estimator::fg::factors::projection;
 use ballrig_estimator::fg::poses::{apply, pose_terms, prior_cost, PosePriors, PoseTerms};
-use ballrig_estimator::fg::system::{build, Context, Model, Node, Prior, Spins};
+use ballrig_estimator::fg::system::{add_step, build, Border, Context, Model, Node, Prior};
 use ballrig_estimator::physics::Vec3;
 use faer::prelude::Solve;
 use faer::sparse::{SparseColMat, Triplet};
@@ -35,7 +35,7 @@ use faer::sparse::{SparseColMat, Triplet};
 #[derive(Clone, Debug)]
 pub struct Flight {
     pub nodes: Vec<Node>,
-    pub spins: Spins,
+    pub spins: Border,
     pub spin_mean: Vec3,
     pub spin_sigma: f64,
 }
@@ -58,6 +58,7 @@ impl Flight {
             spin_sigma: self.spin_sigma,
             anchor: None,
             time_shift: clocks.shift.as_deref(),
+            court: None,
         }
     }
 }
@@ -405,9 +406,7 @@ fn step(
                 }
             }
             let s = o + 6 * f.nodes.len();
-            for (k, w) in f.spins.iter_mut().enumerate() {
-                *w += Vec3::new(dx[s + 3 * k], dx[s + 3 * k + 1], dx[s + 3 * k + 2]);
-            }
+            add_step(&mut f.spins, &dx[s..s + NB]);
             f
         })
         .collect();

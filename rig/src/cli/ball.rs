@@ -1,7 +1,8 @@
 //! `--ball FILE` and `--bounce`: the estimator's ball, shared by `replay`
 //! and `serve`.
 
-use crate::ball::{Ball, BounceKind};
+use crate::ball::{Ball, BounceKind, CourtKind};
+use ballrig_estimator::fg::system::Model;
 use ballrig_estimator::physics::BallParams;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -19,6 +20,12 @@ pub struct BallArgs {
     /// restitution law and friction.
     #[arg(long, value_enum, default_value_t = crate::ball::DEFAULT_BOUNCE)]
     pub bounce: BounceKind,
+    /// The court's constants (e_0, e_1, mu) in the factor graph: held at
+    /// the ball file's values, or learned online under them (the ball
+    /// file's sigmas as the prior, each flight's posterior the next one's);
+    /// `--bounce slip` only.
+    #[arg(long, value_enum, default_value_t = crate::ball::DEFAULT_COURT)]
+    pub court: CourtKind,
 }
 
 impl BallArgs {
@@ -52,5 +59,18 @@ impl BallArgs {
         metadata: &BTreeMap<String, String>,
     ) -> anyhow::Result<BallParams> {
         Ok(self.ball(session, metadata)?.params(self.bounce))
+    }
+
+    /// The factor graph's model these arguments name for `session`: the
+    /// ball, the bounce and whether the court is learned.
+    pub fn model(
+        &self,
+        session: &Path,
+        metadata: &BTreeMap<String, String>,
+        base: Model,
+    ) -> anyhow::Result<Model> {
+        Ok(self
+            .ball(session, metadata)?
+            .model(self.bounce, self.court, base))
     }
 }

@@ -58,7 +58,7 @@ fn replay(
     let opts = ReplayOptions {
         estimator: spec.estimator,
         spin_prior: spec.spin_prior,
-        ..ReplayOptions::with_bounce(session, spec.bounce)
+        ..ReplayOptions::with_ball(session, spec.bounce, spec.court)
     };
     if spec.mode == Mode::Fast {
         return run_fast(&opts, |_| {});
@@ -102,6 +102,8 @@ fn instructions_per_detection(spec: &crate::gate::RunSpec, session: &Path) -> an
             spec.spin_prior.name(),
             "--bounce",
             spec.bounce.name(),
+            "--court",
+            spec.court.name(),
             "--json",
         ])
         .arg(&json)

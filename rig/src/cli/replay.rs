@@ -238,7 +238,9 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     let prepared = Prepared::new(&opts, &clock)?;
     // The ball needs the session's metadata: set once the session is
     // open (what Prepared made does not depend on it).
-    opts.fg.model.params = args.ball.params(&opts.session, &prepared.metadata)?;
+    opts.fg.model = args
+        .ball
+        .model(&opts.session, &prepared.metadata, opts.fg.model)?;
     let json_stdout = crate::cli::json::is_stdout(args.json.as_deref());
     let mut outputs = Outputs::create(&args, &opts, &prepared, clock.clone(), json_stdout)?;
     let mut record = |e: &crate::replay::Event| outputs.on_event(e);
@@ -319,6 +321,7 @@ impl Outputs {
                 meta.insert("estimator".into(), opts.estimator.name().into());
                 meta.insert("spin_prior".into(), opts.spin_prior.name().into());
                 meta.insert("bounce".into(), args.ball.bounce.name().into());
+                meta.insert("court".into(), args.ball.court.name().into());
                 Some(crate::replay::estimates::EstimatesWriter::create(
                     p,
                     &prepared.cameras,

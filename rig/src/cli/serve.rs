@@ -73,7 +73,7 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
                 .metadata
                 .clone();
             let mut fg = ballrig_estimator::fg::FgConfig::default();
-            fg.model.params = args.ball.params(&args.calibration, &meta)?;
+            fg.model = args.ball.model(&args.calibration, &meta, fg.model)?;
             fg
         },
         spin_prior: args.spin_prior,

@@ -71,9 +71,11 @@ pub enum Event {
         t: f64,
         reason: &'static str,
     },
-    /// The run is over; the tracker's per-camera residuals.
+    /// The run is over; the tracker's per-camera residuals and what it
+    /// learned of the court, if it learns it.
     Finished {
         camera_residuals: Vec<ResidualHistogram>,
+        court: Option<ballrig_estimator::tracker::LearnedCourt>,
     },
 }
 

@@ -215,6 +215,7 @@ impl<T: Tracker + ?Sized> Driver<T> {
     pub fn finish(&mut self, emit: &mut impl FnMut(Event)) {
         emit(Event::Finished {
             camera_residuals: self.tracker.camera_residuals().to_vec(),
+            court: self.tracker.learned_court(),
         });
     }
 }

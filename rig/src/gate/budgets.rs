@@ -34,6 +34,9 @@ pub struct RunSpec {
     /// The estimator's bounce (`replay --bounce`), with the built-in ball.
     #[serde(default = "default_bounce")]
     pub bounce: crate::ball::BounceKind,
+    /// Whether the factor graph learns the court (`replay --court`).
+    #[serde(default = "default_court")]
+    pub court: crate::ball::CourtKind,
     #[serde(default)]
     pub rate: Option<f64>,
     #[serde(default)]
@@ -58,6 +61,9 @@ fn none() -> SpinPriorMode {
 }
 fn default_bounce() -> crate::ball::BounceKind {
     crate::ball::DEFAULT_BOUNCE
+}
+fn default_court() -> crate::ball::CourtKind {
+    crate::ball::DEFAULT_COURT
 }
 fn fast() -> Mode {
     Mode::Fast

@@ -336,6 +336,7 @@ fn score(
     }
     events.push(Event::Finished {
         camera_residuals: Vec::new(),
+        court: None,
     });
     Scored {
         events,

@@ -46,15 +46,31 @@ pub struct ReplayOptions {
 }
 
 impl ReplayOptions {
-    /// The factor graph, no spin prior, the default network.
+    /// The factor graph, no spin prior, the default network, the built-in
+    /// ball with the default bounce and court.
     pub fn new(session: &Path) -> Self {
-        Self::with_bounce(session, crate::ball::DEFAULT_BOUNCE)
+        Self::with_ball(
+            session,
+            crate::ball::DEFAULT_BOUNCE,
+            crate::ball::DEFAULT_COURT,
+        )
     }
 
-    /// [`Self::new`] with the built-in ball and `bounce`.
+    /// [`Self::new`] with the built-in ball and `bounce`, the court's
+    /// constants held (what calibration, labels and fit-ball use: their
+    /// figures must not move with what earlier flights taught the graph).
     pub fn with_bounce(session: &Path, bounce: crate::ball::BounceKind) -> Self {
+        Self::with_ball(session, bounce, crate::ball::CourtKind::Fixed)
+    }
+
+    /// [`Self::new`] with the built-in ball, `bounce` and `court`.
+    pub fn with_ball(
+        session: &Path,
+        bounce: crate::ball::BounceKind,
+        court: crate::ball::CourtKind,
+    ) -> Self {
         let mut fg = ballrig_estimator::fg::FgConfig::default();
-        fg.model.params = crate::ball::Ball::built_in().params(bounce);
+        fg.model = crate::ball::Ball::built_in().model(bounce, court, fg.model);
         Self {
             session: session.to_owned(),
             estimator: EstimatorKind::Fg,
@@ -415,7 +431,10 @@ pub(crate) fn results(
         incomplete: None,
         tcn: tcn_block(tally, opts),
         dut: None,
-        ball: Some(crate::results::BallBlock::of(&opts.fg.model.params)),
+        ball: Some(crate::results::BallBlock {
+            learned: tally.court.as_ref().map(crate::results::LearnedBlock::of),
+            ..crate::results::BallBlock::of(&opts.fg.model.params)
+        }),
     }
 }
 

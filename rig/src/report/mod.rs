@@ -134,11 +134,16 @@ fn label(name: &str, r: &Results) -> Cell {
         // regression or a gain of the same tracker.
         text: match &r.ball {
             Some(b) => format!(
-                "{name} ({} {} {} {})",
+                "{name} ({} {} {} {}{})",
                 r.estimator,
                 r.spin_prior,
                 r.mode,
-                b.bounce.name()
+                b.bounce.name(),
+                if b.learned.is_some() {
+                    ", court learned"
+                } else {
+                    ""
+                }
             ),
             None => format!("{name} ({} {} {})", r.estimator, r.spin_prior, r.mode),
         },
