@@ -4,6 +4,7 @@
 //! shot gets one track.
 
 use ballrig_estimator::camera::Camera;
+use ballrig_estimator::fg::arrow::COURT;
 use ballrig_estimator::fg::batch::{self, BatchConfig};
 use ballrig_estimator::fg::FgTracker;
 use ballrig_estimator::physics::HZ;
@@ -64,15 +65,19 @@ fn agreement(spin: SpinPriorMode) -> (f64, f64, f64) {
     let all = ballrig_estimator::camera::by_id(&cams);
     let model = opts(spin).fg.model;
     let mut worst = (0.0f64, 0.0f64, 0.0f64);
+    let mut worst_court = 0.0f64;
     let mut compared = 0;
     for t in tracks.iter().filter(|t| t.nodes.len() > 200) {
-        let b = batch::solve(
+        // The court's prior the track started from: the flights before
+        // it taught the graph (the court is learned by default).
+        let b = batch::solve_with_court(
             &t.nodes,
             t.spins,
             &all,
             &model,
             t.spin_mean,
             t.spin_sigma,
+            Some(&t.court),
             &BatchConfig::default(),
         )
         .unwrap();
@@ -88,7 +93,9 @@ fn agreement(spin: SpinPriorMode) -> (f64, f64, f64) {
         let dw: Vec<f64> = (0..=inc.seg as usize)
             .map(|s| (t.spins[s] - b.spins[s]).norm() / HZ)
             .collect();
-        println!("{:?} prior, track of {} states: final dL {:.2} mm, dV {:.2} cm/s, dW per segment {dw:.3?} Hz", spin, t.nodes.len(), dl * 1e3, dv * 1e2);
+        let dc = (t.spins[COURT] - b.spins[COURT]).amax();
+        println!("{:?} prior, track of {} states: final dL {:.2} mm, dV {:.2} cm/s, dW per segment {dw:.3?} Hz, court {dc:.5}", spin, t.nodes.len(), dl * 1e3, dv * 1e2);
+        worst_court = worst_court.max(dc);
         worst = (
             worst.0.max(dl),
             worst.1.max(dv),
@@ -103,8 +110,15 @@ fn agreement(spin: SpinPriorMode) -> (f64, f64, f64) {
         worst.2
     );
     assert!(compared >= 18, "{compared} long tracks");
+    println!("{spin:?} prior: learned court constants within {worst_court:.5} of the batch's");
+    assert!(worst_court < COURT_AGREES, "court {worst_court}");
     worst
 }
+
+/// How far (in e0, e1 or mu) the incremental smoother's learned court may
+/// end from the batch smoother's over the same flight and prior
+/// (measured 0.0004 with either prior).
+const COURT_AGREES: f64 = 0.002;
 
 #[test]
 fn incremental_smoother_agrees_with_the_batch_smoother() {

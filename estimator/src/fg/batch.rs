@@ -5,7 +5,7 @@
 use super::arrow::Arrow;
 use super::arrow::NL;
 use super::smoother::SolveError;
-use super::system::{add_step, build, stack, Border, Context, Model, Node, Prior};
+use super::system::{add_step, build, stack, Border, Context, CourtPrior, Model, Node, Prior};
 use crate::camera::Camera;
 use crate::physics::Vec3;
 use nalgebra::{SMatrix, SVector};
@@ -55,6 +55,22 @@ pub fn solve(
     spin_sigma: f64,
     cfg: &BatchConfig,
 ) -> Result<BatchResult, SolveError> {
+    solve_with_court(nodes, spins, cams, model, spin_mean, spin_sigma, None, cfg)
+}
+
+/// [`solve`] with the prior on the court's constants a track started from
+/// (`TrackRecord::court`; None: the model's), where the model learns them.
+#[allow(clippy::too_many_arguments)] // the chain's priors, one by one
+pub fn solve_with_court(
+    nodes: &[Node],
+    spins: Border,
+    cams: &[Option<Camera>],
+    model: &Model,
+    spin_mean: Vec3,
+    spin_sigma: f64,
+    court: Option<&CourtPrior>,
+    cfg: &BatchConfig,
+) -> Result<BatchResult, SolveError> {
     // The weak prior on the first state stays centred on the initial
     // estimate in both stages.
     let first = nodes.first().ok_or(SolveError::NonFinite)?.x;
@@ -65,6 +81,7 @@ pub fn solve(
         model,
         spin_mean,
         spin_sigma,
+        court,
         cfg,
         &first,
         Some((spins, 0.5)),
@@ -76,6 +93,7 @@ pub fn solve(
         model,
         spin_mean,
         spin_sigma,
+        court,
         cfg,
         &first,
         None,
@@ -92,6 +110,7 @@ fn solve_stage(
     model: &Model,
     spin_mean: Vec3,
     spin_sigma: f64,
+    court: Option<&CourtPrior>,
     cfg: &BatchConfig,
     first: &super::arrow::Vec6,
     anchor: Option<(Border, f64)>,
@@ -107,7 +126,7 @@ fn solve_stage(
         spin_sigma,
         anchor,
         time_shift: None,
-        court: None,
+        court,
     };
     let mut ar = Arrow::with_capacity(nodes.len());
     let mut lambda = cfg.initial_lambda;
