@@ -658,25 +658,23 @@ fn a_camera_with_too_few_views_is_named_and_left_as_recorded() {
 }
 
 /// The default fixture with camera 2's clock 2 ms ahead and camera 4's 2
-/// ms behind: `--time-offsets` (the rounds' search, then the joint
-/// adjustment with a clock per camera) finds both, measured against the
-/// reference camera's (a common offset is not observable), and every
-/// camera's leave-one-out is no worse than with the true calibration.
+/// ms behind: `--time-offsets` (the clocks settled with the poses held,
+/// then the rounds, then the joint adjustment with a clock per camera)
+/// finds both, measured against the reference camera's (a common offset
+/// is not observable), and every camera's leave-one-out is no worse than
+/// with the true calibration.
 ///
-/// Not to the 0.2 ms and 3 cm: measured, the offsets are 0.30-0.93
-/// ms from the truth (the simulator's own, 0.2 ms std, plus the 2 ms), and
-/// camera 2's less 1's within 0.23 ms, 4's less 5's within 0.11 ms: within
-/// a wall they are found, between the walls they are not. With every
-/// flight along the court, a wall's clocks running late look like that
-/// wall's cameras moved along the court and tilted (the ball's height
-/// rate is affine in its distance along a flight); neither wall agrees
-/// with the record better than the other, so the rig is centred on all
-/// six, each camera 3.1-4.3 cm and 0.02-0.05 deg from the truth. The same command on the fixture itself
-/// (no clock moved) finds 0.15-0.63 ms where the truth is, so it is the
-/// estimate's bias, not the 2 ms. Bounds: offsets within 1.5 ms, poses
-/// 0.1 deg and 10 cm, leave-one-out no more than 0.1 px above the true
-/// calibration's (measured 0.04-0.25 px below it: refined cameras absorb
-/// some of the model's error, the true ones cannot).
+/// Not to the 0.2 ms: measured, the offsets are 0.01-0.31 ms from
+/// the truth (the simulator's own, 0.2 ms std, plus the 2 ms), the poses
+/// 0.6-1.5 cm and 0.02-0.04 deg from it. Without settling the clocks first
+/// the rounds resected the cameras against flights tracked with clocks 2 ms
+/// off and kept part of it (3.1-4.3 cm, offsets 0.30-0.93 ms). What is left
+/// is the flights' model error: the same command with the graph's C_D set
+/// to the simulator's mean (0.51 where the model has 0.55) finds the
+/// offsets within 0.20 ms. Bounds: offsets within 0.5 ms, poses 0.1 deg and
+/// 3 cm, leave-one-out no more than 0.1 px above the true calibration's
+/// (measured 0.05-0.22 px below it: the true calibration is scored without
+/// the simulator's clock offsets, which the refined one has).
 #[test]
 fn clock_offsets_of_two_milliseconds_are_found_with_the_poses() {
     let truth = simulated_clock_offsets_ms();
@@ -708,7 +706,7 @@ fn clock_offsets_of_two_milliseconds_are_found_with_the_poses() {
         checks.push((name.clone(), got, w, loo, t));
     }
     for (name, got, w, loo, t) in checks {
-        assert!((got - w).abs() < 1.5, "{name}: {got} ms, truth {w} ms");
+        assert!((got - w).abs() < 0.5, "{name}: {got} ms, truth {w} ms");
         assert!(loo < t + 0.1, "{name}: {loo} px, {t} px with the truth");
     }
     let (t, c) = (
@@ -720,7 +718,7 @@ fn clock_offsets_of_two_milliseconds_are_found_with_the_poses() {
         let m = (t.center - c.center).norm();
         println!("camera {}: {deg:.4} deg, {m:.4} m from the truth", c.id);
         assert!(
-            deg < 0.1 && m < 0.1,
+            deg < 0.1 && m < 0.03,
             "camera {}: {deg:.3} deg, {m:.3} m",
             c.id
         );

@@ -593,15 +593,7 @@ impl Work {
     fn round(&mut self, inp: &Input, views: bool) -> anyhow::Result<(f64, f64)> {
         let g = BallParams::default().gravity;
         if inp.opts.time_offsets {
-            self.offsets = clock::search(
-                &self.cams,
-                &self.fl,
-                &inp.dets,
-                &self.offsets,
-                inp.reference,
-                g,
-                &clock::Search::default(),
-            );
+            self.offsets = self.searched_clocks(inp);
         }
         let views = views.then(|| {
             flight_views(
@@ -635,6 +627,47 @@ impl Work {
             self.rounds
         );
         Ok(plan::moved(&before, &self.cams))
+    }
+
+    /// Each camera's clock searched against the flights as they stand
+    /// (`clock::search`), the reference's held.
+    fn searched_clocks(&self, inp: &Input) -> BTreeMap<u8, f64> {
+        clock::search(
+            &self.cams,
+            &self.fl,
+            &inp.dets,
+            &self.offsets,
+            inp.reference,
+            BallParams::default().gravity,
+            &clock::Search::default(),
+        )
+    }
+
+    /// With `--time-offsets`, before any camera moves: the clocks searched
+    /// with the poses held and the flights tracked again with them, until
+    /// no offset moves by more than `plan::CLOCK_SETTLED_S` (at most
+    /// `plan::CLOCK_SWEEPS` times). A camera's clock and a shift of its pose
+    /// along the ball's path explain nearly the same pixels; resected first
+    /// against flights tracked with clocks off by milliseconds, the poses
+    /// take up part of the offsets (centimetres) and keep it.
+    fn settle_clocks(&mut self, inp: &Input) -> anyhow::Result<()> {
+        for _ in 0..plan::CLOCK_SWEEPS {
+            let found = self.searched_clocks(inp);
+            let moved = found
+                .iter()
+                .map(|(id, d)| (d - self.offsets.get(id).copied().unwrap_or(0.0)).abs())
+                .fold(0.0, f64::max);
+            self.offsets = found;
+            self.retrack(inp)?;
+            anyhow::ensure!(
+                !self.fl.is_empty(),
+                "no flight tracked with the clocks found"
+            );
+            if moved < plan::CLOCK_SETTLED_S {
+                break;
+            }
+        }
+        Ok(())
     }
 
     /// The typical camera's leave-one-out median (px): the median over the
@@ -942,6 +975,9 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         frame: identity,
         rounds: 0,
     };
+    if opts.time_offsets {
+        w.settle_clocks(&inp)?;
+    }
     let radius = BallParams::default().radius;
     let mut passes = Vec::new();
     let mut bundled = None;

@@ -63,6 +63,13 @@ pub const LEVEL_M: f64 = 0.01;
 /// the prior only keeps a camera the flights hardly see from wandering.
 pub const BUNDLE_CLOCK_PRIOR_S: f64 = 0.005;
 
+/// With `--time-offsets`, the clocks are settled before any camera moves
+/// (`Work::settle_clocks`): searched and the flights tracked again, until
+/// no offset moves by more than this (s; the search's fine step is 0.05
+/// ms), at most `CLOCK_SWEEPS` times.
+pub const CLOCK_SETTLED_S: f64 = 0.0001;
+pub const CLOCK_SWEEPS: usize = 4;
+
 /// The world is turned to the court's fitted tilt only when the tilt is
 /// more than this many standard errors from level (`geometry::slope_sigmas`,
 /// the fit's own residuals as the noise); otherwise the court is taken as
