@@ -494,8 +494,8 @@ pub fn build(ar: &mut Arrow, nodes: &[Node], w: &Border, cx: &Context) -> Option
         }
     }
     if cx.model.learns_court() {
-        let model = cx.model.court_prior();
-        cost += add_court_prior(ar, &w[COURT], cx.court.unwrap_or(&model));
+        let prior = cx.court.copied().unwrap_or_else(|| cx.model.court_prior());
+        cost += add_court_prior(ar, &w[COURT], &prior);
     } else {
         // Held: no factor touches the court's block; the identity keeps the
         // system definite and its step zero.
