@@ -181,9 +181,10 @@ fn the_committed_slice_of_the_real_recording_imports_and_replays() {
 /// The slice is too short to fit clock offsets with the camera groups
 /// reconciled: calibrate refuses its own result (exit 1), naming each
 /// camera it made worse and why, and still writes its report. Measured:
-/// camera_1 none -> 166 px, camera_2 213 -> 98 residuals, camera_3 206 ->
-/// 5, camera_4 190 -> 6. (A camera that loses every residual is named so
-/// too: the unit test `a_camera_is_worse_when_its_residuals_grow_or_it_is_lost`.)
+/// camera_1 none -> 101.5 px, camera_2 213 -> no residual, camera_3 206 ->
+/// none, camera_4 190 -> 11, camera_5 215 -> 12 (the unit test
+/// `a_camera_is_worse_when_its_residuals_grow_or_it_is_lost` has both
+/// kinds too).
 #[test]
 fn calibrate_refuses_a_refinement_that_made_cameras_worse_naming_them() {
     let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/mcf4ball-slice");
@@ -204,9 +205,10 @@ fn calibrate_refuses_a_refinement_that_made_cameras_worse_naming_them() {
     let err = String::from_utf8_lossy(&c.stderr);
     assert_eq!(c.status.code(), Some(1), "{err}");
     assert!(err.contains("do not use"), "{err}");
-    // A camera the refinement lost most of counts as worse, not as
-    // unchanged.
-    assert!(err.contains("residuals of 213 before"), "{err}");
+    // A camera the refinement lost most of, or all of, counts as worse,
+    // not as unchanged.
+    assert!(err.contains("residuals of 190 before"), "{err}");
+    assert!(err.contains("lost every residual (213 before)"), "{err}");
     let rep: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let mut named = 0;

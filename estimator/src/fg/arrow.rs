@@ -3,8 +3,9 @@
 //! States form a chain (each factor links state k to k+1) and every motion
 //! factor also touches the spins, so the Gauss-Newton system is block
 //! tridiagonal in the 6x6 state blocks plus a dense border of the
-//! spins (an "arrow"). Eliminating the states oldest first costs O(n) 6x6
-//! work and leaves the joint system of (newest state, spins), whose inverse is
+//! spins and the court's constants (an "arrow"). Eliminating the states
+//! oldest first costs O(n) 6x6 work and leaves the joint system of (newest
+//! state, border), whose inverse is
 //! their marginal covariance, which the gate reuses. General sparse
 //! factorisation (faer) would find the same ordering at more cost.
 //!

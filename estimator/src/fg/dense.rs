@@ -1,6 +1,6 @@
 //! Small dense Cholesky factorisation and solves for the fixed-size blocks
 //! of the arrow solver. nalgebra's generic triangular solves dominate the
-//! profile at these sizes (6x6, 15x15); plain loops over the column-major
+//! profile at these sizes (6x6, 18x18); plain loops over the column-major
 //! storage are several times faster and allocate nothing.
 
 use nalgebra::SMatrix;

@@ -2,7 +2,7 @@
 //! graph in full, each pose X_i held by a prior on its calibration.
 //!
 //! The online tracker holds the poses fixed (`FgConfig`): six poses would
-//! widen the border of its system from 9 to 45, some 25 times the border
+//! widen the border of its system from 12 to 48, some 16 times the border
 //! work per detection, for calibrations good to millimetres. Here, over a
 //! whole shot, they are worth it: this is the hindsight solve, and the
 //! reference GTSAM is checked against with the same variables.
