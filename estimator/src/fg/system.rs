@@ -75,7 +75,7 @@ impl Model {
     /// which holds variables no factor touches).
     pub fn court_prior(&self) -> CourtPrior {
         match (self.params.court(), self.court_sigma) {
-            (Some(mean), Some(s)) if self.learns_court() => CourtPrior {
+            (Some(mean), Some(s)) => CourtPrior {
                 mean,
                 info: Mat3::from_diagonal(&s.map(|x| 1.0 / (x * x))),
             },

@@ -155,11 +155,6 @@ impl FgTracker {
         self.tracking
     }
 
-    /// The court's constants the tracker would start the next track from.
-    pub fn court(&self) -> CourtPrior {
-        self.court
-    }
-
     fn end_track(&mut self, reason: Option<&'static str>) {
         self.refold_due = false;
         if self.tracking && self.cfg.model.learns_court() && self.sm.bounces[0].is_some() {

@@ -3,7 +3,6 @@
 
 use crate::ball::{Ball, BounceKind, CourtKind};
 use ballrig_estimator::fg::system::Model;
-use ballrig_estimator::physics::BallParams;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -50,15 +49,6 @@ impl BallArgs {
             Ball::read(p)?;
         }
         Ok(())
-    }
-
-    /// The model's constants these arguments name for `session`.
-    pub fn params(
-        &self,
-        session: &Path,
-        metadata: &BTreeMap<String, String>,
-    ) -> anyhow::Result<BallParams> {
-        Ok(self.ball(session, metadata)?.params(self.bounce))
     }
 
     /// The factor graph's model these arguments name for `session`: the
