@@ -659,22 +659,23 @@ fn a_camera_with_too_few_views_is_named_and_left_as_recorded() {
 
 /// The default fixture with camera 2's clock 2 ms ahead and camera 4's 2
 /// ms behind: `--time-offsets` (the clocks settled with the poses held,
-/// then the rounds, then the joint adjustment with a clock per camera)
-/// finds both, measured against the reference camera's (a common offset
-/// is not observable), and every camera's leave-one-out is no worse than
-/// with the true calibration.
+/// then the rounds, then the joint adjustment with a clock per camera and
+/// each flight's own drag and lift) finds both, measured against the
+/// reference camera's (a common offset is not observable), and every
+/// camera's leave-one-out is no worse than with the true calibration.
 ///
-/// Not to the 0.2 ms: measured, the offsets are 0.01-0.31 ms from
-/// the truth (the simulator's own, 0.2 ms std, plus the 2 ms), the poses
-/// 0.6-1.5 cm and 0.02-0.04 deg from it. Without settling the clocks first
-/// the rounds resected the cameras against flights tracked with clocks 2 ms
-/// off and kept part of it (3.1-4.3 cm, offsets 0.30-0.93 ms). What is left
-/// is the flights' model error: the same command with the graph's C_D set
-/// to the simulator's mean (0.51 where the model has 0.55) finds the
-/// offsets within 0.20 ms. Bounds: offsets within 0.5 ms, poses 0.1 deg and
-/// 3 cm, leave-one-out no more than 0.1 px above the true calibration's
-/// (measured 0.05-0.22 px below it: the true calibration is scored without
-/// the simulator's clock offsets, which the refined one has).
+/// Not to the 0.2 ms: measured, the offsets are 0.02-0.25 ms from
+/// the truth (the simulator's own, 0.2 ms std, plus the 2 ms), each with a
+/// std of about 0.12 ms by the adjustment's own covariance; the poses
+/// within 1.3 cm and 0.04 deg of it. What is left is model error the
+/// model family cannot express (docs/field.md). Bounds: offsets within
+/// 0.35 ms (measured 0.25 plus 0.1), poses the 0.1 deg and 3 cm,
+/// leave-one-out no more than 0.1 px above the true calibration's
+/// (measured 0.05-0.27 px below it: the true calibration is scored without
+/// the simulator's clock offsets, which the refined one has); the flights'
+/// median drag coefficient within 0.02 of the simulator's mean, 0.51 (it
+/// draws each shot's from N(0.51, 0.025); the model starts from 0.55;
+/// measured 0.519).
 #[test]
 fn clock_offsets_of_two_milliseconds_are_found_with_the_poses() {
     let truth = simulated_clock_offsets_ms();
@@ -705,8 +706,17 @@ fn clock_offsets_of_two_milliseconds_are_found_with_the_poses() {
         );
         checks.push((name.clone(), got, w, loo, t));
     }
+    let sd = &rep["bundle"]["clock_std_ms"];
+    println!("the clocks' std by the adjustment's covariance (ms): {sd}");
+    let drag = rep["bundle"]["drag_coefficient"][1].as_f64().unwrap();
+    println!("the flights' median drag coefficient {drag:.3}");
+    assert!((drag - 0.51).abs() < 0.02, "median C_D {drag}");
     for (name, got, w, loo, t) in checks {
-        assert!((got - w).abs() < 0.5, "{name}: {got} ms, truth {w} ms");
+        assert!((got - w).abs() < 0.35, "{name}: {got} ms, truth {w} ms");
+        if name != reference {
+            let s = sd[name.as_str()].as_f64().unwrap();
+            assert!(s > 0.0 && s < 1.0, "{name}: clock std {s} ms");
+        }
         assert!(loo < t + 0.1, "{name}: {loo} px, {t} px with the truth");
     }
     let (t, c) = (

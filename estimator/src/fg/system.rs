@@ -6,7 +6,9 @@ use super::dense::{col, dot, Col};
 use super::factors::{aerodynamic, bounce, location, projection};
 use super::robust::Kernel;
 use crate::camera::Camera;
-use crate::physics::{acceleration, acceleration_jacobians, BallParams, Mat3, Vec3};
+use crate::physics::{
+    acceleration, acceleration_coefficient_jacobian, acceleration_jacobians, BallParams, Mat3, Vec3,
+};
 use nalgebra::{SMatrix, SVector};
 
 /// Noise and kernel settings of the graph.
@@ -342,11 +344,52 @@ pub(super) fn motion(n0: &Node, n1: &Node, w: &Border, m: &Model) -> Binary<6> {
     f.ja.fixed_view_mut::<3, 3>(3, 3).copy_from(&dv_dv);
     f.jw[0].1.fixed_view_mut::<3, 3>(0, 0).copy_from(&dl_dw);
     f.jw[0].1.fixed_view_mut::<3, 3>(3, 0).copy_from(&dv_dw);
-    let dt = dt.abs();
-    let sl = (0.5 * m.accel_sigma * dt * dt).max(m.min_sigma_l);
-    let sv = (m.accel_sigma * dt).max(m.min_sigma_v);
+    let (sl, sv) = motion_sigmas(dt, m);
     whiten(&mut f, &[sl, sl, sl, sv, sv, sv]);
     f
+}
+
+/// The motion factor's location and velocity sigmas over a step of `dt`.
+fn motion_sigmas(dt: f64, m: &Model) -> (f64, f64) {
+    let dt = dt.abs();
+    (
+        (0.5 * m.accel_sigma * dt * dt).max(m.min_sigma_l),
+        (m.accel_sigma * dt).max(m.min_sigma_v),
+    )
+}
+
+/// [`motion`]'s whitened factor with its Jacobian in the ball's C_D and
+/// lift scale besides, for an adjustment that estimates each flight's own
+/// (`jw` is on border block `seg`, the segment's spin).
+pub struct MotionTerms {
+    pub r: SVector<f64, 6>,
+    pub ja: SMatrix<f64, 6, 6>,
+    pub jb: SMatrix<f64, 6, 6>,
+    pub jw: SMatrix<f64, 6, 3>,
+    pub seg: usize,
+    /// d r / d (C_D, lift scale).
+    pub jk: SMatrix<f64, 6, 2>,
+}
+
+/// The motion factor between two states of one segment as [`MotionTerms`].
+pub fn motion_terms(n0: &Node, n1: &Node, w: &Border, m: &Model) -> MotionTerms {
+    let f = motion(n0, n1, w, m);
+    let dt = n1.t - n0.t;
+    let da = acceleration_coefficient_jacobian(&n0.v(), &w[n0.seg as usize], &m.params);
+    // r_L = L1 - (L0 + V0 dt + a dt^2 / 2), r_V = V1 - (V0 + a dt).
+    let (sl, sv) = motion_sigmas(dt, m);
+    let mut jk = SMatrix::<f64, 6, 2>::zeros();
+    jk.fixed_view_mut::<3, 2>(0, 0)
+        .copy_from(&(da * (-0.5 * dt * dt / sl)));
+    jk.fixed_view_mut::<3, 2>(3, 0).copy_from(&(da * (-dt / sv)));
+    MotionTerms {
+        r: f.r,
+        ja: f.ja,
+        jb: f.jb,
+        jw: f.jw[0].1,
+        seg: f.jw[0].0,
+        jk,
+    }
 }
 
 /// The bounce factor between the states that straddle a ground crossing;
@@ -526,6 +569,49 @@ pub fn build_first(ar: &mut Arrow, nodes: &[Node], w: &Border, cx: &Context) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The motion factor's Jacobian in (C_D, lift scale) is the central
+    /// difference of its whitened residual.
+    #[test]
+    fn the_motion_factor_has_its_residuals_coefficients_jacobian() {
+        let m = Model::default();
+        let w: Border = [
+            Vec3::new(-40.0, 150.0, 20.0),
+            Vec3::new(-10.0, 80.0, 5.0),
+            Vec3::new(0.0, 30.0, 2.0),
+            Vec3::new(0.95, 0.0175, 0.6),
+        ];
+        for seg in 0..3u8 {
+            let node = |t: f64, x: [f64; 6]| Node {
+                t,
+                cam: 0,
+                px: [0.0; 2],
+                seg,
+                x: Vec6::from_column_slice(&x),
+            };
+            let n0 = node(0.2, [1.0, -8.0, 1.4, 22.0, 1.5, 2.0]);
+            let n1 = node(0.2071, [1.156, -7.99, 1.41, 21.9, 1.49, 1.93]);
+            let t = motion_terms(&n0, &n1, &w, &m);
+            let at = |d: [f64; 2]| {
+                let mut p = m;
+                p.params.c_d += d[0];
+                p.params.lift_scale += d[1];
+                motion(&n0, &n1, &w, &p).r
+            };
+            let h = 1e-6;
+            for k in 0..2 {
+                let mut d = [0.0; 2];
+                d[k] = h;
+                let up = at(d);
+                d[k] = -h;
+                let num = (up - at(d)) / (2.0 * h);
+                let err = (t.jk.column(k) - num).amax();
+                assert!(err < 1e-5 * (1.0 + num.amax()), "segment {seg}, column {k}: {err}");
+                assert!(num.amax() > 0.0, "segment {seg}, column {k}: no effect");
+            }
+            assert_eq!(t.r, motion(&n0, &n1, &w, &m).r);
+        }
+    }
 
     /// `add_motion` uses the factor's structure; the general `Binary::add`
     /// of the same factor must give the same system.

@@ -78,6 +78,23 @@ pub fn acceleration_jacobians(v: &Vec3, w: &Vec3, params: &BallParams) -> AeroJa
     }
 }
 
+/// d a / d (C_D, lift scale): the drag and the lift each divided by its
+/// coefficient (both enter linearly), for adjustments that estimate a
+/// flight's own coefficients.
+pub fn acceleration_coefficient_jacobian(v: &Vec3, w: &Vec3, params: &BallParams) -> Mat3x2 {
+    let speed = v.norm();
+    if speed < MIN_SPEED {
+        return Mat3x2::zeros();
+    }
+    let c = params.aero_factor();
+    let r = params.radius;
+    let lift = r * speed / (speed + 2.0 * r * w.norm());
+    Mat3x2::from_columns(&[-c * speed * v, c * lift * w.cross(v)])
+}
+
+/// A 3x2 matrix: columns in C_D and the lift scale.
+pub type Mat3x2 = nalgebra::SMatrix<f64, 3, 2>;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -107,6 +124,28 @@ mod tests {
             let nw = jacobian3(|x| acceleration(&v, x, &p), &w);
             assert_close3(&j.d_v, &nv, SMOOTH, "d a / d V");
             assert_close3(&j.d_w, &nw, SMOOTH, "d a / d W");
+        }
+    }
+
+    #[test]
+    fn the_coefficients_jacobian_matches_finite_differences() {
+        let base = BallParams::default();
+        for (v, w) in cases() {
+            let j = acceleration_coefficient_jacobian(&v, &w, &base);
+            let h = 1e-6;
+            let at = |dc: f64, dl: f64| {
+                let p = BallParams {
+                    c_d: base.c_d + dc,
+                    lift_scale: base.lift_scale + dl,
+                    ..base
+                };
+                acceleration(&v, &w, &p)
+            };
+            let num = Mat3x2::from_columns(&[
+                (at(h, 0.0) - at(-h, 0.0)) / (2.0 * h),
+                (at(0.0, h) - at(0.0, -h)) / (2.0 * h),
+            ]);
+            assert!((j - num).abs().max() < 1e-6 * (1.0 + num.abs().max()), "{j} {num}");
         }
     }
 

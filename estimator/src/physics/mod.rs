@@ -16,7 +16,10 @@ mod predict;
 mod slip;
 pub mod truth;
 
-pub use aero::{acceleration, acceleration_jacobians, acceleration_with, AeroJacobians};
+pub use aero::{
+    acceleration, acceleration_coefficient_jacobian, acceleration_jacobians, acceleration_with,
+    AeroJacobians, Mat3x2,
+};
 pub use bounce::{bounce, bounce_jacobians, grip_jacobians, BounceJacobians};
 pub use flight::{crosses_court, rk4_step, time_to_contact, BounceModel};
 pub use params::{BallParams, Bounce};

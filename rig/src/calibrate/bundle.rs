@@ -11,22 +11,28 @@
 //! ahead saw the ball at L - V d (`fg::system::add_projection_shifted`),
 //! d held near 0 by a prior, one camera's held at 0 (a common offset of
 //! every clock changes nothing: the physics is the same at any time).
+//! Optionally each flight's own drag coefficient and lift scale, held near
+//! the model's by the ball file's sigmas: a flight whose ball drags less
+//! than the model says is otherwise fitted by states that run ahead of its
+//! detections, and the cameras' clocks take up the difference.
 //! The gauge: the court, z = 0 in the levelled world, enters
 //! through the bounce factors (a bounce happens at the ball's contact
 //! height), so height and tilt are fixed by the bounces; the horizontal
 //! position and heading by the pose priors.
 //!
-//! The unknowns are ordered flight by flight (its states, then its nine
-//! spin components) and the poses last; the normal matrix's lower
+//! The unknowns are ordered flight by flight (its states, then its border,
+//! then its two coefficients where adjusted) and the poses last; the normal matrix's lower
 //! triangle is assembled from each flight's blocks (`fg::arrow::Arrow`)
 //! and the pose couplings, and faer orders and factors it.
 
 use ballrig_estimator::camera::Camera;
-use ballrig_estimator::fg::arrow::{Arrow, NB};
+use ballrig_estimator::fg::arrow::{border_offset, Arrow, NB};
 use ballrig_estimator::fg::batch::{first_prior, judge, BatchConfig, Step};
 use ballrig_estimator::fg::factors::projection;
 use ballrig_estimator::fg::poses::{apply, pose_terms, prior_cost, PosePriors, PoseTerms};
-use ballrig_estimator::fg::system::{add_step, build, Border, Context, Model, Node, Prior};
+use ballrig_estimator::fg::system::{
+    add_step, build, motion_terms, Border, Context, Model, Node, Prior,
+};
 use ballrig_estimator::physics::Vec3;
 use faer::prelude::Solve;
 use faer::sparse::{SparseColMat, Triplet};
@@ -103,6 +109,42 @@ impl Clocks {
     }
 }
 
+/// Each flight's drag coefficient and lift scale in the adjustment: the
+/// std of their priors around the model's values; None holds them there.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Coefficients {
+    pub sigma: Option<[f64; 2]>,
+}
+
+/// A flight's (C_D, lift scale) as offsets from the model's.
+type Coef = [f64; 2];
+
+impl Coefficients {
+    /// Unknowns per flight.
+    fn per_flight(&self) -> usize {
+        if self.sigma.is_some() {
+            2
+        } else {
+            0
+        }
+    }
+
+    fn prior_cost(&self, d: &[Coef]) -> f64 {
+        let Some(sigma) = self.sigma else { return 0.0 };
+        d.iter()
+            .flat_map(|d| (0..2).map(move |k| 0.5 * (d[k] / sigma[k]).powi(2)))
+            .sum()
+    }
+
+    /// The model of a flight whose coefficients are `d` from the model's.
+    fn model(model: &Model, d: &Coef) -> Model {
+        let mut m = *model;
+        m.params.c_d += d[0];
+        m.params.lift_scale += d[1];
+        m
+    }
+}
+
 /// What the adjustment did.
 #[derive(Clone, Debug)]
 pub struct Adjusted {
@@ -110,6 +152,11 @@ pub struct Adjusted {
     pub cameras: Vec<Option<Camera>>,
     /// Each camera's clock shift (s, by id) where clocks were adjusted.
     pub clocks: Option<Vec<f64>>,
+    /// Each camera's clock's marginal std at the solution (s, by id; 0
+    /// where the camera has no clock unknown), where clocks were adjusted.
+    pub clock_sigma: Option<Vec<f64>>,
+    /// Each flight's (C_D, lift scale) where they were adjusted.
+    pub coefficients: Option<Vec<[f64; 2]>>,
     pub cost_before: f64,
     pub cost: f64,
     pub iterations: usize,
@@ -128,21 +175,28 @@ pub enum BundleError {
 }
 
 struct Layout {
-    /// First unknown of each flight (its states, then its spins).
+    /// First unknown of each flight (its states, then its border, then
+    /// its coefficients).
     flight: Vec<usize>,
+    per_flight: usize,
     /// First unknown of each camera's pose (cameras with a calibration).
     pose: Vec<Option<usize>>,
     n: usize,
 }
 
 impl Layout {
-    fn new(flights: &[Flight], cams: &[Option<Camera>], per_camera: usize) -> Self {
+    fn new(
+        flights: &[Flight],
+        cams: &[Option<Camera>],
+        per_camera: usize,
+        per_flight: usize,
+    ) -> Self {
         let mut at = 0;
         let flight = flights
             .iter()
             .map(|f| {
                 let o = at;
-                at += 6 * f.nodes.len() + NB;
+                at += 6 * f.nodes.len() + NB + per_flight;
                 o
             })
             .collect();
@@ -157,10 +211,35 @@ impl Layout {
             .collect();
         Layout {
             flight,
+            per_flight,
             pose,
             n: at,
         }
     }
+
+    /// First unknown of flight k's coefficients, where adjusted.
+    fn coefficients(&self, k: usize, f: &Flight) -> Option<usize> {
+        (self.per_flight > 0).then(|| self.flight[k] + 6 * f.nodes.len() + NB)
+    }
+}
+
+/// Where the adjustment is: the flights, the cameras, the clocks and each
+/// flight's coefficients (from the model's).
+#[derive(Clone)]
+struct State {
+    flights: Vec<Flight>,
+    cams: Vec<Option<Camera>>,
+    clocks: Clocks,
+    coef: Vec<Coef>,
+}
+
+/// What holds the adjustment: its priors and its model.
+struct Problem<'a> {
+    pose_priors: &'a PosePriorSets<'a>,
+    priors: Vec<Prior>,
+    coefficients: Coefficients,
+    model: &'a Model,
+    lay: Layout,
 }
 
 /// The normal equations H dx = g (H's lower triangle as triplets) and
@@ -243,26 +322,19 @@ fn clock_terms(n: &Node, cam: &Camera, m: &Model, shift: f64) -> Option<ClockTer
     Some((js.transpose() * jc * w, jct * jc * w, jct * r * w))
 }
 
-/// Linearises everything at (flights, cams); None where a state is behind
-/// its camera.
-#[allow(clippy::too_many_arguments)]
-fn assemble(
-    flights: &[Flight],
-    cams: &[Option<Camera>],
-    clocks: &Clocks,
-    pose_priors: &PosePriorSets,
-    priors: &[Prior],
-    model: &Model,
-    lay: &Layout,
-) -> Option<System> {
+/// Linearises everything at `st`; None where a state is behind its
+/// camera.
+fn assemble(st: &State, pb: &Problem) -> Option<System> {
+    let (flights, cams, clocks, lay, model) = (&st.flights, &st.cams, &st.clocks, &pb.lay, pb.model);
     let mut sys = System::new(lay.n);
     let mut ar = Arrow::with_capacity(flights.iter().map(|f| f.nodes.len()).max()?);
     for (k, f) in flights.iter().enumerate() {
+        let fm = Coefficients::model(model, &st.coef[k]);
         sys.cost += build(
             &mut ar,
             &f.nodes,
             &f.spins,
-            &f.context(cams, model, &priors[k], clocks),
+            &f.context(cams, &fm, &pb.priors[k], clocks),
         )?;
         let o = lay.flight[k];
         let spins = o + 6 * f.nodes.len();
@@ -304,8 +376,11 @@ fn assemble(
         for r in 0..NB {
             sys.g[spins + r] += ar.ge[r];
         }
+        if let (Some(ck), Some(sigma)) = (lay.coefficients(k, f), pb.coefficients.sigma) {
+            add_coefficients(&mut sys, f, &fm, o, ck, &st.coef[k], &sigma);
+        }
     }
-    for (anchors, pp) in pose_priors {
+    for (anchors, pp) in pb.pose_priors {
         let (wr, wc) = (pp.rotation_rad.powi(-2), pp.center_m.powi(-2));
         for (c, a) in cams.iter().zip(anchors.iter()) {
             let (Some(c), Some(a)) = (c, a) else { continue };
@@ -341,38 +416,74 @@ fn assemble(
         }
         sys.cost += clocks.prior_cost();
     }
+    sys.cost += pb.coefficients.prior_cost(&st.coef);
     Some(sys)
 }
 
-/// The cost alone at (flights, cams).
-fn cost(
-    flights: &[Flight],
-    cams: &[Option<Camera>],
-    clocks: &Clocks,
-    pose_priors: &PosePriorSets,
-    priors: &[Prior],
-    model: &Model,
-) -> Option<f64> {
-    let mut ar = Arrow::with_capacity(flights.iter().map(|f| f.nodes.len()).max()?);
-    let mut c: f64 = pose_priors
+/// A flight's coefficients (unknowns at `ck`; its states at `o`, its
+/// border after them): every motion factor's coupling to them, and their
+/// prior around the model's values (the cost of both is `build`'s and
+/// `Coefficients::prior_cost`'s). The bounce factors' dependence on them
+/// (through the contact's propagation) is left out of the Jacobian.
+fn add_coefficients(
+    sys: &mut System,
+    f: &Flight,
+    fm: &Model,
+    o: usize,
+    ck: usize,
+    d: &Coef,
+    sigma: &[f64; 2],
+) {
+    let spins = o + 6 * f.nodes.len();
+    let mut h = nalgebra::Matrix2::<f64>::zeros();
+    let mut g = nalgebra::Vector2::<f64>::zeros();
+    for (i, pair) in f.nodes.windows(2).enumerate() {
+        if pair[1].seg != pair[0].seg {
+            continue;
+        }
+        let t = motion_terms(&pair[0], &pair[1], &f.spins, fm);
+        let jkt = t.jk.transpose();
+        let si = o + 6 * i;
+        sys.block(ck, si, &(jkt * t.ja));
+        sys.block(ck, si + 6, &(jkt * t.jb));
+        sys.block(ck, spins + border_offset(t.seg), &(jkt * t.jw));
+        h += jkt * t.jk;
+        g -= jkt * t.r;
+    }
+    for k in 0..2 {
+        let w = sigma[k].powi(-2);
+        h[(k, k)] += w;
+        g[k] -= w * d[k];
+        sys.g[ck + k] += g[k];
+    }
+    sys.block(ck, ck, &h);
+}
+
+/// The cost alone at `st`.
+fn cost(st: &State, pb: &Problem) -> Option<f64> {
+    let mut ar = Arrow::with_capacity(st.flights.iter().map(|f| f.nodes.len()).max()?);
+    let mut c: f64 = pb
+        .pose_priors
         .iter()
-        .map(|(anchors, pp)| prior_cost(cams, anchors, pp))
+        .map(|(anchors, pp)| prior_cost(&st.cams, anchors, pp))
         .sum::<f64>()
-        + clocks.prior_cost();
-    for (k, f) in flights.iter().enumerate() {
+        + st.clocks.prior_cost()
+        + pb.coefficients.prior_cost(&st.coef);
+    for (k, f) in st.flights.iter().enumerate() {
+        let fm = Coefficients::model(pb.model, &st.coef[k]);
         c += build(
             &mut ar,
             &f.nodes,
             &f.spins,
-            &f.context(cams, model, &priors[k], clocks),
+            &f.context(&st.cams, &fm, &pb.priors[k], &st.clocks),
         )?;
     }
     Some(c)
 }
 
-/// Solves H dx = g with `lambda` Marquardt damping; None where H is not
+/// H with `lambda` Marquardt damping, factored; None where it is not
 /// positive definite.
-fn solve(sys: &System, lambda: f64, n: usize) -> Option<Vec<f64>> {
+fn factor(sys: &System, lambda: f64, n: usize) -> Option<faer::sparse::linalg::solvers::Llt<usize, f64>> {
     let mut h = sys.h.clone();
     h.extend(
         sys.diag
@@ -381,24 +492,42 @@ fn solve(sys: &System, lambda: f64, n: usize) -> Option<Vec<f64>> {
             .map(|(i, d)| Triplet::new(i, i, lambda * d.max(1e-9))),
     );
     let m = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &h).ok()?;
-    let llt = m.sp_cholesky(faer::Side::Lower).ok()?;
+    m.sp_cholesky(faer::Side::Lower).ok()
+}
+
+/// Solves H dx = g with `lambda` Marquardt damping; None where H is not
+/// positive definite.
+fn solve(sys: &System, lambda: f64, n: usize) -> Option<Vec<f64>> {
+    let llt = factor(sys, lambda, n)?;
     let mut x = faer::Mat::<f64>::from_fn(n, 1, |i, _| sys.g[i]);
     llt.solve_in_place(x.as_mut());
     let x: Vec<f64> = (0..n).map(|i| x[(i, 0)]).collect();
     x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
-fn step(
-    flights: &[Flight],
-    cams: &[Option<Camera>],
-    clocks: &Clocks,
-    lay: &Layout,
-    dx: &[f64],
-) -> (Vec<Flight>, Vec<Option<Camera>>, Clocks) {
-    let fl = flights
+/// The marginal std of unknowns `at` (diagonal of H^-1 at the solution,
+/// Gauss-Newton's: the robust kernel's weights as they stand).
+fn marginal_std(sys: &System, n: usize, at: &[usize]) -> Option<Vec<f64>> {
+    let llt = factor(sys, 0.0, n)?;
+    let mut x = faer::Mat::<f64>::from_fn(n, at.len(), |i, j| f64::from(u8::from(i == at[j])));
+    llt.solve_in_place(x.as_mut());
+    at.iter()
+        .enumerate()
+        .map(|(j, &i)| {
+            let v = x[(i, j)];
+            (v.is_finite() && v >= 0.0).then(|| v.sqrt())
+        })
+        .collect()
+}
+
+fn step(st: &State, lay: &Layout, dx: &[f64]) -> State {
+    let mut coef = st.coef.clone();
+    let flights = st
+        .flights
         .iter()
-        .zip(&lay.flight)
-        .map(|(f, &o)| {
+        .enumerate()
+        .map(|(k, f)| {
+            let o = lay.flight[k];
             let mut f = f.clone();
             for (i, n) in f.nodes.iter_mut().enumerate() {
                 for r in 0..6 {
@@ -407,10 +536,16 @@ fn step(
             }
             let s = o + 6 * f.nodes.len();
             add_step(&mut f.spins, &dx[s..s + NB]);
+            if let Some(ck) = lay.coefficients(k, &f) {
+                for (c, x) in coef[k].iter_mut().zip(&dx[ck..ck + 2]) {
+                    *c += x;
+                }
+            }
             f
         })
         .collect();
-    let cams = cams
+    let cams = st
+        .cams
         .iter()
         .zip(&lay.pose)
         .map(|(c, po)| match (c, po) {
@@ -418,7 +553,7 @@ fn step(
             (c, _) => *c,
         })
         .collect();
-    let mut clocks = clocks.clone();
+    let mut clocks = st.clocks.clone();
     if let Some(shift) = &mut clocks.shift {
         for (d, po) in shift.iter_mut().zip(&lay.pose) {
             if let Some(po) = po {
@@ -426,15 +561,22 @@ fn step(
             }
         }
     }
-    (fl, cams, clocks)
+    State {
+        flights,
+        cams,
+        clocks,
+        coef,
+    }
 }
 
 /// Adjusts the flights and the cameras (their poses under `pose_priors`,
-/// their clocks where `clocks` says) together.
+/// their clocks where `clocks` says, each flight's coefficients where
+/// `coefficients` says) together.
 pub fn adjust(
     flights: &[Flight],
     cams: &[Option<Camera>],
     clocks: &Clocks,
+    coefficients: Coefficients,
     pose_priors: &PosePriorSets,
     model: &Model,
     cfg: &BatchConfig,
@@ -442,52 +584,85 @@ pub fn adjust(
     if flights.is_empty() || flights.iter().any(|f| f.nodes.is_empty()) {
         return Err(BundleError::Empty);
     }
-    let lay = Layout::new(flights, cams, clocks.per_camera());
-    let priors = priors_of(flights);
-    let (mut fl, mut cur, mut clk) = (flights.to_vec(), cams.to_vec(), clocks.clone());
-    let mut sys = assemble(&fl, &cur, &clk, pose_priors, &priors, model, &lay)
-        .ok_or(BundleError::BehindCamera)?;
+    let pb = Problem {
+        pose_priors,
+        priors: priors_of(flights),
+        coefficients,
+        model,
+        lay: Layout::new(
+            flights,
+            cams,
+            clocks.per_camera(),
+            coefficients.per_flight(),
+        ),
+    };
+    let mut st = State {
+        flights: flights.to_vec(),
+        cams: cams.to_vec(),
+        clocks: clocks.clone(),
+        coef: vec![[0.0; 2]; flights.len()],
+    };
+    let mut sys = assemble(&st, &pb).ok_or(BundleError::BehindCamera)?;
     let (cost_before, nonzeros) = (sys.cost, sys.h.len());
     let mut cost = sys.cost;
     let mut lambda = cfg.initial_lambda;
     let mut iterations = 0;
     for _ in 0..cfg.max_iterations {
         iterations += 1;
-        let Some(dx) = solve(&sys, lambda, lay.n) else {
+        let Some(dx) = solve(&sys, lambda, pb.lay.n) else {
             lambda *= 10.0;
             if lambda > 1e8 {
                 break;
             }
             continue;
         };
-        let (tf, tc, tk) = step(&fl, &cur, &clk, &lay, &dx);
+        let trial = step(&st, &pb.lay, &dx);
         let amax = dx.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        match judge(
-            self::cost(&tf, &tc, &tk, pose_priors, &priors, model),
-            amax,
-            &mut cost,
-            &mut lambda,
-        ) {
+        match judge(self::cost(&trial, &pb), amax, &mut cost, &mut lambda) {
             Step::Accepted { done } => {
-                (fl, cur, clk) = (tf, tc, tk);
+                st = trial;
                 if done {
                     break;
                 }
-                sys = assemble(&fl, &cur, &clk, pose_priors, &priors, model, &lay)
-                    .ok_or(BundleError::BehindCamera)?;
+                sys = assemble(&st, &pb).ok_or(BundleError::BehindCamera)?;
             }
             Step::Rejected { give_up: true } => break,
             Step::Rejected { give_up: false } => {}
         }
     }
+    let clock_sigma = match &st.clocks.shift {
+        Some(_) => {
+            let at: Vec<(usize, usize)> = (pb.lay.pose.iter().enumerate())
+                .filter_map(|(id, po)| po.map(|po| (id, po + 6)))
+                .collect();
+            let sys = assemble(&st, &pb).ok_or(BundleError::BehindCamera)?;
+            let cols: Vec<usize> = at.iter().map(|a| a.1).collect();
+            marginal_std(&sys, pb.lay.n, &cols).map(|sd| {
+                let mut out = vec![0.0; pb.lay.pose.len()];
+                for ((id, _), s) in at.iter().zip(sd) {
+                    out[*id] = s;
+                }
+                out
+            })
+        }
+        None => None,
+    };
+    let coefficients = coefficients.sigma.map(|_| {
+        st.coef
+            .iter()
+            .map(|d| [model.params.c_d + d[0], model.params.lift_scale + d[1]])
+            .collect()
+    });
     Ok(Adjusted {
-        flights: fl,
-        cameras: cur,
-        clocks: clk.shift,
+        flights: st.flights,
+        cameras: st.cams,
+        clocks: st.clocks.shift,
+        clock_sigma,
+        coefficients,
         cost_before,
         cost,
         iterations,
-        unknowns: lay.n,
+        unknowns: pb.lay.n,
         nonzeros,
     })
 }

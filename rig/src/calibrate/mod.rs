@@ -173,6 +173,14 @@ pub struct BundleReport {
     pub moved_m: f64,
     /// It made the typical camera worse and was undone.
     pub undone: bool,
+    /// The flights' own drag coefficients and lift scales it found:
+    /// smallest, median and largest of each.
+    pub drag_coefficient: [f64; 3],
+    pub lift_scale: [f64; 3],
+    /// With `--time-offsets`: each refined camera's clock's std at the
+    /// solution (ms; from the adjustment's Gauss-Newton covariance, against
+    /// the reference camera).
+    pub clock_std_ms: BTreeMap<String, f64>,
 }
 
 /// The rig's horizontal position and heading, taken from the recorded
@@ -228,6 +236,17 @@ pub struct Report {
 /// measured; moving calibration to the friction-limited bounce is a
 /// measured change of its own.
 const CALIBRATION_BOUNCE: crate::ball::BounceKind = crate::ball::BounceKind::Grip;
+
+/// Smallest, median and largest of the flights' coefficient `k` (NaN
+/// where they were not adjusted).
+fn spread(c: &Option<Vec<[f64; 2]>>, k: usize) -> [f64; 3] {
+    let mut v: Vec<f64> = c.iter().flatten().map(|c| c[k]).collect();
+    v.sort_by(f64::total_cmp);
+    match (v.first(), v.last()) {
+        (Some(&lo), Some(&hi)) => [lo, v[v.len() / 2], hi],
+        _ => [f64::NAN; 3],
+    }
+}
 
 /// Each flight's states and spins, smoothed in batch with the session's
 /// cameras.
@@ -670,6 +689,43 @@ impl Work {
         Ok(())
     }
 
+    /// The clocks as the joint adjustment takes them with
+    /// `--time-offsets` (none without): around the offsets as they stand,
+    /// the reference camera's held.
+    fn bundle_clocks(inp: &Input, n: usize) -> bundle::Clocks {
+        if !inp.opts.time_offsets {
+            return bundle::Clocks::default();
+        }
+        bundle::Clocks::adjusted(
+            (0..n)
+                .map(|id| {
+                    if id == inp.reference as usize {
+                        0.0
+                    } else {
+                        plan::BUNDLE_CLOCK_PRIOR_S
+                    }
+                })
+                .collect(),
+        )
+    }
+
+    /// With `--time-offsets`, each flight's own drag coefficient and lift
+    /// scale under the built-in ball's sigmas (held without): the flights'
+    /// drag differs from the model's (0.55) by a few hundredths from ball
+    /// to ball, and where it is held the clocks take up the difference (a
+    /// ball that drags less runs ahead of the model, as a clock running
+    /// late would show it). Without clocks they are held (the real
+    /// recording's calibration in docs/field.md is that adjustment's).
+    fn coefficients(inp: &Input) -> bundle::Coefficients {
+        let ball = crate::ball::Ball::built_in();
+        bundle::Coefficients {
+            sigma: inp
+                .opts
+                .time_offsets
+                .then_some([ball.drag_coefficient.sigma, ball.lift_scale.sigma]),
+        }
+    }
+
     /// The typical camera's leave-one-out median (px): the median over the
     /// cameras of theirs, in this world.
     fn typical(&self, inp: &Input) -> f64 {
@@ -754,29 +810,16 @@ impl Work {
             center_m: inp.opts.priors.center_m,
         };
         let (now, anchors) = (by_id(&self.cams), by_id(&self.anchors));
-        // With `--time-offsets`, the clocks too, around the rounds' search,
-        // the reference camera's held.
-        let clocks = if inp.opts.time_offsets {
-            bundle::Clocks::adjusted(
-                (0..now.len())
-                    .map(|id| {
-                        if id == inp.reference as usize {
-                            0.0
-                        } else {
-                            plan::BUNDLE_CLOCK_PRIOR_S
-                        }
-                    })
-                    .collect(),
-            )
-        } else {
-            bundle::Clocks::default()
-        };
+        // With `--time-offsets`, the clocks too, around the rounds' search.
+        let clocks = Self::bundle_clocks(inp, now.len());
+        let coefficients = Self::coefficients(inp);
         let clock = crate::replay::machine_clock();
         let t0 = clock.now();
         let adj = bundle::adjust(
             &fl,
             &now,
             &clocks,
+            coefficients,
             &[(&now, finish), (&anchors, asked)],
             &model,
             &BatchConfig::default(),
@@ -828,6 +871,18 @@ impl Work {
             moved_deg,
             moved_m,
             undone,
+            clock_std_ms: self
+                .cams
+                .iter()
+                .zip(&self.refined)
+                .filter(|(c, &r)| r && c.id != inp.reference)
+                .filter_map(|(c, _)| {
+                    let s = adj.clock_sigma.as_ref()?.get(c.id as usize)?;
+                    Some((format!("camera_{}", c.id), s * 1e3))
+                })
+                .collect(),
+            drag_coefficient: spread(&adj.coefficients, 0),
+            lift_scale: spread(&adj.coefficients, 1),
         })
     }
 

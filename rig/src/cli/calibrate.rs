@@ -182,6 +182,25 @@ fn print_report(r: &Report, args: &Args) {
             b.typical_before_px, b.typical_after_px, b.moved_deg, b.moved_m * 1e3,
             if b.undone { " (undone: it made the typical camera worse)" } else { "" }
         );
+        if b.drag_coefficient[1].is_finite() {
+            println!(
+                "  the flights' own drag coefficients {:.3} / {:.3} / {:.3} and lift scales {:.2} / {:.2} / {:.2} (smallest / median / largest)",
+                b.drag_coefficient[0], b.drag_coefficient[1], b.drag_coefficient[2],
+                b.lift_scale[0], b.lift_scale[1], b.lift_scale[2]
+            );
+        }
+        if !b.clock_std_ms.is_empty() {
+            let sd: Vec<String> = b
+                .clock_std_ms
+                .iter()
+                .map(|(n, s)| format!("{n} {s:.3}"))
+                .collect();
+            println!(
+                "  the clocks' std against {} (ms; the adjustment's covariance): {}",
+                r.clock_reference.as_deref().unwrap_or("the reference camera"),
+                sd.join(", ")
+            );
+        }
     }
     if let Some(g) = &r.gauge {
         println!(
