@@ -381,7 +381,8 @@ pub fn motion_terms(n0: &Node, n1: &Node, w: &Border, m: &Model) -> MotionTerms 
     let mut jk = SMatrix::<f64, 6, 2>::zeros();
     jk.fixed_view_mut::<3, 2>(0, 0)
         .copy_from(&(da * (-0.5 * dt * dt / sl)));
-    jk.fixed_view_mut::<3, 2>(3, 0).copy_from(&(da * (-dt / sv)));
+    jk.fixed_view_mut::<3, 2>(3, 0)
+        .copy_from(&(da * (-dt / sv)));
     MotionTerms {
         r: f.r,
         ja: f.ja,
@@ -606,7 +607,10 @@ mod tests {
                 d[k] = -h;
                 let num = (up - at(d)) / (2.0 * h);
                 let err = (t.jk.column(k) - num).amax();
-                assert!(err < 1e-5 * (1.0 + num.amax()), "segment {seg}, column {k}: {err}");
+                assert!(
+                    err < 1e-5 * (1.0 + num.amax()),
+                    "segment {seg}, column {k}: {err}"
+                );
                 assert!(num.amax() > 0.0, "segment {seg}, column {k}: no effect");
             }
             assert_eq!(t.r, motion(&n0, &n1, &w, &m).r);

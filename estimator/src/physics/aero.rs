@@ -145,7 +145,10 @@ mod tests {
                 (at(h, 0.0) - at(-h, 0.0)) / (2.0 * h),
                 (at(0.0, h) - at(0.0, -h)) / (2.0 * h),
             ]);
-            assert!((j - num).abs().max() < 1e-6 * (1.0 + num.abs().max()), "{j} {num}");
+            assert!(
+                (j - num).abs().max() < 1e-6 * (1.0 + num.abs().max()),
+                "{j} {num}"
+            );
         }
     }
 

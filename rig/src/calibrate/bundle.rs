@@ -325,7 +325,8 @@ fn clock_terms(n: &Node, cam: &Camera, m: &Model, shift: f64) -> Option<ClockTer
 /// Linearises everything at `st`; None where a state is behind its
 /// camera.
 fn assemble(st: &State, pb: &Problem) -> Option<System> {
-    let (flights, cams, clocks, lay, model) = (&st.flights, &st.cams, &st.clocks, &pb.lay, pb.model);
+    let (flights, cams, clocks, lay, model) =
+        (&st.flights, &st.cams, &st.clocks, &pb.lay, pb.model);
     let mut sys = System::new(lay.n);
     let mut ar = Arrow::with_capacity(flights.iter().map(|f| f.nodes.len()).max()?);
     for (k, f) in flights.iter().enumerate() {
@@ -483,7 +484,11 @@ fn cost(st: &State, pb: &Problem) -> Option<f64> {
 
 /// H with `lambda` Marquardt damping, factored; None where it is not
 /// positive definite.
-fn factor(sys: &System, lambda: f64, n: usize) -> Option<faer::sparse::linalg::solvers::Llt<usize, f64>> {
+fn factor(
+    sys: &System,
+    lambda: f64,
+    n: usize,
+) -> Option<faer::sparse::linalg::solvers::Llt<usize, f64>> {
     let mut h = sys.h.clone();
     h.extend(
         sys.diag

@@ -197,7 +197,9 @@ fn print_report(r: &Report, args: &Args) {
                 .collect();
             println!(
                 "  the clocks' std against {} (ms; the adjustment's covariance): {}",
-                r.clock_reference.as_deref().unwrap_or("the reference camera"),
+                r.clock_reference
+                    .as_deref()
+                    .unwrap_or("the reference camera"),
                 sd.join(", ")
             );
         }
