@@ -571,27 +571,39 @@ pub fn build_first(ar: &mut Arrow, nodes: &[Node], w: &Border, cx: &Context) -> 
 mod tests {
     use super::*;
 
+    /// A border with a spin in every segment and a court.
+    fn motion_border() -> Border {
+        [
+            Vec3::new(-40.0, 150.0, 20.0),
+            Vec3::new(-10.0, 80.0, 5.0),
+            Vec3::new(0.0, 30.0, 2.0),
+            Vec3::new(0.95, 0.0175, 0.6),
+        ]
+    }
+
+    /// Two states 7.1 ms apart in segment `seg`, a ball at 22 m/s.
+    fn motion_pair(seg: u8) -> (Node, Node) {
+        let node = |t: f64, x: [f64; 6]| Node {
+            t,
+            cam: 0,
+            px: [0.0; 2],
+            seg,
+            x: Vec6::from_column_slice(&x),
+        };
+        (
+            node(0.2, [1.0, -8.0, 1.4, 22.0, 1.5, 2.0]),
+            node(0.2071, [1.156, -7.99, 1.41, 21.9, 1.49, 1.93]),
+        )
+    }
+
     /// The motion factor's Jacobian in (C_D, lift scale) is the central
     /// difference of its whitened residual.
     #[test]
     fn the_motion_factor_has_its_residuals_coefficients_jacobian() {
         let m = Model::default();
-        let w: Border = [
-            Vec3::new(-40.0, 150.0, 20.0),
-            Vec3::new(-10.0, 80.0, 5.0),
-            Vec3::new(0.0, 30.0, 2.0),
-            Vec3::new(0.95, 0.0175, 0.6),
-        ];
+        let w = motion_border();
         for seg in 0..3u8 {
-            let node = |t: f64, x: [f64; 6]| Node {
-                t,
-                cam: 0,
-                px: [0.0; 2],
-                seg,
-                x: Vec6::from_column_slice(&x),
-            };
-            let n0 = node(0.2, [1.0, -8.0, 1.4, 22.0, 1.5, 2.0]);
-            let n1 = node(0.2071, [1.156, -7.99, 1.41, 21.9, 1.49, 1.93]);
+            let (n0, n1) = motion_pair(seg);
             let t = motion_terms(&n0, &n1, &w, &m);
             let at = |d: [f64; 2]| {
                 let mut p = m;
@@ -622,22 +634,9 @@ mod tests {
     #[test]
     fn add_motion_matches_the_general_add() {
         let m = Model::default();
-        let w: Border = [
-            Vec3::new(-40.0, 150.0, 20.0),
-            Vec3::new(-10.0, 80.0, 5.0),
-            Vec3::new(0.0, 30.0, 2.0),
-            Vec3::new(0.95, 0.0175, 0.6),
-        ];
+        let w = motion_border();
         for seg in 0..3u8 {
-            let node = |t: f64, x: [f64; 6]| Node {
-                t,
-                cam: 0,
-                px: [0.0; 2],
-                seg,
-                x: Vec6::from_column_slice(&x),
-            };
-            let n0 = node(0.2, [1.0, -8.0, 1.4, 22.0, 1.5, 2.0]);
-            let n1 = node(0.2071, [1.156, -7.99, 1.41, 21.9, 1.49, 1.93]);
+            let (n0, n1) = motion_pair(seg);
             let (mut fast, mut general) = (Arrow::with_capacity(3), Arrow::with_capacity(3));
             fast.reset(3);
             general.reset(3);
