@@ -174,9 +174,9 @@ pub struct BundleReport {
     /// It made the typical camera worse and was undone.
     pub undone: bool,
     /// The flights' own drag coefficients and lift scales it found:
-    /// smallest, median and largest of each.
-    pub drag_coefficient: [f64; 3],
-    pub lift_scale: [f64; 3],
+    /// smallest, median and largest of each (None where held).
+    pub drag_coefficient: Option<[f64; 3]>,
+    pub lift_scale: Option<[f64; 3]>,
     /// With `--time-offsets`: each refined camera's clock's std at the
     /// solution (ms; from the adjustment's Gauss-Newton covariance, against
     /// the reference camera).
@@ -237,15 +237,12 @@ pub struct Report {
 /// measured change of its own.
 const CALIBRATION_BOUNCE: crate::ball::BounceKind = crate::ball::BounceKind::Grip;
 
-/// Smallest, median and largest of the flights' coefficient `k` (NaN
+/// Smallest, median and largest of the flights' coefficient `k` (None
 /// where they were not adjusted).
-fn spread(c: &Option<Vec<[f64; 2]>>, k: usize) -> [f64; 3] {
+fn spread(c: &Option<Vec<[f64; 2]>>, k: usize) -> Option<[f64; 3]> {
     let mut v: Vec<f64> = c.iter().flatten().map(|c| c[k]).collect();
     v.sort_by(f64::total_cmp);
-    match (v.first(), v.last()) {
-        (Some(&lo), Some(&hi)) => [lo, v[v.len() / 2], hi],
-        _ => [f64::NAN; 3],
-    }
+    Some([*v.first()?, v[v.len() / 2], *v.last()?])
 }
 
 /// Each flight's states and spins, smoothed in batch with the session's

@@ -182,11 +182,10 @@ fn print_report(r: &Report, args: &Args) {
             b.typical_before_px, b.typical_after_px, b.moved_deg, b.moved_m * 1e3,
             if b.undone { " (undone: it made the typical camera worse)" } else { "" }
         );
-        if b.drag_coefficient[1].is_finite() {
+        if let (Some(d), Some(l)) = (b.drag_coefficient, b.lift_scale) {
             println!(
                 "  the flights' own drag coefficients {:.3} / {:.3} / {:.3} and lift scales {:.2} / {:.2} / {:.2} (smallest / median / largest)",
-                b.drag_coefficient[0], b.drag_coefficient[1], b.drag_coefficient[2],
-                b.lift_scale[0], b.lift_scale[1], b.lift_scale[2]
+                d[0], d[1], d[2], l[0], l[1], l[2]
             );
         }
         if !b.clock_std_ms.is_empty() {
