@@ -5,6 +5,7 @@
 use rig::session::calibration::{camera_info_of, transform_of};
 use rig::session::msgdef::full_definition;
 use rig::session::msgs::*;
+use rig::session::Payload;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -412,6 +413,46 @@ fn simulate_is_deterministic_and_seed_sensitive() {
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     assert_ne!(std::fs::read(&a).unwrap(), std::fs::read(&c).unwrap());
     assert!(!PathBuf::from(format!("{}.partial", a.display())).exists());
+}
+
+/// `--detection-seed` draws what the cameras saw again and nothing else:
+/// the shots, the truth and the calibration are the seed's, the
+/// detections are not.
+#[test]
+fn a_detection_seed_sees_the_same_shots_again() {
+    let (a, b) = (tmp("seen-once.mcap"), tmp("seen-again.mcap"));
+    for (p, extra) in [(&a, None), (&b, Some("9"))] {
+        let mut args = vec!["simulate", "--shots", "2", "--seed", "7"];
+        if let Some(d) = extra {
+            args.extend(["--detection-seed", d]);
+        }
+        args.extend(["--out", p.to_str().unwrap()]);
+        assert!(ballrig(&args).status.success());
+    }
+    let split = |p: &Path| {
+        let mut r = rig::session::SessionReader::open(p).unwrap();
+        let (mut seen, mut rest) = (Vec::new(), Vec::new());
+        while let Some(rec) = r.next() {
+            match rec.payload {
+                Payload::Detection { .. } => seen.push(rec),
+                _ => rest.push(rec),
+            }
+        }
+        (seen, rest, r.metadata.clone())
+    };
+    let (seen_a, rest_a, meta_a) = split(&a);
+    let (seen_b, rest_b, meta_b) = split(&b);
+    assert!(rest_a
+        .iter()
+        .any(|r| matches!(r.payload, Payload::TruthBall(_))));
+    assert_eq!(
+        rest_a, rest_b,
+        "the shots, truth and calibration are the seed's"
+    );
+    assert!(seen_a.len() > 100 && seen_b.len() > 100);
+    assert_ne!(seen_a, seen_b, "the detections are drawn again");
+    assert_eq!(meta_b.get("detection_seed").map(String::as_str), Some("9"));
+    assert_eq!(meta_a.get("detection_seed"), None);
 }
 
 /// Every input the fuzzers found a crash with (fuzz/regressions/, named

@@ -43,6 +43,7 @@ fn main() -> anyhow::Result<()> {
     let opts = SimOptions {
         shots: get("shots")?.parse()?,
         seed: get("seed")?.parse()?,
+        detection_seed: meta.get("detection_seed").map(|d| d.parse()).transpose()?,
         profile: <Profile as clap::ValueEnum>::from_str(get("profile")?, true)
             .map_err(anyhow::Error::msg)?,
         players,

@@ -12,6 +12,11 @@ pub struct Args {
     /// Random seed: the same seed and options give the same bytes.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Seed of what the cameras saw alone (frame timing, clock offsets,
+    /// pixel noise, dropout, false positives): the same shots and rig seen
+    /// again [default: the seed].
+    #[arg(long)]
+    pub detection_seed: Option<u64>,
     /// Output session (MCAP).
     #[arg(long)]
     pub out: PathBuf,
@@ -66,6 +71,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     let mut opts = SimOptions {
         shots: args.shots,
         seed: args.seed,
+        detection_seed: args.detection_seed,
         profile: args.profile,
         players: args.players as usize,
         pose_rate_hz: args.pose_rate,

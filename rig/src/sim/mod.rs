@@ -32,6 +32,12 @@ pub const EPOCH_NS: i64 = 1_767_225_600_000_000_000;
 pub struct SimOptions {
     pub shots: u32,
     pub seed: u64,
+    /// Seed of the cameras' own draws alone (frame timing, clock offset,
+    /// pixel noise, dropout, false positives); None: `seed`. Another value
+    /// sees the same shots with the same rig again, as another recording
+    /// of them would, so an estimate's spread over such draws is its
+    /// noise's.
+    pub detection_seed: Option<u64>,
     pub profile: Profile,
     pub players: usize,
     pub rig: RigOptionsSer,
@@ -53,6 +59,7 @@ impl Default for SimOptions {
         Self {
             shots: 20,
             seed: 1,
+            detection_seed: None,
             profile: Profile::Competitive,
             players: 2,
             rig: RigOptionsSer {
@@ -263,7 +270,10 @@ pub fn simulate(opts: &SimOptions, out: &Path) -> anyhow::Result<SimReport> {
     let mut streams: Vec<CameraStream> = cams
         .iter()
         .enumerate()
-        .map(|(i, c)| CameraStream::new(*c, opts.stream, rng(opts.seed, 100 + i as u64)))
+        .map(|(i, c)| {
+            let seed = opts.detection_seed.unwrap_or(opts.seed);
+            CameraStream::new(*c, opts.stream, rng(seed, 100 + i as u64))
+        })
         .collect();
     let mut plan = ShotPlan::new(opts.seed);
     let mut pose_rng = rng(opts.seed, 3);
@@ -340,6 +350,9 @@ fn metadata(
     let mut meta = BTreeMap::new();
     meta.insert("source".into(), "simulator".into());
     meta.insert("seed".into(), opts.seed.to_string());
+    if let Some(d) = opts.detection_seed {
+        meta.insert("detection_seed".into(), d.to_string());
+    }
     meta.insert("profile".into(), opts.profile.name().into());
     meta.insert("shots".into(), opts.shots.to_string());
     meta.insert("cameras".into(), opts.rig.cameras.to_string());
