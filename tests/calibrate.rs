@@ -711,6 +711,30 @@ fn clock_offsets_of_two_milliseconds_are_found_with_the_poses() {
     let drag = rep["bundle"]["drag_coefficient"][1].as_f64().unwrap();
     println!("the flights' median drag coefficient {drag:.3}");
     assert!((drag - 0.51).abs() < 0.02, "median C_D {drag}");
+    // The errors against the adjustment's own covariance: a bias (model
+    // error the covariance does not know of) shows as a large chi^2.
+    let cov = &rep["bundle"]["clock_covariance_ms2"];
+    let names: Vec<&str> = (cov["cameras"].as_array().unwrap().iter())
+        .map(|c| c.as_str().unwrap())
+        .collect();
+    let m = nalgebra::DMatrix::from_fn(names.len(), names.len(), |i, j| {
+        cov["ms2"][i][j].as_f64().unwrap()
+    });
+    let err = nalgebra::DVector::from_fn(names.len(), |i, _| {
+        let c = checks.iter().find(|c| c.0 == names[i]).unwrap();
+        c.1 - c.2
+    });
+    for (i, n) in names.iter().enumerate() {
+        let s = sd[n].as_f64().unwrap();
+        assert!((m[(i, i)].sqrt() - s).abs() < 1e-9 * s.max(1.0), "{n}");
+    }
+    let chi2 = err.dot(&(m.clone().cholesky().expect("a covariance").solve(&err)));
+    println!(
+        "the errors' chi^2 under that covariance: {chi2:.1} on {} degrees of freedom",
+        names.len()
+    );
+    // chi^2 with 5 degrees of freedom exceeds 20.5 once in a thousand.
+    assert!(names.len() == 5 && chi2 < 20.5, "chi^2 {chi2}");
     for (name, got, w, loo, t) in checks {
         assert!((got - w).abs() < 0.35, "{name}: {got} ms, truth {w} ms");
         if name != reference {

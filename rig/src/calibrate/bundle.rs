@@ -152,9 +152,9 @@ pub struct Adjusted {
     pub cameras: Vec<Option<Camera>>,
     /// Each camera's clock shift (s, by id) where clocks were adjusted.
     pub clocks: Option<Vec<f64>>,
-    /// Each camera's clock's marginal std at the solution (s, by id; 0
-    /// where the camera has no clock unknown), where clocks were adjusted.
-    pub clock_sigma: Option<Vec<f64>>,
+    /// The clocks' covariance at the solution (s^2, by id both ways; 0
+    /// where a camera has no clock unknown), where clocks were adjusted.
+    pub clock_covariance: Option<Vec<Vec<f64>>>,
     /// Each flight's (C_D, lift scale) where they were adjusted.
     pub coefficients: Option<Vec<[f64; 2]>>,
     pub cost_before: f64,
@@ -510,19 +510,19 @@ fn solve(sys: &System, lambda: f64, n: usize) -> Option<Vec<f64>> {
     x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
-/// The marginal std of unknowns `at` (diagonal of H^-1 at the solution,
-/// Gauss-Newton's: the robust kernel's weights as they stand).
-fn marginal_std(sys: &System, n: usize, at: &[usize]) -> Option<Vec<f64>> {
+/// The marginal covariance of unknowns `at` (their block of H^-1 at the
+/// solution, Gauss-Newton's: the robust kernel's weights as they stand);
+/// None where it is not finite or a variance is negative.
+fn marginal_covariance(sys: &System, n: usize, at: &[usize]) -> Option<Vec<Vec<f64>>> {
     let llt = factor(sys, 0.0, n)?;
     let mut x = faer::Mat::<f64>::from_fn(n, at.len(), |i, j| f64::from(u8::from(i == at[j])));
     llt.solve_in_place(x.as_mut());
-    at.iter()
-        .enumerate()
-        .map(|(j, &i)| {
-            let v = x[(i, j)];
-            (v.is_finite() && v >= 0.0).then(|| v.sqrt())
-        })
-        .collect()
+    let m: Vec<Vec<f64>> = at
+        .iter()
+        .map(|&i| (0..at.len()).map(|j| x[(i, j)]).collect())
+        .collect();
+    let fine = m.iter().flatten().all(|v| v.is_finite()) && (0..at.len()).all(|k| m[k][k] >= 0.0);
+    fine.then_some(m)
 }
 
 fn step(st: &State, lay: &Layout, dx: &[f64]) -> State {
@@ -635,17 +635,20 @@ pub fn adjust(
             Step::Rejected { give_up: false } => {}
         }
     }
-    let clock_sigma = match &st.clocks.shift {
+    let clock_covariance = match &st.clocks.shift {
         Some(_) => {
             let at: Vec<(usize, usize)> = (pb.lay.pose.iter().enumerate())
                 .filter_map(|(id, po)| po.map(|po| (id, po + 6)))
                 .collect();
             let sys = assemble(&st, &pb).ok_or(BundleError::BehindCamera)?;
             let cols: Vec<usize> = at.iter().map(|a| a.1).collect();
-            marginal_std(&sys, pb.lay.n, &cols).map(|sd| {
-                let mut out = vec![0.0; pb.lay.pose.len()];
-                for ((id, _), s) in at.iter().zip(sd) {
-                    out[*id] = s;
+            marginal_covariance(&sys, pb.lay.n, &cols).map(|m| {
+                let n = pb.lay.pose.len();
+                let mut out = vec![vec![0.0; n]; n];
+                for (j, (a, _)) in at.iter().enumerate() {
+                    for (k, (b, _)) in at.iter().enumerate() {
+                        out[*a][*b] = m[j][k];
+                    }
                 }
                 out
             })
@@ -662,7 +665,7 @@ pub fn adjust(
         flights: st.flights,
         cameras: st.cams,
         clocks: st.clocks.shift,
-        clock_sigma,
+        clock_covariance,
         coefficients,
         cost_before,
         cost,

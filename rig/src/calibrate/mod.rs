@@ -181,6 +181,18 @@ pub struct BundleReport {
     /// solution (ms; from the adjustment's Gauss-Newton covariance, against
     /// the reference camera).
     pub clock_std_ms: BTreeMap<String, f64>,
+    /// With `--time-offsets`: the same cameras' clocks' covariance (ms^2),
+    /// for what their std alone does not say (two cameras' difference, a
+    /// whole wall's offset); None without.
+    pub clock_covariance_ms2: Option<ClockCovariance>,
+}
+
+/// A covariance of some cameras' clocks (ms^2), rows and columns in the
+/// order of `cameras`.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ClockCovariance {
+    pub cameras: Vec<String>,
+    pub ms2: Vec<Vec<f64>>,
 }
 
 /// The rig's horizontal position and heading, taken from the recorded
@@ -846,14 +858,18 @@ impl Work {
         let (moved_deg, moved_m) = plan::moved(&before.cams, &self.cams);
         self.retrack(inp)?;
         let typical_after_px = self.typical(inp);
-        // Worse, or nothing measured.
-        let undone = !matches!(
-            typical_after_px.partial_cmp(&typical_before_px),
-            Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
-        );
+        let undone = plan::bundle_undone(typical_before_px, typical_after_px);
         if undone {
             *self = before;
         }
+        // The refined cameras' clocks but the reference's, by id.
+        let clocked: Vec<usize> = (self.cams.iter().zip(&self.refined))
+            .filter(|(c, &r)| r && c.id != inp.reference)
+            .map(|(c, _)| c.id as usize)
+            .collect();
+        let cov = |a: usize, b: usize| -> Option<f64> {
+            Some(adj.clock_covariance.as_ref()?.get(a)?.get(b)? * 1e6)
+        };
         Ok(BundleReport {
             flights: fl.len(),
             states: fl.iter().map(|f| f.nodes.len()).sum(),
@@ -868,16 +884,21 @@ impl Work {
             moved_deg,
             moved_m,
             undone,
-            clock_std_ms: self
-                .cams
+            clock_std_ms: clocked
                 .iter()
-                .zip(&self.refined)
-                .filter(|(c, &r)| r && c.id != inp.reference)
-                .filter_map(|(c, _)| {
-                    let s = adj.clock_sigma.as_ref()?.get(c.id as usize)?;
-                    Some((format!("camera_{}", c.id), s * 1e3))
-                })
+                .filter_map(|&id| Some((format!("camera_{id}"), cov(id, id)?.sqrt())))
                 .collect(),
+            clock_covariance_ms2: (adj.clock_covariance.is_some())
+                .then(|| {
+                    (clocked.iter())
+                        .map(|&a| clocked.iter().map(|&b| cov(a, b)).collect())
+                        .collect::<Option<Vec<Vec<f64>>>>()
+                })
+                .flatten()
+                .map(|ms2| ClockCovariance {
+                    cameras: clocked.iter().map(|id| format!("camera_{id}")).collect(),
+                    ms2,
+                }),
             drag_coefficient: spread(&adj.coefficients, 0),
             lift_scale: spread(&adj.coefficients, 1),
         })

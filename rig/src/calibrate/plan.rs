@@ -137,6 +137,26 @@ pub fn moved(a: &[Camera], b: &[Camera]) -> (f64, f64) {
 pub const BUNDLE_PRIOR_DEG: f64 = 0.2;
 pub const BUNDLE_PRIOR_M: f64 = 0.02;
 
+/// The joint adjustment is undone where it made the typical camera worse
+/// by more than this fraction: a change the rounds would call converged
+/// (`CONVERGED_REL`) says nothing about the poses, and the adjustment is
+/// the one estimate of everything at once. Undone at any loss, it was
+/// undone for 0.001-0.002 px on sessions where it had found the clocks and
+/// the rounds had not (training seed 9: 1.82 ms kept, 2.17 undone; the
+/// default fixture's shots seen again, detection seed 17: 0.20 ms kept,
+/// 0.91 undone); the real recording's adjustment with the rounds' weak
+/// priors, 10 % worse, is still undone.
+pub const BUNDLE_WORSE_REL: f64 = CONVERGED_REL;
+
+/// Whether the joint adjustment is undone: it made the typical camera worse
+/// by more than `BUNDLE_WORSE_REL` of what it was, or left nothing measured.
+pub fn bundle_undone(before_px: f64, after_px: f64) -> bool {
+    !matches!(
+        after_px.partial_cmp(&(before_px * (1.0 + BUNDLE_WORSE_REL))),
+        Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+    )
+}
+
 /// At most this many passes.
 pub const MAX_PASSES: usize = 3;
 
@@ -183,5 +203,17 @@ mod tests {
         assert!(reconcile(Reconcile::Always, &one_off).0);
         assert!(!reconcile(Reconcile::Never, &real).0);
         assert!(!reconcile(Reconcile::Auto, &of(&[None, None])).0);
+    }
+
+    #[test]
+    fn the_adjustment_is_undone_only_for_a_loss_the_rounds_would_see() {
+        // Seed 9's (1.287 -> 1.289 px) is kept; the real recording's with
+        // the rounds' weak priors (1.155 -> 1.267) is not.
+        assert!(!bundle_undone(1.287, 1.289));
+        assert!(!bundle_undone(1.155, 1.104));
+        assert!(bundle_undone(1.155, 1.267));
+        assert!(bundle_undone(1.0, 1.0 + 2.0 * BUNDLE_WORSE_REL));
+        assert!(bundle_undone(1.0, f64::NAN));
+        assert!(!bundle_undone(f64::INFINITY, 1.3));
     }
 }
