@@ -660,22 +660,26 @@ fn a_camera_with_too_few_views_is_named_and_left_as_recorded() {
 /// The default fixture with camera 2's clock 2 ms ahead and camera 4's 2
 /// ms behind: `--time-offsets` (the clocks settled with the poses held,
 /// then the rounds, then the joint adjustment with a clock per camera and
-/// each flight's own drag and lift) finds both, measured against the
-/// reference camera's (a common offset is not observable), and every
+/// each flight's own drag and lift, run again weighing the detections by
+/// the noise the first run's residuals show) finds both, measured against
+/// the reference camera's (a common offset is not observable), and every
 /// camera's leave-one-out is no worse than with the true calibration.
 ///
-/// Not to the 0.2 ms: measured, the offsets are 0.02-0.25 ms from
-/// the truth (the simulator's own, 0.2 ms std, plus the 2 ms), each with a
-/// std of about 0.12 ms by the adjustment's own covariance; the poses
-/// within 1.3 cm and 0.04 deg of it. What is left is model error the
-/// model family cannot express (docs/field.md). Bounds: offsets within
-/// 0.35 ms (measured 0.25 plus 0.1), poses the 0.1 deg and 3 cm,
-/// leave-one-out no more than 0.1 px above the true calibration's
-/// (measured 0.05-0.27 px below it: the true calibration is scored without
-/// the simulator's clock offsets, which the refined one has); the flights'
-/// median drag coefficient within 0.02 of the simulator's mean, 0.51 (it
-/// draws each shot's from N(0.51, 0.025); the model starts from 0.55;
-/// measured 0.519).
+/// Measured: the offsets 0.05-0.18 ms from the truth (the simulator's own,
+/// 0.2 ms std, plus the 2 ms), each with a std of 0.08 ms by the
+/// adjustment's own covariance, and their chi^2 under it 8.8 on 5 degrees
+/// of freedom; the poses within 1.3 cm and 0.05 deg of it; the detections'
+/// noise by the residuals 0.99 px (the simulator's is 1). Bounds: offsets
+/// the 0.2 ms (measured 0.184: these are this fixture's noise, and
+/// on a third of other draws of what its cameras saw the largest is more,
+/// docs/field.md); the chi^2 below 20.5 (exceeded once in a thousand by
+/// noise alone), poses the 0.1 deg and 3 cm, leave-one-out no more
+/// than 0.1 px above the true calibration's (measured 0.05-0.27 px below
+/// it: the true calibration is scored without the simulator's clock
+/// offsets, which the refined one has); the flights' median drag
+/// coefficient within 0.02 of the simulator's mean, 0.51 (it draws each
+/// shot's from N(0.51, 0.025); the model starts from 0.55; measured
+/// 0.521); the measured noise within 0.05 px of the simulator's 1 px.
 #[test]
 fn clock_offsets_of_two_milliseconds_are_found_with_the_poses() {
     let truth = simulated_clock_offsets_ms();
@@ -708,6 +712,11 @@ fn clock_offsets_of_two_milliseconds_are_found_with_the_poses() {
     }
     let sd = &rep["bundle"]["clock_std_ms"];
     println!("the clocks' std by the adjustment's covariance (ms): {sd}");
+    let noise = rep["bundle"]["pixel_noise_px"].as_f64().unwrap();
+    assert!(
+        (noise - 1.0).abs() < 0.05,
+        "the detections' noise {noise} px"
+    );
     let drag = rep["bundle"]["drag_coefficient"][1].as_f64().unwrap();
     println!("the flights' median drag coefficient {drag:.3}");
     assert!((drag - 0.51).abs() < 0.02, "median C_D {drag}");
@@ -736,7 +745,7 @@ fn clock_offsets_of_two_milliseconds_are_found_with_the_poses() {
     // chi^2 with 5 degrees of freedom exceeds 20.5 once in a thousand.
     assert!(names.len() == 5 && chi2 < 20.5, "chi^2 {chi2}");
     for (name, got, w, loo, t) in checks {
-        assert!((got - w).abs() < 0.35, "{name}: {got} ms, truth {w} ms");
+        assert!((got - w).abs() < 0.2, "{name}: {got} ms, truth {w} ms");
         if name != reference {
             let s = sd[name.as_str()].as_f64().unwrap();
             assert!(s > 0.0 && s < 1.0, "{name}: clock std {s} ms");

@@ -525,6 +525,31 @@ fn marginal_covariance(sys: &System, n: usize, at: &[usize]) -> Option<Vec<Vec<f
     fine.then_some(m)
 }
 
+/// The detections' pixel noise as the adjustment's residuals show it: a
+/// robust std (1.4826 times the median absolute residual, u and v pooled,
+/// so that false detections and the kernel's outliers do not inflate it)
+/// of every state's projection into its camera; None without any.
+pub fn pixel_noise(adj: &Adjusted) -> Option<f64> {
+    let mut abs: Vec<f64> = Vec::new();
+    for n in adj.flights.iter().flat_map(|f| &f.nodes) {
+        let Some(Some(cam)) = adj.cameras.get(n.cam as usize) else {
+            continue;
+        };
+        let shift =
+            (adj.clocks.as_ref()).map_or(0.0, |s| s.get(n.cam as usize).copied().unwrap_or(0.0));
+        if let Some((r, _)) = projection::residual(cam, &(n.l() - n.v() * shift), &n.px) {
+            abs.extend([r[0].abs(), r[1].abs()]);
+        }
+    }
+    abs.retain(|a| a.is_finite());
+    if abs.is_empty() {
+        return None;
+    }
+    let mid = abs.len() / 2;
+    let (_, median, _) = abs.select_nth_unstable_by(mid, f64::total_cmp);
+    Some(1.4826 * *median)
+}
+
 fn step(st: &State, lay: &Layout, dx: &[f64]) -> State {
     let mut coef = st.coef.clone();
     let flights = st

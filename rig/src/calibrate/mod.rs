@@ -29,7 +29,7 @@ use ballrig_estimator::camera::{by_id, Camera};
 use ballrig_estimator::fg::batch::{self, BatchConfig};
 use ballrig_estimator::fg::init::Ballistic;
 use ballrig_estimator::fg::poses::PosePriors;
-use ballrig_estimator::fg::system::Node;
+use ballrig_estimator::fg::system::{Model, Node};
 use ballrig_estimator::physics::{acceleration, BallParams, Vec3};
 use ballrig_timing::time::{ns, SessionTime};
 use geometry::{fit_arc_cov, fit_ballistic, ray, Arc, Ray, Weighed};
@@ -160,8 +160,8 @@ pub struct BundleReport {
     /// Stored entries of the normal matrix's lower triangle.
     pub nonzeros: usize,
     pub iterations: usize,
-    /// The adjustment alone (not the smoothing before it nor the
-    /// re-tracking after it), s.
+    /// The adjustment alone (both runs where it measures the detections'
+    /// noise; not the smoothing before it nor the re-tracking after it), s.
     pub seconds: f64,
     pub cost_before: f64,
     pub cost_after: f64,
@@ -173,6 +173,12 @@ pub struct BundleReport {
     pub moved_m: f64,
     /// It made the typical camera worse and was undone.
     pub undone: bool,
+    /// With `--time-offsets`: the detections' pixel noise as a first
+    /// adjustment's residuals show it (a robust std, px); the adjustment
+    /// reported here weighed them by it. None without.
+    pub pixel_noise_px: Option<f64>,
+    /// The pixel noise the adjustment weighed the projections by (px).
+    pub pixel_sigma_px: f64,
     /// The flights' own drag coefficients and lift scales it found:
     /// smallest, median and largest of each (None where held).
     pub drag_coefficient: Option<[f64; 3]>,
@@ -824,15 +830,34 @@ impl Work {
         let coefficients = Self::coefficients(inp);
         let clock = crate::replay::machine_clock();
         let t0 = clock.now();
-        let adj = bundle::adjust(
-            &fl,
-            &now,
-            &clocks,
-            coefficients,
-            &[(&now, finish), (&anchors, asked)],
-            &model,
-            &BatchConfig::default(),
-        )?;
+        let run = |model: &Model| {
+            bundle::adjust(
+                &fl,
+                &now,
+                &clocks,
+                coefficients,
+                &[(&now, finish), (&anchors, asked)],
+                model,
+                &BatchConfig::default(),
+            )
+        };
+        let mut adj = run(&model)?;
+        // With clocks, the detections weighed by their own noise: a clock
+        // is found by how the detections fall between the flight's states,
+        // and a noise assumed larger than it is gives the flights' process
+        // noise and the priors more say than they have.
+        let pixel_noise_px = inp
+            .opts
+            .time_offsets
+            .then(|| bundle::pixel_noise(&adj))
+            .flatten()
+            .map(|s| s.max(plan::MIN_PIXEL_NOISE_PX));
+        if let Some(s) = pixel_noise_px {
+            adj = run(&Model {
+                pixel_sigma: s,
+                ..model
+            })?;
+        }
         let seconds = ballrig_timing::time::secs(clock.now() - t0);
         let before = self.clone();
         // A camera the rounds never refined stays as recorded.
@@ -899,6 +924,8 @@ impl Work {
                     cameras: clocked.iter().map(|id| format!("camera_{id}")).collect(),
                     ms2,
                 }),
+            pixel_noise_px,
+            pixel_sigma_px: pixel_noise_px.unwrap_or(model.pixel_sigma),
             drag_coefficient: spread(&adj.coefficients, 0),
             lift_scale: spread(&adj.coefficients, 1),
         })

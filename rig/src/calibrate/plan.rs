@@ -157,6 +157,12 @@ pub fn bundle_undone(before_px: f64, after_px: f64) -> bool {
     )
 }
 
+/// The least pixel noise the joint adjustment weighs detections by when it
+/// measures theirs (px): a floor for sessions without noise (synthetic
+/// ones), where the measured std would make every projection's weight
+/// unbounded; detections are not better than a twentieth of a pixel.
+pub const MIN_PIXEL_NOISE_PX: f64 = 0.05;
+
 /// At most this many passes.
 pub const MAX_PASSES: usize = 3;
 

@@ -182,6 +182,11 @@ fn print_report(r: &Report, args: &Args) {
             b.typical_before_px, b.typical_after_px, b.moved_deg, b.moved_m * 1e3,
             if b.undone { " (undone: it made the typical camera worse)" } else { "" }
         );
+        if let Some(s) = b.pixel_noise_px {
+            println!(
+                "  the detections' noise by the adjustment's residuals {s:.3} px (a robust std): adjusted again weighing them by it"
+            );
+        }
         if let (Some(d), Some(l)) = (b.drag_coefficient, b.lift_scale) {
             println!(
                 "  the flights' own drag coefficients {:.3} / {:.3} / {:.3} and lift scales {:.2} / {:.2} / {:.2} (smallest / median / largest)",
