@@ -268,22 +268,35 @@ fn every_camera_within(rep: &serde_json::Value, px: f64) {
     }
 }
 
+/// The miscalibrated fixture calibrated with no options (and its
+/// residuals), once for the tests that read it: its report, the input and
+/// the output.
+fn default_calibration() -> &'static (serde_json::Value, PathBuf, PathBuf) {
+    static C: std::sync::OnceLock<(serde_json::Value, PathBuf, PathBuf)> =
+        std::sync::OnceLock::new();
+    C.get_or_init(|| {
+        let bad = miscalibrated("bad.mcap");
+        let out = tmp("refined.mcap");
+        let json = tmp("report.json");
+        let rep = calibrate(
+            &bad,
+            &out,
+            &[
+                "--json",
+                json.to_str().unwrap(),
+                "--residuals",
+                tmp("residuals.csv").to_str().unwrap(),
+            ],
+        );
+        (rep, bad, out)
+    })
+}
+
 #[test]
 fn a_miscalibrated_session_is_refined_back_to_its_truth() {
     let src = default_fixture();
-    let bad = miscalibrated("bad.mcap");
-    let out = tmp("refined.mcap");
-    let json = tmp("report.json");
-    let rep = calibrate(
-        &bad,
-        &out,
-        &[
-            "--json",
-            json.to_str().unwrap(),
-            "--residuals",
-            tmp("residuals.csv").to_str().unwrap(),
-        ],
-    );
+    let (rep, bad, out) = default_calibration();
+    let (rep, bad, out) = (rep.clone(), bad.clone(), out.clone());
     every_camera_within(&rep, 2.0);
     // The residuals file holds the detections the "after" figures are of.
     let csv = std::fs::read_to_string(tmp("residuals.csv")).unwrap();
@@ -434,60 +447,41 @@ fn reconciling_against_the_other_cameras_views_also_refines_it() {
     assert!(r["rotation_change_deg"].as_f64().unwrap() > 1.5, "{r}");
 }
 
-/// `--time-offsets` and `--focal` estimate what they name (the simulator's
-/// clocks are offset by up to a few ms, its focal lengths are the truth),
-/// and `--no-level` leaves the recorded frame: the same refinement, not
-/// rotated onto the fitted court.
+/// `--focal` estimates what it names (the simulator's focal lengths are
+/// the truth), and `--no-level` leaves the recorded frame: the same
+/// refinement, not rotated onto the fitted court. (`--time-offsets` is
+/// the clock test's, below.)
 #[test]
-fn time_offsets_focal_and_no_level_do_what_they_say() {
+fn focal_and_no_level_do_what_they_say() {
     let bad = miscalibrated("bad-options.mcap");
     let json = tmp("options.json");
     let out = tmp("options.mcap");
-    let rep = calibrate(
-        &bad,
-        &out,
-        &[
-            "--time-offsets",
-            "--focal",
-            "--json",
-            json.to_str().unwrap(),
-        ],
-    );
+    let rep = calibrate(&bad, &out, &["--focal", "--json", json.to_str().unwrap()]);
     every_camera_within(&rep, 2.0);
     let cams = rep["cameras"].as_object().unwrap();
     let seen = |c: &&serde_json::Value| c["after"]["n"].as_u64().unwrap() > 0;
-    let offsets: Vec<f64> = cams
-        .values()
-        .filter(seen)
-        .map(|c| c["clock_offset_ms"].as_f64().unwrap())
-        .collect();
     let focal: Vec<f64> = cams
         .values()
         .filter(seen)
         .map(|c| c["focal_change_pct"].as_f64().unwrap())
         .collect();
-    println!("clock offsets {offsets:?} ms, focal changes {focal:?} %");
-    assert!(
-        offsets.iter().any(|o| *o != 0.0),
-        "no clock offset estimated"
-    );
-    assert!(offsets.iter().all(|o| o.abs() < 20.0), "{offsets:?}");
+    println!("focal changes {focal:?} %");
     assert!(focal.iter().any(|f| *f != 0.0), "no focal length estimated");
     assert!(
         focal.iter().all(|f| f.abs() < 1.0),
         "the true focal lengths stay: {focal:?}"
     );
 
-    let (json2, levelled, unlevelled) = (tmp("level.json"), tmp("level.mcap"), tmp("nolevel.mcap"));
-    let rep = calibrate(&bad, &levelled, &["--json", json2.to_str().unwrap()]);
+    let (rep, bad, levelled) = default_calibration();
+    let unlevelled = tmp("nolevel.mcap");
     let json3 = tmp("nolevel.json");
     calibrate(
-        &bad,
+        bad,
         &unlevelled,
         &["--no-level", "--json", json3.to_str().unwrap()],
     );
     let (a, b) = (
-        read_cameras(&levelled).unwrap(),
+        read_cameras(levelled).unwrap(),
         read_cameras(&unlevelled).unwrap(),
     );
     // The bounces do not resolve a tilt here (the real recording's, which

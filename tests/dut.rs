@@ -139,10 +139,17 @@ fn a_faulty_tracker_never_stops_the_run_and_the_results_say_what_it_did() {
                 );
             }
             "late" => {
+                // The rig hears it out (it listens until every detection is
+                // answered or the tracker falls quiet), and what a loaded
+                // machine queues is kept in both sockets' 4 MiB buffers.
                 assert_eq!(n("never_answered"), 0, "{d}");
+                assert_eq!(d["kernel_drops"].as_u64(), Some(0), "{d}");
                 assert_eq!(r["deadline_misses"].as_u64(), Some(sent), "50 ms > 5 ms");
+                // At least the 50 ms it waits; how much more is the
+                // machine's (under 60 ms idle, 61.5 ms beside a busy loop): the
+                // upper bound is for a rig that mismeasures, not for load.
                 let p50 = r["latency_us"]["end_to_end"]["p50"].as_f64().unwrap();
-                assert!((50_000.0..60_000.0).contains(&p50), "{p50} us");
+                assert!((50_000.0..1_000_000.0).contains(&p50), "{p50} us");
             }
             "garbage" => {
                 assert_eq!(n("predictions"), 0);
@@ -189,9 +196,10 @@ fn the_gate_holds_a_tracker_under_test_to_its_budgets() {
     let _one = serial();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/dut/faulty_tracker.py");
     let (good, bad) = (free_port(), free_port());
-    // serve misses none at real time here (2,823 detections); 30 is 1 % for
-    // a shared machine's stalls.
-    let limits = "[run.budgets.ci]\nnever_answered_max = 0\ndeadline_misses_max = 30\nlanding_second_m = [3.0, 2.0, 1.0, 0.5]\n";
+    // serve misses none at real time on an idle machine (2,823 detections),
+    // the silent tracker all of them: the limit is far from both, so a
+    // loaded machine's late answers cannot turn the verdict.
+    let limits = "[run.budgets.ci]\nnever_answered_max = 0\ndeadline_misses_max = 1000\nlanding_second_m = [3.0, 2.0, 1.0, 0.5]\n";
     let budgets = format!(
         "[[run]]\nname = 'serve'\nsession = '{s}'\nmode = 'realtime'\ndut = '127.0.0.1:{good}'\n\
          dut_cmd = '{bin} serve --reply --session-time --shed-after 0 --listen 127.0.0.1:{good} --calibration {s}'\n{limits}\

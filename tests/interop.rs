@@ -57,8 +57,10 @@ fn venv(root: &Path) -> PathBuf {
     venv
 }
 
-#[test]
-fn python_interop_checks() {
+/// Runs pytest on tests/interop with `-m MARKS`; fails on any failure and
+/// on any skip (a skipped check is not a pass: what it needs is either
+/// here, or the check is an ignored test .ci/run lists as not run).
+fn pytest(marks: &str) {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let venv = venv(&root);
     let out = Command::new(venv.join("bin/python"))
@@ -66,12 +68,17 @@ fn python_interop_checks() {
             "-m",
             "pytest",
             "-q",
+            "-rs",
+            // The slowest checks, in the log of every run.
+            "--durations=10",
             // Two workers: the MCAP layout checks replay 224 rewritten
             // files, the two cores halve that.
             "-n",
             "2",
             "-p",
             "no:cacheprovider",
+            "-m",
+            marks,
             "tests/interop",
         ])
         .current_dir(&root)
@@ -81,4 +88,71 @@ fn python_interop_checks() {
     let text = String::from_utf8_lossy(&out.stdout);
     println!("{text}{}", String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success(), "interop checks failed:\n{text}");
+    let summary = Summary::of(&text).expect("pytest printed its summary line");
+    assert!(summary.passed > 0, "no interop check ran: {summary:?}");
+    assert_eq!(
+        (summary.skipped, summary.failed, summary.errors),
+        (0, 0, 0),
+        "a skipped check is not a pass:\n{text}"
+    );
+}
+
+/// pytest's closing counts ("12 passed, 1 skipped, 3 deselected in 4.5s").
+#[derive(Debug, Default, PartialEq)]
+struct Summary {
+    passed: u64,
+    failed: u64,
+    skipped: u64,
+    errors: u64,
+}
+
+impl Summary {
+    fn of(text: &str) -> Option<Summary> {
+        let line = text
+            .lines()
+            .rev()
+            .map(|l| l.trim().trim_matches('=').trim())
+            .find(|l| l.contains(" in ") && (l.contains("passed") || l.contains("failed")))?;
+        let mut s = Summary::default();
+        let counts = line.rsplit_once(" in ")?.0;
+        for part in counts.split(", ") {
+            let (n, what) = part.trim().split_once(' ')?;
+            let n: u64 = n.parse().ok()?;
+            match what {
+                "passed" => s.passed += n,
+                "failed" => s.failed += n,
+                "skipped" | "xfailed" | "xpassed" => s.skipped += n,
+                "error" | "errors" => s.errors += n,
+                _ => {}
+            }
+        }
+        Some(s)
+    }
+}
+
+#[test]
+fn python_interop_checks() {
+    pytest("not shared");
+}
+
+#[test]
+#[ignore = "needs ../shared/data (the real recordings) beside this clone; .ci/run runs it where present"]
+fn python_interop_checks_on_the_shared_recordings() {
+    pytest("shared");
+}
+
+#[test]
+fn pytests_summary_is_read_skips_and_all() {
+    let s = Summary::of("..s.\n1 skipped\n3 passed, 1 skipped, 2 deselected in 4.51s\n").unwrap();
+    assert_eq!(
+        s,
+        Summary {
+            passed: 3,
+            skipped: 1,
+            ..Default::default()
+        }
+    );
+    let s = Summary::of("=== 1 failed, 2 passed, 1 error in 0.1s ===").unwrap();
+    assert_eq!((s.failed, s.passed, s.errors), (1, 2, 1));
+    assert_eq!(Summary::of("no tests ran in 0.01s"), None);
 }

@@ -130,6 +130,15 @@ fn damaged(k: usize, good: &Datagram) -> (Vec<u8>, &'static str) {
 
 /// Starts `ballrig serve` on an ephemeral loopback port.
 fn serve(name: &str, extra: &[&str]) -> (std::process::Child, std::net::SocketAddr, PathBuf) {
+    serve_shedding(name, "200ms", extra)
+}
+
+/// Starts `ballrig serve`, shedding what is older than `shed_after`.
+fn serve_shedding(
+    name: &str,
+    shed_after: &str,
+    extra: &[&str],
+) -> (std::process::Child, std::net::SocketAddr, PathBuf) {
     let out = std::env::temp_dir().join(format!("ballrig-load-{}-{name}.json", std::process::id()));
     let mut child = Command::new(env!("CARGO_BIN_EXE_ballrig"))
         .args(["serve", "--calibration"])
@@ -139,7 +148,7 @@ fn serve(name: &str, extra: &[&str]) -> (std::process::Child, std::net::SocketAd
             "127.0.0.1:0",
             "--session-time",
             "--shed-after",
-            "200ms",
+            shed_after,
             "--json",
         ])
         .arg(&out)
@@ -173,7 +182,12 @@ fn stop(mut child: std::process::Child, out: &PathBuf) -> serde_json::Value {
 fn serve_keeps_up_at_10x_and_loses_nothing_valid() {
     let _one = serial();
     let dets = detections();
-    let (child, addr, out) = serve("steady", &[]);
+    // Nothing is shed for a delay a loaded machine can cause (the VM's
+    // stalls reach 200 ms now and then) and the 4 MiB buffer (some 5,000
+    // datagrams, 0.6 s here) holds what queues meanwhile: what this test
+    // counts is then exact on a busy machine too. How fast the service
+    // is, is the benches' and the gate's to say.
+    let (child, addr, out) = serve_shedding("steady", "10s", &[]);
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     // 8,400 datagrams/s for 8 s, every tenth malformed.
     let rate = 8400.0;
@@ -216,15 +230,10 @@ fn serve_keeps_up_at_10x_and_loses_nothing_valid() {
     }
     // Read from /proc/net/udp: a null (not readable) fails here.
     assert_eq!(num("kernel_drops"), 0);
-    // Every valid detection reached the tracker or was shed as older than
-    // 200 ms, counted. On an idle run none is shed (measured 0 in four
-    // runs); the VM's own stalls (tens of ms, now and then over 200 ms:
-    // `machine_jitter`) shed 1,136 of 60,480 (1.9 %) in one CI run, so
-    // the bound is 2 %, and the accounting is exact either way.
-    let shed = num("shed_stale");
-    assert!(shed * 50 <= valid, "{shed} of {valid} shed");
+    // Every valid detection reached the tracker: none shed, none lost.
+    assert_eq!(num("shed_stale"), 0);
     assert_eq!(num("valid"), valid);
-    assert_eq!(r["detections"]["received"].as_u64().unwrap() + shed, valid);
+    assert_eq!(r["detections"]["received"].as_u64().unwrap(), valid);
     assert!(r["detections"]["used"].as_u64().unwrap() > valid / 2);
 }
 
@@ -292,8 +301,11 @@ fn serve_builds_tracks_and_sends_a_prediction_per_statement() {
     let dets = detections();
     let preds = UdpSocket::bind("127.0.0.1:0").unwrap();
     preds
-        .set_read_timeout(Some(Duration::from_millis(500)))
+        .set_read_timeout(Some(Duration::from_millis(100)))
         .unwrap();
+    // Sized for what queues while this test's receiver is descheduled; what
+    // still overflows is read back from the kernel.
+    rig::udp::set_recv_buffer(&preds, 4 << 20);
     let to = preds.local_addr().unwrap().to_string();
     let (child, addr, out) = serve("predictions", &["--predictions-to", &to]);
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -302,20 +314,32 @@ fn serve_builds_tracks_and_sends_a_prediction_per_statement() {
         .iter()
         .take_while(|d| d.1 - first < 6_000_000_000)
         .collect();
-    let receiver = std::thread::spawn(move || {
-        let mut got = Vec::new();
-        let mut buf = [0u8; 2048];
-        while let Ok(n) = preds.recv(&mut buf) {
-            got.push(buf[..n].to_vec());
+    // Listens until the service has exited and its socket is drained: the
+    // gaps between shots, and a loaded machine's, are not an end.
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let receiver = std::thread::spawn({
+        let done = done.clone();
+        move || {
+            let mut got = Vec::new();
+            let mut buf = [0u8; 2048];
+            loop {
+                match preds.recv(&mut buf) {
+                    Ok(n) => got.push(buf[..n].to_vec()),
+                    Err(_) if done.load(std::sync::atomic::Ordering::Relaxed) => break,
+                    Err(_) => {}
+                }
+            }
+            (got, rig::udp::kernel_drops(&preds))
         }
-        got
     });
     for (i, d) in sent.iter().enumerate() {
         sock.send_to(&datagram(i as u64, d).encode(), addr).unwrap();
         std::thread::sleep(Duration::from_micros(1190));
     }
-    let got = receiver.join().unwrap();
     let r = stop(child, &out);
+    done.store(true, std::sync::atomic::Ordering::Relaxed);
+    let (got, dropped) = receiver.join().unwrap();
+    assert_eq!(dropped, Some(0), "the receiver's buffer overflowed");
     let c = &r["counters"];
     assert_eq!(c["valid"].as_u64().unwrap(), sent.len() as u64);
     let decoded: Vec<Prediction> = got
@@ -331,7 +355,8 @@ fn serve_builds_tracks_and_sends_a_prediction_per_statement() {
         decoded.len(),
         c["predictions_sent"]
     );
-    // Loopback loses nothing: every prediction the service counts arrives.
+    // Loopback loses nothing and the kernel dropped nothing: every
+    // prediction the service counts arrives.
     assert_eq!(
         decoded.len() as u64,
         c["predictions_sent"].as_u64().unwrap()
@@ -390,7 +415,14 @@ fn serve_runs_the_baselines_with_the_receive_buffer_asked_for() {
             r["recv_buffer_bytes"].as_u64().unwrap(),
             2 * asked.min(rmem_max)
         );
-        assert_eq!(r["counters"]["valid"].as_u64().unwrap(), sent.len() as u64);
+        // Every datagram read or, where the small buffer asked for
+        // overflowed while the service was descheduled, dropped by the
+        // kernel and counted.
+        let c = &r["counters"];
+        assert_eq!(
+            c["valid"].as_u64().unwrap() + c["kernel_drops"].as_u64().unwrap(),
+            sent.len() as u64
+        );
         let used = r["detections"]["used"].as_u64().unwrap();
         assert!(
             used > sent.len() as u64 / 3,

@@ -5,7 +5,8 @@
 //! 1. **Data**: `session` (MCAP, CDR, the streaming reader and writer),
 //!    `datagram` (the wire format), `truth` (a session's shots, labels and
 //!    bounces), `ball` (ball files: the model's ball and court constants),
-//!    `sim` (sessions made up).
+//!    `sim` (sessions made up), `udp` (a socket's receive buffer and
+//!    kernel drops).
 //! 2. **Driver**: `drive` takes deliveries (detections, shot events, pose
 //!    frames) in arrival order, feeds the tracker and emits one event
 //!    stream.
@@ -35,3 +36,4 @@ pub mod session;
 pub mod sim;
 pub mod tally;
 pub mod truth;
+pub mod udp;

@@ -322,6 +322,14 @@ pub struct DutBlock {
     /// Seconds from the first detection sent to the first valid
     /// prediction; `None`: none came.
     pub first_prediction_s: Option<f64>,
+    /// Answers the kernel dropped on the rig's socket (its buffer full),
+    /// from /proc/net/udp; `None` where that could not be read.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kernel_drops: Option<u64>,
+    /// How long the rig listened after its last send: until every
+    /// detection was answered, the tracker fell quiet, or the linger ran out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub listened_s: Option<f64>,
 }
 
 /// The TCN spin prior's part of a replay.

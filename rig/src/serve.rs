@@ -15,30 +15,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-/// The kernel's drop count for a UDP socket (/proc/net/udp, matched by the
-/// socket's inode); `None` where that cannot be read.
-pub fn kernel_drops(socket: &UdpSocket) -> Option<u64> {
-    use std::os::fd::AsRawFd;
-    let link = std::fs::read_link(format!("/proc/self/fd/{}", socket.as_raw_fd())).ok()?;
-    let inode = link
-        .to_str()?
-        .strip_prefix("socket:[")?
-        .strip_suffix(']')?
-        .to_string();
-    for table in ["/proc/net/udp", "/proc/net/udp6"] {
-        let Ok(text) = std::fs::read_to_string(table) else {
-            continue;
-        };
-        for line in text.lines().skip(1) {
-            let f: Vec<&str> = line.split_whitespace().collect();
-            if f.len() >= 13 && f[9] == inode {
-                return f[12].parse().ok();
-            }
-        }
-    }
-    None
-}
-
 /// Senders the service greets at most (one per camera host; a flood of
 /// spoofed sources costs no more than this).
 const GREETED: usize = 64;

@@ -20,6 +20,9 @@ import ballrig_wire as w  # noqa: E402
 
 mode, port = sys.argv[1], int(sys.argv[2])
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+# What queues while this process is descheduled on a loaded machine is
+# kept (the kernel caps the request at net.core.rmem_max).
+s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
 s.bind(("127.0.0.1", port))
 s.settimeout(0.001)
 print("ready", flush=True)

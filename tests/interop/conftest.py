@@ -7,6 +7,22 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+SHARED = ROOT.parent / "shared"
+
+
+def pytest_configure(config):
+    # A check that needs ../shared runs only when asked for (`-m shared`,
+    # tests/interop.rs's ignored test, which .ci/run runs where ../shared
+    # is present); there, what it needs missing is a failure, never a skip.
+    config.addinivalue_line("markers", "shared: needs ../shared/data beside this clone")
+
+
+@pytest.fixture(scope="session")
+def shared_data():
+    data = SHARED / "data"
+    if not data.is_dir():
+        pytest.fail(f"{data} is not beside this clone: this check needs it")
+    return data
 
 
 @pytest.fixture(scope="session")

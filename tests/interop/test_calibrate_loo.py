@@ -106,14 +106,12 @@ def independent_loo(session, residuals_csv):
     return {c: (float(np.median(v)), float(np.quantile(v, 0.9)), len(v)) for c, v in per.items()}
 
 
-REAL = Path(__file__).resolve().parents[3] / "shared/data/mcf4ball-2023-03-13"
-
-
-def test_calibrate_without_options_on_the_real_recording_by_an_independent_check(ballrig, tmp_path):
-    if not (REAL / "detections.csv").exists():
-        pytest.skip(f"{REAL} is not beside this clone: the real recording is needed")
+@pytest.mark.shared
+def test_calibrate_without_options_on_the_real_recording_by_an_independent_check(ballrig, shared_data, tmp_path):
+    rec = shared_data / "mcf4ball-2023-03-13"
+    assert (rec / "detections.csv").exists(), f"{rec}/detections.csv is missing"
     real, cal = tmp_path / "real.mcap", tmp_path / "cal.mcap"
-    subprocess.run([ballrig, "import", "csv", str(REAL / "detections.csv"), "--calibration", str(REAL / "calibration"),
+    subprocess.run([ballrig, "import", "csv", str(rec / "detections.csv"), "--calibration", str(rec / "calibration"),
                     "--format", "mcf4ball", "--out", str(real)], check=True, capture_output=True)
     res, rep = tmp_path / "residuals.csv", tmp_path / "report.json"
     out = subprocess.run([ballrig, "calibrate", str(real), "--out", str(cal), "--residuals", str(res),

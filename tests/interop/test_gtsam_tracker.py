@@ -47,8 +47,14 @@ def test_the_gtsam_tracker_under_test_is_scored_from_outside_in_real_time(ballri
     port = free_port()
     results = tmp_path / "gtsam.json"
     cmd = f"{sys.executable} {root / 'bench/gtsam_tracker.py'} --listen 127.0.0.1:{port} --session {session}"
+    # A 10 s deadline: how late its answers come is the machine's load (a
+    # third of a core beside a busy loop answers hundreds of ms late), so
+    # at the default 5 ms what is in force, and the error, is load. At 10 s
+    # every answer counts and the error is what it answered. Its lateness
+    # is the bench's figure (docs/figures.md), not this test's.
     out = subprocess.run([ballrig, "replay", str(session), "--quiet", "--dut", f"127.0.0.1:{port}",
-                          "--dut-cmd", cmd, "--json", str(results)], capture_output=True, text=True, timeout=300)
+                          "--budget", "10s", "--dut-cmd", cmd, "--json", str(results)],
+                         capture_output=True, text=True, timeout=300)
     r = json.loads(results.read_text())
     log = results.with_suffix(".dut-stderr.log").read_text()
     assert out.returncode == 0, out.stderr + log

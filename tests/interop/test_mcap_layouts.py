@@ -1,6 +1,7 @@
 """Every layout the MCAP specification allows reads as the original does.
 
-The default fixture is rewritten by the Python `mcap` writer in every
+A short simulated session (2 shots, ~9 s: what a layout changes does not
+grow with the file) is rewritten by the Python `mcap` writer in every
 combination of chunking, index types, repeated channels and schemas,
 statistics, summary offsets and chunk compression. Each rewrite must give
 exactly the original's messages in the original's order (`info --dump`),
@@ -59,7 +60,9 @@ def rewrite(src, dst, layout, order=None):
     with open(dst, "wb") as f:
         w = Writer(
             f,
-            chunk_size=256 * 1024,
+            # Several chunks of the short session (some 0.5 MB), so the
+            # chunk index has chunks to order and to skip.
+            chunk_size=64 * 1024,
             compression=COMPRESSIONS[layout["compression"]],
             index_types=INDEXES[layout["index"]],
             repeat_channels=layout["channels"],
@@ -124,7 +127,9 @@ def expected_path(layout):
 @pytest.fixture(scope="module")
 def original(ballrig, root, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("original")
-    src = root / "fixtures" / "default.mcap"
+    src = tmp / "short.mcap"
+    subprocess.run([ballrig, "simulate", "--shots", "2", "--seed", "11", "--out", str(src)],
+                   check=True, capture_output=True)
     summary, dump = info(ballrig, src, tmp)
     return src, summary, dump, replay(ballrig, src, tmp / "results.json")
 

@@ -97,7 +97,7 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
         (None, false) => Predictions::None,
     };
     let ids: Vec<u8> = cams.iter().map(|c| c.id).collect();
-    set_recv_buffer(&socket, args.recv_buffer as usize);
+    crate::udp::set_recv_buffer(&socket, args.recv_buffer as usize);
     let mut service = Service::new(
         driver,
         clock,
@@ -116,14 +116,14 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
     let never = AtomicBool::new(false);
     let mut tally = Tally::default();
     run(&socket, &mut service, &stop, &never, |e| tally.on_event(&e))?;
-    service.counters.kernel_drops = crate::serve::kernel_drops(&socket);
+    service.counters.kernel_drops = crate::udp::kernel_drops(&socket);
     let pct =
         |l: &ballrig_timing::histogram::Latency| l.percentiles().map(crate::results::Pct::from);
     let report = serde_json::json!({
         "estimator": args.estimator.name(),
         "spin_prior": args.spin_prior.name(),
         "tcn": crate::replay::tcn_block(&tally, &opts),
-        "recv_buffer_bytes": recv_buffer(&socket),
+        "recv_buffer_bytes": crate::udp::recv_buffer(&socket),
         "counters": service.counters,
         "detections": tally.counts,
         "latency_us": { "compute": pct(&service.compute), "end_to_end": pct(&service.end_to_end) },
@@ -137,40 +137,6 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     }
     Ok(0)
-}
-
-/// SO_RCVBUF (the kernel doubles it and caps it at net.core.rmem_max).
-fn set_recv_buffer(socket: &UdpSocket, bytes: usize) {
-    use std::os::fd::AsRawFd;
-    let v = bytes.min(i32::MAX as usize) as libc::c_int;
-    // SAFETY: a valid socket fd and a c_int option value of the right size.
-    unsafe {
-        libc::setsockopt(
-            socket.as_raw_fd(),
-            libc::SOL_SOCKET,
-            libc::SO_RCVBUF,
-            &v as *const libc::c_int as *const libc::c_void,
-            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
-        );
-    }
-}
-
-/// The receive buffer the kernel granted (SO_RCVBUF read back), bytes.
-fn recv_buffer(socket: &UdpSocket) -> Option<u64> {
-    use std::os::fd::AsRawFd;
-    let mut v: libc::c_int = 0;
-    let mut len = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
-    // SAFETY: a valid socket fd, and an out value and length of the option's size.
-    let rc = unsafe {
-        libc::getsockopt(
-            socket.as_raw_fd(),
-            libc::SOL_SOCKET,
-            libc::SO_RCVBUF,
-            &mut v as *mut libc::c_int as *mut libc::c_void,
-            &mut len,
-        )
-    };
-    (rc == 0).then_some(v as u64)
 }
 
 /// Peak resident memory of this process, kB (VmHWM).

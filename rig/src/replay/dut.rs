@@ -16,11 +16,12 @@ use crate::results::{DutBlock, Mode, Results};
 use ballrig_estimator::tracker::{Estimate, Outcome};
 use ballrig_timing::histogram::Latency;
 use ballrig_timing::time::{secs, MonoTime};
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
+use std::sync::OnceLock;
 use std::time::Duration;
 
 /// The tracker under test and, optionally, how to start it.
@@ -36,7 +37,11 @@ pub struct DutOptions {
     pub ready_timeout: Duration,
     /// How long it has after SIGTERM before SIGKILL.
     pub grace: Duration,
-    /// How long the rig keeps listening after the last send.
+    /// After the last send the rig listens until every detection sent has
+    /// been answered, or nothing has arrived for `quiet`, or `linger` has
+    /// passed: a tracker that fell behind on a loaded machine is heard out,
+    /// a silent one costs `quiet`.
+    pub quiet: Duration,
     pub linger: Duration,
 }
 
@@ -48,10 +53,15 @@ impl DutOptions {
             stderr: None,
             ready_timeout: Duration::from_secs(30),
             grace: Duration::from_secs(2),
-            linger: Duration::from_millis(300),
+            quiet: Duration::from_millis(500),
+            linger: Duration::from_secs(10),
         }
     }
 }
+
+/// The rig's receive buffer for answers, bytes (the kernel caps it at
+/// net.core.rmem_max: 4 MiB here, some 5,000 answers).
+const RECV_BUFFER: usize = 4 << 20;
 
 /// What arrived on the rig's socket, when.
 enum Heard {
@@ -140,6 +150,10 @@ pub fn run(
     };
     let socket = UdpSocket::bind(any)?;
     socket.set_read_timeout(Some(Duration::from_millis(2)))?;
+    // What queues while the listener is descheduled (a flooding tracker
+    // sends twenty answers a detection) is kept, and what still overflows
+    // is read back from the kernel.
+    crate::udp::set_recv_buffer(&socket, RECV_BUFFER);
     let started = match &dut.cmd {
         Some(c) => Some(start(c, dut.stderr.as_ref(), dut.ready_timeout)?),
         None => None,
@@ -148,24 +162,54 @@ pub fn run(
     let schedule = super::schedule::Schedule::new(p.file.reader()?, p.truth.epoch_ns, opts.network);
     let setup = Setup::new(schedule, rt);
     let (timeline, cores) = (setup.timeline, setup.cores);
-    let listening = AtomicBool::new(true);
+    // The detections sent and when the last went: set once sending ends,
+    // from then on the listener decides when it has heard enough.
+    let due: OnceLock<(HashSet<u64>, MonoTime)> = OnceLock::new();
     let steal0 = ballrig_timing::pinning::steal_ms();
     let began = rt.clock.now();
     let (sent, heard) = std::thread::scope(|s| -> anyhow::Result<_> {
         let listener = s.spawn(|| {
             let mut heard = Vec::with_capacity(1 << 16);
             let mut buf = [0u8; 2048];
-            while listening.load(Ordering::Relaxed) {
+            let mut answered: HashSet<u64> = HashSet::new();
+            let mut unanswered: Option<HashSet<u64>> = None;
+            let mut last = rt.clock.now();
+            loop {
+                if let Some((sent, end)) = due.get() {
+                    let left = unanswered
+                        .get_or_insert_with(|| sent.difference(&answered).copied().collect());
+                    let now = rt.clock.now();
+                    let quiet = now - last.max(*end) >= dut.quiet.as_nanos() as i64;
+                    let stopped = rt.stop.load(Ordering::Relaxed);
+                    if left.is_empty()
+                        || quiet
+                        || now - *end >= dut.linger.as_nanos() as i64
+                        || (stopped && now - *end >= dut.quiet.as_nanos() as i64)
+                    {
+                        break;
+                    }
+                }
                 let Ok(n) = socket.recv(&mut buf) else {
                     continue;
                 };
                 let at = rt.clock.now();
+                last = at;
                 let b = &buf[..n];
                 let h = if b.get(..4) == Some(HELLO_MAGIC) {
                     Hello::decode(b).map(Heard::Hello)
                 } else {
                     Prediction::decode(b).map(Heard::Prediction)
                 };
+                if let Ok(Heard::Prediction(p)) = &h {
+                    match unanswered.as_mut() {
+                        Some(left) => {
+                            left.remove(&p.seq);
+                        }
+                        None => {
+                            answered.insert(p.seq);
+                        }
+                    }
+                }
                 heard.push((at, h.unwrap_or_else(Heard::Malformed)));
             }
             heard
@@ -179,11 +223,16 @@ pub fn run(
             &setup.done_sending,
             Some(&socket),
         );
-        std::thread::sleep(dut.linger);
-        listening.store(false, Ordering::Relaxed);
+        let seqs = match &r {
+            Ok(r) => r.sent.iter().map(|(d, _)| d.seq).collect(),
+            Err(_) => HashSet::new(),
+        };
+        due.set((seqs, rt.clock.now())).ok();
         let heard = listener.join().expect("listener thread");
         Ok((r?, heard))
     })?;
+    let listened_s = secs(rt.clock.now() - due.get().map_or(began, |d| d.1));
+    let kernel_drops = crate::udp::kernel_drops(&socket);
     let ended = started.map(|s| stop(s, dut.grace));
     let mut block = DutBlock {
         addr: dut.addr.to_string(),
@@ -195,6 +244,8 @@ pub fn run(
             .as_ref()
             .filter(|_| dut.cmd.is_some())
             .map(|p| p.display().to_string()),
+        kernel_drops,
+        listened_s: Some(listened_s),
         ..Default::default()
     };
     let scored = score(p, &sent.sent, &heard, rt.budget_ns, &mut block);
