@@ -22,6 +22,7 @@ Needs the `rosbags` and `mcap` packages (ros/requirements.txt).
 """
 import argparse
 import json
+import os
 import sys
 import tomllib
 from pathlib import Path
@@ -99,7 +100,32 @@ def calibration_of(info):
     }
 
 
+def check_output(out, inputs):
+    """Refuses an output that would overwrite an input: the same path, a
+    hard link or symlink to it, or a file inside a rosbag2 folder read."""
+    o = Path(out)
+    try:
+        ost = o.stat()
+    except FileNotFoundError:
+        ost = None
+    except OSError as e:
+        raise Refused(f"--out {out}: {e}")
+    if ost is not None and not o.is_file():
+        raise Refused(f"--out {out}: not a regular file")
+    for what, p in inputs:
+        p = Path(p)
+        try:
+            pst = p.stat()
+        except OSError:
+            continue  # the reader names it
+        if ost is not None and (ost.st_dev, ost.st_ino) == (pst.st_dev, pst.st_ino):
+            raise Refused(f"--out {out}: is the {what} {p} (the same file); nothing was written")
+        if p.is_dir() and o.resolve().is_relative_to(p.resolve()):
+            raise Refused(f"--out {out}: is inside the {what} {p}; nothing was written")
+
+
 def convert(recording, mapping_path, out):
+    check_output(out, [("recording", recording), ("mapping", mapping_path)])
     try:
         mapping = tomllib.loads(Path(mapping_path).read_text())
     except (OSError, tomllib.TOMLDecodeError) as e:
@@ -220,7 +246,10 @@ def write_session(ts, out, cams, infos, frames, events, skipped, recording):
     Time = ts.types["builtin_interfaces/msg/Time"]
     stamp = lambda ns: Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)  # noqa: E731
     first = min([e[0] for e in events] + [t for t, _ in infos.values()] + [t for t, _ in frames.values()])
-    with open(out, "wb") as f:
+    # Written beside, then moved into place: a failure part-way leaves no
+    # half session under the name asked for.
+    partial = Path(out).with_name(Path(out).name + ".partial")
+    with open(partial, "wb") as f:
         w = Writer(f, compression=CompressionType.ZSTD)
         w.start(profile="ros2", library="ballrig bag_to_session.py")
         w.add_metadata("ballrig.session", {
@@ -284,6 +313,7 @@ def write_session(ts, out, cams, infos, frames, events, skipped, recording):
                     score=np.array(sc, dtype=np.float32))
                 put("/pose/keypoints", "ballrig_msgs/msg/PoseKeypoints", sensor, t, msg)
         w.finish()
+    os.replace(partial, out)
 
 
 def main():

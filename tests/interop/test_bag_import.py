@@ -7,6 +7,7 @@ uses the same detections with nearly the same estimates. Bad mappings and
 recordings are refused naming file, topic and field (exit 2); a message
 that does not decode is counted and skipped."""
 import json
+import os
 import sqlite3
 import subprocess
 import sys
@@ -219,3 +220,42 @@ def test_bad_mappings_and_recordings_are_refused_naming_them(root, simulated):
     r = convert(root, nodef, mapping, d / "nodef.mcap")
     assert r.returncode == 2, r.stderr
     assert "/people" in r.stderr and "rig_msgs/msg/Person" in r.stderr, r.stderr
+
+
+def test_the_output_never_overwrites_an_input(root, simulated):
+    """--out naming the recording, the mapping, a hard link or symlink to
+    either, or a file inside a rosbag2 folder is refused naming --out, and
+    every input is byte for byte as it was."""
+    d, sim = simulated
+    bag, folder = d / "in.bag", d / "in-db3"
+    record(sim, bag, True)
+    record(sim, folder, False)
+    mapping = d / "in.toml"
+    mapping.write_text(mapping_text())
+    (d / "bag-hard").unlink(missing_ok=True)
+    (d / "bag-link").unlink(missing_ok=True)
+    (d / "map-link").unlink(missing_ok=True)
+    os.link(bag, d / "bag-hard")
+    (d / "bag-link").symlink_to(bag)
+    (d / "map-link").symlink_to(mapping)
+    inside = next(folder.iterdir())
+    before = {p: p.read_bytes() for p in [bag, mapping, *folder.iterdir()]}
+    for rec, out, what in [
+        (bag, bag, "is the recording"),
+        (bag, d / "bag-hard", "is the recording"),
+        (bag, d / "bag-link", "is the recording"),
+        (bag, mapping, "is the mapping"),
+        (bag, d / "map-link", "is the mapping"),
+        (folder, inside, "is inside the recording"),
+        (folder, folder / "new.mcap", "is inside the recording"),
+        (bag, d, "not a regular file"),
+    ]:
+        r = convert(root, rec, mapping, out)
+        assert r.returncode == 2, (out, r.stdout, r.stderr)
+        assert f"--out {out}" in r.stderr and what in r.stderr, r.stderr
+    assert {p: p.read_bytes() for p in before} == before
+    assert not (folder / "new.mcap").exists()
+    # A new path beside them is written, and no partial file is left.
+    r = convert(root, bag, mapping, d / "fine.mcap")
+    assert r.returncode == 0, r.stderr
+    assert (d / "fine.mcap").stat().st_size > 0 and not (d / "fine.mcap.partial").exists()
