@@ -115,7 +115,9 @@ fn ballrig_serve_under_test_scores_from_outside_as_the_fast_replay_in_process() 
 fn a_faulty_tracker_never_stops_the_run_and_the_results_say_what_it_did() {
     let _one = serial();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/dut/faulty_tracker.py");
-    for mode in ["silent", "die", "late", "garbage", "unknown", "flood"] {
+    for mode in [
+        "silent", "die", "late", "garbage", "unknown", "flood", "early",
+    ] {
         let port = free_port();
         let cmd = format!("python3 {} {mode} {port}", script.display());
         let (code, r) = replay_to(mode, port, &cmd, "4", "5ms");
@@ -182,6 +184,21 @@ fn a_faulty_tracker_never_stops_the_run_and_the_results_say_what_it_did() {
                     "{d}"
                 );
                 assert_eq!(n("stale"), n("predictions") - answered, "{d}");
+            }
+            "early" => {
+                // Answers to detections not yet sent are counted and never
+                // timed or scored: the honest answers alone are timed, from
+                // the rig's 1 ms on, and the first prediction comes after
+                // the first detection.
+                assert!(n("acausal") > sent / 2, "{d}");
+                // Each detection's own answer; a "1,000 later" one that a
+                // loaded machine delayed past that detection's send is a
+                // prediction like any other.
+                assert!(n("predictions") >= sent, "{d}");
+                assert_eq!(n("never_answered"), 0, "{d}");
+                let p50 = r["latency_us"]["end_to_end"]["p50"].as_f64().unwrap();
+                assert!(p50 > 100.0, "timed by honest answers only: {p50} us");
+                assert!(d["first_prediction_s"].as_f64().unwrap() > 0.0, "{d}");
             }
             _ => unreachable!(),
         }
@@ -256,4 +273,82 @@ fn the_gate_holds_a_tracker_under_test_to_its_budgets() {
         (Some(true), Some(0))
     );
     assert!(results.join("silent.dut-stderr.log").is_file());
+}
+
+/// A replay that cannot own its tracker's port, or whose `--dut` names no
+/// one tracker, refuses to start (exit 2, naming `--dut`): the command is
+/// never run and no results file is claimed. IPv6 loopback is a tracker
+/// address like any other.
+#[test]
+fn a_tracker_address_the_run_cannot_own_is_refused_before_anything_starts() {
+    let _one = serial();
+    let held = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = held.local_addr().unwrap().port();
+    for (addr, want) in [
+        (
+            format!("127.0.0.1:{port}"),
+            "already held by another process",
+        ),
+        ("127.0.0.1:0".to_string(), "port 0"),
+        ("255.255.255.255:9870".to_string(), "broadcast"),
+        ("0.0.0.0:9870".to_string(), "unspecified"),
+    ] {
+        let marker = tmp("started-marker");
+        let json = tmp("refused.json");
+        let _ = std::fs::remove_file(&marker);
+        let _ = std::fs::remove_file(&json);
+        let out = Command::new(bin())
+            .arg("replay")
+            .arg(session())
+            .args(["--quiet", "--dut", &addr, "--dut-cmd"])
+            .arg(format!("touch {}; sleep 30", marker.display()))
+            .arg("--json")
+            .arg(&json)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{addr}: {err}");
+        assert!(
+            err.contains(&format!("--dut {addr}")) && err.contains(want),
+            "{err}"
+        );
+        assert!(!marker.exists(), "{addr}: the tracker was started");
+        assert!(!json.exists(), "{addr}: a results file was claimed");
+    }
+    drop(held);
+    // IPv6 loopback: sent to and listened on like IPv4 (the faulty tracker
+    // listens on IPv4 only, so nothing answers and nothing is stated).
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/dut/faulty_tracker.py");
+    let port = free_port();
+    let json = tmp("v6.json");
+    let out = Command::new(bin())
+        .arg("replay")
+        .arg(session())
+        .args([
+            "--quiet",
+            "--rate",
+            "8",
+            "--dut",
+            &format!("[::1]:{port}"),
+            "--dut-cmd",
+        ])
+        .arg(format!("python3 {} silent {port}", script.display()))
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(r["complete"], true);
+    assert!(
+        r["dut"]["detections_sent"].as_u64().unwrap() > 2000,
+        "{}",
+        r["dut"]
+    );
 }

@@ -317,6 +317,10 @@ pub struct DutBlock {
     pub stale: u64,
     /// Predictions naming a sequence number the rig never sent.
     pub unknown_seq: u64,
+    /// Predictions that arrived before the detection they name was sent:
+    /// counted, never scored or timed.
+    #[serde(default)]
+    pub acausal: u64,
     /// Datagrams that were not a prediction or a hello, by kind of damage.
     pub malformed: BTreeMap<String, u64>,
     /// Seconds from the first detection sent to the first valid

@@ -3,7 +3,34 @@
 //! is exact only with both: the buffer sized for what may queue while the
 //! reader is descheduled, and the drops read back rather than assumed 0.
 
-use std::net::UdpSocket;
+use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
+
+/// The local address to send to `peer` from: its family's loopback for a
+/// loopback peer (nothing leaves the machine), else its family's any.
+pub fn local_for(peer: SocketAddr) -> SocketAddr {
+    let ip = match (peer.ip(), peer.ip().is_loopback()) {
+        (IpAddr::V4(_), true) => IpAddr::V4(Ipv4Addr::LOCALHOST),
+        (IpAddr::V4(_), false) => IpAddr::V4(Ipv4Addr::UNSPECIFIED),
+        (IpAddr::V6(_), true) => IpAddr::V6(Ipv6Addr::LOCALHOST),
+        (IpAddr::V6(_), false) => IpAddr::V6(Ipv6Addr::UNSPECIFIED),
+    };
+    SocketAddr::new(ip, 0)
+}
+
+/// Why `peer` cannot be one tracker's address, if it cannot: port 0, the
+/// unspecified address, broadcast or multicast.
+pub fn not_a_peer(peer: SocketAddr) -> Option<&'static str> {
+    let ip = peer.ip();
+    if peer.port() == 0 {
+        Some("port 0 names no listener")
+    } else if ip.is_unspecified() {
+        Some("the unspecified address names no host")
+    } else if ip.is_multicast() || matches!(ip, IpAddr::V4(v4) if v4.is_broadcast()) {
+        Some("a broadcast or multicast address names no one tracker")
+    } else {
+        None
+    }
+}
 
 /// The kernel's drop count for a UDP socket (/proc/net/udp, matched by the
 /// socket's inode); `None` where that cannot be read.

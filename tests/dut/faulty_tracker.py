@@ -6,7 +6,9 @@ listens on 127.0.0.1:PORT, prints one line when ready, and misbehaves as
 MODE says: silent (never answers), die (exits 1 s after the first
 datagram), late (answers each detection 50 ms late), garbage (answers with
 damaged datagrams of every kind), unknown (names sequence numbers never
-sent), flood (answers each detection twenty times).
+sent), flood (answers each detection twenty times), early (answers
+detections not yet sent: 200 of them on the first datagram, and with each
+detection's own answer one naming the detection 1,000 later).
 """
 
 import heapq
@@ -58,6 +60,12 @@ while True:
         s.sendto(bad[k % len(bad)], addr)
     elif mode == "unknown":
         s.sendto(w.encode_prediction(w.Prediction(seq=d.seq + 10**9, no_track=True)), addr)
+    elif mode == "early":
+        if k == 1:
+            for ahead in range(1, 201):
+                s.sendto(w.encode_prediction(w.Prediction(seq=d.seq + ahead, no_track=True)), addr)
+        s.sendto(w.encode_prediction(w.Prediction(seq=d.seq + 1000, no_track=True)), addr)
+        s.sendto(answer, addr)
     elif mode == "flood":
         for _ in range(20):
             s.sendto(answer, addr)

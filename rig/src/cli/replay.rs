@@ -222,6 +222,11 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         paths = paths.input("--ball", b);
     }
     paths.check()?;
+    // A tracker address that cannot be one, or a port this run's tracker
+    // could not own, is refused before anything is started or claimed.
+    if let Some(addr) = args.dut {
+        crate::replay::dut::check_addr(addr, args.dut_cmd.is_some())?;
+    }
     // A real-time run stops cleanly on SIGINT/SIGTERM from its first
     // moment: registered before any output exists, so a signal during the
     // set-up still ends with outputs that are closed and marked.
@@ -609,7 +614,7 @@ pub fn print_summary(r: &Results) {
     }
     if let Some(d) = &r.dut {
         println!(
-            "tracker under test {} ({}): {} predictions for {} detections, {} never answered, {} stale, {} unknown, malformed {:?}{}{}",
+            "tracker under test {} ({}): {} predictions for {} detections, {} never answered, {} stale, {} unknown, {} before the detection they name was sent, malformed {:?}{}{}",
             d.addr,
             match (&d.name, &d.version) {
                 (Some(n), Some(v)) => format!("{n} {v}"),
@@ -620,6 +625,7 @@ pub fn print_summary(r: &Results) {
             d.never_answered,
             d.stale,
             d.unknown_seq,
+            d.acausal,
             d.malformed,
             d.ended.as_deref().map(|e| format!("; {e}")).unwrap_or_default(),
             if d.predictions == 0 {

@@ -70,10 +70,21 @@ enum Heard {
     Malformed(DatagramError),
 }
 
-/// A started tracker.
+/// A started tracker. Dropped without `stop` (a run that failed after
+/// starting it), it is stopped all the same: nothing the rig started
+/// outlives the rig's run.
 struct Started {
     child: Child,
     ready: bool,
+    stopped: bool,
+}
+
+impl Drop for Started {
+    fn drop(&mut self) {
+        if !self.stopped {
+            stop(self, Duration::from_millis(500));
+        }
+    }
 }
 
 /// Starts the command, its standard error into `stderr`, and waits for its
@@ -107,11 +118,16 @@ fn start(cmd: &str, stderr: Option<&PathBuf>, timeout: Duration) -> anyhow::Resu
         for _ in lines {}
     });
     let ready = rx.recv_timeout(timeout).is_ok();
-    Ok(Started { child, ready })
+    Ok(Started {
+        child,
+        ready,
+        stopped: false,
+    })
 }
 
 /// SIGTERM, then SIGKILL after `grace`; how it ended.
-fn stop(mut s: Started, grace: Duration) -> String {
+fn stop(s: &mut Started, grace: Duration) -> String {
+    s.stopped = true;
     if let Ok(Some(st)) = s.child.try_wait() {
         // SAFETY: as below; what the shell left running goes with it.
         unsafe { libc::kill(-(s.child.id() as i32), libc::SIGKILL) };
@@ -136,6 +152,35 @@ fn stop(mut s: Started, grace: Duration) -> String {
     }
 }
 
+/// Refuses an address that names no one tracker and, where the run starts
+/// the tracker (`starts`), a port it could not own.
+pub fn check_addr(addr: SocketAddr, starts: bool) -> anyhow::Result<()> {
+    if let Some(why) = crate::udp::not_a_peer(addr) {
+        anyhow::bail!("--dut {addr}: {why}");
+    }
+    if starts {
+        own_the_port(addr)?;
+    }
+    Ok(())
+}
+
+/// Refuses a run whose tracker could not own its port: where `addr` is
+/// this machine's and another process already holds it (another replay's
+/// tracker, say), the tracker this run starts could not listen there, and
+/// the run would score the other one.
+fn own_the_port(addr: SocketAddr) -> anyhow::Result<()> {
+    match UdpSocket::bind(addr) {
+        Err(e) if e.kind() == std::io::ErrorKind::AddrInUse => anyhow::bail!(
+            "--dut {addr}: the port is already held by another process; the tracker \
+             --dut-cmd starts could not listen there and this run would score that \
+             process instead"
+        ),
+        // Free (the probe closes as it drops), or not this machine's
+        // address: the tracker is elsewhere.
+        _ => Ok(()),
+    }
+}
+
 /// Replays `p` in real time to the tracker at `dut.addr` and scores it.
 pub fn run(
     p: &Prepared,
@@ -143,13 +188,12 @@ pub fn run(
     rt: &RealtimeOptions,
     dut: &DutOptions,
 ) -> anyhow::Result<(Results, Measured)> {
-    let any = if dut.addr.ip().is_loopback() {
-        "127.0.0.1:0"
-    } else {
-        "0.0.0.0:0"
-    };
-    let socket = UdpSocket::bind(any)?;
-    socket.set_read_timeout(Some(Duration::from_millis(2)))?;
+    let named = |e: std::io::Error| anyhow::anyhow!("--dut {}: {e}", dut.addr);
+    check_addr(dut.addr, dut.cmd.is_some())?;
+    let socket = UdpSocket::bind(crate::udp::local_for(dut.addr)).map_err(named)?;
+    socket
+        .set_read_timeout(Some(Duration::from_millis(2)))
+        .map_err(named)?;
     // What queues while the listener is descheduled (a flooding tracker
     // sends twenty answers a detection) is kept, and what still overflows
     // is read back from the kernel.
@@ -160,24 +204,32 @@ pub fn run(
     };
     let ready = started.as_ref().map(|s| s.ready);
     let schedule = super::schedule::Schedule::new(p.file.reader()?, p.truth.epoch_ns, opts.network);
+    // Whatever fails from here on, `started` is stopped as it drops.
     let setup = Setup::new(schedule, rt);
     let (timeline, cores) = (setup.timeline, setup.cores);
     // The detections sent and when the last went: set once sending ends,
     // from then on the listener decides when it has heard enough.
-    let due: OnceLock<(HashSet<u64>, MonoTime)> = OnceLock::new();
+    let due: OnceLock<(HashMap<u64, MonoTime>, MonoTime)> = OnceLock::new();
     let steal0 = ballrig_timing::pinning::steal_ms();
     let began = rt.clock.now();
     let (sent, heard) = std::thread::scope(|s| -> anyhow::Result<_> {
         let listener = s.spawn(|| {
             let mut heard = Vec::with_capacity(1 << 16);
             let mut buf = [0u8; 2048];
-            let mut answered: HashSet<u64> = HashSet::new();
+            // Until sending ends: the latest arrival naming each detection.
+            let mut answered: HashMap<u64, MonoTime> = HashMap::new();
             let mut unanswered: Option<HashSet<u64>> = None;
             let mut last = rt.clock.now();
             loop {
                 if let Some((sent, end)) = due.get() {
-                    let left = unanswered
-                        .get_or_insert_with(|| sent.difference(&answered).copied().collect());
+                    // An answer that came before its detection was sent
+                    // answers nothing.
+                    let left = unanswered.get_or_insert_with(|| {
+                        sent.iter()
+                            .filter(|(seq, wire)| answered.get(seq).is_none_or(|a| a < *wire))
+                            .map(|(seq, _)| *seq)
+                            .collect()
+                    });
                     let now = rt.clock.now();
                     let quiet = now - last.max(*end) >= dut.quiet.as_nanos() as i64;
                     let stopped = rt.stop.load(Ordering::Relaxed);
@@ -206,7 +258,7 @@ pub fn run(
                             left.remove(&p.seq);
                         }
                         None => {
-                            answered.insert(p.seq);
+                            answered.insert(p.seq, at);
                         }
                     }
                 }
@@ -223,17 +275,19 @@ pub fn run(
             &setup.done_sending,
             Some(&socket),
         );
-        let seqs = match &r {
-            Ok(r) => r.sent.iter().map(|(d, _)| d.seq).collect(),
-            Err(_) => HashSet::new(),
-        };
+        let mut seqs = HashMap::new();
+        if let Ok(r) = &r {
+            for (d, wire) in &r.sent {
+                seqs.entry(d.seq).or_insert(*wire);
+            }
+        }
         due.set((seqs, rt.clock.now())).ok();
         let heard = listener.join().expect("listener thread");
-        Ok((r?, heard))
+        Ok((r.map_err(named)?, heard))
     })?;
     let listened_s = secs(rt.clock.now() - due.get().map_or(began, |d| d.1));
     let kernel_drops = crate::udp::kernel_drops(&socket);
-    let ended = started.map(|s| stop(s, dut.grace));
+    let ended = started.map(|mut s| stop(&mut s, dut.grace));
     let mut block = DutBlock {
         addr: dut.addr.to_string(),
         command: dut.cmd.clone(),
@@ -248,7 +302,7 @@ pub fn run(
         listened_s: Some(listened_s),
         ..Default::default()
     };
-    let scored = score(p, &sent.sent, &heard, rt.budget_ns, &mut block);
+    let scored = score(p, &sent.sent, &heard, rt.budget_ns, rt.rate, &mut block);
     let mut run = Consumers::new(p);
     for e in &scored.events {
         run.on_event(e);
@@ -305,8 +359,13 @@ fn score(
     sent: &[(Delivery, MonoTime)],
     heard: &[(MonoTime, Heard)],
     budget_ns: i64,
+    rate: f64,
     block: &mut DutBlock,
 ) -> Scored {
+    // When a detection's datagram left the rig: its wire time plus the
+    // injected delay, which the sender applies before sending.
+    let left_rig =
+        |(d, wire): &(Delivery, MonoTime)| *wire + ((d.arrival - d.send) as f64 / rate) as i64;
     // Each detection once, at its first copy sent.
     let mut index: HashMap<u64, usize> = HashMap::with_capacity(sent.len());
     let mut first: Vec<(Delivery, MonoTime)> = Vec::with_capacity(sent.len());
@@ -338,6 +397,12 @@ fn score(
                     block.unknown_seq += 1;
                     continue;
                 };
+                // An answer to a question not yet asked: counted, never
+                // scored or timed.
+                if *at < left_rig(&first[i]) {
+                    block.acausal += 1;
+                    continue;
+                }
                 block.predictions += 1;
                 if block.first_prediction_s.is_none() {
                     let t0 = first.first().map_or(*at, |f| f.1);

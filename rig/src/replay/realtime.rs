@@ -484,12 +484,7 @@ pub(crate) fn send_udp(
     let given = core.and_then(pin_current);
     let fifo = set_fifo_priority(10);
     let mut socks: std::collections::HashMap<u8, UdpSocket> = std::collections::HashMap::new();
-    let any = if addr.ip().is_loopback() {
-        "127.0.0.1:0"
-    } else {
-        "0.0.0.0:0"
-    };
-    let own = UdpSocket::bind(any)?;
+    let own = UdpSocket::bind(crate::udp::local_for(addr))?;
     let rig = one.unwrap_or(&own);
     let mut sent = SentLog::new(one.is_some());
     let mut pacing = Latency::new();
@@ -515,7 +510,7 @@ pub(crate) fn send_udp(
                     (Some(s), _) => s,
                     (None, std::collections::hash_map::Entry::Occupied(e)) => &*e.into_mut(),
                     (None, std::collections::hash_map::Entry::Vacant(e)) => {
-                        &*e.insert(UdpSocket::bind(any)?)
+                        &*e.insert(UdpSocket::bind(crate::udp::local_for(addr))?)
                     }
                 };
                 (
