@@ -352,3 +352,29 @@ fn a_tracker_address_the_run_cannot_own_is_refused_before_anything_starts() {
         r["dut"]
     );
 }
+
+/// A tracker that floods its standard error fills no disk: the log beside
+/// the results stops at the cap and says how much more was dropped, and
+/// the results count it.
+#[test]
+fn a_tracker_flooding_its_standard_error_is_kept_to_the_cap() {
+    let _one = serial();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/dut/faulty_tracker.py");
+    let port = free_port();
+    let cmd = format!("python3 {} chatty {port}", script.display());
+    let (code, r) = replay_to("chatty", port, &cmd, "8", "5ms");
+    assert_eq!(code, 1, "it states nothing: {r}");
+    let log = tmp("chatty.dut-stderr.log");
+    let size = std::fs::metadata(&log).unwrap().len();
+    let cap = rig::replay::dut::STDERR_CAP_BYTES;
+    let dropped = r["dut"]["stderr_dropped_bytes"].as_u64().unwrap();
+    eprintln!("stderr log {size} bytes, {dropped} dropped");
+    assert!(size > cap && size < cap + 200, "{size} bytes on disk");
+    assert!(dropped > 0, "{}", r["dut"]);
+    let tail = std::fs::read(&log).unwrap();
+    let tail = String::from_utf8_lossy(&tail[tail.len() - 150..]).to_string();
+    assert!(
+        tail.contains(&format!("{dropped} more bytes were dropped")),
+        "{tail}"
+    );
+}

@@ -305,9 +305,12 @@ pub struct DutBlock {
     pub ready: Option<bool>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ended: Option<String>,
-    /// Its standard error, kept beside the results.
+    /// Its standard error, kept beside the results up to
+    /// `replay::dut::STDERR_CAP_BYTES`; what was dropped past the cap.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stderr: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stderr_dropped_bytes: Option<u64>,
     /// Detections sent (first copies) and valid predictions received.
     pub detections_sent: u64,
     pub predictions: u64,

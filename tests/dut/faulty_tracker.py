@@ -8,7 +8,8 @@ datagram), late (answers each detection 50 ms late), garbage (answers with
 damaged datagrams of every kind), unknown (names sequence numbers never
 sent), flood (answers each detection twenty times), early (answers
 detections not yet sent: 200 of them on the first datagram, and with each
-detection's own answer one naming the detection 1,000 later).
+detection's own answer one naming the detection 1,000 later), chatty (answers nothing and writes
+to standard error as fast as it can).
 """
 
 import heapq
@@ -28,6 +29,10 @@ s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
 s.bind(("127.0.0.1", port))
 s.settimeout(0.001)
 print("ready", flush=True)
+if mode == "chatty":
+    line = b"x" * 1023 + b"\n"
+    while True:
+        os.write(2, line * 64)
 due = []  # (time, seq, addr) of late answers
 first = None
 k = 0

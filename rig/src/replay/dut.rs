@@ -77,6 +77,38 @@ struct Started {
     child: Child,
     ready: bool,
     stopped: bool,
+    /// The thread keeping its standard error: bytes kept, bytes dropped.
+    stderr: Option<std::thread::JoinHandle<(u64, u64)>>,
+}
+
+/// What a tracker's standard error may take on disk: beyond it, the rest
+/// is read, counted and dropped, so a tracker that floods it (3.3 GB in 5 s
+/// was seen) cannot fill the disk.
+pub const STDERR_CAP_BYTES: u64 = 16 << 20;
+
+/// Copies `from` into `to` up to `cap` bytes, then counts the rest; at the
+/// end says in the file how much was dropped. (kept, dropped).
+fn keep_capped(mut from: impl std::io::Read, mut to: std::fs::File, cap: u64) -> (u64, u64) {
+    use std::io::Write;
+    let (mut kept, mut dropped) = (0u64, 0u64);
+    let mut buf = [0u8; 64 * 1024];
+    while let Ok(n) = from.read(&mut buf) {
+        if n == 0 {
+            break;
+        }
+        let room = cap.saturating_sub(kept).min(n as u64) as usize;
+        if room > 0 && to.write_all(&buf[..room]).is_ok() {
+            kept += room as u64;
+        }
+        dropped += (n - room) as u64;
+    }
+    if dropped > 0 {
+        let _ = writeln!(
+            to,
+            "\n[ballrig: standard error capped at {cap} bytes; {dropped} more bytes were dropped]"
+        );
+    }
+    (kept, dropped)
 }
 
 impl Drop for Started {
@@ -90,11 +122,16 @@ impl Drop for Started {
 /// Starts the command, its standard error into `stderr`, and waits for its
 /// first line of standard output (the rest is drained and dropped).
 fn start(cmd: &str, stderr: Option<&PathBuf>, timeout: Duration) -> anyhow::Result<Started> {
-    let err = match stderr {
-        Some(p) => Stdio::from(
-            std::fs::File::create(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
-        ),
-        None => Stdio::null(),
+    let log = match stderr {
+        Some(p) => {
+            Some(std::fs::File::create(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?)
+        }
+        None => None,
+    };
+    let err = if log.is_some() {
+        Stdio::piped()
+    } else {
+        Stdio::null()
     };
     use std::os::unix::process::CommandExt;
     // Its own process group: the stop reaches whatever the shell started.
@@ -106,6 +143,12 @@ fn start(cmd: &str, stderr: Option<&PathBuf>, timeout: Duration) -> anyhow::Resu
         .stderr(err)
         .spawn()
         .map_err(|e| anyhow::anyhow!("--dut-cmd {cmd:?}: {e}"))?;
+    let kept = match (log, child.stderr.take()) {
+        (Some(file), Some(pipe)) => Some(std::thread::spawn(move || {
+            keep_capped(pipe, file, STDERR_CAP_BYTES)
+        })),
+        _ => None,
+    };
     let out = child.stdout.take().expect("piped");
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
@@ -122,6 +165,7 @@ fn start(cmd: &str, stderr: Option<&PathBuf>, timeout: Duration) -> anyhow::Resu
         child,
         ready,
         stopped: false,
+        stderr: kept,
     })
 }
 
@@ -287,7 +331,23 @@ pub fn run(
     })?;
     let listened_s = secs(rt.clock.now() - due.get().map_or(began, |d| d.1));
     let kernel_drops = crate::udp::kernel_drops(&socket);
-    let ended = started.map(|mut s| stop(&mut s, dut.grace));
+    let mut stderr_dropped = None;
+    let ended = started.map(|mut s| {
+        let how = stop(&mut s, dut.grace);
+        // The group is gone: the pipe ends, and so does the copy.
+        // (A process that left the group may hold it open: then the copy is
+        // left to end with the rig, and what it dropped is not known.)
+        if let Some(t) = s.stderr.take() {
+            let until = std::time::Instant::now() + Duration::from_secs(1);
+            while !t.is_finished() && std::time::Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            if t.is_finished() {
+                stderr_dropped = t.join().ok().map(|(_, dropped)| dropped);
+            }
+        }
+        how
+    });
     let mut block = DutBlock {
         addr: dut.addr.to_string(),
         command: dut.cmd.clone(),
@@ -300,6 +360,7 @@ pub fn run(
             .map(|p| p.display().to_string()),
         kernel_drops,
         listened_s: Some(listened_s),
+        stderr_dropped_bytes: stderr_dropped,
         ..Default::default()
     };
     let scored = score(p, &sent.sent, &heard, rt.budget_ns, rt.rate, &mut block);
