@@ -124,6 +124,40 @@ def check_output(out, inputs):
             raise Refused(f"--out {out}: is inside the {what} {p}; nothing was written")
 
 
+def check_mapping(cams, mapping, mapping_path):
+    """Refuses a mapping that would move or drop a camera's data without a
+    word: an id or optical frame given twice, a topic given two roles."""
+    ids, frames, topics = {}, {}, {}
+    for i, cam in enumerate(cams):
+        where = f"{mapping_path}: camera[{i}]"
+        for key in ("id", "detections", "camera_info", "frame"):
+            if key not in cam:
+                raise Refused(f"{where}: `{key}` missing")
+        cid = cam["id"]
+        if not isinstance(cid, int) or isinstance(cid, bool) or not 0 <= cid <= 255:
+            raise Refused(f"{where}: id {cid!r} must be an integer 0-255")
+        if cid in ids:
+            raise Refused(f"{where}: id {cid} is also camera[{ids[cid]}]'s: each camera once")
+        ids[cid] = i
+        if cam["frame"] in frames:
+            raise Refused(f"{where}: frame {cam['frame']} is also camera[{frames[cam['frame']]}]'s: "
+                          "each camera its own transform")
+        frames[cam["frame"]] = i
+        for role in ("detections", "camera_info"):
+            t = cam[role]
+            if t in topics:
+                raise Refused(f"{where}: topic {t} ({role}) is also {topics[t]}: one topic, one role")
+            topics[t] = f"camera[{i}]'s {role}"
+    others = [("tf", mapping.get("tf", {}).get("topic", "/tf_static"))]
+    for section in ("poses", "shots"):
+        if mapping.get(section):
+            others.append((section, mapping[section].get("topic")))
+    for section, t in others:
+        if t in topics:
+            raise Refused(f"{mapping_path}: [{section}] topic {t} is also {topics[t]}: one topic, one role")
+        topics[t] = f"[{section}]'s"
+
+
 def convert(recording, mapping_path, out):
     check_output(out, [("recording", recording), ("mapping", mapping_path)])
     try:
@@ -133,6 +167,7 @@ def convert(recording, mapping_path, out):
     cams = mapping.get("camera")
     if not cams:
         raise Refused(f"{mapping_path}: no [[camera]] entries")
+    check_mapping(cams, mapping, mapping_path)
     tf_topic = mapping.get("tf", {}).get("topic", "/tf_static")
     world = mapping.get("tf", {}).get("world_frame", "world")
     ts = out_typestore()
@@ -147,11 +182,7 @@ def convert(recording, mapping_path, out):
     try:
         by_topic = {c.topic: c for c in reader.connections}
         wanted = {}  # topic -> (role, entry)
-        for i, cam in enumerate(cams):
-            where = f"{mapping_path}: camera[{i}]"
-            for key in ("id", "detections", "camera_info", "frame"):
-                if key not in cam:
-                    raise Refused(f"{where}: `{key}` missing")
+        for cam in cams:
             for role in ("detections", "camera_info"):
                 topic = cam[role]
                 if topic not in by_topic:

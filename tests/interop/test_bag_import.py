@@ -195,6 +195,12 @@ def test_bad_mappings_and_recordings_are_refused_naming_them(root, simulated):
         (mapping_text(pose_topic="/nobody"), "topic /nobody (poses) is not recorded"),
         (mapping_text(shot_topic="/noshot"), "topic /noshot (shot events) is not recorded"),
         ("[[camera]\n", "Expected ']]'"),
+        # Two cameras on one topic, one id twice, one frame twice, a camera
+        # topic that is also the poses': refused, never remapped in silence.
+        (mapping_text().replace('"/cam1/ball_px"', '"/cam0/ball_px"'), "topic /cam0/ball_px (detections) is also camera[0]'s detections"),
+        (mapping_text().replace("id = 1\n", "id = 0\n"), "id 0 is also camera[0]'s"),
+        (mapping_text().replace('"cam1_optical"', '"cam0_optical"'), "frame cam0_optical is also camera[0]'s"),
+        (mapping_text(pose_topic="/cam2/camera_info"), "[poses] topic /cam2/camera_info is also camera[2]'s camera_info"),
     ]
     for i, (text, want) in enumerate(cases):
         mapping = d / f"bad{i}.toml"
@@ -202,7 +208,7 @@ def test_bad_mappings_and_recordings_are_refused_naming_them(root, simulated):
         r = convert(root, rec, mapping, d / f"bad{i}.mcap")
         assert r.returncode == 2, (text, r.stderr)
         assert want in r.stderr, r.stderr
-        assert str(mapping if "Expected" in want else rec) in r.stderr, r.stderr
+        assert str(mapping if ("Expected" in want or " also " in want) else rec) in r.stderr, r.stderr
     # The corrupt datagram: counted, skipped, the rest imported.
     mapping = d / "good.toml"
     mapping.write_text(mapping_text())
