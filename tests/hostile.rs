@@ -327,3 +327,69 @@ fn a_shot_contact_at_the_ends_of_time_is_refused() {
         assert_eq!(run(&path), run(&clean), "{name}");
     }
 }
+
+/// A results file whose figures are out of any range ballrig writes (means
+/// of -1e308 and 1e308 once hung `report` with its memory growing) is
+/// refused at once, naming the file and the key, by `report` and by
+/// `report --baseline`; nothing is drawn from it.
+#[test]
+fn results_with_figures_out_of_range_are_refused_naming_file_and_key() {
+    let session = cut("range.mcap", 12, |_| {});
+    let good = tmp("range-good");
+    std::fs::create_dir_all(&good).unwrap();
+    let o = ballrig(
+        &[
+            "replay",
+            session.to_str().unwrap(),
+            "--fast",
+            "--quiet",
+            "--json",
+        ]
+        .iter()
+        .copied()
+        .chain([good.join("run.json").to_str().unwrap()])
+        .collect::<Vec<_>>(),
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let text = std::fs::read_to_string(good.join("run.json")).unwrap();
+    for (key, value, want) in [
+        ("first", "-1e308", "landing_rmse_m.first.mean[0] = -1e+308 is out of range"),
+        ("second", "1e308", "landing_rmse_m.second.mean[0] = 1e+308 is out of range"),
+        ("second", "20000", "landing_rmse_m.second.mean[0] = 20000 is out of range"),
+    ] {
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v["landing_rmse_m"][key]["mean"][0] = serde_json::from_str(value).unwrap();
+        let bad = tmp(&format!("range-bad-{key}-{value}"));
+        std::fs::create_dir_all(&bad).unwrap();
+        let file = bad.join("run.json");
+        std::fs::write(&file, serde_json::to_string(&v).unwrap()).unwrap();
+        for baseline in [None, Some(&good)] {
+            let mut cmd = Command::new(bin());
+            cmd.args(["report", "--results"]).arg(&bad);
+            if let Some(b) = baseline {
+                cmd.arg("--baseline").arg(b);
+            }
+            let mut child = cmd
+                .arg("--out")
+                .arg(tmp("range-report"))
+                .stderr(std::process::Stdio::piped())
+                .stdout(std::process::Stdio::null())
+                .spawn()
+                .unwrap();
+            let status = wait_for(&mut child, Duration::from_secs(20));
+            let mut err = String::new();
+            use std::io::Read;
+            child
+                .stderr
+                .take()
+                .unwrap()
+                .read_to_string(&mut err)
+                .unwrap();
+            assert_eq!(status.and_then(|s| s.code()), Some(2), "{value}: {err}");
+            assert!(
+                err.contains(file.to_str().unwrap()) && err.contains(want),
+                "{err}"
+            );
+        }
+    }
+}
