@@ -353,9 +353,21 @@ fn results_with_figures_out_of_range_are_refused_naming_file_and_key() {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let text = std::fs::read_to_string(good.join("run.json")).unwrap();
     for (key, value, want) in [
-        ("first", "-1e308", "landing_rmse_m.first.mean[0] = -1e+308 is out of range"),
-        ("second", "1e308", "landing_rmse_m.second.mean[0] = 1e+308 is out of range"),
-        ("second", "20000", "landing_rmse_m.second.mean[0] = 20000 is out of range"),
+        (
+            "first",
+            "-1e308",
+            "landing_rmse_m.first.mean[0] = -1e+308 is out of range",
+        ),
+        (
+            "second",
+            "1e308",
+            "landing_rmse_m.second.mean[0] = 1e+308 is out of range",
+        ),
+        (
+            "second",
+            "20000",
+            "landing_rmse_m.second.mean[0] = 20000 is out of range",
+        ),
     ] {
         let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
         v["landing_rmse_m"][key]["mean"][0] = serde_json::from_str(value).unwrap();

@@ -533,6 +533,8 @@ fn the_ball_file_and_the_bounce_set_the_model_and_a_bad_ball_file_is_refused() {
         ("value = 0.62", "value = 0.0"),
         ("value = 0.893", "value = 1.5"),
         ("value = 0.55", "value = nan"),
+        ("value = 0.62", "value = 1e300"),
+        ("sigma = 0.03", "sigma = 1e300"),
     ]
     .iter()
     .map(|(a, b)| (text.replacen(a, b, 1), *b))

@@ -46,6 +46,24 @@ impl CourtKind {
     }
 }
 
+/// Each constant's physical range's upper end (its lower is 0, or set by
+/// the restitution law) and why: a value or sigma past it is refused,
+/// naming the file and key. A sigma is at most the range's width.
+fn range_of(key: &str) -> (&'static str, f64) {
+    match key {
+        "drag_coefficient" => (
+            "a sphere's C_D stays below 1.5 at any speed a ball flies",
+            2.0,
+        ),
+        "lift_scale" => ("5 times the published lift curve is beyond any ball", 5.0),
+        "friction" => ("rubber on concrete is about 1", 2.0),
+        "restitution_e0" => ("a restitution is in (0, 1)", 1.0),
+        // e0 - 30 e1 in (0, 1) keeps e1 within (-1/30, 1/30).
+        "restitution_e1" => ("e_z must stay a restitution to 30 m/s", 1.0 / 15.0),
+        _ => ("", f64::INFINITY),
+    }
+}
+
 /// Smallest prior std of a learned constant: a sigma of 0 in a ball file
 /// holds its value (this tight) rather than dividing by zero.
 const MIN_COURT_SIGMA: f64 = 1e-6;
@@ -158,27 +176,30 @@ impl Ball {
             if !v.value.is_finite() {
                 return bad(key, format!("value {} is not a number", v.value));
             }
-            if !(v.sigma.is_finite() && v.sigma >= 0.0) {
-                return bad(key, format!("sigma {} must be finite and >= 0", v.sigma));
+            let width = range_of(key).1;
+            if !(v.sigma.is_finite() && v.sigma >= 0.0 && v.sigma <= width) {
+                return bad(
+                    key,
+                    format!("sigma {} must be finite, >= 0 and at most {width}", v.sigma),
+                );
             }
         }
-        if self.drag_coefficient.value <= 0.0 {
-            return bad(
-                "drag_coefficient",
-                format!("{} must be > 0", self.drag_coefficient.value),
-            );
-        }
-        if self.lift_scale.value < 0.0 {
-            return bad(
-                "lift_scale",
-                format!("{} must be >= 0", self.lift_scale.value),
-            );
-        }
-        if self.friction.value <= 0.0 {
-            return bad(
-                "friction",
-                format!("mu {} must be > 0", self.friction.value),
-            );
+        for (key, what) in [
+            ("drag_coefficient", "C_D"),
+            ("lift_scale", "the lift curve's scale"),
+            ("friction", "mu"),
+        ] {
+            let v = self.value_of(key);
+            let (why, hi) = range_of(key);
+            let lo_ok = if key == "lift_scale" {
+                v >= 0.0
+            } else {
+                v > 0.0
+            };
+            if !(lo_ok && v <= hi) {
+                let lo = if key == "lift_scale" { "[0" } else { "(0" };
+                return bad(key, format!("{what} {v} must be in {lo}, {hi}] ({why})"));
+            }
         }
         let (e0, e1) = (self.restitution_e0.value, self.restitution_e1.value);
         if !(e0 > 0.0 && e0 < 1.0) {
@@ -215,6 +236,13 @@ impl Ball {
     }
 
     /// Every constant by its key.
+    fn value_of(&self, key: &str) -> f64 {
+        self.values()
+            .iter()
+            .find(|(k, _)| *k == key)
+            .map_or(f64::NAN, |(_, v)| v.value)
+    }
+
     pub fn values(&self) -> [(&'static str, &Value); 5] {
         [
             ("drag_coefficient", &self.drag_coefficient),
@@ -315,6 +343,16 @@ mod tests {
             ("value = 0.893", "value = 0.0", "restitution_e0"),
             ("value = 0.01", "value = 0.04", "restitution_e1"),
             ("sigma = 0.06", "sigma = -1", "friction"),
+            // Upper bounds: physical ranges, and sigmas within them.
+            ("value = 0.62", "value = 1e300", "friction"),
+            ("value = 0.62", "value = 2.5", "friction"),
+            ("value = 0.55", "value = 1e300", "drag_coefficient"),
+            ("value = 1.0", "value = 1e300", "lift_scale"),
+            ("value = 1.0", "value = 6", "lift_scale"),
+            ("sigma = 0.06", "sigma = 1e300", "friction"),
+            ("sigma = 0.03", "sigma = 3", "drag_coefficient"),
+            ("sigma = 0.1", "sigma = 1e300", "lift_scale"),
+            ("sigma = 0.04", "sigma = 1.5", "restitution_e0"),
         ] {
             let e = refused(|t| t.replacen(from, to, 1));
             assert!(
