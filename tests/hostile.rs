@@ -405,3 +405,69 @@ fn results_with_figures_out_of_range_are_refused_naming_file_and_key() {
         }
     }
 }
+
+/// `fit-ball` counts each session once and never blames a file it did not
+/// write: one session given twice (by the same path, `./`, or a hard
+/// link) is refused naming both; a fit outside a constant's physical range
+/// (e0 1.049 from an 8-shot session) is that constant not determined,
+/// named, with the prior's value kept and the fit's JSON written.
+#[test]
+fn fit_ball_counts_each_session_once_and_refuses_a_fit_out_of_range_by_name() {
+    let s = tmp("fit8.mcap");
+    let o = ballrig(&[
+        "simulate",
+        "--shots",
+        "8",
+        "--seed",
+        "3",
+        "--out",
+        s.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let link = tmp("fit8-link.mcap");
+    let _ = std::fs::remove_file(&link);
+    std::fs::hard_link(&s, &link).unwrap();
+    let dotted = format!("{}/./{}", s.parent().unwrap().display(), "fit8.mcap");
+    let out = tmp("fit8-ball.toml");
+    for twice in [s.to_str().unwrap(), dotted.as_str(), link.to_str().unwrap()] {
+        let o = ballrig(&[
+            "fit-ball",
+            s.to_str().unwrap(),
+            twice,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains("are the same file: give each once"), "{err}");
+        assert!(!out.exists());
+    }
+    let json = tmp("fit8.json");
+    let o = ballrig(&[
+        "fit-ball",
+        s.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("restitution_e0 not determined") && err.contains("outside the physical range"),
+        "{err}"
+    );
+    assert!(
+        !err.contains(&format!("{}: key", out.display())),
+        "blames the output: {err}"
+    );
+    assert!(!out.exists(), "nothing determined, nothing written");
+    let f: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(
+        f["refused"]
+            .to_string()
+            .contains("outside the physical range"),
+        "{f}"
+    );
+}

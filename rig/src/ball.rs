@@ -164,6 +164,37 @@ impl Ball {
         Ok(ball)
     }
 
+    /// The first constant out of its range and why, if any: what `parse`
+    /// refuses a file for.
+    pub fn refusal(&self) -> Option<(&'static str, String)> {
+        match self.check("") {
+            Err(BallError::Value { key, why, .. }) => Some((key, why)),
+            _ => None,
+        }
+    }
+
+    /// One constant by its key.
+    pub fn get(&self, key: &str) -> &Value {
+        match key {
+            "drag_coefficient" => &self.drag_coefficient,
+            "lift_scale" => &self.lift_scale,
+            "restitution_e0" => &self.restitution_e0,
+            "restitution_e1" => &self.restitution_e1,
+            _ => &self.friction,
+        }
+    }
+
+    /// Sets one constant by its key.
+    pub fn set(&mut self, key: &str, v: Value) {
+        match key {
+            "drag_coefficient" => self.drag_coefficient = v,
+            "lift_scale" => self.lift_scale = v,
+            "restitution_e0" => self.restitution_e0 = v,
+            "restitution_e1" => self.restitution_e1 = v,
+            _ => self.friction = v,
+        }
+    }
+
     fn check(&self, file: &str) -> Result<(), BallError> {
         let bad = |key, why: String| {
             Err(BallError::Value {
@@ -237,10 +268,7 @@ impl Ball {
 
     /// Every constant by its key.
     fn value_of(&self, key: &str) -> f64 {
-        self.values()
-            .iter()
-            .find(|(k, _)| *k == key)
-            .map_or(f64::NAN, |(_, v)| v.value)
+        self.get(key).value
     }
 
     pub fn values(&self) -> [(&'static str, &Value); 5] {

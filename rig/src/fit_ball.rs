@@ -158,6 +158,28 @@ pub fn fit(sessions: &[PathBuf], prior: &Ball) -> anyhow::Result<(Fit, Ball)> {
             ball.drag_coefficient = fitted(c, se, &format!("{flights} flights"));
         }
     }
+    // A fitted value outside its constant's physical range (e0 1.049 from
+    // a few bounces) is not determined: named, the prior's kept. The
+    // restitution law's two constants are fitted together and go together.
+    for _ in 0..ball.values().len() {
+        let Some((key, why)) = ball.refusal() else {
+            break;
+        };
+        let keys: &[&str] = match key {
+            "restitution_e0" | "restitution_e1" => &["restitution_e0", "restitution_e1"],
+            k => &[k][..],
+        };
+        for &k in keys {
+            ball.set(k, prior.get(k).clone());
+            refused.retain(|(r, _)| r != k);
+            refused.push((
+                k.into(),
+                format!(
+                    "the fit is outside the physical range ({key}: {why}); the prior's value kept"
+                ),
+            ));
+        }
+    }
     let fit = Fit {
         sessions: names,
         flights,

@@ -39,6 +39,10 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         None => Ball::built_in(),
     };
     let (f, ball) = fit(&args.sessions, &prior)?;
+    // The fit's account is written whatever was determined.
+    if let Some(p) = &args.json {
+        crate::cli::json::write(p, &f)?;
+    }
     if ball == prior {
         for (k, why) in &f.refused {
             eprintln!("fit-ball: {k} not determined by these sessions: {why}");
@@ -52,12 +56,9 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         return Ok(1);
     }
     let text = to_toml(&ball);
-    Ball::parse(&args.out.display().to_string(), &text)?;
+    Ball::parse("the fitted ball (not written)", &text)?;
     std::fs::write(&args.out, &text).map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
     let stdout = crate::cli::json::is_stdout(args.json.as_deref());
-    if let Some(p) = &args.json {
-        crate::cli::json::write(p, &f)?;
-    }
     if !stdout {
         let slid = f.bounces.iter().filter(|b| b.slid).count();
         println!(

@@ -121,6 +121,20 @@ impl<'a> Paths<'a> {
                 }
             }
         }
+        // One file given twice for one option (`fit-ball S ./S`, a hard
+        // link, a symlink) would be counted twice: refused, named.
+        for (i, &(opt, input)) in self.inputs.iter().enumerate() {
+            let Some(in_id) = id(input) else { continue };
+            for &(other, p) in &self.inputs[..i] {
+                if other == opt && id(p) == Some(in_id) {
+                    bail!(
+                        "{opt} {} and {} are the same file: give each once",
+                        p.display(),
+                        input.display()
+                    );
+                }
+            }
+        }
         // New outputs have no inode yet: two options naming one new path.
         for (i, &(opt, out, _)) in self.outputs.iter().enumerate() {
             for &(other, p, _) in &self.outputs[..i] {
