@@ -33,19 +33,22 @@ fn replay_to(
     rate: &str,
     budget: &str,
 ) -> (i32, serde_json::Value) {
+    replay_to_addr(name, &format!("127.0.0.1:{port}"), cmd, rate, budget)
+}
+
+/// As `replay_to`, the tracker at `addr`.
+fn replay_to_addr(
+    name: &str,
+    addr: &str,
+    cmd: &str,
+    rate: &str,
+    budget: &str,
+) -> (i32, serde_json::Value) {
     let json = tmp(&format!("{name}.json"));
     let out = Command::new(bin())
         .arg("replay")
         .arg(session())
-        .args([
-            "--quiet",
-            "--rate",
-            rate,
-            "--budget",
-            budget,
-            "--dut",
-            &format!("127.0.0.1:{port}"),
-        ])
+        .args(["--quiet", "--rate", rate, "--budget", budget, "--dut", addr])
         .args(["--dut-cmd", cmd, "--json"])
         .arg(&json)
         .output()
@@ -320,31 +323,9 @@ fn a_tracker_address_the_run_cannot_own_is_refused_before_anything_starts() {
     // listens on IPv4 only, so nothing answers and nothing is stated).
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/dut/faulty_tracker.py");
     let port = free_port();
-    let json = tmp("v6.json");
-    let out = Command::new(bin())
-        .arg("replay")
-        .arg(session())
-        .args([
-            "--quiet",
-            "--rate",
-            "8",
-            "--dut",
-            &format!("[::1]:{port}"),
-            "--dut-cmd",
-        ])
-        .arg(format!("python3 {} silent {port}", script.display()))
-        .arg("--json")
-        .arg(&json)
-        .output()
-        .unwrap();
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    assert_eq!(
-        out.status.code(),
-        Some(1),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let cmd = format!("python3 {} silent {port}", script.display());
+    let (code, r) = replay_to_addr("v6", &format!("[::1]:{port}"), &cmd, "8", "5ms");
+    assert_eq!(code, 1, "{}", r["_stderr"]);
     assert_eq!(r["complete"], true);
     assert!(
         r["dut"]["detections_sent"].as_u64().unwrap() > 2000,
