@@ -258,3 +258,118 @@ end_to_end_p99_us = 1
         "{text}"
     );
 }
+
+/// The committed budgets (fixtures/budgets.toml) in a folder of their own
+/// beside the fixtures they name, with `edit` applied to the text.
+fn committed_budgets(name: &str, edit: impl Fn(&str) -> String) -> PathBuf {
+    let dir = tmp(name);
+    std::fs::create_dir_all(&dir).unwrap();
+    for f in ["default.mcap", "heavy-spin.mcap"] {
+        let _ = std::fs::remove_file(dir.join(f));
+        std::os::unix::fs::symlink(root().join("fixtures").join(f), dir.join(f)).unwrap();
+    }
+    let text = std::fs::read_to_string(root().join("fixtures/budgets.toml")).unwrap();
+    let p = dir.join("budgets.toml");
+    std::fs::write(&p, edit(&text)).unwrap();
+    p
+}
+
+/// `ballrig gate` on `budgets` with `args`: its exit code, the summary
+/// and the JUnit's failure texts.
+fn gate_with(budgets: &Path, results: &Path, args: &[&str]) -> (i32, String, Vec<String>) {
+    let junit = results.join("junit.xml");
+    let out = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .args(["gate", "--profile", "ci", "--budgets"])
+        .arg(budgets)
+        .arg("--junit")
+        .arg(&junit)
+        .arg("--results")
+        .arg(results)
+        .args(args)
+        .output()
+        .unwrap();
+    let xml = std::fs::read_to_string(&junit).unwrap_or_default();
+    let failures = xml
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("<failure "))
+        .filter_map(|l| Some(l.split_once('>')?.1.strip_suffix("</failure>")?.to_string()))
+        .collect();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr),
+        failures,
+    )
+}
+
+fn assert_fails_on(what: &str, (code, text, failures): &(i32, String, Vec<String>), check: &str) {
+    assert_eq!(*code, 1, "{what}: a failed check, not an error\n{text}");
+    let failure = failures
+        .iter()
+        .find(|f| f.contains(&format!(".{check}: ")))
+        .unwrap_or_else(|| panic!("{what}: no JUnit failure for {check}: {failures:#?}\n{text}"));
+    eprintln!("{what}: {failure}");
+}
+
+/// The committed gate catches the published grip bounce, which the old
+/// limits (second landing stage 2 at 1.1 m) let through.
+#[test]
+fn the_committed_gate_fails_the_grip_bounce_naming_the_check() {
+    let _one = serial();
+    let budgets = committed_budgets("grip", |t| {
+        let run = "name = \"fg-fast\"";
+        assert_eq!(t.matches(run).count(), 1);
+        t.replacen(run, &format!("{run}\nbounce = \"grip\""), 1)
+    });
+    let results = tmp("grip-results");
+    let r = gate_with(&budgets, &results, &["--run", "fg-fast"]);
+    assert_fails_on("the grip bounce", &r, "landing_second_stage2_m");
+    assert!(r.1.contains("1 runs") || r.1.contains("checks"), "{}", r.1);
+}
+
+/// A tracker under test can game the landing error by staying silent when
+/// unsure, or by answering late (scored by what is in force at each
+/// deadline, it still has a good landing in force): the committed gate's
+/// tracker-under-test run fails both, naming the check. Both trackers are
+/// `ballrig serve --reply` behind a small Python proxy
+/// (tests/dut/proxy_tracker.py) that abstains for the first 60 detections
+/// of each shot, or delays every answer by 8 ms; the two real-time replays
+/// (95 s each) run side by side.
+#[test]
+fn the_committed_gate_fails_a_tracker_that_abstains_or_answers_late() {
+    let _one = serial();
+    let budgets = committed_budgets("gaming", |t| t.to_string());
+    let proxy = root().join("tests/dut/proxy_tracker.py");
+    let port = || {
+        std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    };
+    let run = |mode: &str| {
+        let (outer, inner) = (port(), port());
+        let cmd = format!(
+            "exec python3 {} {mode} {outer} {inner} -- \"$BALLRIG\" serve --reply --session-time \
+             --shed-after 0 --listen 127.0.0.1:{inner} --calibration default.mcap",
+            proxy.display()
+        );
+        let results = tmp(&format!("gaming-{}", mode.replace([':', '.'], "-")));
+        let addr = format!("127.0.0.1:{outer}");
+        let budgets = budgets.clone();
+        std::thread::spawn(move || {
+            gate_with(
+                &budgets,
+                &results,
+                &["--run", "serve-dut", "--dut", &addr, "--dut-cmd", &cmd],
+            )
+        })
+    };
+    let (abstain, late) = (run("abstain:60"), run("late:0.008"));
+    let (abstain, late) = (abstain.join().unwrap(), late.join().unwrap());
+    assert_fails_on(
+        "abstaining for 60 detections",
+        &abstain,
+        "coverage_first_stage1",
+    );
+    assert_fails_on("8 ms late", &late, "deadline_misses");
+}

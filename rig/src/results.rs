@@ -204,6 +204,19 @@ pub struct Results {
     pub work_us: Option<Pct>,
     pub deadline_misses: u64,
     pub landing_rmse_m: LandingBlock,
+    /// When a landing was in force, not only how good it was
+    /// (`scoring::timeliness`): per stage the fraction of detections with
+    /// one, the time to the first, and the error at fixed times before the
+    /// bounce.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub landing_coverage: Option<crate::scoring::timeliness::CoverageBlock>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_statement_s: Option<crate::scoring::timeliness::FirstStatementBlock>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub landing_at_horizon_m: Option<crate::scoring::timeliness::HorizonBlock>,
+    /// The report's curve: the error against time before the bounce.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub landing_before_bounce_m: Option<crate::scoring::timeliness::BeforeBounceCurve>,
     pub spin_prior_rmse_hz: Option<f64>,
     pub truth: TruthKind,
     /// False when the replay was stopped (Ctrl-C, SIGTERM) before the end.

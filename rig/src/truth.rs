@@ -17,6 +17,8 @@ pub struct ShotTruth {
     pub spin: Option<Vec3>,
     /// First and second bounce (ball centre at contact).
     pub bounces: [Option<Vec3>; 2],
+    /// When each bounce happened (the horizons before it are scored).
+    pub bounce_at: [Option<SessionTime>; 2],
     /// Last /truth/ball stamp of the shot.
     pub end: Option<SessionTime>,
     /// The true path, one point per 20 ms (for the report's side view).
@@ -52,6 +54,7 @@ impl SessionTruth {
         // Stamps as recorded until the epoch (the first log time) is known.
         let mut contact: BTreeMap<u32, i64> = BTreeMap::new();
         let mut end: BTreeMap<u32, i64> = BTreeMap::new();
+        let mut bounce_at: BTreeMap<(u32, usize), i64> = BTreeMap::new();
         while let Some(rec) = r.next() {
             if first && matches!(rec.payload, Payload::Detection { .. }) {
                 first = false;
@@ -77,6 +80,7 @@ impl SessionTruth {
                     let e = t.shots.entry(b.shot_id).or_default();
                     if (1..=2).contains(&b.index) {
                         e.bounces[b.index as usize - 1] = Some(Vec3::from(b.position));
+                        bounce_at.insert((b.shot_id, b.index as usize - 1), b.header.stamp_ns);
                     }
                 }
                 Payload::TruthBall(b) => {
@@ -99,6 +103,9 @@ impl SessionTruth {
             let at = |ns: i64| SessionTime::of_stamp(ns, t.epoch_ns);
             s.contact = at(contact.get(id).copied().unwrap_or(0));
             s.end = end.get(id).map(|&ns| at(ns));
+            for (k, t) in s.bounce_at.iter_mut().enumerate() {
+                *t = bounce_at.get(&(*id, k)).map(|&ns| at(ns));
+            }
         }
         let mut order: Vec<(SessionTime, u32)> =
             t.shots.values().map(|s| (s.contact, s.id)).collect();

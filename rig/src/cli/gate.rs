@@ -26,6 +26,17 @@ pub struct Args {
     /// Run only shard i of n (1-based), e.g. 2/4, for CI matrices.
     #[arg(long, value_parser = parse_shard)]
     pub shard: Option<(usize, usize)>,
+    /// Run only this run (repeatable); the others are listed as not run.
+    #[arg(long = "run", value_name = "NAME")]
+    pub only: Vec<String>,
+    /// Your tracker in place of every tracker under test the file names
+    /// (runs with `dut`): the address it listens on, held to those runs'
+    /// limits.
+    #[arg(long, requires = "dut_cmd")]
+    pub dut: Option<std::net::SocketAddr>,
+    /// The command that starts it (as `replay --dut-cmd`).
+    #[arg(long, requires = "dut")]
+    pub dut_cmd: Option<String>,
 }
 
 pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
@@ -51,6 +62,7 @@ pub const COULD_NOT_RUN: i32 = 2;
 
 fn replay(
     spec: &crate::gate::RunSpec,
+    base: &Path,
     session: &Path,
     stop: &Arc<AtomicBool>,
     results: Option<&Path>,
@@ -71,6 +83,9 @@ fn replay(
     if let Some(addr) = spec.dut {
         let dut = crate::replay::dut::DutOptions {
             cmd: spec.dut_cmd.clone(),
+            // The command's paths are relative to the budget file, as the
+            // sessions are.
+            cwd: (!base.as_os_str().is_empty()).then(|| base.to_path_buf()),
             stderr: results.map(|d| d.join(format!("{}.dut-stderr.log", spec.name))),
             ..crate::replay::dut::DutOptions::new(addr)
         };
@@ -185,12 +200,39 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     let mut errors: Vec<(String, String)> = Vec::new();
     let clock = crate::replay::machine_clock();
     let mut seconds: std::collections::BTreeMap<String, f64> = Default::default();
+    if let Some(name) = args
+        .only
+        .iter()
+        .find(|n| !file.runs.iter().any(|r| &&r.name == n))
+    {
+        eprintln!(
+            "ballrig gate: --run {name}: {} has no run of that name",
+            args.budgets.display()
+        );
+        return Ok(COULD_NOT_RUN);
+    }
+    if args.dut.is_some() && !file.runs.iter().any(|r| r.dut.is_some()) {
+        eprintln!(
+            "ballrig gate: --dut: {} has no run with a tracker under test (dut) to replace",
+            args.budgets.display()
+        );
+        return Ok(COULD_NOT_RUN);
+    }
     for (i, spec) in file.runs.iter().enumerate() {
         if let Some((k, n)) = args.shard {
             if i % n != k - 1 {
                 continue;
             }
         }
+        if !args.only.is_empty() && !args.only.contains(&spec.name) {
+            continue;
+        }
+        let mut spec = spec.clone();
+        if spec.dut.is_some() && args.dut.is_some() {
+            spec.dut = args.dut;
+            spec.dut_cmd = args.dut_cmd.clone();
+        }
+        let spec = &spec;
         let Some(limits) = spec.budgets.get(&profile) else {
             continue;
         };
@@ -211,7 +253,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             session.display()
         );
         let started = clock.now();
-        let r = replay(spec, &session, &stop, args.results.as_deref());
+        let r = replay(spec, &base, &session, &stop, args.results.as_deref());
         seconds.insert(spec.name.clone(), secs(clock.now() - started));
         let r = match r {
             Ok(r) => r,

@@ -92,6 +92,21 @@ pub struct Limits {
     pub landing_first_m: Option<[f64; 4]>,
     pub landing_second_m: Option<[f64; 4]>,
     pub spin_prior_rmse_hz: Option<f64>,
+    /// Lower limits on the fraction of each stage's detections with a
+    /// landing in force (mean over shots).
+    pub coverage_first_min: Option<[f64; 4]>,
+    pub coverage_second_min: Option<[f64; 4]>,
+    /// Upper limits on the slowest shot's first statement, s: [first
+    /// landing, second landing].
+    pub first_statement_max_s: Option<[f64; 2]>,
+    /// Shots in which a landing was never in force.
+    pub never_stated_max: Option<u64>,
+    /// Upper limits on the RMSE of the landing in force before the bounce:
+    /// the first landing 0.6, 0.4, 0.2 s before, the second 1.0, 0.6, 0.3 s.
+    pub horizon_first_m: Option<[f64; 3]>,
+    pub horizon_second_m: Option<[f64; 3]>,
+    /// Shots with nothing in force at a horizon, at each horizon.
+    pub horizon_missing_max: Option<u64>,
     /// Lower limit on a fast replay's speed against real time.
     pub speed_x_min: Option<f64>,
     /// Upper limit on instructions per detection (valgrind's callgrind over
@@ -128,9 +143,23 @@ impl Limits {
         for (k, a) in [
             ("landing_first_m", self.landing_first_m),
             ("landing_second_m", self.landing_second_m),
+            ("coverage_first_min", self.coverage_first_min),
+            ("coverage_second_min", self.coverage_second_min),
         ] {
             v.extend(a.into_iter().flatten().map(|x| (k, x)));
         }
+        for (k, a) in [
+            ("horizon_first_m", self.horizon_first_m),
+            ("horizon_second_m", self.horizon_second_m),
+        ] {
+            v.extend(a.into_iter().flatten().map(|x| (k, x)));
+        }
+        v.extend(
+            self.first_statement_max_s
+                .into_iter()
+                .flatten()
+                .map(|x| ("first_statement_max_s", x)),
+        );
         v
     }
 }
@@ -184,6 +213,15 @@ impl BudgetFile {
                 {
                     return Err(bad(format!(
                         "profile `{profile}`: {k} = {x}: a limit is a finite number, not negative"
+                    )));
+                }
+                if let Some((k, x)) = limits
+                    .numbers()
+                    .into_iter()
+                    .find(|(k, x)| k.starts_with("coverage_") && *x > 1.0)
+                {
+                    return Err(bad(format!(
+                        "profile `{profile}`: {k} = {x}: a coverage is a fraction, at most 1"
                     )));
                 }
             }
@@ -243,6 +281,9 @@ mod tests {
             "compute_p99_us = inf",
             "speed_x_min = -1.0",
             "landing_first_m = [1.0, 0.1, nan, 0.1]",
+            "coverage_first_min = [0.9, 1.5, 1.0, 1.0]",
+            "horizon_second_m = [1.0, -0.1, 0.1]",
+            "first_statement_max_s = [0.1, inf]",
         ] {
             let e = BudgetFile::parse(
                 Path::new("b.toml"),

@@ -73,6 +73,7 @@ pub fn figures(r: &Results) -> Vec<Figure> {
             out.push(lower(&format!("landing_{which}_stage{}_m", s + 1), *v));
         }
     }
+    timeliness_figures(r, &mut out);
     out.push(lower("spin_prior_rmse_hz", r.spin_prior_rmse_hz));
     out.push(Figure {
         name: "speed_x".into(),
@@ -82,9 +83,108 @@ pub fn figures(r: &Results) -> Vec<Figure> {
     out
 }
 
+/// Coverage by stage, first statements and the error at each horizon
+/// (results-format.md); absent in results written before them.
+fn timeliness_figures(r: &Results, out: &mut Vec<Figure>) {
+    use crate::scoring::timeliness::{horizon_key, FIRST_HORIZONS_MS, SECOND_HORIZONS_MS};
+    let lower = |name: String, value: Option<f64>| Figure {
+        name,
+        value,
+        higher_is_better: false,
+    };
+    let cov = r.landing_coverage.as_ref();
+    let first = r.first_statement_s.as_ref();
+    let at = r.landing_at_horizon_m.as_ref();
+    for (w, which, horizons) in [
+        (0, "first", FIRST_HORIZONS_MS),
+        (1, "second", SECOND_HORIZONS_MS),
+    ] {
+        let stages = cov.and_then(|c| if w == 0 { c.first } else { c.second });
+        for s in 0..4 {
+            out.push(Figure {
+                name: format!("coverage_{which}_stage{}", s + 1),
+                value: stages.and_then(|v| v[s]),
+                higher_is_better: true,
+            });
+        }
+        let st = first.and_then(|f| if w == 0 { f.first } else { f.second });
+        out.push(lower(
+            format!("first_statement_{which}_mean_s"),
+            st.and_then(|x| x.mean),
+        ));
+        out.push(lower(
+            format!("first_statement_{which}_max_s"),
+            st.and_then(|x| x.max),
+        ));
+        out.push(lower(
+            format!("never_stated_{which}"),
+            st.map(|x| x.never_stated as f64),
+        ));
+        let map = at.and_then(|a| {
+            if w == 0 {
+                a.first.as_ref()
+            } else {
+                a.second.as_ref()
+            }
+        });
+        for ms in horizons {
+            let h = map.and_then(|m| m.get(&horizon_key(ms)));
+            let key = horizon_key(ms);
+            out.push(lower(
+                format!("horizon_{which}_{key}s_m"),
+                h.and_then(|h| h.rmse),
+            ));
+            out.push(lower(
+                format!("horizon_{which}_{key}s_missing"),
+                h.map(|h| h.missing as f64),
+            ));
+        }
+    }
+}
+
+/// The limit `limits` sets on a timeliness figure, if any.
+fn timeliness_limit(limits: &Limits, name: &str) -> Option<f64> {
+    use crate::scoring::timeliness::{horizon_key, FIRST_HORIZONS_MS, SECOND_HORIZONS_MS};
+    let landing = |rest: &str| -> Option<(usize, String)> {
+        let (which, tail) = rest.split_once('_')?;
+        let w = ["first", "second"].iter().position(|x| *x == which)?;
+        Some((w, tail.to_string()))
+    };
+    if let Some(rest) = name.strip_prefix("coverage_") {
+        let (w, tail) = landing(rest)?;
+        let stage: usize = tail.strip_prefix("stage")?.parse().ok()?;
+        let l = [limits.coverage_first_min, limits.coverage_second_min][w]?;
+        return l.get(stage.checked_sub(1)?).copied();
+    }
+    if let Some(rest) = name.strip_prefix("first_statement_") {
+        let (w, tail) = landing(rest)?;
+        return (tail == "max_s")
+            .then_some(limits.first_statement_max_s)
+            .flatten()
+            .map(|l| l[w]);
+    }
+    if let Some(rest) = name.strip_prefix("never_stated_") {
+        landing(&format!("{rest}_"))?;
+        return limits.never_stated_max.map(|v| v as f64);
+    }
+    let rest = name.strip_prefix("horizon_")?;
+    let (w, tail) = landing(rest)?;
+    let horizons = [FIRST_HORIZONS_MS, SECOND_HORIZONS_MS][w];
+    let (key, what) = tail.split_once("s_")?;
+    let k = horizons.iter().position(|&ms| horizon_key(ms) == key)?;
+    match what {
+        "m" => [limits.horizon_first_m, limits.horizon_second_m][w].map(|l| l[k]),
+        "missing" => limits.horizon_missing_max.map(|v| v as f64),
+        _ => None,
+    }
+}
+
 /// The limit `limits` sets on the figure named `name`, if any.
 fn limit_of(limits: &Limits, name: &str) -> Option<f64> {
     let count = |v: Option<u64>| v.map(|v| v as f64);
+    if let Some(l) = timeliness_limit(limits, name) {
+        return Some(l);
+    }
     if let Some(rest) = name.strip_prefix("landing_") {
         let (which, stage) = rest.strip_suffix("_m")?.split_once("_stage")?;
         let stage: usize = stage.parse().ok()?;

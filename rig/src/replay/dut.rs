@@ -31,6 +31,9 @@ pub struct DutOptions {
     /// A shell command that starts the tracker (`sh -c`); the rig waits for
     /// a line on its standard output (or its hello) before the replay.
     pub cmd: Option<String>,
+    /// The folder it starts in (default: the rig's). It finds the `ballrig`
+    /// binary that runs it in `$BALLRIG`.
+    pub cwd: Option<PathBuf>,
     /// Where its standard error is kept.
     pub stderr: Option<PathBuf>,
     /// How long to wait for it to say it is ready.
@@ -50,6 +53,7 @@ impl DutOptions {
         Self {
             addr,
             cmd: None,
+            cwd: None,
             stderr: None,
             ready_timeout: Duration::from_secs(30),
             grace: Duration::from_secs(2),
@@ -121,7 +125,8 @@ impl Drop for Started {
 
 /// Starts the command, its standard error into `stderr`, and waits for its
 /// first line of standard output (the rest is drained and dropped).
-fn start(cmd: &str, stderr: Option<&PathBuf>, timeout: Duration) -> anyhow::Result<Started> {
+fn start(dut: &DutOptions, cmd: &str) -> anyhow::Result<Started> {
+    let (stderr, timeout) = (dut.stderr.as_ref(), dut.ready_timeout);
     let log = match stderr {
         Some(p) => {
             Some(std::fs::File::create(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?)
@@ -135,7 +140,14 @@ fn start(cmd: &str, stderr: Option<&PathBuf>, timeout: Duration) -> anyhow::Resu
     };
     use std::os::unix::process::CommandExt;
     // Its own process group: the stop reaches whatever the shell started.
-    let mut child = Command::new("sh")
+    let mut command = Command::new("sh");
+    if let Some(dir) = &dut.cwd {
+        command.current_dir(dir);
+    }
+    if let Ok(exe) = std::env::current_exe() {
+        command.env("BALLRIG", exe);
+    }
+    let mut child = command
         .args(["-c", cmd])
         .process_group(0)
         .stdin(Stdio::null())
@@ -243,7 +255,7 @@ pub fn run(
     // is read back from the kernel.
     crate::udp::set_recv_buffer(&socket, RECV_BUFFER);
     let started = match &dut.cmd {
-        Some(c) => Some(start(c, dut.stderr.as_ref(), dut.ready_timeout)?),
+        Some(c) => Some(start(dut, c)?),
         None => None,
     };
     let ready = started.as_ref().map(|s| s.ready);
@@ -365,6 +377,9 @@ pub fn run(
     };
     let scored = score(p, &sent.sent, &heard, rt.budget_ns, rt.rate, &mut block);
     let mut run = Consumers::new(p);
+    // Its answer counts from each detection's deadline, as it is scored.
+    run.scorer.in_force =
+        crate::scoring::InForce::AfterSend((rt.budget_ns as f64 * rt.rate) as i64);
     for e in &scored.events {
         run.on_event(e);
     }

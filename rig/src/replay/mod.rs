@@ -394,6 +394,7 @@ pub(crate) fn results(
     let mut counts = tally.counts;
     counts.lost_in_network = schedule.counts.lost;
     let landing = landing_rmse(&scorer.scores);
+    let timely = scorer.timeliness();
     let (camera_residuals_px, suspect_cameras) =
         crate::results::camera_health(&tally.camera_residuals, &tally.per_camera, 5.0);
     Results {
@@ -412,6 +413,10 @@ pub(crate) fn results(
         work_us: None,
         deadline_misses: 0,
         landing_rmse_m: LandingBlock::from(&landing),
+        landing_coverage: Some(timely.coverage),
+        first_statement_s: Some(timely.first_statement),
+        landing_at_horizon_m: Some(timely.horizons),
+        landing_before_bounce_m: Some(timely.curve),
         spin_prior_rmse_hz: scorer.spin_prior_rmse_hz(),
         truth,
         complete: true,

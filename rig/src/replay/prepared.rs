@@ -170,12 +170,14 @@ fn hindsight(
             continue;
         };
         let mut bounces = [None; 2];
+        let mut bounce_at = [None; 2];
         for w in b.nodes.windows(2) {
             if w[1].seg > w[0].seg && (w[0].seg as usize) < 2 {
                 let tau = time_to_contact(&w[0].l(), &w[0].v(), w[1].t - w[0].t, &params);
                 let mut p = w[0].l() + w[0].v() * tau;
                 p.z = params.contact_z();
                 bounces[w[0].seg as usize] = Some(p);
+                bounce_at[w[0].seg as usize] = Some(SessionTime::from_secs(w[0].t + tau));
             }
         }
         if bounces[0].is_none() {
@@ -191,6 +193,7 @@ fn hindsight(
                 hitter: "hindsight".into(),
                 spin: Some(b.spins[0]),
                 bounces,
+                bounce_at,
                 end: Some(SessionTime::from_secs(b.nodes[b.nodes.len() - 1].t)),
                 path: Vec::new(),
             },

@@ -140,7 +140,7 @@ pub fn deltas(
             if let (Some(x), Some(Some(y))) = (f.value, before.get(&f.name)) {
                 out.push(Delta {
                     run: name.clone(),
-                    regression: f.name.starts_with("landing_") && x > y * (1.0 + tol) + 0.005,
+                    regression: regressed(&f.name, *y, x, tol),
                     metric: f.name,
                     old: *y,
                     new: x,
@@ -149,6 +149,24 @@ pub fn deltas(
         }
     }
     out
+}
+
+/// Whether `metric` moved from `old` to `new` by more than the tolerance:
+/// a landing error (by stage or at a horizon) worse by `tol` relative plus
+/// 5 mm, a first statement later by `tol` plus 5 ms, a coverage lower by
+/// `tol` relative plus one point, more shots never stated or missing.
+fn regressed(metric: &str, old: f64, new: f64, tol: f64) -> bool {
+    let error = metric.starts_with("landing_")
+        || (metric.starts_with("horizon_") && metric.ends_with("_m"));
+    if error || metric.starts_with("first_statement_") {
+        new > old * (1.0 + tol) + 0.005
+    } else if metric.starts_with("coverage_") {
+        new < old * (1.0 - tol) - 0.01
+    } else if metric.starts_with("never_stated_") || metric.ends_with("_missing") {
+        new > old
+    } else {
+        false
+    }
 }
 
 /// A table cell: its text and a mark after it (REGRESSION, SUSPECT,
@@ -212,7 +230,7 @@ fn series_name(name: &str, r: &Results) -> String {
 
 /// A figure's value with the digits its unit has.
 fn value(metric: &str, v: f64) -> String {
-    if metric.ends_with("_m") {
+    if metric.ends_with("_m") || metric.ends_with("_s") || metric.starts_with("coverage_") {
         format!("{v:.4}")
     } else if metric.ends_with("_us") || metric == "speed_x" {
         format!("{v:.1}")
@@ -276,6 +294,7 @@ fn tables(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> Vec<Table> {
             })
             .collect(),
     });
+    out.extend(timeliness_tables(runs));
     if runs.values().any(|r| !r.camera_residuals_px.is_empty()) {
         let mut rows = Vec::new();
         for (name, r) in runs {
@@ -331,6 +350,87 @@ fn tables(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> Vec<Table> {
     out
 }
 
+/// Coverage by stage, the first statement and the error before the bounce.
+fn timeliness_tables(runs: &BTreeMap<String, Results>) -> Vec<Table> {
+    use crate::scoring::timeliness::{horizon_key, FIRST_HORIZONS_MS, SECOND_HORIZONS_MS};
+    let pct = |v: Option<f64>| -> Cell {
+        v.map(|x| format!("{:.1} %", 100.0 * x))
+            .unwrap_or_else(|| "-".into())
+            .into()
+    };
+    let coverage = Table {
+        heading: "Coverage by stage (detections with a landing in force, mean over shots)".into(),
+        head: vec![
+            "run", "first 1", "first 2", "first 3", "first 4", "second 1", "second 2", "second 3",
+            "second 4",
+        ],
+        rows: runs
+            .iter()
+            .map(|(name, r)| {
+                let c = r.landing_coverage.as_ref();
+                let mut row = vec![label(name, r)];
+                for w in [c.and_then(|c| c.first), c.and_then(|c| c.second)] {
+                    row.extend((0..4).map(|s| pct(w.and_then(|v| v[s]))));
+                }
+                row
+            })
+            .collect(),
+    };
+    let mut head = vec!["run", "first stated (mean / max, ms)", "second stated"];
+    head.extend(["first 0.6 s", "first 0.4 s", "first 0.2 s"]);
+    head.extend(["second 1.0 s", "second 0.6 s", "second 0.3 s"]);
+    let before = Table {
+        heading: "Before the bounce: error of the landing in force (m; missing shots)".into(),
+        head,
+        rows: runs
+            .iter()
+            .map(|(name, r)| {
+                let mut row = vec![label(name, r)];
+                let st = r.first_statement_s.as_ref();
+                for f in [st.and_then(|s| s.first), st.and_then(|s| s.second)] {
+                    row.push(match f {
+                        Some(f) => {
+                            let ms = |v: Option<f64>| {
+                                v.map(|x| format!("{:.1}", 1e3 * x))
+                                    .unwrap_or_else(|| "-".into())
+                            };
+                            let never = match f.never_stated {
+                                0 => String::new(),
+                                n => format!(", {n} never"),
+                            };
+                            format!("{} / {}{never}", ms(f.mean), ms(f.max)).into()
+                        }
+                        None => "-".to_string().into(),
+                    });
+                }
+                let at = r.landing_at_horizon_m.as_ref();
+                for (map, horizons) in [
+                    (at.and_then(|a| a.first.as_ref()), FIRST_HORIZONS_MS),
+                    (at.and_then(|a| a.second.as_ref()), SECOND_HORIZONS_MS),
+                ] {
+                    for ms in horizons {
+                        row.push(match map.and_then(|m| m.get(&horizon_key(ms))) {
+                            Some(h) => {
+                                let e = h
+                                    .rmse
+                                    .map(|x| format!("{x:.3}"))
+                                    .unwrap_or_else(|| "-".into());
+                                match h.missing {
+                                    0 => e.into(),
+                                    n => format!("{e} ({n} missing)").into(),
+                                }
+                            }
+                            None => "-".to_string().into(),
+                        });
+                    }
+                }
+                row
+            })
+            .collect(),
+    };
+    vec![coverage, before]
+}
+
 /// Markdown cell text: HTML-escaped (a Markdown renderer passes tags
 /// through), `|` escaped, on one line.
 fn md(text: &str) -> String {
@@ -365,6 +465,7 @@ pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
     let mut body = String::from("<h1>ballrig report</h1>");
     html_tables(&mut body, runs, deltas);
     body.push_str("<h2>Plots</h2><div class=grid>");
+    before_bounce_plots(&mut body, runs);
     landing_plots(&mut body, runs);
     latency_plots(&mut body, runs);
     shot_views(&mut body, runs);
@@ -397,6 +498,38 @@ fn html_tables(body: &mut String, runs: &BTreeMap<String, Results>, deltas: &[De
             body.push_str("</tr>");
         }
         body.push_str("</table>");
+    }
+}
+
+/// What the robot asks: the error of the landing in force against the
+/// time left to the bounce, a line per run (the plot read first).
+fn before_bounce_plots(body: &mut String, runs: &BTreeMap<String, Results>) {
+    for (which, title) in [
+        (0usize, "First landing: error against time to the bounce"),
+        (1, "Second landing: error against time to its bounce"),
+    ] {
+        let series: Vec<(String, Vec<(f64, f64)>)> = runs
+            .iter()
+            .filter_map(|(n, r)| {
+                let c = r.landing_before_bounce_m.as_ref()?;
+                let pts = if which == 0 { &c.first } else { &c.second };
+                let v: Vec<(f64, f64)> = pts
+                    .iter()
+                    .filter_map(|&(t, e, _)| Some((-t, e?)))
+                    .rev()
+                    .collect();
+                (!v.is_empty()).then(|| (series_name(n, r), v))
+            })
+            .collect();
+        if !series.is_empty() {
+            body.push_str(&svg::lines(
+                title,
+                "s to the bounce",
+                "RMSE of the landing in force (m, log)",
+                &series,
+                (false, true),
+            ));
+        }
     }
 }
 

@@ -7,15 +7,20 @@
 //! stated nothing (no track yet) contributes no error.
 //!
 //! A shot keeps two f32 errors per detection while it is open, and only its
-//! eight stage values once closed, so memory stays flat over long sessions.
+//! stage values and timeliness once closed, so memory stays flat over long
+//! sessions. [`timeliness`] scores when a landing was in force.
 
-use crate::drive::{Event, Kind};
+pub mod timeliness;
+
+use crate::drive::{Delivery, Event, Kind};
 use crate::truth::SessionTruth;
 use ballrig_estimator::physics::{Vec3, HZ};
 use ballrig_estimator::tracker::Estimate;
 use ballrig_timing::time::SessionTime;
 use serde::Serialize;
 use std::collections::BTreeMap;
+pub use timeliness::InForce;
+use timeliness::ShotTimeliness;
 
 /// What the tracker stated after one detection of a shot.
 #[derive(Clone, Copy, Debug, Default)]
@@ -50,6 +55,12 @@ pub struct ShotScore {
     pub track: Vec<[f32; 3]>,
     /// The true path (from the session), for reports.
     pub true_path: Vec<[f64; 3]>,
+    /// Session time (ns) from which the statement after each detection was
+    /// in force ([`InForce`]).
+    pub at_ns: Vec<i64>,
+    /// When the shot's first detection went on the wire, ns.
+    pub first_send_ns: i64,
+    pub bounce_at: [Option<SessionTime>; 2],
 }
 
 /// What a report shows of one shot: the truth, where the tracker stated
@@ -78,6 +89,7 @@ pub struct ShotDetail {
 pub struct ShotStages {
     pub stages: [[Option<f64>; 4]; 2],
     pub has_truth: bool,
+    pub timely: ShotTimeliness,
     pub detail: ShotDetail,
 }
 
@@ -164,6 +176,7 @@ impl ShotScore {
         };
         ShotStages {
             stages: [self.stage_rmse(0), self.stage_rmse(1)],
+            timely: self.timeliness(),
             has_truth: self.truth.iter().any(|t| t.is_some()),
             detail: ShotDetail {
                 shot: self.id,
@@ -225,6 +238,7 @@ pub struct Scorer {
     open: BTreeMap<u32, ShotScore>,
     pub scores: Vec<ShotStages>,
     pub spin_errors_hz: Vec<f64>,
+    pub in_force: InForce,
 }
 
 impl Scorer {
@@ -234,6 +248,7 @@ impl Scorer {
             open: BTreeMap::new(),
             scores: Vec::new(),
             spin_errors_hz: Vec::new(),
+            in_force: InForce::OnArrival,
         }
     }
 
@@ -252,7 +267,7 @@ impl Scorer {
             }
             Event::Detection(p) if p.outcome().is_some() => {
                 if let Kind::Detection { stamp, .. } = p.delivery.kind {
-                    self.score(stamp, &p.estimate);
+                    self.score(stamp, &p.delivery, &p.estimate);
                 }
             }
             Event::Finished { .. } => self.finish(),
@@ -266,8 +281,12 @@ impl Scorer {
         }
     }
 
-    fn score(&mut self, stamp: SessionTime, est: &Option<Estimate>) {
-        let Some((id, bounces)) = self.truth.shot_at(stamp).map(|s| (s.id, s.bounces)) else {
+    fn score(&mut self, stamp: SessionTime, d: &Delivery, est: &Option<Estimate>) {
+        let Some((id, bounces, bounce_at)) = self
+            .truth
+            .shot_at(stamp)
+            .map(|s| (s.id, s.bounces, s.bounce_at))
+        else {
             return;
         };
         let want_path = self.scores.len() + self.open.len() < 6;
@@ -292,6 +311,14 @@ impl Scorer {
             id,
             track: Vec::new(),
             true_path: Vec::new(),
+            at_ns: Vec::with_capacity(2048),
+            first_send_ns: d.send.ns(),
+            bounce_at,
+        });
+        score.first_send_ns = score.first_send_ns.min(d.send.ns());
+        score.at_ns.push(match self.in_force {
+            InForce::OnArrival => d.arrival.ns(),
+            InForce::AfterSend(ns) => d.send.ns() + ns,
         });
         if want_path && score.true_path.is_empty() {
             if let Some(t) = self.truth.shots.get(&id) {
@@ -316,6 +343,11 @@ impl Scorer {
     /// The shots scored against a truth.
     pub fn scored(&self) -> impl Iterator<Item = &ShotStages> {
         self.scores.iter().filter(|s| s.has_truth)
+    }
+
+    /// Coverage, first statements and horizons over the shots scored.
+    pub fn timeliness(&self) -> timeliness::Timeliness {
+        timeliness::aggregate(self.scored().map(|s| &s.timely))
     }
 
     pub fn spin_prior_rmse_hz(&self) -> Option<f64> {
