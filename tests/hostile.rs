@@ -471,3 +471,45 @@ fn fit_ball_counts_each_session_once_and_refuses_a_fit_out_of_range_by_name() {
         "{f}"
     );
 }
+
+/// A session whose shots have no truth for the second landing (its
+/// `/truth/bounce` index 2 records removed): coverage, first statement and
+/// horizons for that landing are null with the reason, never 0 or 1; the
+/// first landing's are scored as before.
+#[test]
+fn a_landing_without_truth_has_null_coverage_and_horizons_with_the_reason() {
+    let s = cut("no-second-bounce.mcap", 20, |recs| {
+        recs.retain(|r| !matches!(&r.payload, Payload::TruthBounce(b) if b.index == 2))
+    });
+    let json = tmp("no-second-bounce.json");
+    let o = ballrig(&[
+        "replay",
+        s.to_str().unwrap(),
+        "--fast",
+        "--quiet",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for key in [
+        "landing_coverage",
+        "first_statement_s",
+        "landing_at_horizon_m",
+    ] {
+        let b = &r[key];
+        assert!(b["second"].is_null(), "{key}: {b}");
+        let why = b["why"]["second"].as_str().unwrap_or_default();
+        assert!(
+            why.contains("no shot has a true second bounce"),
+            "{key}: {b}"
+        );
+        assert!(
+            b["first"].is_object() || b["first"].is_array(),
+            "{key}: {b}"
+        );
+    }
+    let cov = r["landing_coverage"]["first"][1].as_f64().unwrap();
+    assert!(cov > 0.9 && cov <= 1.0, "{cov}");
+}

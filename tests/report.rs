@@ -74,6 +74,19 @@ fn report_flags_regressions_against_a_better_baseline() {
         "bars (2), CDF, error curve, top view"
     );
     assert!(html.contains("Top view") && html.contains("CDF"));
+    // The plot read first: the error against time to the bounce, a line
+    // per run, before the bars.
+    let first_plot = html.find("<svg").unwrap();
+    assert!(
+        html[first_plot..first_plot + 2000].contains("error against time to the bounce"),
+        "{}",
+        &html[first_plot..first_plot + 400]
+    );
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("## Coverage by stage") && md.contains("## Before the bounce"),
+        "{md}"
+    );
 
     let r = report(&now, Some(&base), &out, &[]);
     let stdout = String::from_utf8_lossy(&r.stdout);
@@ -94,12 +107,36 @@ fn report_flags_regressions_against_a_better_baseline() {
         serde_json::from_str(&std::fs::read_to_string(d.join("fg-fast.json")).unwrap()).unwrap()
     };
     let (x, y) = (read(&now), read(&base));
+    // The same for the timeliness figures: a first statement later by
+    // more than the tolerance plus 5 ms, a coverage lower by more than the
+    // tolerance plus one point; more shots missing at a horizon regress at
+    // any tolerance, so the lossy run must not have more.
     let mut needed = 0.0f64;
+    let mut worse = |x: Option<f64>, y: Option<f64>| {
+        if let (Some(x), Some(y)) = (x, y) {
+            needed = needed.max((x - 0.005) / y - 1.0);
+        }
+    };
     for which in ["first", "second"] {
         for s in 0..4 {
             let v = |r: &serde_json::Value| r["landing_rmse_m"][which]["mean"][s].as_f64();
+            worse(v(&x), v(&y));
+        }
+        for k in ["mean", "max"] {
+            let v = |r: &serde_json::Value| r["first_statement_s"][which][k].as_f64();
+            worse(v(&x), v(&y));
+        }
+        for (h, at) in y["landing_at_horizon_m"][which].as_object().unwrap() {
+            let now = &x["landing_at_horizon_m"][which][h];
+            worse(now["rmse"].as_f64(), at["rmse"].as_f64());
+            assert!(now["missing"].as_u64() <= at["missing"].as_u64(), "{h}");
+        }
+    }
+    for which in ["first", "second"] {
+        for s in 0..4 {
+            let v = |r: &serde_json::Value| r["landing_coverage"][which][s].as_f64();
             if let (Some(x), Some(y)) = (v(&x), v(&y)) {
-                needed = needed.max((x - 0.005) / y - 1.0);
+                needed = needed.max((y - 0.01 - x) / y);
             }
         }
     }

@@ -99,7 +99,9 @@ impl ShotScore {
             .push(p.map_or([f32::NAN; 3], |p| [p.x as f32, p.y as f32, p.z as f32]));
     }
 
-    pub fn push(&mut self, st: &Stated) {
+    /// What was stated after one detection, in force from `at_ns`.
+    pub fn push(&mut self, st: &Stated, at_ns: i64) {
+        self.at_ns.push(at_ns);
         let e = |p, t| landing_error(p, t) as f32;
         self.errs
             .push([e(st.first, self.truth[0]), e(st.second, self.truth[1])]);
@@ -316,10 +318,10 @@ impl Scorer {
             bounce_at,
         });
         score.first_send_ns = score.first_send_ns.min(d.send.ns());
-        score.at_ns.push(match self.in_force {
+        let at_ns = match self.in_force {
             InForce::OnArrival => d.arrival.ns(),
             InForce::AfterSend(ns) => d.send.ns() + ns,
-        });
+        };
         if want_path && score.true_path.is_empty() {
             if let Some(t) = self.truth.shots.get(&id) {
                 score.true_path = t.path.clone();
@@ -328,7 +330,7 @@ impl Scorer {
         if want_path {
             score.push_position(est.map(|e| e.state.p));
         }
-        score.push(&st);
+        score.push(&st, at_ns);
     }
 
     /// Closes the open shots, in shot order.
@@ -371,10 +373,13 @@ mod tests {
             ..Default::default()
         };
         for k in 0..8 {
-            s.push(&Stated {
-                first: (k >= 2).then(|| Vec3::new(5.0 + 0.1 * k as f64, 0.0, 0.0)),
-                second: Some(Vec3::zeros()),
-            });
+            s.push(
+                &Stated {
+                    first: (k >= 2).then(|| Vec3::new(5.0 + 0.1 * k as f64, 0.0, 0.0)),
+                    second: Some(Vec3::zeros()),
+                },
+                k,
+            );
         }
         let r = s.stage_rmse(0);
         assert_eq!(r[0], None, "no statement in the first quarter");

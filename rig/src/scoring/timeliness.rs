@@ -260,11 +260,13 @@ mod tests {
         for k in 0..100i64 {
             let at = k * 10_000_000;
             let off = if at < 500_000_000 { 0.5 } else { 0.0 };
-            s.at_ns.push(at);
-            s.push(&Stated {
-                first: (k >= 40).then(|| Vec3::new(5.0 + off, 0.0, 0.0)),
-                second: None,
-            });
+            s.push(
+                &Stated {
+                    first: (k >= 40).then(|| Vec3::new(5.0 + off, 0.0, 0.0)),
+                    second: None,
+                },
+                at,
+            );
         }
         s
     }
@@ -273,7 +275,8 @@ mod tests {
     fn silence_lowers_coverage_and_the_horizons_read_what_was_in_force() {
         let t = shot().timeliness();
         assert_eq!(t.scored, [true, false]);
-        assert_eq!(t.coverage[0], [Some(0.0), Some(0.6), Some(1.0), Some(1.0)]);
+        // Stage 2 is detections 25-49, stated from 40.
+        assert_eq!(t.coverage[0], [Some(0.0), Some(0.4), Some(1.0), Some(1.0)]);
         assert_eq!(t.coverage[1], [None; 4], "no truth: not 0");
         // Stated from detection 40 (0.40 s), the shot's first send at -1 ms.
         assert!((t.first_statement_s[0].unwrap() - 0.401).abs() < 1e-12);
