@@ -373,8 +373,9 @@ fn the_report_renders_in_headless_chromium_every_plot_drawn_no_legend_over_anyth
     let v: serde_json::Value = serde_json::from_str(&found).expect("the checker's JSON");
     println!("{v:#}");
     let charts = v["charts"].as_array().unwrap();
-    // Bars (2), compute CDF, end-to-end CDF, error curve, top view, side view.
-    assert_eq!(charts.len(), 7, "{charts:#?}");
+    // Error before the bounce (2), bars (2), compute CDF, end-to-end CDF,
+    // error curve, top view, side view.
+    assert_eq!(charts.len(), 9, "{charts:#?}");
     for c in charts {
         assert!(
             c["drawn"].as_u64().unwrap() >= 1 && c["ticks"].as_u64().unwrap() >= 3,
@@ -383,7 +384,10 @@ fn the_report_renders_in_headless_chromium_every_plot_drawn_no_legend_over_anyth
         assert!(c["legend"].as_u64().unwrap() >= 1, "no legend: {c}");
     }
     assert_eq!(v["problems"], serde_json::json!([]), "legend boxes");
-    assert_eq!(v["tables"], 4, "landing, latency, calibration, baseline");
+    assert_eq!(
+        v["tables"], 6,
+        "landing, latency, coverage, before the bounce, calibration, baseline"
+    );
     assert_eq!(v["markup_in_cells"], 0, "a run name became markup");
     assert_eq!(v["text"], true, "the run name shown as it is");
 
@@ -393,14 +397,14 @@ fn the_report_renders_in_headless_chromium_every_plot_drawn_no_legend_over_anyth
         &out.join("report.html"),
         &[
             &format!("--screenshot={}", shot.display()),
-            "--window-size=1280,2400",
+            "--window-size=1280,4000",
         ],
     );
     let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&shot).unwrap()));
     let mut reader = decoder.read_info().unwrap();
     let mut buf = vec![0; reader.output_buffer_size().unwrap()];
     let info = reader.next_frame(&mut buf).unwrap();
-    assert_eq!((info.width, info.height), (1280, 2400));
+    assert_eq!((info.width, info.height), (1280, 4000));
     let px = info.color_type.samples();
     let pixels: Vec<&[u8]> = buf[..info.buffer_size()].chunks(px).collect();
     let inked = pixels

@@ -321,11 +321,21 @@ fn tables(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> Vec<Table> {
     }
     if !deltas.is_empty() {
         let n = deltas.iter().filter(|d| d.regression).count();
+        // The figures that moved (every regression among them); the rest
+        // are counted, not listed.
+        let moved: Vec<&Delta> = deltas
+            .iter()
+            .filter(|d| d.regression || d.new != d.old)
+            .collect();
         out.push(Table {
-            heading: format!("Against the baseline: {n} regressions"),
+            heading: format!(
+                "Against the baseline: {n} regressions; {} of {} figures changed",
+                moved.len(),
+                deltas.len()
+            ),
             head: vec!["run", "figure", "baseline", "now", "change", ""],
-            rows: deltas
-                .iter()
+            rows: moved
+                .into_iter()
                 .map(|d| {
                     let change = if d.old != 0.0 {
                         format!("{:+.1} %", 100.0 * (d.new - d.old) / d.old.abs())
@@ -462,10 +472,12 @@ pub fn markdown(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
 }
 
 pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
-    let mut body = String::from("<h1>ballrig report</h1>");
+    // The plot read first, above the tables: the robot's question.
+    let mut body = String::from("<h1>ballrig report</h1><div class=grid>");
+    before_bounce_plots(&mut body, runs);
+    body.push_str("</div>");
     html_tables(&mut body, runs, deltas);
     body.push_str("<h2>Plots</h2><div class=grid>");
-    before_bounce_plots(&mut body, runs);
     landing_plots(&mut body, runs);
     latency_plots(&mut body, runs);
     shot_views(&mut body, runs);
