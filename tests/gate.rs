@@ -373,3 +373,20 @@ fn the_committed_gate_fails_a_tracker_that_abstains_or_answers_late() {
     );
     assert_fails_on("8 ms late", &late, "deadline_misses");
 }
+
+/// `--run` naming no run, and `--dut` with no tracker-under-test run to
+/// put it in, are refused naming the file (exit 2), before anything runs.
+#[test]
+fn gate_run_and_dut_overrides_that_match_nothing_are_refused() {
+    let b = budgets("0.5");
+    let results = tmp("refused");
+    let (code, text, _) = gate_with(&b, &results, &["--run", "nope"]);
+    assert_eq!(code, 2, "{text}");
+    assert!(
+        text.contains("--run nope") && text.contains(&b.display().to_string()),
+        "{text}"
+    );
+    let (code, text, _) = gate_with(&b, &results, &["--dut", "127.0.0.1:9", "--dut-cmd", "true"]);
+    assert_eq!(code, 2, "{text}");
+    assert!(text.contains("no run with a tracker under test"), "{text}");
+}
