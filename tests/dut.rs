@@ -359,3 +359,54 @@ fn a_tracker_flooding_its_standard_error_is_kept_to_the_cap() {
         "{tail}"
     );
 }
+
+/// A tracker that exits before it says it is ready is a failed start, not
+/// a run against no one: exit 2 naming `--dut-cmd` and how it ended, what
+/// its shell started stopped with it, its standard error kept, and no
+/// results file left (before, the rig replayed 95 s to nobody and left a
+/// results file of 1 MiB).
+#[test]
+fn a_tracker_that_exits_before_it_is_ready_is_a_failed_start_that_leaves_nothing() {
+    let _one = serial();
+    let json = tmp("died-at-start.json");
+    let log = json.with_extension("dut-stderr.log");
+    let _ = std::fs::remove_file(&json);
+    // A child of its shell, in its process group, outliving the shell.
+    let marker = format!("sleep {}", 3000 + std::process::id() % 1000);
+    let started = std::time::Instant::now();
+    let out = Command::new(bin())
+        .arg("replay")
+        .arg(session())
+        .args(["--quiet", "--dut", &format!("127.0.0.1:{}", free_port())])
+        .arg("--dut-cmd")
+        .arg(format!("{marker} & echo cannot open the model >&2; exit 3"))
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--dut-cmd")
+            && err.contains("exited before it said it was ready")
+            && err.contains("exit status: 3"),
+        "{err}"
+    );
+    assert!(
+        started.elapsed() < std::time::Duration::from_secs(10),
+        "no replay ran"
+    );
+    assert!(!json.exists(), "a results file was left");
+    let kept = std::fs::read_to_string(&log).unwrap();
+    assert!(kept.contains("cannot open the model"), "{kept}");
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    let ps = Command::new("pgrep")
+        .args(["-f", &marker])
+        .output()
+        .unwrap();
+    assert!(
+        ps.stdout.is_empty(),
+        "what its shell started is still running: {}",
+        String::from_utf8_lossy(&ps.stdout)
+    );
+}

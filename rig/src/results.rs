@@ -509,6 +509,13 @@ impl ReservedResults {
         self.file.sync_all().map_err(err)
     }
 
+    /// Removes the claimed file: the run failed before it measured
+    /// anything (a tracker under test that could not start), so it has no
+    /// results to leave.
+    pub fn discard(self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+
     /// Overwrites the file with a newer provisional or the final results.
     pub fn update(&mut self, v: &impl serde::Serialize) -> anyhow::Result<()> {
         let text = serde_json::to_string_pretty(v)? + "\n";

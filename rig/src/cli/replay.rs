@@ -249,10 +249,18 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     let json_stdout = crate::cli::json::is_stdout(args.json.as_deref());
     let mut outputs = Outputs::create(&args, &opts, &prepared, clock.clone(), json_stdout)?;
     let mut record = |e: &crate::replay::Event| outputs.on_event(e);
-    let results = if args.fast {
-        run_fast_prepared(&prepared, &opts, clock.clone(), &mut record)?
+    let ran = if args.fast {
+        run_fast_prepared(&prepared, &opts, clock.clone(), &mut record)
     } else {
-        realtime(&args, &prepared, &opts, stop, json_stdout, &mut record)?
+        realtime(&args, &prepared, &opts, stop, json_stdout, &mut record)
+    };
+    let results = match ran {
+        Ok(r) => r,
+        Err(e) => {
+            // A run that ends in an error has measured nothing to keep.
+            outputs.discard();
+            return Err(e);
+        }
     };
     if let Some(p) = &args.export_tracks {
         crate::replay::export::export_tracks(&prepared, &opts, p, args.batch_poses)?;
@@ -403,6 +411,13 @@ impl Outputs {
             if let Err(err) = w.on_event(e) {
                 self.write_error = Some(err);
             }
+        }
+    }
+
+    /// Removes the claimed results file of a run that failed.
+    fn discard(mut self) {
+        if let Some(r) = self.reserved.take() {
+            r.discard();
         }
     }
 

@@ -172,7 +172,36 @@ fn start(dut: &DutOptions, cmd: &str) -> anyhow::Result<Started> {
         // Keep reading so the tracker never blocks on a full pipe.
         for _ in lines {}
     });
-    let ready = rx.recv_timeout(timeout).is_ok();
+    // Ready when it says so; a tracker that exits first is a failed start
+    // (its process group stopped, the flag named), not a run against no
+    // one; one that says nothing in `timeout` runs, noted as not ready.
+    let until = std::time::Instant::now() + timeout;
+    let ready = loop {
+        match rx.recv_timeout(Duration::from_millis(20)) {
+            Ok(()) => break true,
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                std::thread::sleep(Duration::from_millis(20))
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+        }
+        if let Ok(Some(status)) = child.try_wait() {
+            // SAFETY: kill(2) on the group the child led: what its shell
+            // started goes with it.
+            unsafe { libc::kill(-(child.id() as i32), libc::SIGKILL) };
+            if let Some(k) = kept {
+                let _ = k.join();
+            }
+            let log = stderr
+                .map(|p| format!("; its standard error is in {}", p.display()))
+                .unwrap_or_default();
+            anyhow::bail!(
+                "--dut-cmd {cmd:?}: the tracker exited before it said it was ready ({status}){log}"
+            );
+        }
+        if std::time::Instant::now() >= until {
+            break false;
+        }
+    };
     Ok(Started {
         child,
         ready,
