@@ -35,6 +35,9 @@ sys.path.insert(0, str(Path(__file__).parent))
 from ballgraph import Model, add_cameras, bounce_factor, motion_factor, projection_factor  # noqa: E402
 from ballgraph import predict  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "clients/python"))
+from ballrig_paths import Refused, check_outputs  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -202,6 +205,11 @@ def main():
     ap.add_argument("--relinearize", type=float, nargs=2, metavar=("THRESHOLD", "SKIP"), default=[0.1, 10],
                     help="iSAM2's relinearization threshold and skip (GTSAM's defaults: 0.1 10)")
     a = ap.parse_args()
+    try:
+        check_outputs([("--json", a.json), ("--dump", a.dump)],
+                      [("session", a.session), ("--ballrig binary", a.ballrig)])
+    except Refused as e:
+        sys.exit(f"gtsam_compare.py: {e}")
     tmp = Path(tempfile.mkdtemp())
     subprocess.run([a.ballrig, "replay", a.session, "--fast", "--bounce", "grip", "--trace", str(tmp / "trace.jsonl"),
                     "--export-tracks", str(tmp / "tracks.json")], check=True, capture_output=True)

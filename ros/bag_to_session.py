@@ -32,12 +32,11 @@ from mcap.writer import CompressionType, Writer
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "clients/python"))
+from ballrig_paths import Refused, check_outputs  # noqa: E402
+
 HERE = Path(__file__).resolve().parent
 SEP = "=" * 80
-
-
-class Refused(Exception):
-    """Input the import cannot use: exit 2 with this message."""
 
 
 def out_typestore():
@@ -100,30 +99,6 @@ def calibration_of(info):
     }
 
 
-def check_output(out, inputs):
-    """Refuses an output that would overwrite an input: the same path, a
-    hard link or symlink to it, or a file inside a rosbag2 folder read."""
-    o = Path(out)
-    try:
-        ost = o.stat()
-    except FileNotFoundError:
-        ost = None
-    except OSError as e:
-        raise Refused(f"--out {out}: {e}")
-    if ost is not None and not o.is_file():
-        raise Refused(f"--out {out}: not a regular file")
-    for what, p in inputs:
-        p = Path(p)
-        try:
-            pst = p.stat()
-        except OSError:
-            continue  # the reader names it
-        if ost is not None and (ost.st_dev, ost.st_ino) == (pst.st_dev, pst.st_ino):
-            raise Refused(f"--out {out}: is the {what} {p} (the same file); nothing was written")
-        if p.is_dir() and o.resolve().is_relative_to(p.resolve()):
-            raise Refused(f"--out {out}: is inside the {what} {p}; nothing was written")
-
-
 def check_mapping(cams, mapping, mapping_path):
     """Refuses a mapping that would move or drop a camera's data without a
     word: an id or optical frame given twice, a topic given two roles."""
@@ -159,7 +134,7 @@ def check_mapping(cams, mapping, mapping_path):
 
 
 def convert(recording, mapping_path, out):
-    check_output(out, [("recording", recording), ("mapping", mapping_path)])
+    check_outputs([("--out", out)], [("recording", recording), ("mapping", mapping_path)])
     try:
         mapping = tomllib.loads(Path(mapping_path).read_text())
     except (OSError, tomllib.TOMLDecodeError) as e:

@@ -17,11 +17,47 @@ simulator seeds) are held out entirely and evaluated once at the end.
 import argparse
 import json
 import pathlib
+import sys
 import time
 
-import numpy as np
-import torch
-from torch import nn
+
+def parse_args():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", nargs="+", required=True)
+    ap.add_argument("--test", nargs="*", default=[])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--epochs", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--width", type=int, default=32)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--noise", type=float, default=0.05)
+    ap.add_argument("--weight-decay", type=float, default=1e-3)
+    # A diagnostic, simulated data only: train (and validate) on /truth/spin
+    # instead of the labels, to see how much of the error the labels carry.
+    ap.add_argument("--target", choices=["labels", "truth"], default="labels")
+    # The prior's std over the validation RMSE; 2 was chosen by replaying
+    # the held-out sessions (seeds 201-202) with 1, 1.5, 2 and 2.5 (training/README.md).
+    ap.add_argument("--prior-sigma-scale", type=float, default=2.0)
+    return ap.parse_args()
+
+
+if __name__ == "__main__":
+    # The outputs are checked before torch loads (seconds): a refused --out
+    # costs nothing and writes nothing.
+    ARGS = parse_args()
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "clients/python"))
+    from ballrig_paths import Refused, check_outputs
+
+    out = pathlib.Path(ARGS.out)
+    try:
+        check_outputs([("--out", out), ("--out's metadata", out.with_suffix(".json"))],
+                      [("--data dataset", d) for d in ARGS.data] + [("--test dataset", d) for d in ARGS.test])
+    except Refused as e:
+        sys.exit(f"train.py: {e}")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from torch import nn  # noqa: E402
 
 WINDOW, CHANNELS = 100, 6
 
@@ -129,24 +165,7 @@ def export(model, path, dynamo=True):
     )
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--data", nargs="+", required=True)
-    ap.add_argument("--test", nargs="*", default=[])
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--epochs", type=int, default=200)
-    ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--width", type=int, default=32)
-    ap.add_argument("--lr", type=float, default=1e-3)
-    ap.add_argument("--noise", type=float, default=0.05)
-    ap.add_argument("--weight-decay", type=float, default=1e-3)
-    # A diagnostic, simulated data only: train (and validate) on /truth/spin
-    # instead of the labels, to see how much of the error the labels carry.
-    ap.add_argument("--target", choices=["labels", "truth"], default="labels")
-    # The prior's std over the validation RMSE; 2 was chosen by replaying
-    # the held-out sessions (seeds 201-202) with 1, 1.5, 2 and 2.5 (training/README.md).
-    ap.add_argument("--prior-sigma-scale", type=float, default=2.0)
-    args = ap.parse_args()
+def main(args):
     torch.manual_seed(args.seed)
     torch.set_num_threads(2)
     started = time.time()
@@ -244,4 +263,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    main(ARGS)
