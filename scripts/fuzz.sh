@@ -12,7 +12,7 @@ set -euo pipefail
 secs=${1:-600}
 shift || true
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(session_file cdr_message datagram budgets alphapose cli_options import_csv)
+[ ${#targets[@]} -gt 0 ] || targets=(session_file cdr_message datagram budgets alphapose cli_options import_csv ball_file results_file)
 cd "$(dirname "$0")/../fuzz"
 export RUSTC_BOOTSTRAP=1
 mkdir -p logs
