@@ -19,10 +19,10 @@ fn main() {
     let cli = cli::Cli::parse();
     let result = cli::run(cli);
     match result {
-        Ok(code) => std::process::exit(code),
+        Ok(exit) => std::process::exit(exit.code()),
         Err(e) => {
             eprintln!("ballrig: {e:#}");
-            std::process::exit(2);
+            std::process::exit(cli::Exit::CouldNotRun.code());
         }
     }
 }

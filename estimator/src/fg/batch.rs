@@ -4,7 +4,7 @@
 
 use super::arrow::Arrow;
 use super::arrow::NL;
-use super::smoother::SolveError;
+use super::error::SolveError;
 use super::system::{add_step, build, stack, Border, Context, CourtPrior, Model, Node, Prior};
 use crate::camera::Camera;
 use crate::physics::Vec3;

@@ -15,7 +15,7 @@
 
 use super::arrow::{border_offset, NB, NL};
 use super::dense::{col, dot, Col, Factor6};
-use super::smoother::SolveError;
+use super::error::SolveError;
 use super::system::{motion, stack, Binary, Border, Model, Node, Prior};
 use crate::physics::{Mat3, Vec3};
 use nalgebra::SMatrix;

@@ -16,7 +16,7 @@
 //! flight's posterior), held otherwise. Modules: `factors` (one file per term),
 //! `robust` (kernels), `system` (noise, whitening, assembly), `arrow` (the
 //! block-tridiagonal-plus-border solver), `smoother` (fixed-lag window with
-//! Schur marginalisation), `init` (RANSAC start), `batch` (Levenberg-
+//! Schur marginalisation), `fold` (its re-folds), `error` (why a solve failed), `init` (RANSAC start), `batch` (Levenberg-
 //! Marquardt over a whole shot), `poses` (the same with the camera poses
 //! X_i as variables under priors on their calibration), `tracker` (the
 //! [`crate::tracker::Tracker`]).
@@ -29,6 +29,7 @@
 pub mod arrow;
 pub mod batch;
 pub mod dense;
+pub mod error;
 pub mod factors;
 mod fold;
 pub mod init;

@@ -15,8 +15,8 @@
 use super::arrow::{Arrow, Mat6, Vec6, NB};
 use super::batch::{self, BatchConfig, BatchResult};
 use super::dense;
+use super::error::SolveError;
 use super::factors::projection;
-use super::smoother::SolveError;
 use super::system::{add_step, build, Border, Context, Model, Node};
 use crate::camera::Camera;
 use crate::physics::Vec3;

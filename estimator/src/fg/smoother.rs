@@ -6,6 +6,7 @@
 //! out-of-order arrivals within the reorder window are used, not dropped.
 
 use super::arrow::{border_offset, Arrow, Mat6, Vec6, COURT, NB, NL};
+use super::error::SolveError;
 use super::fold::fold_motion;
 use super::system::{
     add_step, build, build_first, projection_normal, stack, Border, Context, CourtPrior, Model,
@@ -17,24 +18,6 @@ use crate::physics::{
 };
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
-
-/// Why a solve failed; the track is then reset.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum SolveError {
-    NotPositiveDefinite,
-    NonFinite,
-    BehindCamera,
-}
-
-impl SolveError {
-    pub fn reason(self) -> &'static str {
-        match self {
-            SolveError::NotPositiveDefinite => "system not positive definite",
-            SolveError::NonFinite => "non-finite estimate",
-            SolveError::BehindCamera => "state behind a camera (diverged)",
-        }
-    }
-}
 
 /// Moves (L, V) forward by dt under spin w (one RK4 step, dt a few ms at
 /// most); reports a ground crossing on the way with the bounce applied.

@@ -69,7 +69,7 @@ fn loo(l: &Loo) -> String {
     }
 }
 
-pub fn run(args: Args) -> anyhow::Result<i32> {
+pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     crate::cli::paths::regular_input("SESSION", &args.session)?;
     crate::cli::paths::Paths::new()
         .input("SESSION", &args.session)
@@ -130,9 +130,9 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             worse.join("; "),
             args.out.display()
         );
-        return Ok(1);
+        return Ok(crate::cli::Exit::Failure);
     }
-    Ok(if left.is_empty() { 0 } else { 1 })
+    Ok(crate::cli::Exit::failure_if(!left.is_empty()))
 }
 
 fn print_report(r: &Report, args: &Args) {

@@ -23,7 +23,7 @@ pub struct Args {
     pub json: Option<PathBuf>,
 }
 
-pub fn run(args: Args) -> anyhow::Result<i32> {
+pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     let mut paths = crate::cli::paths::Paths::new().output("--out", Some(&args.out));
     for s in &args.sessions {
         crate::cli::paths::regular_input("SESSION", s)?;
@@ -53,7 +53,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             f.bounces.len(),
             args.out.display()
         );
-        return Ok(1);
+        return Ok(crate::cli::Exit::Failure);
     }
     let text = to_toml(&ball);
     Ball::parse("the fitted ball (not written)", &text)?;
@@ -87,11 +87,11 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         println!("wrote {}", args.out.display());
     }
     if f.refused.is_empty() {
-        Ok(0)
+        Ok(crate::cli::Exit::Success)
     } else {
         for (k, why) in &f.refused {
             eprintln!("fit-ball: {k} not determined by these sessions: {why}");
         }
-        Ok(1)
+        Ok(crate::cli::Exit::Failure)
     }
 }

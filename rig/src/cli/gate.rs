@@ -55,11 +55,6 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
     Ok((i, n))
 }
 
-/// Exit codes of `ballrig gate`.
-pub const PASS: i32 = 0;
-pub const FAIL: i32 = 1;
-pub const COULD_NOT_RUN: i32 = 2;
-
 fn replay(
     spec: &crate::gate::RunSpec,
     base: &Path,
@@ -148,7 +143,7 @@ fn instructions_per_detection(spec: &crate::gate::RunSpec, session: &Path) -> an
     Ok(total / (r.detections.received.max(1) as f64))
 }
 
-pub fn run(args: Args) -> anyhow::Result<i32> {
+pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     // CI jobs name a report path under a folder of their own (e.g.
     // target/gate/junit.xml): the gate makes that folder.
     if let Some(dir) = args.junit.as_deref().and_then(Path::parent) {
@@ -173,7 +168,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         Ok(f) => f,
         Err(e) => {
             eprintln!("ballrig gate: {e}");
-            return Ok(COULD_NOT_RUN);
+            return Ok(crate::cli::Exit::CouldNotRun);
         }
     };
     let profile = args
@@ -186,7 +181,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             "ballrig gate: {}: no run has limits for profile `{profile}`",
             args.budgets.display()
         );
-        return Ok(COULD_NOT_RUN);
+        return Ok(crate::cli::Exit::CouldNotRun);
     }
     let base = args
         .budgets
@@ -209,14 +204,14 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             "ballrig gate: --run {name}: {} has no run of that name",
             args.budgets.display()
         );
-        return Ok(COULD_NOT_RUN);
+        return Ok(crate::cli::Exit::CouldNotRun);
     }
     if args.dut.is_some() && !file.runs.iter().any(|r| r.dut.is_some()) {
         eprintln!(
             "ballrig gate: --dut: {} has no run with a tracker under test (dut) to replace",
             args.budgets.display()
         );
-        return Ok(COULD_NOT_RUN);
+        return Ok(crate::cli::Exit::CouldNotRun);
     }
     for (i, spec) in file.runs.iter().enumerate() {
         if let Some((k, n)) = args.shard {
@@ -321,11 +316,10 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         std::fs::write(p, junit::render(&report))
             .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
     }
+    // Exit codes: 0 every check held, 1 one failed, 2 a run could not run.
     Ok(if !errors.is_empty() {
-        COULD_NOT_RUN
-    } else if failed > 0 {
-        FAIL
+        crate::cli::Exit::CouldNotRun
     } else {
-        PASS
+        crate::cli::Exit::failure_if(failed > 0)
     })
 }

@@ -90,7 +90,7 @@ fn import_alphapose(
     into: &Path,
     out: &Path,
     latency_ns: i64,
-) -> anyhow::Result<i32> {
+) -> anyhow::Result<crate::cli::Exit> {
     use crate::session::{alphapose, Payload, SessionReader};
     let read =
         |p: &Path| std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()));
@@ -150,7 +150,7 @@ fn import_alphapose(
             into.display()
         );
     }
-    Ok(0)
+    Ok(crate::cli::Exit::Success)
 }
 
 #[derive(clap::Args, Debug)]
@@ -334,7 +334,7 @@ pub fn parse_csv(text: &str, format: CsvFormat) -> (Vec<CsvRow>, Vec<usize>) {
     (rows, bad)
 }
 
-pub fn run(args: Args) -> anyhow::Result<i32> {
+pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     let (detections, calibration, format, out, ground_z, ball) = match args.what {
         What::Csv {
             detections,
@@ -463,5 +463,5 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     if !bad.is_empty() {
         eprintln!("{}: {} rows skipped", detections.display(), bad.len());
     }
-    Ok(0)
+    Ok(crate::cli::Exit::Success)
 }

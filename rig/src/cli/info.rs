@@ -55,7 +55,7 @@ struct Summary {
 }
 
 /// Reads the whole session; exit 0 when it can be replayed, 1 when not.
-pub fn run(args: Args) -> anyhow::Result<i32> {
+pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     crate::cli::paths::regular_input("SESSION", &args.session)?;
     crate::cli::paths::Paths::new()
         .input("SESSION", &args.session)
@@ -181,7 +181,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     if !crate::cli::json::is_stdout(args.json.as_deref()) {
         print_table(&s);
     }
-    Ok(if s.replayable { 0 } else { 1 })
+    Ok(crate::cli::Exit::failure_if(!s.replayable))
 }
 
 fn print_table(s: &Summary) {

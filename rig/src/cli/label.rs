@@ -64,7 +64,7 @@ fn rmse(errs: &[f64]) -> Option<f64> {
     (!errs.is_empty()).then(|| (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt())
 }
 
-pub fn run(args: Args) -> anyhow::Result<i32> {
+pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     for s in &args.sessions {
         crate::cli::paths::regular_input("SESSIONS", s)?;
     }
@@ -204,5 +204,5 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     for (p, r) in &ds.label_rmse_hz_by_profile {
         println!("  {p}: {r:.2} Hz");
     }
-    Ok(0)
+    Ok(crate::cli::Exit::Success)
 }

@@ -53,7 +53,7 @@ pub enum Command {
 
 /// Runs the parsed command: its exit code, or the error that kept it from
 /// running (exit 2).
-pub fn run(cli: Cli) -> anyhow::Result<i32> {
+pub fn run(cli: Cli) -> anyhow::Result<Exit> {
     match cli.command {
         Command::Simulate(a) => simulate::run(a),
         Command::Info(a) => info::run(a),
@@ -65,6 +65,38 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Label(a) => label::run(a),
         Command::Calibrate(a) => calibrate::run(a),
         Command::FitBall(a) => fit_ball::run(a),
+    }
+}
+
+/// How a command ended: the process's exit code (README, docs/commands.md).
+/// An error returned instead is [`Exit::CouldNotRun`], printed by `main`,
+/// the one place errors become codes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Exit {
+    /// It ran and found nothing wrong.
+    Success,
+    /// It ran and found a failure (a check, a regression, nothing scored).
+    Failure,
+    /// It could not run (bad arguments, unreadable input, a refused output).
+    CouldNotRun,
+}
+
+impl Exit {
+    pub fn code(self) -> i32 {
+        match self {
+            Exit::Success => 0,
+            Exit::Failure => 1,
+            Exit::CouldNotRun => 2,
+        }
+    }
+
+    /// Success unless `failed`.
+    pub fn failure_if(failed: bool) -> Self {
+        if failed {
+            Exit::Failure
+        } else {
+            Exit::Success
+        }
     }
 }
 

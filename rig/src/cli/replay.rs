@@ -203,7 +203,7 @@ pub fn default_session() -> anyhow::Result<PathBuf> {
 /// How often the provisional results are rewritten, ns.
 const CHECKPOINT_NS: i64 = ballrig_timing::time::NS_PER_S;
 
-pub fn run(args: Args) -> anyhow::Result<i32> {
+pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     let session = match &args.session {
         Some(s) => s.clone(),
         None => default_session()?,
@@ -541,13 +541,13 @@ fn realtime(
 ///
 /// With an external service (`--serve-addr`) the rig scores nothing by
 /// design (`scored` false): the service's report has the figures.
-pub fn exit_code(r: &Results, scored: bool) -> i32 {
+pub fn exit_code(r: &Results, scored: bool) -> crate::cli::Exit {
     if !r.complete {
         eprintln!(
             "ballrig replay: the run did not finish ({}); results marked incomplete",
             r.incomplete.as_deref().unwrap_or("interrupted")
         );
-        return 1;
+        return crate::cli::Exit::Failure;
     }
     let stated = |s: &crate::results::StageBlock| s.mean.iter().any(Option::is_some);
     if scored
@@ -557,9 +557,9 @@ pub fn exit_code(r: &Results, scored: bool) -> i32 {
             "ballrig replay: nothing was scored ({} shots, {} detections received): a failure",
             r.shots, r.detections.received
         );
-        return 1;
+        return crate::cli::Exit::Failure;
     }
-    0
+    crate::cli::Exit::Success
 }
 
 fn fmt(v: Option<f64>) -> String {

@@ -36,7 +36,7 @@ pub enum Action {
     },
 }
 
-pub fn run(args: Args) -> anyhow::Result<i32> {
+pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     if let Some(Action::Merge { inputs, out }) = args.action {
         crate::cli::paths::Paths::new()
             .inputs("DIR", &inputs)
@@ -44,7 +44,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             .check()?;
         let n = report::merge(&inputs, &out)?;
         println!("{}: {n} runs", out.display());
-        return Ok(0);
+        return Ok(crate::cli::Exit::Success);
     }
     let (results, out) = (args.results.expect("required"), args.out.expect("required"));
     let mut paths = crate::cli::paths::Paths::new()
@@ -79,5 +79,5 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             d.run, d.metric, d.old, d.new
         );
     }
-    Ok(if regressions.is_empty() { 0 } else { 1 })
+    Ok(crate::cli::Exit::failure_if(!regressions.is_empty()))
 }

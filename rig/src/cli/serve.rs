@@ -56,7 +56,7 @@ pub struct Args {
     pub json: Option<PathBuf>,
 }
 
-pub fn run_cli(args: Args) -> anyhow::Result<i32> {
+pub fn run_cli(args: Args) -> anyhow::Result<crate::cli::Exit> {
     crate::cli::paths::regular_input("--calibration", &args.calibration)?;
     let mut paths = crate::cli::paths::Paths::new()
         .input("--calibration", &args.calibration)
@@ -136,7 +136,7 @@ pub fn run_cli(args: Args) -> anyhow::Result<i32> {
     if !crate::cli::json::is_stdout(args.json.as_deref()) {
         println!("{}", serde_json::to_string_pretty(&report)?);
     }
-    Ok(0)
+    Ok(crate::cli::Exit::Success)
 }
 
 /// Peak resident memory of this process, kB (VmHWM).

@@ -63,7 +63,7 @@ fn parse_range(s: &str) -> Result<(f64, f64), String> {
     Ok((a, b))
 }
 
-pub fn run(args: Args) -> anyhow::Result<i32> {
+pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     crate::cli::paths::Paths::new()
         .output("--out", Some(&args.out))
         .output("--json", args.json.as_deref())
@@ -87,7 +87,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     if let Some(p) = &args.json {
         crate::cli::json::write(p, &report)?;
         if crate::cli::json::is_stdout(Some(p)) {
-            return Ok(0);
+            return Ok(crate::cli::Exit::Success);
         }
     }
     let size = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
@@ -117,5 +117,5 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             c.clock_offset_us
         );
     }
-    Ok(0)
+    Ok(crate::cli::Exit::Success)
 }
