@@ -100,9 +100,63 @@ impl Exit {
     }
 }
 
+/// The line docs/commands.md's generated reference starts after.
+pub const REFERENCE_MARKER: &str = "<!-- Generated from the command line's own definitions (clap) by `BALLRIG_BLESS=1 cargo test --release -p ballrig-rig --lib reference`; a test fails when it differs. -->";
+
+/// Every subcommand's full help, as Markdown: what docs/commands.md ends
+/// with, so the page cannot drift from the flags.
+pub fn reference() -> String {
+    use clap::CommandFactory;
+    fn walk(cmd: &mut clap::Command, path: &str, out: &mut String) {
+        let name = format!("{path} {}", cmd.get_name()).trim().to_string();
+        let help = cmd.render_long_help().to_string();
+        out.push_str(&format!(
+            "\n### `{name}`\n\n```text\n{}\n```\n",
+            help.trim_end()
+        ));
+        let subs: Vec<String> = cmd
+            .get_subcommands()
+            .map(|c| c.get_name().to_string())
+            .filter(|n| n != "help")
+            .collect();
+        for n in subs {
+            if let Some(sub) = cmd.find_subcommand_mut(&n) {
+                walk(sub, &name, out);
+            }
+        }
+    }
+    let mut cmd = Cli::command().bin_name("ballrig");
+    cmd.build();
+    let mut out = String::new();
+    walk(&mut cmd, "", &mut out);
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::Cli;
+
+    /// docs/commands.md ends with [`super::reference`]: the flags as the
+    /// binary defines them.
+    #[test]
+    fn the_reference_in_docs_commands_md_is_the_command_line_s_own() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/commands.md");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let at = text
+            .find(super::REFERENCE_MARKER)
+            .expect("docs/commands.md has the reference marker");
+        let head = &text[..at + super::REFERENCE_MARKER.len()];
+        let want = format!("{head}\n{}", super::reference());
+        if std::env::var_os("BALLRIG_BLESS").is_some() {
+            std::fs::write(&path, &want).unwrap();
+            return;
+        }
+        assert!(
+            text == want,
+            "docs/commands.md's reference differs from the command line: regenerate it with \
+             BALLRIG_BLESS=1 cargo test --release -p ballrig-rig --lib reference"
+        );
+    }
     use clap::CommandFactory;
 
     /// Every subcommand (at any depth), option and argument says what it is.
