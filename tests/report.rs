@@ -422,3 +422,61 @@ fn the_report_renders_in_headless_chromium_every_plot_drawn_no_legend_over_anyth
         assert!(n >= 100, "{colour}: {n} pixels: a series not drawn");
     }
 }
+
+/// `--regression paired`: one unlucky shot moves a 20-shot mean past the
+/// tolerance (the mean rule flags it), but its paired per-shot interval
+/// reaches zero ("no change shown"); every shot worse (60 % of the
+/// datagrams lost) is a regression under both rules, named with its
+/// interval.
+#[test]
+fn paired_deltas_tell_one_unlucky_shot_from_a_regression() {
+    let (base, one, lossy) = (tmp("paired-base"), tmp("paired-one"), tmp("paired-lossy"));
+    for d in [&base, &one, &lossy] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    replay(&base.join("fg-fast.json"), &[]);
+    replay(
+        &lossy.join("fg-fast.json"),
+        &["--loss", "0.6", "--net-seed", "7"],
+    );
+    // One shot's first-landing stage-2 error 0.5 m worse, the mean with it.
+    let mut r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(base.join("fg-fast.json")).unwrap()).unwrap();
+    let n = r["shots_detail"].as_array().unwrap().len() as f64;
+    let e = &mut r["shots_detail"][0]["rmse_by_stage"][0][1];
+    *e = serde_json::json!(e.as_f64().unwrap() + 0.5);
+    let m = &mut r["landing_rmse_m"]["first"]["mean"][1];
+    *m = serde_json::json!(m.as_f64().unwrap() + 0.5 / n);
+    std::fs::write(one.join("fg-fast.json"), r.to_string()).unwrap();
+
+    let out = tmp("paired-out");
+    let mean = report(&one, Some(&base), &out, &[]);
+    let text = String::from_utf8_lossy(&mean.stdout);
+    assert_eq!(mean.status.code(), Some(1), "{text}");
+    assert!(
+        text.contains("REGRESSION fg-fast landing_first_stage2_m"),
+        "{text}"
+    );
+    let paired = report(&one, Some(&base), &out, &["--regression", "paired"]);
+    let text = String::from_utf8_lossy(&paired.stdout);
+    assert_eq!(
+        paired.status.code(),
+        Some(0),
+        "one shot is no change shown: {text}"
+    );
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let row = md
+        .lines()
+        .find(|l| l.contains("landing_first_stage2_m") && l.contains("no change shown"))
+        .unwrap_or_else(|| panic!("{md}"));
+    assert!(row.contains("0: "), "the shot that moved is named: {row}");
+
+    let lossy = report(&lossy, Some(&base), &out, &["--regression", "paired"]);
+    let text = String::from_utf8_lossy(&lossy.stdout);
+    assert_eq!(lossy.status.code(), Some(1), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("REGRESSION fg-fast landing_") && l.contains("95 % interval")),
+        "{text}"
+    );
+}

@@ -15,8 +15,8 @@ fuzz_target!(|data: &[u8]| {
     };
     let runs = BTreeMap::from([("a".to_string(), r.clone())]);
     let old = BTreeMap::from([("a".to_string(), r)]);
-    let deltas = rig::report::deltas(&runs, &old, 0.1);
-    let md = rig::report::markdown(&runs, &deltas);
-    let html = rig::report::html(&runs, &deltas);
+    let base = rig::report::Baseline::of(&runs, &old, 0.1);
+    let md = rig::report::markdown(&runs, &base);
+    let html = rig::report::html(&runs, &base);
     assert!(md.len() < 64 << 20 && html.len() < 64 << 20);
 });

@@ -21,6 +21,19 @@ pub struct Args {
     /// Relative worsening (plus 5 mm) that counts as a regression.
     #[arg(long, default_value_t = 0.10, value_parser = crate::cli::values::relative)]
     pub tolerance: f64,
+    /// What fails the report: `mean`, a mean worse than the tolerance;
+    /// `paired`, a landing error whose paired per-shot change has its whole
+    /// bootstrap 95 % interval above the tolerance (the other figures by
+    /// the mean rule). The report shows both.
+    #[arg(long, value_enum, default_value_t = RegressionRule::Mean)]
+    pub regression: RegressionRule,
+}
+
+/// `--regression`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RegressionRule {
+    Mean,
+    Paired,
 }
 
 #[derive(clap::Subcommand, Debug)]
@@ -55,14 +68,51 @@ pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     }
     paths.check()?;
     let runs = report::load_dir(&results)?;
-    let deltas = match &args.baseline {
-        Some(b) => report::deltas(&runs, &report::load_dir(b)?, args.tolerance),
-        None => Vec::new(),
+    let base = match &args.baseline {
+        Some(b) => report::Baseline::of(&runs, &report::load_dir(b)?, args.tolerance),
+        None => report::Baseline::default(),
     };
     std::fs::create_dir_all(&out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
-    std::fs::write(out.join("report.md"), report::markdown(&runs, &deltas))?;
-    std::fs::write(out.join("report.html"), report::html(&runs, &deltas))?;
-    let regressions: Vec<_> = deltas.iter().filter(|d| d.regression).collect();
+    std::fs::write(out.join("report.md"), report::markdown(&runs, &base))?;
+    std::fs::write(out.join("report.html"), report::html(&runs, &base))?;
+    // Under `paired`, a landing error by stage that has an interval is
+    // judged by it; every other figure by the mean rule.
+    let judged_paired = |d: &&report::Delta| {
+        args.regression == RegressionRule::Paired
+            && base
+                .paired
+                .iter()
+                .any(|p| p.run == d.run && p.metric == d.metric)
+    };
+    let mut regressions: Vec<(String, String, String)> = base
+        .deltas
+        .iter()
+        .filter(|d| d.regression && !judged_paired(d))
+        .map(|d| {
+            (
+                d.run.clone(),
+                d.metric.clone(),
+                format!("{:.3} -> {:.3}", d.old, d.new),
+            )
+        })
+        .collect();
+    if args.regression == RegressionRule::Paired {
+        regressions.extend(
+            base.paired
+                .iter()
+                .filter(|p| p.verdict == report::paired::Verdict::Regression)
+                .map(|p| {
+                    (
+                        p.run.clone(),
+                        p.metric.clone(),
+                        format!(
+                            "paired change {:+.3} m over {} shots, 95 % interval {:+.3} .. {:+.3} above {:.3}",
+                            p.mean, p.shots, p.lo, p.hi, p.tolerance
+                        ),
+                    )
+                }),
+        );
+    }
     println!(
         "{}: {} runs{}",
         out.display(),
@@ -73,11 +123,8 @@ pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
             String::new()
         }
     );
-    for d in &regressions {
-        println!(
-            "REGRESSION {} {}: {:.3} -> {:.3}",
-            d.run, d.metric, d.old, d.new
-        );
+    for (run, metric, what) in &regressions {
+        println!("REGRESSION {run} {metric}: {what}");
     }
     Ok(crate::cli::Exit::failure_if(!regressions.is_empty()))
 }

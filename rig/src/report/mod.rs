@@ -3,6 +3,7 @@
 //! previous release's) and regressions flagged; and merging of shard
 //! folders.
 
+pub mod paired;
 pub mod svg;
 
 use crate::gate::checks::figures;
@@ -117,6 +118,26 @@ pub struct Delta {
     pub old: f64,
     pub new: f64,
     pub regression: bool,
+}
+
+/// What a report says against a baseline: each figure's delta, and the
+/// landing errors paired shot by shot with their intervals.
+#[derive(Clone, Debug, Default)]
+pub struct Baseline {
+    pub deltas: Vec<Delta>,
+    pub paired: Vec<paired::Paired>,
+    /// The relative tolerance both rules used.
+    pub tol: f64,
+}
+
+impl Baseline {
+    pub fn of(new: &BTreeMap<String, Results>, old: &BTreeMap<String, Results>, tol: f64) -> Self {
+        Self {
+            deltas: deltas(new, old, tol),
+            paired: paired::paired(new, old, tol),
+            tol,
+        }
+    }
 }
 
 /// Deltas per run for every figure the gate checks that both results have.
@@ -241,7 +262,8 @@ fn value(metric: &str, v: f64) -> String {
     }
 }
 
-fn tables(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> Vec<Table> {
+fn tables(runs: &BTreeMap<String, Results>, base: &Baseline) -> Vec<Table> {
+    let deltas = &base.deltas[..];
     let mut out = Vec::new();
     out.push(Table {
         heading: "Landing RMSE by stage (m, mean over shots)".into(),
@@ -357,6 +379,45 @@ fn tables(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> Vec<Table> {
                 .collect(),
         });
     }
+    if !base.paired.is_empty() {
+        let shown = |v: f64| format!("{:+.4}", v);
+        out.push(Table {
+            heading: format!(
+                "Paired per shot against the baseline (the mean change and its bootstrap 95 % interval, {} resamples; tolerance {} x the baseline's mean + 5 mm)",
+                paired::RESAMPLES,
+                base.tol
+            ),
+            head: vec!["run", "figure", "shots", "baseline mean", "change", "95 % interval", "verdict", "moved most (shot: baseline -> now)"],
+            rows: base
+                .paired
+                .iter()
+                .map(|p| {
+                    let moved: Vec<String> = p
+                        .moved
+                        .iter()
+                        .map(|(id, a, b)| format!("{id}: {a:.3} -> {b:.3}"))
+                        .collect();
+                    vec![
+                        p.run.clone().into(),
+                        p.metric.clone().into(),
+                        p.shots.to_string().into(),
+                        format!("{:.4}", p.baseline_mean).into(),
+                        shown(p.mean).into(),
+                        format!("{} .. {}", shown(p.lo), shown(p.hi)).into(),
+                        Cell {
+                            text: if p.verdict == paired::Verdict::Regression {
+                                String::new()
+                            } else {
+                                p.verdict.name().into()
+                            },
+                            mark: (p.verdict == paired::Verdict::Regression).then_some("REGRESSION"),
+                        },
+                        moved.join("; ").into(),
+                    ]
+                })
+                .collect(),
+        });
+    }
     out
 }
 
@@ -449,9 +510,9 @@ fn md(text: &str) -> String {
         .replace(['\n', '\r'], " ")
 }
 
-pub fn markdown(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
+pub fn markdown(runs: &BTreeMap<String, Results>, base: &Baseline) -> String {
     let mut s = String::from("# ballrig report\n");
-    for t in tables(runs, deltas) {
+    for t in tables(runs, base) {
         let _ = write!(s, "\n## {}\n\n|", md(&t.heading));
         for h in &t.head {
             let _ = write!(s, " {h} |");
@@ -471,12 +532,12 @@ pub fn markdown(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
     s
 }
 
-pub fn html(runs: &BTreeMap<String, Results>, deltas: &[Delta]) -> String {
+pub fn html(runs: &BTreeMap<String, Results>, base: &Baseline) -> String {
     // The plot read first, above the tables: the robot's question.
     let mut body = String::from("<h1>ballrig report</h1><div class=grid>");
     before_bounce_plots(&mut body, runs);
     body.push_str("</div>");
-    html_tables(&mut body, runs, deltas);
+    html_tables(&mut body, runs, base);
     body.push_str("<h2>Plots</h2><div class=grid>");
     landing_plots(&mut body, runs);
     latency_plots(&mut body, runs);
@@ -491,8 +552,8 @@ td,th{{border:1px solid #ccc;padding:3px 8px;font-size:13px}}th{{background:#f3f
 }
 
 /// The tables, as HTML.
-fn html_tables(body: &mut String, runs: &BTreeMap<String, Results>, deltas: &[Delta]) {
-    for t in tables(runs, deltas) {
+fn html_tables(body: &mut String, runs: &BTreeMap<String, Results>, base: &Baseline) {
+    for t in tables(runs, base) {
         let _ = write!(body, "<h2>{}</h2><table><tr>", svg::esc(&t.heading));
         for h in &t.head {
             let _ = write!(body, "<th>{}</th>", svg::esc(h));

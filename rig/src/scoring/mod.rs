@@ -71,6 +71,10 @@ pub struct ShotDetail {
     pub shot: u32,
     pub detections: usize,
     pub truth: [Option<[f64; 2]>; 2],
+    /// [landing][stage] this shot's landing RMSE, m (what a report pairs
+    /// shot by shot against a baseline).
+    #[serde(default)]
+    pub rmse_by_stage: [[Option<f64>; 4]; 2],
     /// [landing][stage] stated (x, y) after the stage's last detection.
     pub stated_end_of_stage: [[Option<[f64; 2]>; 4]; 2],
     /// (detections so far, first error, second error), at most 64 points.
@@ -176,14 +180,16 @@ impl ShotScore {
         } else {
             Vec::new()
         };
+        let stages = [self.stage_rmse(0), self.stage_rmse(1)];
         ShotStages {
-            stages: [self.stage_rmse(0), self.stage_rmse(1)],
+            stages,
             timely: self.timeliness(),
             has_truth: self.truth.iter().any(|t| t.is_some()),
             detail: ShotDetail {
                 shot: self.id,
                 detections: n,
                 truth: self.truth.map(|t| t.map(|t| [t.x, t.y])),
+                rmse_by_stage: stages,
                 stated_end_of_stage: end,
                 error_series,
                 estimated_path,
