@@ -85,7 +85,7 @@ fn a_real_time_replay_with_nothing_late_gives_the_fast_estimates() {
         let ro = RealtimeOptions {
             rate: 1.0,
             cores: Some((0, 1)),
-            budget_ns: 5_000_000,
+            budget: ballrig_timing::time::Budget::DEFAULT,
             ..RealtimeOptions::new(Arc::new(AtomicBool::new(false)))
         };
         let (r, m) =
@@ -146,7 +146,7 @@ fn the_udp_transport_delivers_every_datagram_to_the_service() {
     let ro = RealtimeOptions {
         rate: 2.0,
         cores: Some((0, 1)),
-        budget_ns: 5_000_000,
+        budget: ballrig_timing::time::Budget::DEFAULT,
         ..RealtimeOptions::new(Arc::new(AtomicBool::new(false)))
     };
     let o = ReplayOptions {
@@ -643,7 +643,7 @@ fn a_tracker_stall_of_50ms_is_reported_as_deadline_misses_and_recovered_from() {
     let ro = RealtimeOptions {
         rate: 1.0,
         cores: Some((0, 1)),
-        budget_ns: 5_000_000,
+        budget: ballrig_timing::time::Budget::DEFAULT,
         stall: Some((SessionTime(3_000_000_000), 50_000_000)),
         ..RealtimeOptions::new(Arc::new(AtomicBool::new(false)))
     };

@@ -45,7 +45,7 @@ pub struct Service {
     pub counters: ServeCounters,
     pub compute: Latency,
     pub end_to_end: Latency,
-    pub budget_ns: i64,
+    pub budget: ballrig_timing::time::Budget,
     pub deadline_misses: u64,
     /// Shed detections older than this when read (ns since they entered
     /// the network); `None` processes everything (the rig's replays do, to
@@ -77,7 +77,7 @@ impl Service {
             counters: ServeCounters::default(),
             compute: Latency::new(),
             end_to_end: Latency::new(),
-            budget_ns: 5_000_000,
+            budget: ballrig_timing::time::Budget::DEFAULT,
             deadline_misses: 0,
             shed_after_ns: None,
         }
@@ -187,7 +187,7 @@ impl Service {
             counters,
             compute,
             end_to_end,
-            budget_ns,
+            budget,
             deadline_misses,
             ..
         } = self;
@@ -197,7 +197,7 @@ impl Service {
                 if d.wire_ns > 0 {
                     let e2e = clock.now() - MonoTime(d.wire_ns);
                     end_to_end.record(e2e);
-                    if e2e > *budget_ns {
+                    if budget.missed(e2e) {
                         *deadline_misses += 1;
                     }
                 }

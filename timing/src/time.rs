@@ -67,6 +67,41 @@ impl Sub for SessionTime {
     }
 }
 
+/// The time a tracker has from a detection's send to its answer
+/// (`--budget`, 5 ms by default): answered later, or never, is a deadline
+/// miss. One rule for the in-process runners, `serve` and a tracker under
+/// test.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Budget(i64);
+
+impl Budget {
+    pub const DEFAULT: Budget = Budget(5_000_000);
+
+    pub fn from_ns(ns: i64) -> Self {
+        Budget(ns)
+    }
+
+    pub fn ns(self) -> i64 {
+        self.0
+    }
+
+    /// Whether an answer `elapsed_ns` after its detection's send missed it.
+    pub fn missed(self, elapsed_ns: i64) -> bool {
+        elapsed_ns > self.0
+    }
+
+    /// The deadline of a detection sent at `sent`.
+    pub fn deadline(self, sent: MonoTime) -> MonoTime {
+        sent + self.0
+    }
+}
+
+impl Default for Budget {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
 /// A reading of a monotonic clock, ns.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct MonoTime(pub i64);

@@ -462,7 +462,7 @@ fn realtime(
     let rt = RealtimeOptions {
         rate: args.rate,
         cores: Some(args.cores),
-        budget_ns: args.budget,
+        budget: ballrig_timing::time::Budget::from_ns(args.budget),
         external: args.serve_addr,
         stall: args
             .inject_stall

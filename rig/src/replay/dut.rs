@@ -404,11 +404,11 @@ pub fn run(
         stderr_dropped_bytes: stderr_dropped,
         ..Default::default()
     };
-    let scored = score(p, &sent.sent, &heard, rt.budget_ns, rt.rate, &mut block);
+    let scored = score(p, &sent.sent, &heard, rt.budget, rt.rate, &mut block);
     let mut run = Consumers::new(p);
     // Its answer counts from each detection's deadline, as it is scored.
     run.scorer.in_force =
-        crate::scoring::InForce::AfterSend((rt.budget_ns as f64 * rt.rate) as i64);
+        crate::scoring::InForce::AfterSend((rt.budget.ns() as f64 * rt.rate) as i64);
     for e in &scored.events {
         run.on_event(e);
     }
@@ -463,7 +463,7 @@ fn score(
     p: &Prepared,
     sent: &[(Delivery, MonoTime)],
     heard: &[(MonoTime, Heard)],
-    budget_ns: i64,
+    budget: ballrig_timing::time::Budget,
     rate: f64,
     block: &mut DutBlock,
 ) -> Scored {
@@ -530,7 +530,7 @@ fn score(
         match answered[i] {
             Some(a) => {
                 end_to_end.record(a - *at);
-                if a - *at > budget_ns {
+                if budget.missed(a - *at) {
                     deadline_misses += 1;
                 }
             }
@@ -539,7 +539,7 @@ fn score(
                 deadline_misses += 1;
             }
         }
-        let deadline = *at + budget_ns;
+        let deadline = budget.deadline(*at);
         // Both arrival and the detection named grow along `in_force`: the
         // predictions that qualify are the shorter of two prefixes.
         let by_time = in_force.partition_point(|f| f.0 <= deadline);

@@ -28,8 +28,8 @@ pub struct RealtimeOptions {
     pub rate: f64,
     /// Cores for the replayer and the tracker.
     pub cores: Option<(usize, usize)>,
-    /// Deadline for a detection's prediction, from its send, ns.
-    pub budget_ns: i64,
+    /// Deadline for a detection's prediction, from its send.
+    pub budget: ballrig_timing::time::Budget,
     pub stop: Arc<AtomicBool>,
     /// With the udp transport: send to this external `ballrig serve` (e.g.
     /// in a network namespace behind netem) instead of the built-in one.
@@ -48,7 +48,7 @@ impl RealtimeOptions {
         Self {
             rate: 1.0,
             cores: None,
-            budget_ns: 5_000_000,
+            budget: ballrig_timing::time::Budget::DEFAULT,
             stop,
             external: None,
             stall: None,
@@ -390,7 +390,7 @@ fn track_inproc(
             m.compute.record(c);
             let e2e = t1 - s.sent_at;
             m.end_to_end.record(e2e);
-            if e2e > rt.budget_ns {
+            if rt.budget.missed(e2e) {
                 m.deadline_misses += 1;
             }
         }
@@ -636,7 +636,7 @@ pub fn run_udp(
                 crate::serve::Predictions::None,
                 Some(0),
             );
-            service.budget_ns = rt.budget_ns;
+            service.budget = rt.budget;
             let res = if rt.external.is_some() {
                 // The tracker runs elsewhere: nothing to receive here.
                 while !done_sending.load(Ordering::Acquire) && !rt.stop.load(Ordering::Relaxed) {
