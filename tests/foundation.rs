@@ -1085,3 +1085,50 @@ fn every_rig_module_uses_only_its_layer_and_those_above_and_there_is_no_circle()
     }
     assert!(g.len() >= 15, "{:?}", g.keys());
 }
+
+/// The factor graph's files (estimator/src/fg) name one another by
+/// `super::FILE` or `crate::fg::FILE`; no file reaches back to itself
+/// (fold.rs and smoother.rs once imported each other).
+#[test]
+fn the_factor_graph_s_files_import_one_another_without_a_circle() {
+    let dir = root().join("estimator/src/fg");
+    let mut g: BTreeMap<String, std::collections::BTreeSet<String>> = BTreeMap::new();
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        let Some(name) = p
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_suffix(".rs"))
+        else {
+            continue;
+        };
+        if name == "mod" {
+            continue;
+        }
+        let text = std::fs::read_to_string(&p).unwrap();
+        let code = text.split("#[cfg(test)]\nmod tests").next().unwrap();
+        let uses = g.entry(name.to_string()).or_default();
+        for pat in ["super::", "crate::fg::"] {
+            for (i, _) in code.match_indices(pat) {
+                let m: String = code[i + pat.len()..]
+                    .chars()
+                    .take_while(|c| c.is_alphanumeric() || *c == '_')
+                    .collect();
+                if m != name && dir.join(format!("{m}.rs")).exists() {
+                    uses.insert(m);
+                }
+            }
+        }
+    }
+    for start in g.keys() {
+        let mut stack: Vec<&String> = g[start].iter().collect();
+        let mut seen = std::collections::BTreeSet::new();
+        while let Some(m) = stack.pop() {
+            assert!(m != start, "fg/{start}.rs reaches itself through {seen:?}");
+            if seen.insert(m.clone()) {
+                stack.extend(g.get(m).into_iter().flatten());
+            }
+        }
+    }
+    assert!(g.len() >= 10, "{:?}", g.keys());
+}
