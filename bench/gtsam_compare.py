@@ -46,7 +46,9 @@ def truth_of(session):
     shots, bounces, ends = {}, {}, {}
     with AnyReader([Path(session)]) as r:
         conns = [c for c in r.connections if c.topic in ("/shots", "/truth/bounce", "/truth/ball")]
-        for conn, ts, raw in r.messages(connections=conns):
+        # rosbags reads every connection when given none: a session without
+        # shot events or truth (a field recording) has nothing to read here.
+        for conn, ts, raw in (r.messages(connections=conns) if conns else ()):
             m = r.deserialize(raw, conn.msgtype)
             t = m.header.stamp.sec * 1e9 + m.header.stamp.nanosec
             if conn.topic == "/shots":
@@ -223,6 +225,9 @@ def main():
     port = [math.dist(a, b) for a, b in ours if a is not None]
     print(f"landing prediction port vs ballrig's own, same states: max {max(port) * 1e3:.3f} mm over {len(port)}")
     shots, bounces, ends = truth_of(a.session)
+    if not shots:
+        sys.exit(f"gtsam_compare.py: {a.session}: no /shots events, so no shot to compare "
+                 "(a field recording: compare against its hindsight or reference truth instead)")
     rows = {"ballrig": {"lat": [], "first": [], "second": []}, "gtsam": {"lat": [], "first": [], "second": []}}
     per_shot = []
     dropped_total = 0
