@@ -385,8 +385,8 @@ fn the_report_renders_in_headless_chromium_every_plot_drawn_no_legend_over_anyth
     }
     assert_eq!(v["problems"], serde_json::json!([]), "legend boxes");
     assert_eq!(
-        v["tables"], 6,
-        "landing, latency, coverage, before the bounce, calibration, baseline"
+        v["tables"], 7,
+        "landing, latency, coverage, before the bounce, calibration, baseline, paired"
     );
     assert_eq!(v["markup_in_cells"], 0, "a run name became markup");
     assert_eq!(v["text"], true, "the run name shown as it is");
