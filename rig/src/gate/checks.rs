@@ -99,7 +99,7 @@ fn timeliness_figures(r: &Results, out: &mut Vec<Figure>) {
         (0, "first", FIRST_HORIZONS_MS),
         (1, "second", SECOND_HORIZONS_MS),
     ] {
-        let stages = cov.and_then(|c| if w == 0 { c.first } else { c.second });
+        let stages = cov.and_then(|c| c.landing(w));
         for s in 0..4 {
             out.push(Figure {
                 name: format!("coverage_{which}_stage{}", s + 1),
@@ -107,7 +107,7 @@ fn timeliness_figures(r: &Results, out: &mut Vec<Figure>) {
                 higher_is_better: true,
             });
         }
-        let st = first.and_then(|f| if w == 0 { f.first } else { f.second });
+        let st = first.and_then(|f| f.landing(w));
         out.push(lower(
             format!("first_statement_{which}_mean_s"),
             st.and_then(|x| x.mean),
@@ -120,16 +120,10 @@ fn timeliness_figures(r: &Results, out: &mut Vec<Figure>) {
             format!("never_stated_{which}"),
             st.map(|x| x.never_stated as f64),
         ));
-        let map = at.and_then(|a| {
-            if w == 0 {
-                a.first.as_ref()
-            } else {
-                a.second.as_ref()
-            }
-        });
+        let map = at.and_then(|a| a.landing(w));
         for ms in horizons {
-            let h = map.and_then(|m| m.get(&horizon_key(ms)));
             let key = horizon_key(ms);
+            let h = map.and_then(|m| m.get(&key));
             out.push(lower(
                 format!("horizon_{which}_{key}s_m"),
                 h.and_then(|h| h.rmse),

@@ -440,7 +440,7 @@ fn timeliness_tables(runs: &BTreeMap<String, Results>) -> Vec<Table> {
             .map(|(name, r)| {
                 let c = r.landing_coverage.as_ref();
                 let mut row = vec![label(name, r)];
-                for w in [c.and_then(|c| c.first), c.and_then(|c| c.second)] {
+                for w in [0, 1].map(|w| c.and_then(|c| c.landing(w))) {
                     row.extend((0..4).map(|s| pct(w.and_then(|v| v[s]))));
                 }
                 row
@@ -458,7 +458,7 @@ fn timeliness_tables(runs: &BTreeMap<String, Results>) -> Vec<Table> {
             .map(|(name, r)| {
                 let mut row = vec![label(name, r)];
                 let st = r.first_statement_s.as_ref();
-                for f in [st.and_then(|s| s.first), st.and_then(|s| s.second)] {
+                for f in [0, 1].map(|w| st.and_then(|s| s.landing(w))) {
                     row.push(match f {
                         Some(f) => {
                             let ms = |v: Option<f64>| {
@@ -476,8 +476,8 @@ fn timeliness_tables(runs: &BTreeMap<String, Results>) -> Vec<Table> {
                 }
                 let at = r.landing_at_horizon_m.as_ref();
                 for (map, horizons) in [
-                    (at.and_then(|a| a.first.as_ref()), FIRST_HORIZONS_MS),
-                    (at.and_then(|a| a.second.as_ref()), SECOND_HORIZONS_MS),
+                    (at.and_then(|a| a.landing(0)), FIRST_HORIZONS_MS),
+                    (at.and_then(|a| a.landing(1)), SECOND_HORIZONS_MS),
                 ] {
                     for ms in horizons {
                         row.push(match map.and_then(|m| m.get(&horizon_key(ms))) {
@@ -585,7 +585,7 @@ fn before_bounce_plots(body: &mut String, runs: &BTreeMap<String, Results>) {
             .iter()
             .filter_map(|(n, r)| {
                 let c = r.landing_before_bounce_m.as_ref()?;
-                let pts = if which == 0 { &c.first } else { &c.second };
+                let pts = c.landing(which);
                 let v: Vec<(f64, f64)> = pts
                     .iter()
                     .filter_map(|&(t, e, _)| Some((-t, e?)))

@@ -152,6 +152,31 @@ pub struct BeforeBounceCurve {
     pub second: Vec<(f64, Option<f64>, u64)>,
 }
 
+impl CoverageBlock {
+    /// Landing `w`'s (0 first, 1 second).
+    pub fn landing(&self, w: usize) -> Option<[Option<f64>; 4]> {
+        [self.first, self.second][w]
+    }
+}
+
+impl FirstStatementBlock {
+    pub fn landing(&self, w: usize) -> Option<FirstStatement> {
+        [self.first, self.second][w]
+    }
+}
+
+impl HorizonBlock {
+    pub fn landing(&self, w: usize) -> Option<&BTreeMap<String, HorizonScore>> {
+        [&self.first, &self.second][w].as_ref()
+    }
+}
+
+impl BeforeBounceCurve {
+    pub fn landing(&self, w: usize) -> &[(f64, Option<f64>, u64)] {
+        [&self.first, &self.second][w]
+    }
+}
+
 /// The results' timeliness blocks, from the closed shots.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Timeliness {
