@@ -1,5 +1,5 @@
 //! The real recording (../shared/data/mcf4ball-2023-03-13): import, read,
-//! replay with hindsight truth. Ignored by the plain test command: it
+//! replay against observed truth (hindsight before calibration). Ignored by the plain test command: it
 //! needs ../shared, which a clone of the repository alone does not have;
 //! `.ci/run` runs it where ../shared is there and lists it as not run where
 //! it is not.
@@ -57,7 +57,16 @@ fn import_info_replay(
     }
     let json = dir.join(format!("{name}-fg.json"));
     let r = Command::new(env!("CARGO_BIN_EXE_ballrig"))
-        .args(["replay", "--fast", "--quiet", "--json"])
+        // The recorded calibration disagrees by ~200 px between cameras:
+        // observed truth cannot triangulate the ball, the smoother can.
+        .args([
+            "replay",
+            "--fast",
+            "--quiet",
+            "--truth",
+            "hindsight",
+            "--json",
+        ])
         .arg(&json)
         .arg(&session)
         .output()
@@ -72,7 +81,7 @@ fn import_info_replay(
 
 #[test]
 #[ignore = "needs ../shared/data/mcf4ball-2023-03-13 (the real recording); .ci/run runs it where that is"]
-fn the_real_recording_imports_reads_and_replays_against_hindsight_truth() {
+fn the_real_recording_imports_calibrates_and_replays_against_observed_truth() {
     let d = data().expect("../shared/data/mcf4ball-2023-03-13 is absent: this test cannot run");
     let dir = std::env::temp_dir().join(format!("ballrig-field-{}", std::process::id()));
     let (session, _, res) =
@@ -133,10 +142,11 @@ fn the_real_recording_imports_reads_and_replays_against_hindsight_truth() {
     // The bounces come from two ballistic arcs meeting: measured 4.7 mm
     // over 10 once the camera groups agree (34 mm before `--reconcile`).
     assert!(reports[1]["plane_rms_m"].as_f64().unwrap() < 0.015);
-    let used = |path: &std::path::Path, est: &str| {
-        let j = dir.join(format!("{est}.json"));
+    let used_against = |path: &std::path::Path, est: &str, truth: &str| {
+        let j = dir.join(format!("{est}-{truth}.json"));
         let r = Command::new(env!("CARGO_BIN_EXE_ballrig"))
-            .args(["replay", "--fast", "--quiet", "--estimator", est, "--json"])
+            .args(["replay", "--fast", "--quiet", "--estimator", est])
+            .args(["--truth", truth, "--json"])
             .arg(&j)
             .arg(path)
             .output()
@@ -151,7 +161,34 @@ fn the_real_recording_imports_reads_and_replays_against_hindsight_truth() {
         println!("{est} on {}: {}", path.display(), v["landing_rmse_m"]);
         v
     };
-    let (before, after) = (used(&session, "fg"), used(&input, "fg"));
+    let used = |path: &std::path::Path, est: &str| used_against(path, est, "auto");
+    // The recorded calibration cannot triangulate the ball (observed truth
+    // finds nothing there): the raw session against hindsight.
+    let (before, after) = (
+        used_against(&session, "fg", "hindsight"),
+        used(&input, "fg"),
+    );
+    // Calibrated, every bounce is observed from the detections alone, and
+    // where the factor graph's smoother puts it too. Measured: 10 of 10
+    // fixed, within 0.015 m of hindsight's (limit: 0.03 m).
+    assert_eq!(after["truth"], "observed");
+    assert!(after.get("unscored").is_none(), "{}", after["unscored"]);
+    let hind = used_against(&input, "fg", "hindsight");
+    let shots = |v: &serde_json::Value| v["shots_detail"].as_array().unwrap().clone();
+    assert_eq!(shots(&after).len(), shots(&hind).len());
+    for (o, h) in shots(&after).iter().zip(shots(&hind).iter()) {
+        for k in 0..2 {
+            let (a, b) = (&o["truth"][k], &h["truth"][k]);
+            let d = (a[0].as_f64().unwrap() - b[0].as_f64().unwrap())
+                .hypot(a[1].as_f64().unwrap() - b[1].as_f64().unwrap());
+            assert!(
+                d < 0.03,
+                "shot {} bounce {}: observed {a}, hindsight {b}",
+                o["shot"],
+                k + 1
+            );
+        }
+    }
     assert!(
         after["detections"]["used"].as_u64().unwrap()
             > 2 * before["detections"]["used"].as_u64().unwrap(),

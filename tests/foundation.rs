@@ -1005,7 +1005,9 @@ fn rosidl_translates_the_ballrig_msgs_package_to_the_fields_ballrig_writes() {
 
 /// The rig's layers (rig/src/lib.rs), top first.
 const LAYERS: [&[&str]; 5] = [
-    &["session", "datagram", "truth", "ball", "sim", "udp"],
+    &[
+        "session", "datagram", "truth", "observed", "ball", "sim", "udp",
+    ],
     &["drive"],
     &["scoring", "tally", "results"],
     &["replay", "serve"],

@@ -835,6 +835,8 @@ fn a_replay_opens_its_session_file_once() {
             "replay".as_ref(),
             field.as_os_str(),
             "--fast".as_ref(),
+            "--truth".as_ref(),
+            "hindsight".as_ref(),
             "--json".as_ref(),
             &o("opens-field.json"),
             "--out".as_ref(),
@@ -848,4 +850,54 @@ fn a_replay_opens_its_session_file_once() {
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(tmp("opens-field.json")).unwrap()).unwrap();
     assert_eq!(r["truth"], "hindsight");
+}
+
+/// Observed truth, graded where the truth is known: the simulated default
+/// fixture's bounces found from its detections alone (`observed`: its own
+/// projection, arcs through the rays, no ball model) against the
+/// simulator's `/truth/bounce`. Measured: 20 of 20 first bounces fixed,
+/// 0.3-4.5 cm and at most 2.8 ms from the truth (limits 6 cm, 5 ms); 10 of
+/// 20 second bounces fixed (the far end, where the near wall's rays are
+/// all but parallel), 1.2-28.9 cm and at most 11.7 ms off (limits 35 cm,
+/// 20 ms), the other ten unscored with the arcs' disagreement.
+#[test]
+fn observed_truth_finds_the_simulated_bounces_from_the_detections_alone() {
+    use rig::results::{TruthChoice, TruthKind};
+    let s = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap");
+    let (truth, kind) = rig::replay::truth_for(&ReplayOptions::new(&s)).unwrap();
+    assert_eq!(kind, TruthKind::Session);
+    let o = ReplayOptions {
+        truth: TruthChoice::Observed,
+        ..ReplayOptions::new(&s)
+    };
+    let (seen, kind) = rig::replay::truth_for(&o).unwrap();
+    assert_eq!(kind, TruthKind::Observed);
+    assert_eq!(
+        seen.order, truth.order,
+        "the session's /shots cut the points"
+    );
+    let mut fixed = [0, 0];
+    for id in &truth.order {
+        for (k, limit, limit_s) in [(0, 0.06, 0.005), (1, 0.35, 0.02)] {
+            let (Some(t), Some(b)) = (truth.shots[id].bounces[k], seen.shots[id].bounces[k]) else {
+                continue;
+            };
+            fixed[k] += 1;
+            let d = (t.xy() - b.xy()).norm();
+            assert!(
+                d < limit,
+                "shot {id} bounce {}: {d:.3} m from the truth",
+                k + 1
+            );
+            let dt = seen.shots[id].bounce_at[k].unwrap().secs()
+                - truth.shots[id].bounce_at[k].unwrap().secs();
+            println!("shot {id} bounce {}: {d:.3} m, {dt:.4} s", k + 1);
+            assert!(
+                dt.abs() < limit_s,
+                "shot {id} bounce {}: {dt:.4} s from the truth",
+                k + 1
+            );
+        }
+    }
+    assert!(fixed[0] >= 18 && fixed[1] >= 8, "fixed {fixed:?} of 20");
 }

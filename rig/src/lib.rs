@@ -4,7 +4,8 @@
 //!
 //! 1. **Data**: `session` (MCAP, CDR, the streaming reader and writer),
 //!    `datagram` (the wire format), `truth` (a session's shots, labels and
-//!    bounces), `ball` (ball files: the model's ball and court constants),
+//!    bounces), `observed` (bounces from the detections alone, for
+//!    recordings without truth), `ball` (ball files: the model's ball and court constants),
 //!    `sim` (sessions made up), `udp` (a socket's receive buffer and
 //!    kernel drops).
 //! 2. **Driver**: `drive` takes deliveries (detections, shot events, pose
@@ -27,6 +28,7 @@ pub mod drive;
 pub mod fit_ball;
 pub mod gate;
 pub mod label;
+pub mod observed;
 pub mod replay;
 pub mod report;
 pub mod results;

@@ -105,8 +105,29 @@ impl std::fmt::Display for Mode {
 pub enum TruthKind {
     /// The session's own truth topics.
     Session,
-    /// A field recording's flights smoothed in batch, their bounces taken
-    /// as the truth.
+    /// A trajectory the session carries from other code (a recording's
+    /// published triangulation), and the bounces found from it.
+    Reference,
+    /// Bounces found from the detections alone (`observed`), sharing no
+    /// code or model with the trackers scored.
+    Observed,
+    /// A field recording's flights smoothed in batch by the factor graph,
+    /// their bounces taken as the truth: the tracker's own model, so only
+    /// by option.
+    Hindsight,
+}
+
+/// Which truth a replay is scored against (`--truth`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum TruthChoice {
+    /// The session's own truth (its `/truth` topics, or the reference it
+    /// carries); observed truth where it has none.
+    #[default]
+    Auto,
+    /// Bounces found from the detections, whatever the session carries.
+    Observed,
+    /// The factor graph's smoother over each whole flight.
     Hindsight,
 }
 
@@ -219,6 +240,10 @@ pub struct Results {
     pub landing_before_bounce_m: Option<crate::scoring::timeliness::BeforeBounceCurve>,
     pub spin_prior_rmse_hz: Option<f64>,
     pub truth: TruthKind,
+    /// Landings the truth could not fix, each with why: not scored, never
+    /// filled in from elsewhere.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub unscored: Vec<crate::observed::Unscored>,
     /// False when the replay was stopped (Ctrl-C, SIGTERM) before the end.
     pub complete: bool,
     /// Tracks reset by a failed solve, with the reason.

@@ -26,6 +26,11 @@ pub struct Args {
     /// the committed fixtures/models/spin_tcn.onnx, built in, by default.
     #[arg(long)]
     pub tcn_model: Option<PathBuf>,
+    /// The truth scored against: `auto` is the session's own (its /truth,
+    /// or the reference it carries), else bounces observed from the
+    /// detections alone; `hindsight` is the factor graph's smoother.
+    #[arg(long, value_enum, default_value_t = crate::results::TruthChoice::Auto)]
+    pub truth: crate::results::TruthChoice,
     /// As fast as possible, deterministic.
     #[arg(long)]
     pub fast: bool,
@@ -298,6 +303,7 @@ fn replay_options(args: &Args, session: PathBuf) -> ReplayOptions {
         },
         exclude_cameras: args.exclude_camera.clone(),
         tcn_model: args.tcn_model.clone(),
+        truth: args.truth,
     }
 }
 
@@ -557,6 +563,16 @@ pub fn exit_code(r: &Results, scored: bool) -> crate::cli::Exit {
             "ballrig replay: nothing was scored ({} shots, {} detections received): a failure",
             r.shots, r.detections.received
         );
+        if r.truth == crate::results::TruthKind::Observed && !r.unscored.is_empty() {
+            eprintln!(
+                "  observed truth fixed no bounce ({} landings unscored, the first: {}); \
+                 cameras that do not agree cannot triangulate the ball: refine them with \
+                 `ballrig calibrate`, or score against the factor graph's own smoother with \
+                 `--truth hindsight`",
+                r.unscored.len(),
+                r.unscored[0].why
+            );
+        }
         return crate::cli::Exit::Failure;
     }
     crate::cli::Exit::Success

@@ -412,7 +412,7 @@ pub fn run(
     for e in &scored.events {
         run.on_event(e);
     }
-    let mut r = results(opts, &run, Mode::Realtime, &sent.schedule, p.truth_kind);
+    let mut r = results(opts, &run, Mode::Realtime, &sent.schedule, p);
     r.detections.received = block.detections_sent;
     r.detections.used = block.detections_sent - block.never_answered;
     r.latency_us.end_to_end = scored.end_to_end.percentiles().map(Into::into);

@@ -43,6 +43,8 @@ pub struct ReplayOptions {
     pub exclude_cameras: Vec<u8>,
     /// The TCN for `--spin-prior tcn`; `None` is the model built in.
     pub tcn_model: Option<PathBuf>,
+    /// The truth scored against.
+    pub truth: crate::results::TruthChoice,
 }
 
 impl ReplayOptions {
@@ -80,6 +82,7 @@ impl ReplayOptions {
             baseline: Default::default(),
             exclude_cameras: Vec::new(),
             tcn_model: None,
+            truth: Default::default(),
         }
     }
 }
@@ -237,7 +240,7 @@ pub(crate) fn fast_pass<T: Tracker + Send + ?Sized>(
     });
     driver.finish(&mut emit);
     let wall = secs(clock.now() - started);
-    let mut r = results(opts, &run, Mode::Fast, &schedule, p.truth_kind);
+    let mut r = results(opts, &run, Mode::Fast, &schedule, p);
     r.latency_us = LatencyBlock {
         compute: compute.percentiles().map(Into::into),
         end_to_end: None,
@@ -354,7 +357,7 @@ pub fn run_realtime_prepared(
         }
     };
     driver.finish(&mut |e| consume(&e));
-    let mut r = results(opts, &run, Mode::Realtime, &schedule, p.truth_kind);
+    let mut r = results(opts, &run, Mode::Realtime, &schedule, p);
     r.serve = serve;
     r.steal_ms = steal0
         .zip(ballrig_timing::pinning::steal_ms())
@@ -388,7 +391,7 @@ pub(crate) fn results(
     run: &Consumers,
     mode: Mode,
     schedule: &Schedule,
-    truth: TruthKind,
+    p: &Prepared,
 ) -> Results {
     let (tally, scorer) = (&run.tally, &run.scorer);
     let mut counts = tally.counts;
@@ -418,7 +421,8 @@ pub(crate) fn results(
         landing_at_horizon_m: Some(timely.horizons),
         landing_before_bounce_m: Some(timely.curve),
         spin_prior_rmse_hz: scorer.spin_prior_rmse_hz(),
-        truth,
+        truth: p.truth_kind,
+        unscored: p.unscored.clone(),
         complete: true,
         track_resets: tally.resets.clone(),
         session_problems: schedule.reader().problems.counts.clone(),

@@ -26,16 +26,21 @@ pub struct Prepared {
     /// The truth scored against: the session's, or hindsight truth.
     pub truth: SessionTruth,
     pub truth_kind: TruthKind,
+    /// Landings the truth could not fix (observed truth), with why.
+    pub unscored: Vec<crate::observed::Unscored>,
     pub tcn: Option<Arc<SpinTcn>>,
     /// The session's metadata record (its `ball`, when it carries one).
     pub metadata: std::collections::BTreeMap<String, String>,
 }
 
 impl Prepared {
-    /// Opens the session and reads it once; for a session without bounce
-    /// truth (a field recording), replays it once more for hindsight truth:
-    /// each flight the factor graph tracked, smoothed in batch, its bounces
-    /// taken as the truth.
+    /// Opens the session and reads it once. The truth scored against
+    /// (`opts.truth`): the session's own where it has bounces (`reference`
+    /// when its metadata says they come from other code's trajectory);
+    /// otherwise, or when asked, observed truth (the detections read once
+    /// more, `observed`); by option, hindsight truth (the session replayed
+    /// once more, each flight the factor graph tracked smoothed in batch,
+    /// its bounces taken as the truth).
     pub fn new(opts: &ReplayOptions, clock: &Arc<dyn Clock>) -> anyhow::Result<Self> {
         let file = SessionFile::open(&opts.session)?;
         let mut r = file.reader()?;
@@ -60,11 +65,37 @@ impl Prepared {
             cameras,
             session_truth: truth.clone(),
             truth,
-            truth_kind: TruthKind::Session,
+            truth_kind: match r.metadata.get(TRUTH_SOURCE_KEY).map(String::as_str) {
+                Some("reference") => TruthKind::Reference,
+                _ => TruthKind::Session,
+            },
+            unscored: Vec::new(),
             tcn,
             metadata: r.metadata.clone(),
         };
-        if !p.truth.has_bounces() {
+        use crate::results::TruthChoice;
+        let observe = match opts.truth {
+            TruthChoice::Auto => !p.truth.has_bounces(),
+            TruthChoice::Observed => true,
+            TruthChoice::Hindsight => false,
+        };
+        if observe {
+            let court_z = p
+                .metadata
+                .get("ground_z")
+                .and_then(|z| z.parse::<f64>().ok())
+                .filter(|z| z.is_finite())
+                .unwrap_or(0.0);
+            let o = crate::observed::observe(
+                &mut p.file.reader()?,
+                &p.cameras,
+                &p.session_truth,
+                court_z,
+            );
+            p.truth = o.truth;
+            p.unscored = o.unscored;
+            p.truth_kind = TruthKind::Observed;
+        } else if opts.truth == TruthChoice::Hindsight {
             // Hindsight truth is made with one model (the published grip
             // bounce) whatever the tracker under test uses, so that the
             // tracker's options do not move the truth it is scored against.
@@ -128,6 +159,7 @@ impl Prepared {
             session_truth: self.session_truth.clone(),
             truth: truth.clone(),
             truth_kind,
+            unscored: self.unscored.clone(),
             tcn: self.tcn.clone(),
             metadata: self.metadata.clone(),
         };
@@ -142,6 +174,11 @@ impl Prepared {
         Ok((r, std::mem::take(&mut fg.finished)))
     }
 }
+
+/// The metadata key naming where a session's own `/truth` comes from:
+/// `reference` for a trajectory from other code (an import's published
+/// triangulation); absent for a simulator's.
+pub const TRUTH_SOURCE_KEY: &str = "truth_source";
 
 fn hindsight(
     base: &SessionTruth,
