@@ -204,14 +204,45 @@ def camera_pose(cam):
 
 
 def calibration(cam):
+    """GTSAM's calibration of a camera: Cal3DS2 (k1 k2 p1 p2) where the
+    camera's k3 is 0; where it is not (Cal3DS2 has no k3), a pinhole
+    Cal3_S2, the detections then undistorted first (`undistort`)."""
     d = cam["distortion"]
-    assert len(d) == 5 and abs(d[4]) < 1e-15, "Cal3DS2 has no k3"
-    return gtsam.Cal3DS2(cam["fx"], cam["fy"], 0.0, cam["cx"], cam["cy"], d[0], d[1], d[2], d[3])
+    assert len(d) == 5, "plumb_bob (k1 k2 p1 p2 k3) only"
+    if abs(d[4]) < 1e-15:
+        return gtsam.Cal3DS2(cam["fx"], cam["fy"], 0.0, cam["cx"], cam["cy"], d[0], d[1], d[2], d[3])
+    return gtsam.Cal3_S2(cam["fx"], cam["fy"], 0.0, cam["cx"], cam["cy"])
+
+
+def undistort(cam, u, v):
+    """The pixel a pinhole camera would have seen: the plumb_bob model
+    (k1 k2 p1 p2 k3, OpenCV's) inverted by Newton's method."""
+    k1, k2, p1, p2, k3 = cam["distortion"]
+    fx, fy, cx, cy = cam["fx"], cam["fy"], cam["cx"], cam["cy"]
+    xd, yd = (u - cx) / fx, (v - cy) / fy
+
+    def dist(x, y):
+        r2 = x * x + y * y
+        rad = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        return (x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+                y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y)
+
+    x, y, h = xd, yd, 1e-7
+    for _ in range(30):
+        dx, dy = dist(x, y)
+        ax, ay = dist(x + h, y)
+        bx, by = dist(x, y + h)
+        j = np.array([[(ax - dx) / h, (bx - dx) / h], [(ay - dy) / h, (by - dy) / h]])
+        step = np.linalg.solve(j, np.array([dx - xd, dy - yd]))
+        x, y = x - step[0], y - step[1]
+    return fx * x + cx, fy * y + cy
 
 
 def projection_factor(m, cam, cal, u, v, k):
     base = gtsam.noiseModel.Isotropic.Sigma(2, m.pixel_sigma)
     noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(m.huber), base)
+    if isinstance(cal, gtsam.Cal3_S2):
+        return gtsam.GenericProjectionFactorCal3_S2(np.array(undistort(cam, u, v)), noise, X(cam["id"]), L(k), cal)
     return gtsam.GenericProjectionFactorCal3DS2(np.array([u, v]), noise, X(cam["id"]), L(k), cal)
 
 

@@ -1006,7 +1006,7 @@ fn rosidl_translates_the_ballrig_msgs_package_to_the_fields_ballrig_writes() {
 /// The rig's layers (rig/src/lib.rs), top first.
 const LAYERS: [&[&str]; 5] = [
     &[
-        "session", "datagram", "truth", "observed", "ball", "sim", "udp",
+        "session", "datagram", "truth", "observed", "import", "ball", "sim", "udp",
     ],
     &["drive"],
     &["scoring", "tally", "results"],
@@ -1133,4 +1133,38 @@ fn the_factor_graph_s_files_import_one_another_without_a_circle() {
         }
     }
     assert!(g.len() >= 10, "{:?}", g.keys());
+}
+
+/// Every `#[ignore]` test is in `.ci/run`'s list, by the name it has now:
+/// there it runs where what it needs is (exactly one test must then pass)
+/// or is listed as not run with the reason. A test renamed or added
+/// without its line would otherwise never run anywhere.
+#[test]
+fn every_ignored_test_is_run_or_listed_by_ci_run() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let ci = std::fs::read_to_string(root.join(".ci/run")).unwrap();
+    let mut missing = Vec::new();
+    let mut n = 0;
+    for e in std::fs::read_dir(root.join("tests")).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_none_or(|x| x != "rs") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&p).unwrap();
+        let target = p.file_stem().unwrap().to_str().unwrap().to_string();
+        for (i, _) in text.match_indices("\n#[ignore") {
+            let rest = &text[i..];
+            let f = rest.find("fn ").expect("an ignored test's fn");
+            let name: String = rest[f + 3..]
+                .chars()
+                .take_while(|c| c.is_alphanumeric() || *c == '_')
+                .collect();
+            n += 1;
+            if !ci.contains(&format!("ignored {target} {name} ")) {
+                missing.push(format!("{target}::{name}"));
+            }
+        }
+    }
+    assert!(n >= 10, "{n} ignored tests found");
+    assert!(missing.is_empty(), "not in .ci/run: {missing:?}");
 }

@@ -5,7 +5,8 @@
 //! 1. **Data**: `session` (MCAP, CDR, the streaming reader and writer),
 //!    `datagram` (the wire format), `truth` (a session's shots, labels and
 //!    bounces), `observed` (bounces from the detections alone, for
-//!    recordings without truth), `ball` (ball files: the model's ball and court constants),
+//!    recordings without truth), `import` (other tools' recordings into
+//!    sessions), `ball` (ball files: the model's ball and court constants),
 //!    `sim` (sessions made up), `udp` (a socket's receive buffer and
 //!    kernel drops).
 //! 2. **Driver**: `drive` takes deliveries (detections, shot events, pose
@@ -27,6 +28,7 @@ pub mod datagram;
 pub mod drive;
 pub mod fit_ball;
 pub mod gate;
+pub mod import;
 pub mod label;
 pub mod observed;
 pub mod replay;

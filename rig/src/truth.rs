@@ -8,6 +8,15 @@ use ballrig_timing::time::SessionTime;
 use std::collections::BTreeMap;
 use std::path::Path;
 
+/// The metadata key naming where a session's own `/truth` comes from:
+/// `reference` for a trajectory from other code (an import's published
+/// triangulation); absent for a simulator's.
+pub const TRUTH_SOURCE_KEY: &str = "truth_source";
+
+/// The metadata key holding, as JSON, the landings a reference's import
+/// could not fix (read back into a replay's `unscored`).
+pub const UNSCORED_KEY: &str = "reference_unscored";
+
 #[derive(Clone, Debug, Default)]
 pub struct ShotTruth {
     pub id: u32,

@@ -19,6 +19,16 @@ use crate::physics::{
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
 
+/// The shortest time between two bounces a flight can have: a ball that
+/// leaves the court at v_z leaves it for 2 v_z / g, and one that leaves at
+/// under 0.25 m/s (3 mm of rise) is rolling, not flying to a landing. Just
+/// after a slow bounce (a launcher's 2 m/s shot coming down at 1.5 m/s)
+/// the new segment's velocity rests on a few detections, and without this
+/// the smoother would take the ball's first millimetres off the court for
+/// a second contact (lfg recording n2_n1, shot 5: a second bounce 26 ms
+/// after the first, then the track lost).
+pub const MIN_BOUNCE_INTERVAL_S: f64 = 2.0 * 0.25 / 9.81;
+
 /// Moves (L, V) forward by dt under spin w (one RK4 step, dt a few ms at
 /// most); reports a ground crossing on the way with the bounce applied.
 pub fn propagate(x: &Vec6, w: &Vec3, dt: f64, params: &BallParams) -> (Vec6, Option<Vec3>) {
@@ -353,6 +363,15 @@ impl Smoother {
                 } else {
                     prev.seg
                 }
+            }
+            // Not a second contact this soon after the last: the ball is
+            // still rising off the court (see MIN_BOUNCE_INTERVAL_S).
+            (Some(_), None)
+                if s >= 1
+                    && self.bounces[s - 1]
+                        .is_some_and(|(tb, _)| t - tb < MIN_BOUNCE_INTERVAL_S) =>
+            {
+                prev.seg
             }
             (Some(wb), None) => {
                 if s + 1 >= 3 {

@@ -17,12 +17,11 @@
 //! are not strictly ordered). A row that does not parse is counted, named
 //! by its line, and skipped.
 
-use crate::session::calibration::{camera_info_of, frame_name, transform_of};
-use crate::session::msgs::{BallDetection, Header, TfMessage};
+use crate::session::calibration::{camera_from, camera_info_of, frame_name, transform_of};
+use crate::session::msgs::{BallDetection, Header};
 use crate::session::SessionWriter;
-use ballrig_estimator::camera::{Camera, Distortion, Intrinsics};
+use ballrig_estimator::camera::Camera;
 use ballrig_estimator::physics::{Mat3, Vec3};
-use nalgebra::{Rotation3, UnitQuaternion};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -58,6 +57,45 @@ pub enum What {
         #[arg(long, value_name = "FILE")]
         ball: Option<PathBuf>,
     },
+    /// Recordings of the lfg corpus (`detections/NAME_clean.json`), each
+    /// into a session with its three cameras, a `/shots` event per shot
+    /// and, where `triangulated/NAME.csv` is beside it, the authors'
+    /// triangulation as the reference truth. The whole folder in one line:
+    /// `ballrig import lfg DATA/detections/*.json --calibration
+    /// DATA/calibration --out-dir sessions/`.
+    Lfg {
+        /// The recordings.
+        #[arg(required = true)]
+        recordings: Vec<PathBuf>,
+        /// The folder of SERIAL_calibration.yaml files.
+        #[arg(
+            long,
+            required_unless_present = "calibration_from",
+            conflicts_with = "calibration_from"
+        )]
+        calibration: Option<PathBuf>,
+        /// The cameras of this session instead (one `ballrig calibrate`
+        /// refined on training recordings).
+        #[arg(long, value_name = "SESSION")]
+        calibration_from: Option<PathBuf>,
+        /// The reference trajectory of a single recording (default: the
+        /// corpus's `../triangulated/NAME.csv` beside it, if there).
+        #[arg(long, conflicts_with = "no_reference")]
+        reference: Option<PathBuf>,
+        /// Import the detections only, no reference truth.
+        #[arg(long)]
+        no_reference: bool,
+        /// Every recording into the one session `--out` (say, a training
+        /// split to calibrate on), their shots numbered on.
+        #[arg(long, requires = "out")]
+        merge: bool,
+        /// The session written, for a single recording (or `--merge`).
+        #[arg(long, conflicts_with = "out_dir")]
+        out: Option<PathBuf>,
+        /// The folder the sessions are written to (NAME.mcap each).
+        #[arg(long)]
+        out_dir: Option<PathBuf>,
+    },
     /// AlphaPose's result file into a session's /pose/keypoints.
     Alphapose {
         /// AlphaPose's output (alphapose-results.json).
@@ -81,6 +119,111 @@ pub enum What {
         #[arg(long, default_value = "0ms", value_parser = crate::cli::replay::parse_duration_ns)]
         latency: i64,
     },
+}
+
+fn import_lfg(
+    recordings: &[PathBuf],
+    calibration: &crate::import::lfg::Calibration,
+    reference: Option<PathBuf>,
+    no_reference: bool,
+    merge: bool,
+    out: Option<PathBuf>,
+    out_dir: Option<PathBuf>,
+) -> anyhow::Result<crate::cli::Exit> {
+    use crate::import::lfg::{self, Calibration};
+    anyhow::ensure!(
+        recordings.len() == 1 || reference.is_none(),
+        "--reference is for one recording ({} given)",
+        recordings.len()
+    );
+    anyhow::ensure!(
+        recordings.len() == 1 || merge || out.is_none(),
+        "{} recordings: --out-dir DIR, or --merge --out SESSION",
+        recordings.len()
+    );
+    let mut seen = std::collections::BTreeSet::new();
+    for r in recordings {
+        let key = std::fs::canonicalize(r).unwrap_or_else(|_| r.clone());
+        anyhow::ensure!(seen.insert(key), "{}: given twice", r.display());
+    }
+    let with_ref: Vec<lfg::Source> = recordings
+        .iter()
+        .map(|r| {
+            let f = if no_reference {
+                None
+            } else {
+                reference.clone().or_else(|| lfg::reference_beside(r))
+            };
+            (r.clone(), f)
+        })
+        .collect();
+    // One session per recording, or all of them into one.
+    let jobs: Vec<(Vec<lfg::Source>, PathBuf)> = match (&out, &out_dir) {
+        (Some(o), None) => vec![(with_ref, o.clone())],
+        (None, Some(d)) => {
+            std::fs::create_dir_all(d)
+                .map_err(|e| anyhow::anyhow!("--out-dir {}: {e}", d.display()))?;
+            with_ref
+                .into_iter()
+                .map(|r| {
+                    let o = d.join(lfg::session_name(&r.0));
+                    (vec![r], o)
+                })
+                .collect()
+        }
+        _ => anyhow::bail!("give --out SESSION.mcap (one recording, or --merge) or --out-dir DIR"),
+    };
+    let mut failed = 0;
+    for (recs, out) in &jobs {
+        let mut paths = crate::cli::paths::Paths::new().output("--out", Some(out));
+        for (r, f) in recs {
+            paths = paths.input("RECORDING", r);
+            if let Some(f) = f {
+                paths = paths.input("--reference", f);
+            }
+        }
+        paths = match calibration {
+            Calibration::Files(d) => paths.input("--calibration", d),
+            Calibration::Session(s) => paths.input("--calibration-from", s),
+        };
+        match paths
+            .check()
+            .and_then(|_| lfg::import(recs, calibration, out))
+        {
+            Ok(imp) => {
+                println!(
+                    "{}: {} shots, {} detections from {} camera{}; reference: {}",
+                    imp.out.display(),
+                    imp.shots,
+                    imp.detections,
+                    imp.cameras,
+                    if imp.cameras == 1 { "" } else { "s" },
+                    match &imp.reference {
+                        Some(_) => format!(
+                            "{} bounces found, {} landings not",
+                            imp.reference_bounces,
+                            imp.unscored.len()
+                        ),
+                        None => "none".into(),
+                    }
+                );
+                for p in &imp.problems {
+                    eprintln!("{p}");
+                }
+            }
+            Err(e) => {
+                failed += 1;
+                eprintln!("ballrig import lfg: {e:#}");
+            }
+        }
+    }
+    if failed > 0 {
+        eprintln!(
+            "ballrig import lfg: {failed} of {} sessions not written",
+            jobs.len()
+        );
+    }
+    Ok(crate::cli::Exit::failure_if(failed == jobs.len()))
 }
 
 fn import_alphapose(
@@ -174,42 +317,6 @@ fn f64s(v: &serde_json::Value, key: &str, n: usize, file: &Path) -> anyhow::Resu
     Ok(out)
 }
 
-fn camera(
-    id: u8,
-    width: u32,
-    height: u32,
-    k: &[f64],
-    d: &[f64],
-    world_r_cam: Mat3,
-    center: Vec3,
-) -> Camera {
-    let distortion = match d.len() {
-        5 => Distortion::PlumbBob([d[0], d[1], d[2], d[3], d[4]]),
-        8 => Distortion::Rational([d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]]),
-        _ => Distortion::None,
-    };
-    Camera {
-        id,
-        intrinsics: Intrinsics {
-            width,
-            height,
-            fx: k[0],
-            fy: k[4],
-            cx: k[2],
-            cy: k[5],
-            distortion,
-        },
-        // Bounded iterations: with 0, nalgebra loops until it converges.
-        rotation: UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_eps(
-            &world_r_cam,
-            1e-12,
-            100,
-            Rotation3::identity(),
-        )),
-        center,
-    }
-}
-
 /// The mcf4ball rig's cameras from its calibration folder.
 pub fn mcf4ball_cameras(dir: &Path, ids: &[u8]) -> anyhow::Result<Vec<Camera>> {
     let mut out = Vec::new();
@@ -238,7 +345,7 @@ pub fn mcf4ball_cameras(dir: &Path, ids: &[u8]) -> anyhow::Result<Vec<Camera>> {
             r *= flip;
             c = flip * c + Vec3::new(0.0, -12.8, 0.0);
         }
-        out.push(camera(i, 1280, 1024, &k, &d, r.transpose(), c));
+        out.push(camera_from(i, 1280, 1024, &k, &d, r.transpose(), c));
     }
     Ok(out)
 }
@@ -298,7 +405,7 @@ pub fn generic_cameras_from(text: &str, file: &Path) -> anyhow::Result<Vec<Camer
                 file.display(),
                 r.determinant()
             );
-            Ok(camera(id, w, h, &k, &d, r, Vec3::new(m[3], m[7], m[11])))
+            Ok(camera_from(id, w, h, &k, &d, r, Vec3::new(m[3], m[7], m[11])))
         })
         .collect()
 }
@@ -344,6 +451,32 @@ pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
             ground_z,
             ball,
         } => (detections, calibration, format, out, ground_z, ball),
+        What::Lfg {
+            recordings,
+            calibration,
+            calibration_from,
+            reference,
+            no_reference,
+            merge,
+            out,
+            out_dir,
+        } => {
+            use crate::import::lfg::Calibration;
+            let cal = match (calibration, calibration_from) {
+                (_, Some(s)) => Calibration::Session(s),
+                (Some(d), None) => Calibration::Files(d),
+                (None, None) => unreachable!("clap requires one"),
+            };
+            return import_lfg(
+                &recordings,
+                &cal,
+                reference,
+                no_reference,
+                merge,
+                out,
+                out_dir,
+            );
+        }
         What::Alphapose {
             results,
             times,
@@ -411,22 +544,7 @@ pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     // The calibration 1 ms before the first detection, or at 0 when the
     // times start sooner (written first, it is read first on a tie).
     let t0 = rows[0].0.saturating_sub(1_000_000).max(0) as u64;
-    w.write(
-        "/tf_static",
-        t0,
-        t0,
-        &TfMessage {
-            transforms: cams.iter().map(|c| transform_of(c, t0 as i64)).collect(),
-        },
-    )?;
-    for c in &cams {
-        w.write(
-            &format!("/{}/camera_info", frame_name(c.id)),
-            t0,
-            t0,
-            &camera_info_of(c, t0 as i64),
-        )?;
-    }
+    w.write_calibration(cams.iter(), t0)?;
     let mut frames: BTreeMap<u8, u32> = BTreeMap::new();
     for &(t, c, u, v) in &rows {
         let frame = frames.entry(c).or_insert(0);

@@ -128,6 +128,24 @@ impl Arc {
         Some(Arc { t0, c, rms: 0.0 })
     }
 
+    /// The arc through points again without those more than max(3 rms,
+    /// 2 cm) off the first guess.
+    fn refit_points(points: &[Point], guess: Arc, min_points: usize) -> Option<(Arc, usize)> {
+        let off = |a: &Arc, (t, p): &Point| (a.at(*t) - p).norm();
+        let rms = (points.iter().map(|q| off(&guess, q).powi(2)).sum::<f64>()
+            / points.len().max(1) as f64)
+            .sqrt();
+        let kept: Vec<Point> = points
+            .iter()
+            .filter(|q| off(&guess, q) <= (3.0 * rms).max(0.02))
+            .copied()
+            .collect();
+        if kept.len() < min_points {
+            return None;
+        }
+        Some((Arc::through_points(&kept, guess.t0)?, kept.len()))
+    }
+
     /// The arc through the rays (each detection at its own time, so
     /// unsynchronised cameras need no interpolation): least squares on
     /// each ray's distance from the arc's point, weighted by 1 / range^2
@@ -220,10 +238,13 @@ fn low_points(track: &[Point], cfg: &ArcConfig, court_z: f64) -> Vec<usize> {
 /// The bounces of a track (points sorted by time), in time order, with
 /// the low points that could not be fixed.
 ///
-/// The low points are looked for in `track` (points triangulated from
-/// interpolated views: rough, but enough to say where the ball came down);
-/// the arcs are fitted to `rays` (every detection, sorted by time).
-pub fn bounces(track: &[Point], rays: &[Ray], cfg: &ArcConfig, court_z: f64) -> Vec<Found> {
+/// The low points are looked for in `track`; the arcs are fitted to `rays`
+/// (every detection, sorted by time) where given, the track being points
+/// triangulated from interpolated views (rough, but enough to say where
+/// the ball came down); without rays, to the track's points themselves (a
+/// trajectory from other code: a recording's published triangulation),
+/// half as many needed.
+pub fn bounces(track: &[Point], rays: Option<&[Ray]>, cfg: &ArcConfig, court_z: f64) -> Vec<Found> {
     let lows = low_points(track, cfg, court_z);
     let mut out = Vec::new();
     for (k, &i) in lows.iter().enumerate() {
@@ -235,35 +256,42 @@ pub fn bounces(track: &[Point], rays: &[Ray], cfg: &ArcConfig, court_z: f64) -> 
         let after = lows
             .get(k + 1)
             .map_or(cfg.span_s, |&j| ((track[j].0 - tm) / 2.0).min(cfg.span_s));
-        let within = |lo: f64, hi: f64| -> Vec<&Ray> {
-            let from = rays.partition_point(|r| r.t < lo);
-            rays[from..].iter().take_while(|r| r.t <= hi).collect()
-        };
-        let pre = within(tm - before, tm - cfg.gap_s);
-        let post = within(tm + cfg.gap_s, tm + after);
-        let guess = |lo: f64, hi: f64| {
-            let pts: Vec<Point> = track
+        let points = |lo: f64, hi: f64| -> Vec<Point> {
+            track
                 .iter()
                 .filter(|(t, _)| *t >= lo && *t <= hi)
                 .copied()
-                .collect();
-            (pts.len() >= 3)
-                .then(|| Arc::through_points(&pts, tm))
-                .flatten()
+                .collect()
         };
-        let fitted =
-            |rays: &[&Ray], g: Option<Arc>| g.and_then(|g| Arc::fit(rays, g, cfg.min_points));
-        let (Some((a, na)), Some((b, nb))) = (
-            fitted(&pre, guess(tm - before, tm - cfg.gap_s)),
-            fitted(&post, guess(tm + cfg.gap_s, tm + after)),
-        ) else {
+        let arc = |lo: f64, hi: f64| -> (usize, Option<(Arc, usize)>) {
+            let pts = points(lo, hi);
+            let guess = (pts.len() >= 3)
+                .then(|| Arc::through_points(&pts, tm))
+                .flatten();
+            match rays {
+                Some(rays) => {
+                    let from = rays.partition_point(|r| r.t < lo);
+                    let near: Vec<&Ray> = rays[from..].iter().take_while(|r| r.t <= hi).collect();
+                    (
+                        near.len(),
+                        guess.and_then(|g| Arc::fit(&near, g, cfg.min_points)),
+                    )
+                }
+                None => (
+                    pts.len(),
+                    guess.and_then(|g| Arc::refit_points(&pts, g, cfg.min_points / 2)),
+                ),
+            }
+        };
+        let (n_pre, pre) = arc(tm - before, tm - cfg.gap_s);
+        let (n_post, post) = arc(tm + cfg.gap_s, tm + after);
+        let (Some((a, na)), Some((b, nb))) = (pre, post) else {
             out.push(Found::NotSeen {
                 t: tm,
                 why: format!(
-                    "{} detections before and {} after the low point, too few near one arc ({} needed each side)",
-                    pre.len(),
-                    post.len(),
-                    cfg.min_points
+                    "{n_pre} {what} before and {n_post} after the low point, too few near one arc ({} needed each side)",
+                    if rays.is_some() { cfg.min_points } else { cfg.min_points / 2 },
+                    what = if rays.is_some() { "detections" } else { "points" },
                 ),
             });
             continue;
@@ -373,7 +401,7 @@ mod tests {
     #[test]
     fn a_bounce_is_found_where_the_arcs_through_the_rays_meet() {
         let track = thrown();
-        let found = bounces(&track, &seen(&track, 2.0), &ArcConfig::default(), 0.0);
+        let found = bounces(&track, Some(&seen(&track, 2.0)), &ArcConfig::default(), 0.0);
         let [Found::Bounce(b)] = found.as_slice() else {
             panic!("{found:?}")
         };
@@ -385,13 +413,26 @@ mod tests {
     }
 
     #[test]
+    fn a_bounce_is_found_in_a_trajectory_of_points_alone() {
+        let found = bounces(&thrown(), None, &ArcConfig::default(), 0.0);
+        let [Found::Bounce(b)] = found.as_slice() else {
+            panic!("{found:?}")
+        };
+        assert!((b.t - 0.5).abs() < 0.001, "{b:?}");
+        assert!(
+            (b.position.xy() - nalgebra::Vector2::new(0.3, 2.0)).norm() < 0.005,
+            "{b:?}"
+        );
+    }
+
+    #[test]
     fn a_low_point_too_high_or_too_thinly_seen_is_no_bounce() {
         // Lifted 1 m: a volley, not a bounce.
         let high: Vec<Point> = thrown()
             .into_iter()
             .map(|(t, p)| (t, p + Vector3::new(0.0, 0.0, 1.0)))
             .collect();
-        assert!(bounces(&high, &seen(&high, 0.0), &ArcConfig::default(), 0.0).is_empty());
+        assert!(bounces(&high, Some(&seen(&high, 0.0)), &ArcConfig::default(), 0.0).is_empty());
         // Only every tenth detection after the bounce: seen, not fixed.
         let track = thrown();
         let thin: Vec<Ray> = seen(&track, 0.0)
@@ -400,7 +441,7 @@ mod tests {
             .filter(|(k, r)| r.t < 0.5 || k % 10 == 0)
             .map(|(_, r)| r)
             .collect();
-        let found = bounces(&track, &thin, &ArcConfig::default(), 0.0);
+        let found = bounces(&track, Some(&thin), &ArcConfig::default(), 0.0);
         assert!(
             matches!(found.as_slice(), [Found::NotSeen { .. }]),
             "{found:?}"

@@ -232,47 +232,62 @@ fn shots(
             spin: base.shots.get(&id).and_then(|s| s.spin),
             ..Default::default()
         };
-        let found = arcs::bounces(&track, rays, arc, court_z);
-        // The flight scored ends where the ball comes down a third time
-        // (what follows is another flight for a tracker), or where it is
-        // lost.
-        let end = found
-            .get(2)
-            .map_or(track.last().map(|p| p.0), |f| Some(f.t()));
-        shot.end = end.map(SessionTime::from_secs);
-        for landing in 0..2 {
-            match found.get(landing) {
-                Some(arcs::Found::Bounce(b)) => {
-                    shot.bounces[landing] = Some(b.position);
-                    shot.bounce_at[landing] = Some(SessionTime::from_secs(b.t));
-                }
-                Some(arcs::Found::NotSeen { t, why }) => o.unscored.push(Unscored {
-                    shot: id,
-                    landing: landing as u8 + 1,
-                    why: format!("the low point at {t:.3} s: {why}"),
-                }),
-                None => o.unscored.push(Unscored {
-                    shot: id,
-                    landing: landing as u8 + 1,
-                    why: format!(
-                        "no {} bounce among the shot's {} triangulated points ({} low point{} near the court)",
-                        ["first", "second"][landing],
-                        track.len(),
-                        found.len(),
-                        if found.len() == 1 { "" } else { "s" }
-                    ),
-                }),
-            }
-        }
-        let mut next = contact;
-        for (t, p) in &track {
-            if *t >= next && shot.path.len() < 400 {
-                shot.path.push([p.x, p.y, p.z]);
-                next = t + 0.02;
-            }
-        }
+        o.unscored
+            .extend(flight(&mut shot, &track, Some(rays), arc, court_z));
         o.truth.order.push(id);
         o.truth.shots.insert(id, shot);
     }
     o
+}
+
+/// Fills `shot`'s bounces, their times, its end and its path from the
+/// track of one flight (`arcs::bounces` with `rays`, or through the points
+/// alone); the landings it could not fix, with why.
+pub fn flight(
+    shot: &mut ShotTruth,
+    track: &[arcs::Point],
+    rays: Option<&[arcs::Ray]>,
+    arc: &arcs::ArcConfig,
+    court_z: f64,
+) -> Vec<Unscored> {
+    let found = arcs::bounces(track, rays, arc, court_z);
+    // The flight scored ends where the ball comes down a third time (what
+    // follows is another flight for a tracker), or where it is lost.
+    let end = found
+        .get(2)
+        .map_or(track.last().map(|p| p.0), |f| Some(f.t()));
+    shot.end = end.map(SessionTime::from_secs);
+    let mut unscored = Vec::new();
+    for landing in 0..2 {
+        match found.get(landing) {
+            Some(arcs::Found::Bounce(b)) => {
+                shot.bounces[landing] = Some(b.position);
+                shot.bounce_at[landing] = Some(SessionTime::from_secs(b.t));
+            }
+            Some(arcs::Found::NotSeen { t, why }) => unscored.push(Unscored {
+                shot: shot.id,
+                landing: landing as u8 + 1,
+                why: format!("the low point at {t:.3} s: {why}"),
+            }),
+            None => unscored.push(Unscored {
+                shot: shot.id,
+                landing: landing as u8 + 1,
+                why: format!(
+                    "no {} bounce among the shot's {} points ({} low point{} near the court)",
+                    ["first", "second"][landing],
+                    track.len(),
+                    found.len(),
+                    if found.len() == 1 { "" } else { "s" }
+                ),
+            }),
+        }
+    }
+    let mut next = shot.contact.secs();
+    for (t, p) in track {
+        if *t >= next && shot.path.len() < 400 {
+            shot.path.push([p.x, p.y, p.z]);
+            next = t + 0.02;
+        }
+    }
+    unscored
 }

@@ -65,11 +65,20 @@ impl Prepared {
             cameras,
             session_truth: truth.clone(),
             truth,
-            truth_kind: match r.metadata.get(TRUTH_SOURCE_KEY).map(String::as_str) {
+            truth_kind: match r
+                .metadata
+                .get(crate::truth::TRUTH_SOURCE_KEY)
+                .map(String::as_str)
+            {
                 Some("reference") => TruthKind::Reference,
                 _ => TruthKind::Session,
             },
-            unscored: Vec::new(),
+            // A reference's landings its import could not fix.
+            unscored: r
+                .metadata
+                .get(crate::truth::UNSCORED_KEY)
+                .and_then(|j| serde_json::from_str(j).ok())
+                .unwrap_or_default(),
             tcn,
             metadata: r.metadata.clone(),
         };
@@ -174,11 +183,6 @@ impl Prepared {
         Ok((r, std::mem::take(&mut fg.finished)))
     }
 }
-
-/// The metadata key naming where a session's own `/truth` comes from:
-/// `reference` for a trajectory from other code (an import's published
-/// triangulation); absent for a simulator's.
-pub const TRUTH_SOURCE_KEY: &str = "truth_source";
 
 fn hindsight(
     base: &SessionTruth,

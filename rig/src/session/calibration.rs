@@ -2,8 +2,9 @@
 
 use super::msgs::{CameraInfo, Header, TransformStamped};
 use ballrig_estimator::camera::{Camera, Distortion, Intrinsics};
+use ballrig_estimator::physics::Mat3;
 use ballrig_estimator::physics::Vec3;
-use nalgebra::{Quaternion, UnitQuaternion};
+use nalgebra::{Quaternion, Rotation3, UnitQuaternion};
 
 /// Camera index from `camera_<n>`.
 pub fn camera_index(frame: &str) -> Option<u8> {
@@ -135,5 +136,43 @@ pub fn transform_of(cam: &Camera, stamp_ns: i64) -> TransformStamped {
         child_frame_id: frame_name(cam.id),
         translation: [cam.center.x, cam.center.y, cam.center.z],
         rotation: [q.i, q.j, q.k, q.w],
+    }
+}
+
+/// A camera from its matrix K (row-major), distortion (5: plumb_bob, 8:
+/// rational, else none), world_R_camera and centre.
+pub fn camera_from(
+    id: u8,
+    width: u32,
+    height: u32,
+    k: &[f64],
+    d: &[f64],
+    world_r_cam: Mat3,
+    center: Vec3,
+) -> Camera {
+    let distortion = match d.len() {
+        5 => Distortion::PlumbBob([d[0], d[1], d[2], d[3], d[4]]),
+        8 => Distortion::Rational([d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]]),
+        _ => Distortion::None,
+    };
+    Camera {
+        id,
+        intrinsics: Intrinsics {
+            width,
+            height,
+            fx: k[0],
+            fy: k[4],
+            cx: k[2],
+            cy: k[5],
+            distortion,
+        },
+        // Bounded iterations: with 0, nalgebra loops until it converges.
+        rotation: UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_eps(
+            &world_r_cam,
+            1e-12,
+            100,
+            Rotation3::identity(),
+        )),
+        center,
     }
 }

@@ -104,6 +104,31 @@ impl SessionWriter {
         Ok(())
     }
 
+    /// Writes the cameras' calibration at `t0` (ns): `/tf_static`, then each
+    /// camera's `camera_info`, as a session's head holds them.
+    pub fn write_calibration<'c>(
+        &mut self,
+        cams: impl IntoIterator<Item = &'c ballrig_estimator::camera::Camera> + Clone,
+        t0: u64,
+    ) -> anyhow::Result<()> {
+        use super::calibration::{camera_info_of, frame_name, transform_of};
+        let transforms = cams
+            .clone()
+            .into_iter()
+            .map(|c| transform_of(c, t0 as i64))
+            .collect();
+        self.write("/tf_static", t0, t0, &super::msgs::TfMessage { transforms })?;
+        for c in cams {
+            self.write(
+                &format!("/{}/camera_info", frame_name(c.id)),
+                t0,
+                t0,
+                &camera_info_of(c, t0 as i64),
+            )?;
+        }
+        Ok(())
+    }
+
     /// Writes a record as read from a session, to its topic, with its times.
     pub fn write_record(&mut self, rec: &super::Record) -> anyhow::Result<()> {
         use super::Payload;

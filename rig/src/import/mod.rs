@@ -1,0 +1,4 @@
+//! Other tools' recordings into sessions (session-format.md).
+
+pub mod lfg;
+pub mod yaml;
