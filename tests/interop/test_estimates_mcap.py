@@ -40,21 +40,31 @@ def test_estimates_mcap_reads_in_rosbags(ballrig, root, tmp_path):
     # scores it, recomputed here from the stated landings and the truth.
     # Each error is written right after the statement it is of, at the
     # same log time; several statements can share a state's stamp.
-    stated.sort(key=lambda x: x[0])
-    errors.sort(key=lambda x: x[0])
-    checked, k = 0, 0
-    for ts, e in errors:
-        while k + 1 < len(stated) and stated[k + 1][0] <= ts:
-            k += 1
-        s = stated[k][1]
-        assert stated[k][0] == ts and s.shot_id == e.shot_id
-        for has, p, index, got in [(s.has_first, s.first, 1, e.first_m), (s.has_second, s.second, 2, e.second_m)]:
+    # Several statements can share a stamp (a detection's state restated
+    # after a re-fold) and the order rosbags yields messages of equal log
+    # time in is its own: an error must be the recomputed error of one of
+    # the statements of its stamp and shot.
+    by_stamp = {}
+    for ts, s in stated:
+        by_stamp.setdefault(ts, []).append(s)
+
+    def recomputed(s, e):
+        out = []
+        for has, p, index in [(s.has_first, s.first, 1), (s.has_second, s.second, 2)]:
             t = truth.get((e.shot_id, index))
-            if not has or t is None:
-                assert math.isnan(got)
-                continue
-            assert abs(got - math.hypot(p.x - t[0], p.y - t[1])) < 1e-9
-            checked += 1
+            out.append(None if not has or t is None else math.hypot(p.x - t[0], p.y - t[1]))
+        return out
+
+    def same(got, want):
+        return math.isnan(got) if want is None else abs(got - want) < 1e-9
+
+    checked = 0
+    for ts, e in errors:
+        cands = [s for s in by_stamp.get(ts, []) if s.shot_id == e.shot_id]
+        assert cands, f"an error at {ts} with no statement of shot {e.shot_id} there"
+        fits = [w for w in (recomputed(s, e) for s in cands) if same(e.first_m, w[0]) and same(e.second_m, w[1])]
+        assert fits, (ts, e.first_m, e.second_m, [recomputed(s, e) for s in cands])
+        checked += sum(x is not None for x in fits[0])
     assert len(errors) > 5000 and checked > 5000, (len(errors), checked)
 
 
