@@ -1213,9 +1213,18 @@ fn pump(
             Ok(LinearReadEvent::ReadRequest(n)) => {
                 // A damaged record can claim any length: never ask for
                 // more than the file has left (found by fuzzing: a
-                // 5.8e18-byte request). Reading 0 ends the scan.
+                // 5.8e18-byte request). Reading 0 ends the scan; a read
+                // that fails stops it with where (not as if at the end).
                 let left = feed.len.saturating_sub(feed.pos).min(n as u64) as usize;
-                let got = feed.file.read(reader.insert(left)).unwrap_or_default();
+                let got = loop {
+                    match feed.file.read(reader.insert(left)) {
+                        Ok(got) => break got,
+                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                        Err(e) => {
+                            return Err(format!("a read failed at byte {}: {e}", feed.pos));
+                        }
+                    }
+                };
                 feed.pos += got as u64;
                 reader.notify_read(got);
             }
@@ -1311,5 +1320,28 @@ mod fits_index_tests {
         assert!(record_fits(0x0B, &st));
         st[42] = 9;
         assert!(!record_fits(0x0B, &st));
+    }
+}
+
+#[cfg(test)]
+mod scan_tests {
+    use super::*;
+
+    /// A read that fails (here: a directory, whose read() is EISDIR) stops
+    /// the record-by-record scan with the offset and the error, not as if
+    /// the file had ended there.
+    #[test]
+    fn a_failed_read_in_the_scan_is_an_error_naming_the_offset() {
+        let dir = std::fs::File::open(std::env::temp_dir()).unwrap();
+        let shared = SharedFile {
+            file: Arc::new(dir),
+            pos: 0,
+        };
+        let mut feed = Feed::new(&shared, 1 << 20).unwrap();
+        let mut reader = linear_reader(1 << 20);
+        let got = pump(&mut reader, &mut feed, |_, _| ControlFlow::Continue(()));
+        let e = got.unwrap_err();
+        assert!(e.starts_with("a read failed at byte 0: "), "{e}");
+        assert!(e.contains("directory"), "{e}");
     }
 }
