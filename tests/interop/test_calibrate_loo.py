@@ -43,13 +43,17 @@ class Cam:
 
     def ray(self, u, v):
         """Unit direction of pixel (u, v) in the world: the distortion
-        inverted by fixed-point iteration."""
+        inverted by Newton's method (a numeric Jacobian; strong radial
+        terms, as the lfg cameras' k3, defeat fixed-point iteration near
+        the image's edges)."""
         xd, yd = (np.array([u, v]) - self.c) / self.f
-        a, b = xd, yd
-        for _ in range(50):
-            da, db = self.distort(a, b)
-            a, b = a + (xd - da), b + (yd - db)
-        d = self.R @ np.array([a, b, 1.0])
+        x, h = np.array([xd, yd]), 1e-7
+        for _ in range(30):
+            f = np.array(self.distort(*x)) - [xd, yd]
+            j = np.column_stack([(np.array(self.distort(x[0] + h, x[1])) - self.distort(*x)) / h,
+                                 (np.array(self.distort(x[0], x[1] + h)) - self.distort(*x)) / h])
+            x = x - np.linalg.solve(j, f)
+        d = self.R @ np.array([x[0], x[1], 1.0])
         return d / np.linalg.norm(d)
 
 
@@ -140,3 +144,32 @@ def test_calibrate_without_options_on_the_real_recording_by_an_independent_check
     # The rig's horizontal position and heading come from the cameras that
     # agree with the record, and the report names them.
     assert len(report["gauge"]["held_by"]) >= 3, report["gauge"]
+
+
+@pytest.mark.shared
+def test_calibrate_on_lfg_training_recordings_by_the_same_independent_check(ballrig, shared_data, tmp_path):
+    """The lfg corpus's three cameras, calibrated on six recordings of its
+    training split (fixtures/lfg-split.toml) merged into one session, no
+    options: each camera's leave-one-out median by this check within 0.1 px
+    of calibrate's own, and under 2 px (measured here: 1.18, 1.60, 0.97 px)."""
+    import tomllib
+
+    corpus = shared_data / "lfg-tennis-2024-07"
+    split = tomllib.loads((Path(__file__).resolve().parents[2] / "fixtures/lfg-split.toml").read_text())
+    recs = [str(corpus / "detections" / f"{n}_clean.json") for n in split["training"][:6]]
+    train, cal = tmp_path / "train.mcap", tmp_path / "cal.mcap"
+    subprocess.run([ballrig, "import", "lfg", *recs, "--calibration", str(corpus / "calibration"), "--merge",
+                    "--out", str(train)], check=True, capture_output=True)
+    res, rep = tmp_path / "residuals.csv", tmp_path / "report.json"
+    out = subprocess.run([ballrig, "calibrate", str(train), "--out", str(cal), "--residuals", str(res),
+                          "--json", str(rep)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    report = json.loads(rep.read_text())
+    ours = independent_loo(cal, res)
+    print(json.dumps({"independent": ours}, indent=1))
+    for c in (1, 2, 3):
+        theirs = report["cameras"][f"camera_{c}"]["after"]
+        median, p90, n = ours[c]
+        assert abs(median - theirs["median"]) < 0.1, (c, ours[c], theirs)
+        assert n > 0.9 * theirs["n"], (c, ours[c], theirs)
+        assert median < 2.0, (c, ours[c])
