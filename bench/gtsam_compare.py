@@ -174,12 +174,13 @@ def run_isam(doc, track, lines, m, dump=None, relin=(0.1, 10), init_iterations=8
 
 def shot_of(trace, doc, shots, ends, sid):
     """The trace lines of shot sid (by stamp, between its /shots event and
-    its last truth), in arrival order, as (index, line); and its track."""
+    its last truth), in arrival order, as (index, line); and its track, or
+    None where ballrig tracked none (the shot is then not compared)."""
     epoch = doc["epoch_ns"]  # trace times are seconds from the session's first log time
     lines = [(i, l) for i, l in enumerate(trace) if shots[sid] <= l["t"] * 1e9 + epoch <= ends[sid]]
     span = (min(l["t"] for _, l in lines), max(l["t"] for _, l in lines))
     tracks = [t for t in doc["tracks"] if len(t["nodes"]) > 200]
-    return lines, next(t for t in tracks if span[0] - 0.1 <= t["nodes"][0]["t"] <= span[1])
+    return lines, next((t for t in tracks if span[0] - 0.1 <= t["nodes"][0]["t"] <= span[1]), None)
 
 
 def stage_rmse(errs_per_det):
@@ -236,6 +237,9 @@ def main():
         if a.only is not None and sid not in a.only:
             continue
         lines, track = shot_of(trace, doc, shots, ends, sid)
+        if track is None:
+            print(f"shot {sid}: ballrig tracked no flight of 200 states or more here: not compared", flush=True)
+            continue
         stated, times, dropped, _ = run_isam(doc, track, lines, m, dump, (a.relinearize[0], int(a.relinearize[1])))
         dropped_total += dropped
         rows["gtsam"]["lat"] += times
