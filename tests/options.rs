@@ -803,3 +803,52 @@ fn a_learned_court_moves_toward_the_sessions_restitution() {
         stage2(&fixed)
     );
 }
+
+/// `simulate --world mismatch` draws the ball's and court's constants away
+/// from the estimator's built-in ball, says which in the session's
+/// metadata, and is as deterministic as the built-in world (same seeds,
+/// same bytes); the built-in world writes no such key. `--profile
+/// launcher` shoots with under 3 Hz of spin.
+#[test]
+fn simulate_world_mismatch_and_the_launcher_profile_do_what_they_say() {
+    let made = |name: &str, world_seed: &str| {
+        let p = tmp(name);
+        let o = ballrig(&[
+            "simulate",
+            "--shots",
+            "3",
+            "--seed",
+            "5",
+            "--world",
+            "mismatch",
+            "--world-seed",
+            world_seed,
+            "--profile",
+            "launcher",
+            "--out",
+            p.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        p
+    };
+    let (a, b, c) = (
+        made("world-a.mcap", "9"),
+        made("world-b.mcap", "9"),
+        made("world-c.mcap", "10"),
+    );
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    let world = info(&a)["metadata"]["world"].as_str().unwrap().to_string();
+    assert!(world.starts_with("mismatch: C_D "), "{world}");
+    assert_ne!(
+        info(&c)["metadata"]["world"].as_str().unwrap(),
+        world,
+        "another world seed, another world"
+    );
+    assert!(info(session())["metadata"].get("world").is_none());
+    let truth = rig::truth::SessionTruth::read(&a).unwrap();
+    assert_eq!(truth.shots.len(), 3);
+    for s in truth.shots.values() {
+        let hz = s.spin.unwrap().norm() / std::f64::consts::TAU;
+        assert!(hz <= 3.0 + 1e-9, "shot {}: {hz:.2} Hz", s.id);
+    }
+}

@@ -26,6 +26,53 @@ use rand_distr::{Distribution, Normal};
 pub const E_Z_AT_REST: f64 = 0.95;
 pub const E_Z_FALL: f64 = 0.0175;
 
+/// The world a session's shots are drawn from: each constant's
+/// distribution (mean and std, or a range) and the restitution law.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct World {
+    pub c_d: (f64, f64),
+    pub lift_scale: (f64, f64),
+    /// Spin decay time, s: a uniform range.
+    pub spin_decay_tau: (f64, f64),
+    pub mu: (f64, f64),
+    /// e_z = e_rest - e_fall |V_z|, clamped to [0.5, e_rest].
+    pub e_rest: f64,
+    pub e_fall: f64,
+}
+
+impl World {
+    /// The simulator's own world (the list at the top of this file).
+    pub const BUILT_IN: World = World {
+        c_d: (0.51, 0.025),
+        lift_scale: (1.0, 0.08),
+        spin_decay_tau: (4.0, 10.0),
+        mu: (0.6, 0.05),
+        e_rest: E_Z_AT_REST,
+        e_fall: E_Z_FALL,
+    };
+
+    /// A world drawn away from the estimator's built-in ball and court
+    /// (fixtures/ball.toml: C_D 0.55, lift scale 1, e_z 0.81 at 8 m/s,
+    /// mu 0.6), for choosing methods on worlds that are not the model's:
+    /// C_D's mean in 0.42-0.68, the lift's scale 0.6-1.4, spin decaying in
+    /// 1.5-10 s, mu 0.2-0.8 (the lfg floor fits 0.25), e_z at 8 m/s
+    /// 0.62-0.90 (the mcf4ball court measures 0.70-0.75); the per-shot
+    /// spreads are the built-in world's.
+    pub fn mismatch(rng: &mut impl Rng) -> World {
+        let lo = rng.random_range(1.5..4.0);
+        let e8 = rng.random_range(0.62..0.90);
+        let e_fall = rng.random_range(0.008..0.025);
+        World {
+            c_d: (rng.random_range(0.42..0.68), 0.025),
+            lift_scale: (rng.random_range(0.6..1.4), 0.08),
+            spin_decay_tau: (lo, lo + rng.random_range(1.0..6.0)),
+            mu: (rng.random_range(0.2..0.8), 0.05),
+            e_rest: e8 + 8.0 * e_fall,
+            e_fall,
+        }
+    }
+}
+
 /// Per-shot parameters of the truth model.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TruthParams {
@@ -37,20 +84,25 @@ pub struct TruthParams {
     pub spin_decay_tau: f64,
     pub mu: f64,
     pub overspin: f64,
+    /// The restitution law's constants (the world's).
+    pub e_rest: f64,
+    pub e_fall: f64,
 }
 
 impl TruthParams {
-    /// Draws one shot's parameters.
-    pub fn sample(base: BallParams, rng: &mut impl Rng) -> Self {
-        let n = |m: f64, s: f64| Normal::new(m, s).expect("valid normal");
+    /// Draws one shot's parameters from `world`.
+    pub fn sample(base: BallParams, world: &World, rng: &mut impl Rng) -> Self {
+        let n = |(m, s): (f64, f64)| Normal::new(m, s).expect("valid normal");
         Self {
             base,
-            c_d: n(0.51, 0.025).sample(rng),
-            lift_scale: n(1.0, 0.08).sample(rng),
-            side: n(0.0, 0.012).sample(rng),
-            spin_decay_tau: rng.random_range(4.0..10.0),
-            mu: n(0.6, 0.05).sample(rng).clamp(0.3, 0.9),
+            c_d: n(world.c_d).sample(rng),
+            lift_scale: n(world.lift_scale).sample(rng),
+            side: n((0.0, 0.012)).sample(rng),
+            spin_decay_tau: rng.random_range(world.spin_decay_tau.0..world.spin_decay_tau.1),
+            mu: n(world.mu).sample(rng).clamp(0.1, 0.9),
             overspin: rng.random_range(0.02..0.08),
+            e_rest: world.e_rest,
+            e_fall: world.e_fall,
         }
     }
 
@@ -64,12 +116,14 @@ impl TruthParams {
             spin_decay_tau: 7.0,
             mu: 0.6,
             overspin: 0.05,
+            e_rest: E_Z_AT_REST,
+            e_fall: E_Z_FALL,
         }
     }
 
     /// Vertical restitution at an impact with normal speed `vn` (> 0).
     pub fn e_z(&self, vn: f64) -> f64 {
-        (E_Z_AT_REST - E_Z_FALL * vn).clamp(0.5, E_Z_AT_REST)
+        (self.e_rest - self.e_fall * vn).clamp(0.5, self.e_rest)
     }
 
     /// Time derivative of (V, W).

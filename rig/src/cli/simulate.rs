@@ -23,6 +23,14 @@ pub struct Args {
     /// Who is hitting.
     #[arg(long, value_enum, default_value_t = Profile::Competitive)]
     pub profile: Profile,
+    /// The ball's and court's world: the simulator's own, or one drawn
+    /// away from the estimator's built-in ball (drag, lift, spin decay,
+    /// restitution, friction; its draw in the session's metadata).
+    #[arg(long, value_enum, default_value_t = WorldKind::BuiltIn)]
+    pub world: WorldKind,
+    /// Seed of the mismatch world's draw [default: the seed].
+    #[arg(long)]
+    pub world_seed: Option<u64>,
     /// Number of players taking turns (each with a style of their own).
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(1..=8))]
     pub players: u8,
@@ -63,6 +71,12 @@ fn parse_range(s: &str) -> Result<(f64, f64), String> {
     Ok((a, b))
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum WorldKind {
+    BuiltIn,
+    Mismatch,
+}
+
 pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     crate::cli::paths::Paths::new()
         .output("--out", Some(&args.out))
@@ -75,6 +89,15 @@ pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
         profile: args.profile,
         players: args.players as usize,
         pose_rate_hz: args.pose_rate,
+        world: match args.world {
+            WorldKind::BuiltIn => ballrig_estimator::physics::truth::World::BUILT_IN,
+            WorldKind::Mismatch => {
+                use rand::SeedableRng;
+                let mut rng =
+                    rand_chacha::ChaCha8Rng::seed_from_u64(args.world_seed.unwrap_or(args.seed));
+                ballrig_estimator::physics::truth::World::mismatch(&mut rng)
+            }
+        },
         ..SimOptions::default()
     };
     opts.rig.cameras = args.cameras as usize;

@@ -45,6 +45,8 @@ pub struct SimOptions {
     pub pose_rate_hz: f64,
     /// Rate of /truth/ball, Hz.
     pub truth_rate_hz: f64,
+    /// The world the shots' constants are drawn from.
+    pub world: ballrig_estimator::physics::truth::World,
 }
 
 /// The rig options that the CLI sets.
@@ -69,6 +71,7 @@ impl Default for SimOptions {
             stream: StreamOptions::default(),
             pose_rate_hz: 60.0,
             truth_rate_hz: 500.0,
+            world: ballrig_estimator::physics::truth::World::BUILT_IN,
         }
     }
 }
@@ -227,23 +230,32 @@ fn draw_rig(opts: &SimOptions) -> (Vec<SimCamera>, SimCamera, Vec<Player>) {
 struct ShotPlan {
     rng: ChaCha8Rng,
     window_start: f64,
+    world: ballrig_estimator::physics::truth::World,
 }
 
 impl ShotPlan {
     /// The pose stream's lead before each contact, s.
     const POSE_LEAD: f64 = 2.0;
 
-    fn new(seed: u64) -> Self {
+    fn new(seed: u64, world: ballrig_estimator::physics::truth::World) -> Self {
         Self {
             rng: rng(seed, 2),
             window_start: 0.05,
+            world,
         }
     }
 
     /// Shot `id`, its window, and the flight's end.
     fn next(&mut self, id: u32, players: &[Player]) -> anyhow::Result<(Shot, (f64, f64), f64)> {
         let contact = self.window_start + Self::POSE_LEAD;
-        let shot = draw_shot(id, players, contact, BallParams::default(), &mut self.rng)?;
+        let shot = draw_shot(
+            id,
+            players,
+            contact,
+            BallParams::default(),
+            &self.world,
+            &mut self.rng,
+        )?;
         let (_, flight_end) = shot.flight.span();
         let window = (
             self.window_start,
@@ -258,7 +270,7 @@ impl ShotPlan {
 /// truth parameters and flights (what [`simulate`] draws, in its order).
 pub fn shots(opts: &SimOptions) -> anyhow::Result<Vec<Shot>> {
     let (_, _, players) = draw_rig(opts);
-    let mut plan = ShotPlan::new(opts.seed);
+    let mut plan = ShotPlan::new(opts.seed, opts.world);
     (0..opts.shots)
         .map(|id| plan.next(id, &players).map(|(s, _, _)| s))
         .collect()
@@ -275,7 +287,7 @@ pub fn simulate(opts: &SimOptions, out: &Path) -> anyhow::Result<SimReport> {
             CameraStream::new(*c, opts.stream, rng(seed, 100 + i as u64))
         })
         .collect();
-    let mut plan = ShotPlan::new(opts.seed);
+    let mut plan = ShotPlan::new(opts.seed, opts.world);
     let mut pose_rng = rng(opts.seed, 3);
 
     let mut w = SessionWriter::create(out, &metadata(opts, &players, &pose_cam))?;
@@ -365,6 +377,24 @@ fn metadata(
             .collect::<Vec<_>>()
             .join(","),
     );
+    if opts.world != ballrig_estimator::physics::truth::World::BUILT_IN {
+        // Which world the session is from, so a figure on it says so.
+        let w = &opts.world;
+        meta.insert(
+            "world".into(),
+            format!(
+                "mismatch: C_D {:.3}, lift scale {:.3}, spin decay {:.1}-{:.1} s, mu {:.3}, e_z at 8 m/s {:.3} (e_rest {:.3}, e_fall {:.4})",
+                w.c_d.0,
+                w.lift_scale.0,
+                w.spin_decay_tau.0,
+                w.spin_decay_tau.1,
+                w.mu.0,
+                (w.e_rest - 8.0 * w.e_fall).clamp(0.5, w.e_rest),
+                w.e_rest,
+                w.e_fall
+            ),
+        );
+    }
     meta.insert("description".into(), "simulated by ballrig simulate".into());
     meta
 }
@@ -397,13 +427,20 @@ fn draw_shot(
     players: &[Player],
     contact: f64,
     base: BallParams,
+    world: &ballrig_estimator::physics::truth::World,
     rng: &mut ChaCha8Rng,
 ) -> anyhow::Result<Shot> {
     let player_idx = rng.random_range(0..players.len());
     for _ in 0..200 {
-        if let Some(shot) =
-            shots::plan_shot(id, player_idx, &players[player_idx], contact, base, rng)
-        {
+        if let Some(shot) = shots::plan_shot(
+            id,
+            player_idx,
+            &players[player_idx],
+            contact,
+            base,
+            world,
+            rng,
+        ) {
             return Ok(shot);
         }
     }

@@ -8,7 +8,6 @@
 //! overspin after a grip).
 
 use super::shots::Shot;
-use ballrig_estimator::physics::truth::{E_Z_AT_REST, E_Z_FALL};
 use ballrig_estimator::physics::{
     predict_landings, BallParams, Bounce, PredictOptions, SlipBounce, SLIP_SMOOTH,
 };
@@ -50,8 +49,8 @@ impl Oracle {
             c_d: tp.c_d,
             lift_scale: tp.lift_scale,
             bounce: Bounce::Slip(SlipBounce {
-                e0: E_Z_AT_REST,
-                e1: E_Z_FALL,
+                e0: tp.e_rest,
+                e1: tp.e_fall,
                 mu: tp.mu,
                 smooth: SLIP_SMOOTH,
             }),

@@ -18,7 +18,7 @@
 //! robot's half; shots that cannot reach it are drawn again.
 
 use super::rig::HALF_LENGTH;
-use ballrig_estimator::physics::truth::{Flight, TruthParams};
+use ballrig_estimator::physics::truth::{Flight, TruthParams, World};
 use ballrig_estimator::physics::{BallParams, BallState, Vec3, HZ};
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
@@ -29,6 +29,9 @@ pub enum Profile {
     Novice,
     Competitive,
     HeavySpin,
+    /// A ball machine: flat, 14-20 m/s, under 3 Hz of spin (the mcf4ball
+    /// recording's shots are a machine's).
+    Launcher,
 }
 
 impl Profile {
@@ -37,6 +40,7 @@ impl Profile {
             Profile::Novice => "novice",
             Profile::Competitive => "competitive",
             Profile::HeavySpin => "heavy-spin",
+            Profile::Launcher => "launcher",
         }
     }
     /// Ball speed range, m/s.
@@ -45,6 +49,7 @@ impl Profile {
             Profile::Novice => (12.0, 22.0),
             Profile::Competitive => (18.0, 36.0),
             Profile::HeavySpin => (20.0, 40.0),
+            Profile::Launcher => (14.0, 20.0),
         }
     }
     /// Mean and std of the path angle, deg.
@@ -53,6 +58,7 @@ impl Profile {
             Profile::Novice => (8.0, 12.0),
             Profile::Competitive => (18.0, 14.0),
             Profile::HeavySpin => (32.0, 16.0),
+            Profile::Launcher => (0.0, 1.5),
         }
     }
     fn max_spin_hz(self) -> f64 {
@@ -60,6 +66,7 @@ impl Profile {
             Profile::Novice => 30.0,
             Profile::Competitive => 50.0,
             Profile::HeavySpin => 60.0,
+            Profile::Launcher => 3.0,
         }
     }
     /// Keypoint noise, px.
@@ -68,6 +75,7 @@ impl Profile {
             Profile::Novice => 5.0,
             Profile::Competitive => 3.0,
             Profile::HeavySpin => 2.0,
+            Profile::Launcher => 3.0,
         }
     }
 }
@@ -147,6 +155,7 @@ pub fn plan_shot(
     player: &Player,
     contact_time: f64,
     base: BallParams,
+    world: &World,
     rng: &mut impl Rng,
 ) -> Option<Shot> {
     let p = player.profile;
@@ -189,7 +198,7 @@ pub fn plan_shot(
             0.0,
         )
     };
-    let truth = TruthParams::sample(base, rng);
+    let truth = TruthParams::sample(base, world, rng);
     let dir_h = Vec3::new(target.x - contact.x, target.y - contact.y, 0.0).normalize();
     let spin_noise = Vec3::new(
         2.0 * n.sample(rng),
