@@ -87,6 +87,9 @@ fn report_flags_regressions_against_a_better_baseline() {
         md.contains("## Coverage by stage") && md.contains("## Before the bounce"),
         "{md}"
     );
+    // Each run says what it was scored against.
+    assert!(md.contains("| run | shots | truth | first 1 |"), "{md}");
+    assert!(md.contains(" | session | "), "{md}");
 
     let r = report(&now, Some(&base), &out, &[]);
     let stdout = String::from_utf8_lossy(&r.stdout);

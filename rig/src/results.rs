@@ -117,6 +117,17 @@ pub enum TruthKind {
     Hindsight,
 }
 
+impl std::fmt::Display for TruthKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            TruthKind::Session => "session",
+            TruthKind::Reference => "reference",
+            TruthKind::Observed => "observed",
+            TruthKind::Hindsight => "hindsight",
+        })
+    }
+}
+
 /// Which truth a replay is scored against (`--truth`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]

@@ -268,14 +268,20 @@ fn tables(runs: &BTreeMap<String, Results>, base: &Baseline) -> Vec<Table> {
     out.push(Table {
         heading: "Landing RMSE by stage (m, mean over shots)".into(),
         head: vec![
-            "run", "shots", "first 1", "first 2", "first 3", "first 4", "second 1", "second 2",
-            "second 3", "second 4",
+            "run", "shots", "truth", "first 1", "first 2", "first 3", "first 4", "second 1",
+            "second 2", "second 3", "second 4",
         ],
         rows: runs
             .iter()
             .map(|(name, r)| {
                 let (a, b) = (&r.landing_rmse_m.first.mean, &r.landing_rmse_m.second.mean);
-                let mut row = vec![label(name, r), r.shots.to_string().into()];
+                // What the figures are against, and what it could not fix:
+                // a reader compares runs on one truth only.
+                let truth = match r.unscored.len() {
+                    0 => r.truth.to_string(),
+                    n => format!("{} ({n} landings unscored)", r.truth),
+                };
+                let mut row = vec![label(name, r), r.shots.to_string().into(), truth.into()];
                 row.extend(a.iter().chain(b).map(|v| f(*v)));
                 row
             })
