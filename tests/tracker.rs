@@ -348,7 +348,7 @@ fn the_factor_graph_beats_both_baselines_on_the_second_landing_at_stages_2_to_4(
 }
 
 #[test]
-fn a_session_without_truth_is_scored_against_hindsight_truth() {
+fn a_session_without_truth_is_scored_against_hindsight_truth_when_asked() {
     use rig::session::{Payload, SessionWriter};
     // The default fixture with its truth and shot events removed, as a
     // field recording would be.
@@ -377,19 +377,28 @@ fn a_session_without_truth_is_scored_against_hindsight_truth() {
     }
     w.finish().unwrap();
     let with_truth = run_fast(&opts(SpinPriorMode::None), |_| {}).unwrap();
+    // Hindsight truth only when asked: by default a session without truth
+    // is scored against observed truth (tests/replay.rs grades that).
     let bare_opts = ReplayOptions {
         session: bare.clone(),
+        truth: rig::results::TruthChoice::Hindsight,
         ..opts(SpinPriorMode::None)
     };
     let hind = run_fast(&bare_opts, |_| {}).unwrap();
     let (ht, kind) = rig::replay::truth_for(&bare_opts).unwrap();
+    let (_, default_kind) = rig::replay::truth_for(&ReplayOptions {
+        truth: rig::results::TruthChoice::Auto,
+        ..bare_opts.clone()
+    })
+    .unwrap();
     let _ = std::fs::remove_file(&bare);
     assert_eq!(
-        (with_truth.truth, hind.truth, kind),
+        (with_truth.truth, hind.truth, kind, default_kind),
         (
             TruthKind::Session,
             TruthKind::Hindsight,
-            TruthKind::Hindsight
+            TruthKind::Hindsight,
+            TruthKind::Observed
         )
     );
     assert_eq!(hind.shots, 20, "every flight found without /shots");
