@@ -110,19 +110,25 @@ def independent_loo(session, residuals_csv):
     return {c: (float(np.median(v)), float(np.quantile(v, 0.9)), len(v)) for c, v in per.items()}
 
 
+def calibrate_and_check(ballrig, session, tmp_path):
+    """`ballrig calibrate SESSION` with no options (its residuals and
+    report kept): the report, and each camera's leave-one-out by this
+    check."""
+    cal, res, rep = tmp_path / "cal.mcap", tmp_path / "residuals.csv", tmp_path / "report.json"
+    out = subprocess.run([ballrig, "calibrate", str(session), "--out", str(cal), "--residuals", str(res),
+                          "--json", str(rep)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    return json.loads(rep.read_text()), independent_loo(cal, res)
+
+
 @pytest.mark.shared
 def test_calibrate_without_options_on_the_real_recording_by_an_independent_check(ballrig, shared_data, tmp_path):
     rec = shared_data / "mcf4ball-2023-03-13"
     assert (rec / "detections.csv").exists(), f"{rec}/detections.csv is missing"
-    real, cal = tmp_path / "real.mcap", tmp_path / "cal.mcap"
+    real = tmp_path / "real.mcap"
     subprocess.run([ballrig, "import", "csv", str(rec / "detections.csv"), "--calibration", str(rec / "calibration"),
                     "--format", "mcf4ball", "--out", str(real)], check=True, capture_output=True)
-    res, rep = tmp_path / "residuals.csv", tmp_path / "report.json"
-    out = subprocess.run([ballrig, "calibrate", str(real), "--out", str(cal), "--residuals", str(res),
-                          "--json", str(rep)], capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    report = json.loads(rep.read_text())
-    ours = independent_loo(cal, res)
+    report, ours = calibrate_and_check(ballrig, real, tmp_path)
     print(json.dumps({"independent": ours, "bundle": report["bundle"]}, indent=1))
     for c in range(6):
         theirs = report["cameras"][f"camera_{c}"]["after"]
@@ -157,15 +163,10 @@ def test_calibrate_on_lfg_training_recordings_by_the_same_independent_check(ball
     corpus = shared_data / "lfg-tennis-2024-07"
     split = tomllib.loads((Path(__file__).resolve().parents[2] / "fixtures/lfg-split.toml").read_text())
     recs = [str(corpus / "detections" / f"{n}_clean.json") for n in split["training"][:6]]
-    train, cal = tmp_path / "train.mcap", tmp_path / "cal.mcap"
+    train = tmp_path / "train.mcap"
     subprocess.run([ballrig, "import", "lfg", *recs, "--calibration", str(corpus / "calibration"), "--merge",
                     "--out", str(train)], check=True, capture_output=True)
-    res, rep = tmp_path / "residuals.csv", tmp_path / "report.json"
-    out = subprocess.run([ballrig, "calibrate", str(train), "--out", str(cal), "--residuals", str(res),
-                          "--json", str(rep)], capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    report = json.loads(rep.read_text())
-    ours = independent_loo(cal, res)
+    report, ours = calibrate_and_check(ballrig, train, tmp_path)
     print(json.dumps({"independent": ours}, indent=1))
     for c in (1, 2, 3):
         theirs = report["cameras"][f"camera_{c}"]["after"]

@@ -56,14 +56,11 @@ impl Default for RayConfig {
     }
 }
 
-/// What the observation gives: the truth, the landings it could not fix,
-/// and how many points it triangulated of how many detections.
+/// What the observation gives: the truth and the landings it could not fix.
 #[derive(Clone, Debug, Default)]
 pub struct Observed {
     pub truth: SessionTruth,
     pub unscored: Vec<Unscored>,
-    pub points: usize,
-    pub detections: usize,
 }
 
 /// A camera's detections: stamp on the session's axis, ns, and the
@@ -81,10 +78,8 @@ pub fn observe(
 ) -> Observed {
     let views: BTreeMap<u8, View> = cameras.iter().map(|c| (c.id, View::of(c))).collect();
     let mut seen: BTreeMap<u8, Seen> = BTreeMap::new();
-    let mut detections = 0;
     while let Some(rec) = r.next() {
         if let Payload::Detection { camera, det } = rec.payload {
-            detections += 1;
             let Some(view) = views.get(&camera) else {
                 continue;
             };
@@ -110,17 +105,14 @@ pub fn observe(
         })
         .collect();
     rays.sort_by(|a, b| a.t.total_cmp(&b.t));
-    let mut o = shots(
+    shots(
         &points,
         &rays,
         base,
         court_z,
         &RayConfig::default(),
         &arcs::ArcConfig::default(),
-    );
-    o.points = points.len();
-    o.detections = detections;
-    o
+    )
 }
 
 /// A point per detection that another camera brackets in time.
