@@ -34,6 +34,7 @@ pub mod observed;
 pub mod replay;
 pub mod report;
 pub mod results;
+pub mod ros2;
 pub mod scoring;
 pub mod serve;
 pub mod session;

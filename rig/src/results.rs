@@ -386,6 +386,25 @@ pub struct DutBlock {
     /// detection was answered, the tracker fell quiet, or the linger ran out.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub listened_s: Option<f64>,
+    /// Over ROS 2 (`--dut-ros2`): the domain, the topics and discovery.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ros2: Option<Ros2Block>,
+}
+
+/// A tracker under test that is a ROS 2 node.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct Ros2Block {
+    pub domain: u16,
+    /// Where it published its answers.
+    pub prediction_topic: String,
+    /// The session's topics the rig published, with their QoS.
+    pub topics: Vec<String>,
+    /// From the rig's participant starting to every topic matched, s.
+    pub discovery_s: f64,
+    /// Deliveries the rig had no message for (never expected: counted).
+    pub unpublished: u64,
+    /// DDS writes that failed.
+    pub write_errors: u64,
 }
 
 /// The TCN spin prior's part of a replay.

@@ -16,6 +16,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SpinLabel.msg"
   "msg/LandingPrediction.msg"
   "msg/LandingError.msg"
+  "msg/LandingAnswer.msg"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs
 )
 

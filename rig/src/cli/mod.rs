@@ -11,6 +11,7 @@ pub mod label;
 pub mod paths;
 pub mod replay;
 pub mod report;
+pub mod ros2;
 pub mod serve;
 pub mod simulate;
 pub mod values;

@@ -65,11 +65,20 @@ pub struct Args {
     /// predictions it sends back there.
     #[arg(long, conflicts_with_all = ["fast", "serve_addr"])]
     pub dut: Option<std::net::SocketAddr>,
+    /// A tracker under test that is a ROS 2 node: the session's topics
+    /// published on DDS (ROS 2's names and types, each with the QoS the
+    /// session records), its `LandingAnswer`s read from
+    /// --prediction-topic and scored as --dut's predictions are
+    /// (docs/protocol.md, "ROS 2"). No ROS install is needed.
+    #[arg(long, conflicts_with_all = ["fast", "serve_addr", "dut"])]
+    pub dut_ros2: bool,
+    #[command(flatten)]
+    pub ros2: crate::cli::ros2::Ros2Args,
     /// With --dut: start the tracker with this shell command first, wait
     /// for a line on its standard output, stop it (SIGTERM, then SIGKILL
     /// after 2 s) after the run; its standard error is kept beside the
     /// results JSON (FILE.dut-stderr.log).
-    #[arg(long, requires = "dut")]
+    #[arg(long)]
     pub dut_cmd: Option<String>,
     /// Fault injection: stall the tracker, e.g. `5s:50ms` stops it for 50 ms
     /// at 5 s of session time (inproc).
@@ -231,6 +240,12 @@ pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     // could not own, is refused before anything is started or claimed.
     if let Some(addr) = args.dut {
         crate::replay::dut::check_addr(addr, args.dut_cmd.is_some())?;
+    }
+    if args.dut_cmd.is_some() && args.dut.is_none() && !args.dut_ros2 {
+        anyhow::bail!("--dut-cmd starts a tracker under test: it needs --dut or --dut-ros2");
+    }
+    if args.dut_ros2 {
+        args.ros2.options()?;
     }
     // A real-time run stops cleanly on SIGINT/SIGTERM from its first
     // moment: registered before any output exists, so a signal during the
@@ -498,9 +513,17 @@ fn realtime(
         );
         b
     };
-    let (r, m) = match args.dut {
+    let ros2 = args.dut_ros2.then(|| args.ros2.options()).transpose()?;
+    let under_test = match (args.dut, &ros2) {
+        (Some(addr), _) => Some(addr),
+        // Over ROS 2 the address is not used.
+        (None, Some(_)) => Some(std::net::SocketAddr::from(([127, 0, 0, 1], 0))),
+        (None, None) => None,
+    };
+    let (r, m) = match under_test {
         Some(addr) => {
             let dut = crate::replay::dut::DutOptions {
+                ros2: ros2.clone(),
                 cmd: args.dut_cmd.clone(),
                 stderr: args
                     .json

@@ -46,6 +46,8 @@ pub struct DutOptions {
     /// a silent one costs `quiet`.
     pub quiet: Duration,
     pub linger: Duration,
+    /// Over ROS 2 instead of the UDP contract (`addr` is then unused).
+    pub ros2: Option<crate::ros2::Ros2Options>,
 }
 
 impl DutOptions {
@@ -59,6 +61,7 @@ impl DutOptions {
             grace: Duration::from_secs(2),
             quiet: Duration::from_millis(500),
             linger: Duration::from_secs(10),
+            ros2: None,
         }
     }
 }
@@ -68,10 +71,14 @@ impl DutOptions {
 const RECV_BUFFER: usize = 4 << 20;
 
 /// What arrived on the rig's socket, when.
-enum Heard {
+pub(super) enum Heard {
     Prediction(Prediction),
     Hello(Hello),
-    Malformed(DatagramError),
+    /// What could not be read, by kind of damage.
+    Malformed(String),
+    /// An answer naming no detection the rig sent (over ROS 2, where the
+    /// header, not a sequence number, names it).
+    Unknown,
 }
 
 /// A started tracker. Dropped without `stop` (a run that failed after
@@ -266,112 +273,101 @@ fn own_the_port(addr: SocketAddr) -> anyhow::Result<()> {
     }
 }
 
-/// Replays `p` in real time to the tracker at `dut.addr` and scores it.
+/// When the listener has heard enough, keyed by what an answer names (a
+/// sequence number over UDP, a header over ROS 2): until sending ends it
+/// keeps the latest arrival naming each detection; then it listens until
+/// every detection sent has been answered, the tracker fell quiet, or the
+/// linger ran out.
+pub(super) struct Hearing<K> {
+    answered: HashMap<K, MonoTime>,
+    unanswered: Option<HashSet<K>>,
+    last: MonoTime,
+}
+
+impl<K: std::hash::Hash + Eq + Clone> Hearing<K> {
+    pub fn new(now: MonoTime) -> Self {
+        Self {
+            answered: HashMap::new(),
+            unanswered: None,
+            last: now,
+        }
+    }
+
+    /// Something arrived at `at`; an answer names `k`.
+    pub fn heard(&mut self, k: Option<K>, at: MonoTime) {
+        self.last = at;
+        let Some(k) = k else { return };
+        match self.unanswered.as_mut() {
+            Some(left) => {
+                left.remove(&k);
+            }
+            None => {
+                self.answered.insert(k, at);
+            }
+        }
+    }
+
+    /// Whether to stop listening, given what was sent (once sending ended).
+    pub fn done(
+        &mut self,
+        due: Option<&(HashMap<K, MonoTime>, MonoTime)>,
+        now: MonoTime,
+        dut: &DutOptions,
+        stopped: bool,
+    ) -> bool {
+        let Some((sent, end)) = due else {
+            return false;
+        };
+        // An answer that came before its detection was sent answers nothing.
+        let answered = &self.answered;
+        let left = self.unanswered.get_or_insert_with(|| {
+            sent.iter()
+                .filter(|(k, wire)| answered.get(*k).is_none_or(|a| a < *wire))
+                .map(|(k, _)| k.clone())
+                .collect()
+        });
+        let quiet = now - self.last.max(*end) >= dut.quiet.as_nanos() as i64;
+        left.is_empty()
+            || quiet
+            || now - *end >= dut.linger.as_nanos() as i64
+            || (stopped && now - *end >= dut.quiet.as_nanos() as i64)
+    }
+}
+
+/// What one transport's exchange with the tracker gave.
+pub(super) struct Exchange {
+    pub sent: super::realtime::Replayed,
+    pub heard: Vec<(MonoTime, Heard)>,
+    pub kernel_drops: Option<u64>,
+    /// When the last send went.
+    pub ended_sending: MonoTime,
+    pub ros2: Option<crate::results::Ros2Block>,
+}
+
+/// Replays `p` in real time to the tracker under test and scores it.
 pub fn run(
     p: &Prepared,
     opts: &ReplayOptions,
     rt: &RealtimeOptions,
     dut: &DutOptions,
 ) -> anyhow::Result<(Results, Measured)> {
-    let named = |e: std::io::Error| anyhow::anyhow!("--dut {}: {e}", dut.addr);
-    check_addr(dut.addr, dut.cmd.is_some())?;
-    let socket = UdpSocket::bind(crate::udp::local_for(dut.addr)).map_err(named)?;
-    socket
-        .set_read_timeout(Some(Duration::from_millis(2)))
-        .map_err(named)?;
-    // What queues while the listener is descheduled (a flooding tracker
-    // sends twenty answers a detection) is kept, and what still overflows
-    // is read back from the kernel.
-    crate::udp::set_recv_buffer(&socket, RECV_BUFFER);
+    if dut.ros2.is_none() {
+        check_addr(dut.addr, dut.cmd.is_some())?;
+    }
     let started = match &dut.cmd {
         Some(c) => Some(start(dut, c)?),
         None => None,
     };
     let ready = started.as_ref().map(|s| s.ready);
-    let schedule = super::schedule::Schedule::new(p.file.reader()?, p.truth.epoch_ns, opts.network);
-    // Whatever fails from here on, `started` is stopped as it drops.
-    let setup = Setup::new(schedule, rt);
-    let (timeline, cores) = (setup.timeline, setup.cores);
-    // The detections sent and when the last went: set once sending ends,
-    // from then on the listener decides when it has heard enough.
-    let due: OnceLock<(HashMap<u64, MonoTime>, MonoTime)> = OnceLock::new();
     let steal0 = ballrig_timing::pinning::steal_ms();
     let began = rt.clock.now();
-    let (sent, heard) = std::thread::scope(|s| -> anyhow::Result<_> {
-        let listener = s.spawn(|| {
-            let mut heard = Vec::with_capacity(1 << 16);
-            let mut buf = [0u8; 2048];
-            // Until sending ends: the latest arrival naming each detection.
-            let mut answered: HashMap<u64, MonoTime> = HashMap::new();
-            let mut unanswered: Option<HashSet<u64>> = None;
-            let mut last = rt.clock.now();
-            loop {
-                if let Some((sent, end)) = due.get() {
-                    // An answer that came before its detection was sent
-                    // answers nothing.
-                    let left = unanswered.get_or_insert_with(|| {
-                        sent.iter()
-                            .filter(|(seq, wire)| answered.get(seq).is_none_or(|a| a < *wire))
-                            .map(|(seq, _)| *seq)
-                            .collect()
-                    });
-                    let now = rt.clock.now();
-                    let quiet = now - last.max(*end) >= dut.quiet.as_nanos() as i64;
-                    let stopped = rt.stop.load(Ordering::Relaxed);
-                    if left.is_empty()
-                        || quiet
-                        || now - *end >= dut.linger.as_nanos() as i64
-                        || (stopped && now - *end >= dut.quiet.as_nanos() as i64)
-                    {
-                        break;
-                    }
-                }
-                let Ok(n) = socket.recv(&mut buf) else {
-                    continue;
-                };
-                let at = rt.clock.now();
-                last = at;
-                let b = &buf[..n];
-                let h = if b.get(..4) == Some(HELLO_MAGIC) {
-                    Hello::decode(b).map(Heard::Hello)
-                } else {
-                    Prediction::decode(b).map(Heard::Prediction)
-                };
-                if let Ok(Heard::Prediction(p)) = &h {
-                    match unanswered.as_mut() {
-                        Some(left) => {
-                            left.remove(&p.seq);
-                        }
-                        None => {
-                            answered.insert(p.seq, at);
-                        }
-                    }
-                }
-                heard.push((at, h.unwrap_or_else(Heard::Malformed)));
-            }
-            heard
-        });
-        let r = send_udp(
-            setup.reader,
-            dut.addr,
-            timeline,
-            cores.0,
-            rt,
-            &setup.done_sending,
-            Some(&socket),
-        );
-        let mut seqs = HashMap::new();
-        if let Ok(r) = &r {
-            for (d, wire) in &r.sent {
-                seqs.entry(d.seq).or_insert(*wire);
-            }
-        }
-        due.set((seqs, rt.clock.now())).ok();
-        let heard = listener.join().expect("listener thread");
-        Ok((r.map_err(named)?, heard))
-    })?;
-    let listened_s = secs(rt.clock.now() - due.get().map_or(began, |d| d.1));
-    let kernel_drops = crate::udp::kernel_drops(&socket);
+    // Whatever fails from here on, `started` is stopped as it drops.
+    let ex = match &dut.ros2 {
+        None => exchange_udp(p, opts, rt, dut)?,
+        Some(r) => super::ros2::exchange(p, opts, rt, dut, r)?,
+    };
+    let (sent, heard, kernel_drops) = (ex.sent, ex.heard, ex.kernel_drops);
+    let listened_s = secs(rt.clock.now() - ex.ended_sending);
     let mut stderr_dropped = None;
     let ended = started.map(|mut s| {
         let how = stop(&mut s, dut.grace);
@@ -390,7 +386,11 @@ pub fn run(
         how
     });
     let mut block = DutBlock {
-        addr: dut.addr.to_string(),
+        addr: match &dut.ros2 {
+            None => dut.addr.to_string(),
+            Some(r) => format!("ros2 domain {}", r.domain),
+        },
+        ros2: ex.ros2,
         command: dut.cmd.clone(),
         ready,
         ended,
@@ -450,6 +450,88 @@ pub fn run(
     Ok((r, m))
 }
 
+/// The UDP contract: datagrams from one socket, predictions back to it.
+fn exchange_udp(
+    p: &Prepared,
+    opts: &ReplayOptions,
+    rt: &RealtimeOptions,
+    dut: &DutOptions,
+) -> anyhow::Result<Exchange> {
+    let named = |e: std::io::Error| anyhow::anyhow!("--dut {}: {e}", dut.addr);
+    let socket = UdpSocket::bind(crate::udp::local_for(dut.addr)).map_err(named)?;
+    socket
+        .set_read_timeout(Some(Duration::from_millis(2)))
+        .map_err(named)?;
+    // What queues while the listener is descheduled (a flooding tracker
+    // sends twenty answers a detection) is kept, and what still overflows
+    // is read back from the kernel.
+    crate::udp::set_recv_buffer(&socket, RECV_BUFFER);
+    let schedule = super::schedule::Schedule::new(p.file.reader()?, p.truth.epoch_ns, opts.network);
+    let setup = Setup::new(schedule, rt);
+    let (timeline, cores) = (setup.timeline, setup.cores);
+    // The detections sent and when the last went: set once sending ends,
+    // from then on the listener decides when it has heard enough.
+    let due: OnceLock<(HashMap<u64, MonoTime>, MonoTime)> = OnceLock::new();
+    let (sent, heard) = std::thread::scope(|s| -> anyhow::Result<_> {
+        let listener = s.spawn(|| {
+            let mut heard = Vec::with_capacity(1 << 16);
+            let mut buf = [0u8; 2048];
+            let mut hearing = Hearing::new(rt.clock.now());
+            loop {
+                let stopped = rt.stop.load(Ordering::Relaxed);
+                if hearing.done(due.get(), rt.clock.now(), dut, stopped) {
+                    break;
+                }
+                let Ok(n) = socket.recv(&mut buf) else {
+                    continue;
+                };
+                let at = rt.clock.now();
+                let b = &buf[..n];
+                let h = if b.get(..4) == Some(HELLO_MAGIC) {
+                    Hello::decode(b).map(Heard::Hello)
+                } else {
+                    Prediction::decode(b).map(Heard::Prediction)
+                };
+                let seq = match &h {
+                    Ok(Heard::Prediction(p)) => Some(p.seq),
+                    _ => None,
+                };
+                hearing.heard(seq, at);
+                heard.push((
+                    at,
+                    h.unwrap_or_else(|e: DatagramError| Heard::Malformed(e.name().into())),
+                ));
+            }
+            heard
+        });
+        let r = send_udp(
+            setup.reader,
+            dut.addr,
+            timeline,
+            cores.0,
+            rt,
+            &setup.done_sending,
+            Some(&socket),
+        );
+        let mut seqs = HashMap::new();
+        if let Ok(r) = &r {
+            for (d, wire) in &r.sent {
+                seqs.entry(d.seq).or_insert(*wire);
+            }
+        }
+        due.set((seqs, rt.clock.now())).ok();
+        let heard = listener.join().expect("listener thread");
+        Ok((r.map_err(named)?, heard))
+    })?;
+    Ok(Exchange {
+        sent,
+        heard,
+        kernel_drops: crate::udp::kernel_drops(&socket),
+        ended_sending: due.get().map_or(rt.clock.now(), |d| d.1),
+        ros2: None,
+    })
+}
+
 struct Scored {
     /// A detection event per detection sent, with the estimate in force.
     events: Vec<Event>,
@@ -496,7 +578,8 @@ fn score(
                 block.name = Some(hello.name.clone());
                 block.version = Some(hello.version.clone());
             }
-            Heard::Malformed(e) => *malformed.entry(e.name().into()).or_default() += 1,
+            Heard::Malformed(kind) => *malformed.entry(kind.clone()).or_default() += 1,
+            Heard::Unknown => block.unknown_seq += 1,
             Heard::Prediction(pr) => {
                 let Some(&i) = index.get(&pr.seq) else {
                     block.unknown_seq += 1;

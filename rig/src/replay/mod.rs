@@ -9,6 +9,7 @@ pub mod export;
 pub mod network;
 pub mod prepared;
 pub mod realtime;
+pub mod ros2;
 pub mod schedule;
 
 pub use crate::drive::Event;

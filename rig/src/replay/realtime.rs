@@ -92,10 +92,10 @@ pub(crate) struct Timeline {
 }
 
 impl Timeline {
-    fn at(&self, t: SessionTime) -> MonoTime {
+    pub(crate) fn at(&self, t: SessionTime) -> MonoTime {
         self.origin + (t.ns() as f64 / self.rate) as i64
     }
-    fn session(&self, m: MonoTime) -> SessionTime {
+    pub(crate) fn session(&self, m: MonoTime) -> SessionTime {
         SessionTime(((m - self.origin) as f64 * self.rate) as i64)
     }
 }
@@ -180,6 +180,11 @@ impl Reader {
         Self { rx, done, handle }
     }
 
+    /// The schedule, once the reader has read it through (or stopped).
+    pub(crate) fn finish(self) -> Schedule {
+        self.handle.join().expect("reader thread")
+    }
+
     /// Waits until the first deliveries are read (or the session is), so
     /// the clock can start.
     fn prefill(&self) {
@@ -189,7 +194,7 @@ impl Reader {
     }
 
     /// The next delivery; None at the end (or on stop).
-    fn next(&mut self, stop: &AtomicBool) -> Option<Delivery> {
+    pub(crate) fn next(&mut self, stop: &AtomicBool) -> Option<Delivery> {
         loop {
             if let Some(d) = self.rx.pop() {
                 return Some(d);
@@ -241,7 +246,7 @@ pub(crate) struct Replayed {
     pub schedule: Schedule,
     pub pacing: Latency,
     pub core: Option<usize>,
-    backpressure: u64,
+    pub backpressure: u64,
     pub fifo: bool,
     /// With one socket for everything (a device under test): each
     /// detection sent, with when it entered the network.
@@ -566,7 +571,7 @@ pub(crate) fn send_udp(
 /// adds a chunk where a single Vec would copy everything sent so far on the
 /// replayer's thread (a pacing outlier at each doubling); joined after the
 /// replay, off the clock.
-struct SentLog<T> {
+pub(crate) struct SentLog<T> {
     on: bool,
     chunks: Vec<Vec<T>>,
 }
@@ -574,7 +579,7 @@ struct SentLog<T> {
 impl<T: Clone> SentLog<T> {
     const CHUNK: usize = 1 << 16;
 
-    fn new(on: bool) -> Self {
+    pub(crate) fn new(on: bool) -> Self {
         let chunks = if on {
             vec![Vec::with_capacity(Self::CHUNK)]
         } else {
@@ -583,7 +588,7 @@ impl<T: Clone> SentLog<T> {
         Self { on, chunks }
     }
 
-    fn push(&mut self, item: T) {
+    pub(crate) fn push(&mut self, item: T) {
         if !self.on {
             return;
         }
@@ -595,7 +600,7 @@ impl<T: Clone> SentLog<T> {
         }
     }
 
-    fn joined(self) -> Vec<T> {
+    pub(crate) fn joined(self) -> Vec<T> {
         self.chunks.concat()
     }
 }

@@ -39,14 +39,14 @@ impl Header {
             frame_id: frame_id.into(),
         }
     }
-    fn encode(&self, w: &mut CdrWriter) {
+    pub(crate) fn encode(&self, w: &mut CdrWriter) {
         let sec = self.stamp_ns.div_euclid(NS_PER_S);
         let nsec = self.stamp_ns.rem_euclid(NS_PER_S);
         w.i32(sec as i32);
         w.u32(nsec as u32);
         w.string(&self.frame_id);
     }
-    fn decode(r: &mut CdrReader) -> Result<Self, CdrError> {
+    pub(crate) fn decode(r: &mut CdrReader) -> Result<Self, CdrError> {
         let sec = r.i32("header.stamp.sec")? as i64;
         let nsec = r.u32("header.stamp.nanosec")? as i64;
         if nsec >= NS_PER_S {

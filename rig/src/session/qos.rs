@@ -91,6 +91,68 @@ impl Qos {
     }
 }
 
+impl Qos {
+    /// "reliable, transient local" and the like: how the rig names a profile.
+    pub fn describe(&self) -> String {
+        let r = match self.reliability {
+            Reliability::Reliable => "reliable",
+            Reliability::BestEffort => "best effort",
+        };
+        let d = match self.durability {
+            Durability::TransientLocal => "transient local",
+            Durability::Volatile => "volatile",
+        };
+        format!("{r}, {d}")
+    }
+
+    /// The first profile of a channel's `offered_qos_profiles`: rosbag2's
+    /// integers (metadata up to version 8) or its names (Jazzy's version
+    /// 9). `None` where a policy is missing or one ballrig cannot offer
+    /// (keep all, system default): the caller falls back to [`for_topic`].
+    pub fn parse_offered(yaml: &str) -> Option<Qos> {
+        let mut q = (None, None, None, None);
+        for (i, line) in yaml.lines().enumerate() {
+            let line = line.trim_end();
+            let item = line.starts_with("- ");
+            if item && i > 0 && q != (None, None, None, None) {
+                break;
+            }
+            let Some((k, v)) = line.trim_start_matches("- ").trim().split_once(':') else {
+                continue;
+            };
+            let v = v.trim();
+            match k.trim() {
+                "history" => q.0 = Some(matches!(v, "1" | "keep_last")),
+                "depth" => q.1 = v.parse::<u32>().ok(),
+                "reliability" => {
+                    q.2 = match v {
+                        "1" | "reliable" => Some(Reliability::Reliable),
+                        "2" | "best_effort" => Some(Reliability::BestEffort),
+                        _ => None,
+                    }
+                }
+                "durability" => {
+                    q.3 = match v {
+                        "1" | "transient_local" => Some(Durability::TransientLocal),
+                        "2" | "volatile" => Some(Durability::Volatile),
+                        _ => None,
+                    }
+                }
+                _ => {}
+            }
+        }
+        match q {
+            (Some(true), Some(depth), Some(reliability), Some(durability)) => Some(Qos {
+                history: History::KeepLast,
+                depth: depth.max(1),
+                reliability,
+                durability,
+            }),
+            _ => None,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -110,6 +172,16 @@ mod tests {
         ] {
             assert_eq!(for_topic(t), DEFAULT, "{t}");
         }
+        for q in [LATCHED, SENSOR_DATA, DEFAULT] {
+            assert_eq!(Qos::parse_offered(&q.yaml()), Some(q));
+        }
+        let jazzy = "- history: keep_last\n  depth: 1\n  reliability: reliable\n  durability: transient_local\n  deadline:\n    sec: 9223372036\n";
+        assert_eq!(Qos::parse_offered(jazzy), Some(LATCHED));
+        assert_eq!(
+            Qos::parse_offered("- history: 2\n  depth: 0\n  reliability: 1\n  durability: 1\n"),
+            None
+        );
+        assert_eq!(Qos::parse_offered(""), None);
         let y = LATCHED.yaml();
         assert!(
             y.starts_with("- history: 1\n  depth: 1\n  reliability: 1\n  durability: 1\n"),

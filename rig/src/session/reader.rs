@@ -25,6 +25,9 @@ use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+/// The channel metadata key rosbag2 keeps a topic's QoS under.
+const OFFERED_QOS: &str = "offered_qos_profiles";
+
 /// What a topic carries.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Topic {
@@ -122,6 +125,8 @@ pub struct ChannelStats {
     pub messages: u64,
     /// `None` when the channel's encoding or schema was refused.
     pub kind: Option<Topic>,
+    /// Its `offered_qos_profiles` metadata, as rosbag2 writes it.
+    pub offered_qos: Option<String>,
 }
 
 #[derive(Default, Clone, Copy)]
@@ -598,6 +603,9 @@ impl SessionReader {
                 None => (String::new(), String::new(), Vec::new()),
             };
             self.add_channel(ch.id, &ch.topic, &ch.message_encoding, &schema, &enc, &data);
+            if let Some(stats) = self.channels.get_mut(&ch.id) {
+                stats.offered_qos = ch.metadata.get(OFFERED_QOS).cloned();
+            }
         }
         self.read_path = ReadPath::Indexed;
         self.source = Source::Indexed(Box::new(reader));
@@ -630,7 +638,8 @@ impl SessionReader {
                 }
                 Ok(McapRecord::Channel(ch)) => {
                     let schema = schemas.get(&ch.schema_id).cloned().unwrap_or_default();
-                    channels.push((ch.id, ch.topic, ch.message_encoding, schema));
+                    let qos = ch.metadata.get(OFFERED_QOS).cloned();
+                    channels.push((ch.id, ch.topic, ch.message_encoding, schema, qos));
                 }
                 Ok(McapRecord::Metadata(m)) if m.name == SESSION_METADATA => {
                     metadata = Some(m.metadata)
@@ -647,9 +656,12 @@ impl SessionReader {
         if let Err(e) = stopped {
             self.problems.add(ProblemKind::Truncated, None, None, e);
         }
-        for (id, topic, enc, (schema, schema_enc, text)) in channels {
+        for (id, topic, enc, (schema, schema_enc, text), qos) in channels {
             if !self.channels.contains_key(&id) {
                 self.add_channel(id, &topic, &enc, &schema, &schema_enc, &text);
+                if let Some(stats) = self.channels.get_mut(&id) {
+                    stats.offered_qos = qos;
+                }
             }
         }
         if let Some(m) = metadata {
@@ -719,6 +731,7 @@ impl SessionReader {
             schema: schema.to_string(),
             messages: 0,
             kind: Some(kind),
+            offered_qos: None,
         };
         if let Some(expected) = kind.schema() {
             let refuse = |problems: &mut Problems, k, d: String| {
