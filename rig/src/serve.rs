@@ -83,6 +83,11 @@ impl Service {
         }
     }
 
+    /// What is subtracted from stamps (once the first datagram set it).
+    pub fn epoch_ns(&self) -> Option<i64> {
+        self.epoch_ns
+    }
+
     fn count(&mut self, e: DatagramError) {
         let c = &mut self.counters;
         match e {

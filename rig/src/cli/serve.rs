@@ -50,6 +50,24 @@ pub struct Args {
     /// The TCN for `--spin-prior tcn` (default: the built-in model).
     #[arg(long)]
     pub tcn_model: Option<PathBuf>,
+    /// Serve as a ROS 2 node instead (no ROS install needed): subscribe to
+    /// the cameras' `/camera_N/ball`, `/shots` and `/pose/keypoints`, and
+    /// publish a `ballrig_msgs/LandingAnswer` after each detection on
+    /// --prediction-topic (docs/protocol.md, "ROS 2").
+    #[arg(long, conflicts_with_all = ["predictions_to", "reply", "session_time"])]
+    pub ros2: bool,
+    /// With --ros2: ROS_DOMAIN_ID (the environment's, else 0, by default).
+    #[arg(long, requires = "ros2")]
+    pub domain: Option<u16>,
+    /// With --ros2: where the answers are published.
+    #[arg(long, requires = "ros2", default_value = "/ballrig/prediction")]
+    pub prediction_topic: String,
+    /// Measure time from the --calibration session's start (its first log
+    /// time), as a replay of that session does: the node then states
+    /// exactly what an in-process replay of it states. By default the
+    /// first stamp's second is the origin.
+    #[arg(long, conflicts_with = "session_time")]
+    pub session_epoch: bool,
     /// Write the counters and latencies as JSON to this file on exit (`-`:
     /// standard output).
     #[arg(long, value_name = "FILE|-")]
@@ -89,6 +107,56 @@ pub fn run_cli(args: Args) -> anyhow::Result<crate::cli::Exit> {
     if args.spin_prior == SpinPriorMode::Tcn {
         driver = driver.with_tcn(crate::replay::load_tcn(args.tcn_model.as_deref())?);
     }
+    let epoch = if args.session_time {
+        Some(0)
+    } else if args.session_epoch {
+        Some(crate::truth::SessionTruth::read(&args.calibration)?.epoch_ns)
+    } else {
+        None
+    };
+    let ids: Vec<u8> = cams.iter().map(|c| c.id).collect();
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone())?;
+    }
+    if args.ros2 {
+        let domain = crate::cli::ros2::domain(args.domain)?;
+        let node = crate::ros2::Node::new(domain)?;
+        let mut service = Service::new(driver, clock, &ids, Predictions::None, epoch);
+        service.shed_after_ns = (args.shed_after > 0).then_some(args.shed_after);
+        let mut tally = Tally::default();
+        // Its readers and writer exist before it says so.
+        let run = |service: &mut Service, tally: &mut Tally| {
+            crate::ros2::serve::run(&node, service, &ids, &args.prediction_topic, &stop, |e| {
+                tally.on_event(e)
+            })
+        };
+        println!(
+            "ros2 node on domain {domain}: cameras {ids:?}, answers on {}",
+            args.prediction_topic
+        );
+        use std::io::Write;
+        std::io::stdout().flush()?;
+        let counts = run(&mut service, &mut tally)?;
+        let pct =
+            |l: &ballrig_timing::histogram::Latency| l.percentiles().map(crate::results::Pct::from);
+        let report = serde_json::json!({
+            "estimator": args.estimator.name(),
+            "spin_prior": args.spin_prior.name(),
+            "ros2": { "domain": domain, "prediction_topic": args.prediction_topic, "node": counts },
+            "counters": service.counters,
+            "detections": tally.counts,
+            "latency_us": { "compute": pct(&service.compute) },
+            "max_rss_kb": max_rss_kb(),
+        });
+        if let Some(p) = &args.json {
+            crate::cli::json::write(p, &report)?;
+        }
+        if !crate::cli::json::is_stdout(args.json.as_deref()) {
+            println!("{}", serde_json::to_string_pretty(&report)?);
+        }
+        return Ok(crate::cli::Exit::Success);
+    }
     let socket =
         UdpSocket::bind(args.listen).map_err(|e| anyhow::anyhow!("{}: {e}", args.listen))?;
     let predictions = match (args.predictions_to, args.reply) {
@@ -96,20 +164,9 @@ pub fn run_cli(args: Args) -> anyhow::Result<crate::cli::Exit> {
         (None, true) => Predictions::ToSender(socket.try_clone()?),
         (None, false) => Predictions::None,
     };
-    let ids: Vec<u8> = cams.iter().map(|c| c.id).collect();
     crate::udp::set_recv_buffer(&socket, args.recv_buffer as usize);
-    let mut service = Service::new(
-        driver,
-        clock,
-        &ids,
-        predictions,
-        args.session_time.then_some(0),
-    );
+    let mut service = Service::new(driver, clock, &ids, predictions, epoch);
     service.shed_after_ns = (args.shed_after > 0).then_some(args.shed_after);
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, stop.clone())?;
-    }
     println!("listening on {}", socket.local_addr()?);
     use std::io::Write;
     std::io::stdout().flush()?;

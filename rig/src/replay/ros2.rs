@@ -179,7 +179,10 @@ pub(crate) fn send_dds(
         match pubs.plan.message(&d) {
             Some((t, m)) => {
                 if let Some(w) = &pubs.writers[t] {
-                    counts.write_errors += w.dds.write(m.clone(), None).is_err() as u64;
+                    // Stamped as rmw stamps every sample: a node reading
+                    // several topics puts them back in the order written.
+                    let now = Some(rustdds::Timestamp::now());
+                    counts.write_errors += w.dds.write(m.clone(), now).is_err() as u64;
                 }
             }
             None => counts.unpublished += 1,

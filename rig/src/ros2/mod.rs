@@ -8,6 +8,7 @@ pub mod names;
 pub mod node;
 pub mod plan;
 pub mod raw;
+pub mod serve;
 
 pub use answer::LandingAnswer;
 pub use node::{Node, Ros2Options};
