@@ -6,7 +6,7 @@ from session-format.md and docs/protocol.md alone."""
 from dataclasses import dataclass
 
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import float32, float64, int32, uint8, uint32
+from cyclonedds.idl.types import float32, float64, int32, sequence, uint8, uint32
 
 
 @dataclass
@@ -58,6 +58,32 @@ class LandingAnswer(IdlStruct, typename="ballrig_msgs::msg::dds_::LandingAnswer_
     first_landing_stamp: Time
     second_landing: Point
     second_landing_stamp: Time
+
+
+@dataclass
+class Quaternion(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
+    x: float64
+    y: float64
+    z: float64
+    w: float64
+
+
+@dataclass
+class Transform(IdlStruct, typename="geometry_msgs::msg::dds_::Transform_"):
+    translation: Vector3
+    rotation: Quaternion
+
+
+@dataclass
+class TransformStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TransformStamped_"):
+    header: Header
+    child_frame_id: str
+    transform: Transform
+
+
+@dataclass
+class TFMessage(IdlStruct, typename="tf2_msgs::msg::dds_::TFMessage_"):
+    transforms: sequence[TransformStamped]
 
 
 FIRST_KNOWN, FIRST_OBSERVED, SECOND_KNOWN, SECOND_OBSERVED, NO_TRACK = 1, 2, 4, 8, 16

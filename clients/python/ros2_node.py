@@ -1,6 +1,7 @@
 """A tracker under test that is a ROS 2 node, on Cyclone DDS (not the rig's
 RustDDS): it subscribes to the cameras' detections as a ROS 2 node would
-(sensor-data QoS) and answers every detection on /ballrig/prediction.
+(best effort, volatile, as sensor-data QoS; deep, so a descheduled
+Python thread loses nothing) and answers every detection on /ballrig/prediction.
 
 It tracks nothing: it states one fixed first landing, so what the rig
 scores is known from the session's truth alone. Modes for the rig's tests:
@@ -35,6 +36,7 @@ from ballrig_ros2 import (
     Header,
     LandingAnswer,
     Point,
+    TFMessage,
     Vector3,
     dds_topic,
     time_of,
@@ -60,7 +62,7 @@ def main():
         if a.mode == "reliable"
         else Policy.Reliability.BestEffort
     )
-    sensor = Qos(reliability, Policy.Durability.Volatile, Policy.History.KeepLast(5))
+    sensor = Qos(reliability, Policy.Durability.Volatile, Policy.History.KeepLast(1000))
     answers_qos = Qos(
         Policy.Reliability.Reliable(duration(milliseconds=100)),
         Policy.Durability.Volatile,
@@ -74,7 +76,7 @@ def main():
         # one topic name.
         dp2 = DomainParticipant(a.domain)
         bad = DataWriter(dp2, Topic(dp2, dds_topic("/ballrig/prediction"), Truncated), qos=answers_qos)
-    got = {"detections": 0, "by_camera": {}}
+    got = {"detections": 0, "by_camera": {}, "tf_static": 0}
     lock = threading.Lock()
     x, y, z = a.landing
 
@@ -123,6 +125,23 @@ def main():
         )
         for n in (int(c) for c in a.cameras.split(","))
     ]
+    # The calibration, as a tf2 listener subscribes to it: reliable and
+    # transient local, so what was published before this node joined is
+    # delivered to it.
+    latched = Qos(
+        Policy.Reliability.Reliable(duration(milliseconds=100)),
+        Policy.Durability.TransientLocal,
+        Policy.History.KeepLast(1),
+    )
+
+    class OnTf(Listener):
+        def on_data_available(self, reader):
+            for m in reader.take(N=8):
+                if isinstance(m, TFMessage):
+                    with lock:
+                        got["tf_static"] += 1
+
+    readers.append(DataReader(dp, Topic(dp, dds_topic("/tf_static"), TFMessage), qos=latched, listener=OnTf()))
     done = threading.Event()
 
     def stop(*_):

@@ -2,7 +2,8 @@
 //!
 //! Exit codes: 0 success; 1 the command ran and found a failure (a session
 //! that cannot be replayed, a replay that scored nothing or was stopped, a
-//! gate that failed); 2 it could not run (bad arguments, unreadable input,
+//! ROS 2 tracker under test that never matched its topics, a gate that
+//! failed); 2 it could not run (bad arguments, unreadable input,
 //! an output path that would overwrite an input).
 
 use clap::Parser;
@@ -22,6 +23,11 @@ fn main() {
         Ok(exit) => std::process::exit(exit.code()),
         Err(e) => {
             eprintln!("ballrig: {e:#}");
+            // A tracker under test that never matched the rig's topics:
+            // the run ran, and found that.
+            if e.chain().any(|c| c.is::<rig::ros2::node::Unmatched>()) {
+                std::process::exit(cli::Exit::Failure.code());
+            }
             std::process::exit(cli::Exit::CouldNotRun.code());
         }
     }

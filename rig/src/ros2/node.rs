@@ -41,6 +41,12 @@ impl Default for Ros2Options {
     }
 }
 
+/// A node that did not match the rig's topics in time: the run ran and
+/// found a failure (exit 1), as a tracker that stated nothing.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct Unmatched(pub String);
+
 /// A session topic's writer.
 pub struct Writer {
     pub topic: String,
@@ -189,26 +195,29 @@ impl Node {
             if began.elapsed() >= timeout {
                 let waited = began.elapsed().as_secs_f64();
                 if let Some((w, Some(why))) = unmatched.iter().find(|(_, why)| why.is_some()) {
-                    anyhow::bail!(
+                    return Err(Unmatched(format!(
                         "{}: a node subscribes but requests a QoS the session's topic does not offer ({why}: the rig offers {}, depth {}); waited {waited:.1} s",
                         w.topic,
                         w.qos.describe(),
                         w.qos.depth
-                    );
+                    ))
+                    .into());
                 }
                 if let Some((w, _)) = unmatched.first() {
-                    anyhow::bail!(
+                    return Err(Unmatched(format!(
                         "{}: no ROS 2 node subscribed in {waited:.1} s (domain {}; {} of {} session topics unmatched)",
                         w.topic,
                         self.participant.domain_id(),
                         unmatched.len(),
                         writers.len()
-                    );
+                    ))
+                    .into());
                 }
-                anyhow::bail!(
+                return Err(Unmatched(format!(
                     "{answers}: no ROS 2 node published the answers in {waited:.1} s (domain {}; --prediction-topic names another)",
                     self.participant.domain_id()
-                );
+                ))
+                .into());
             }
             std::thread::sleep(Duration::from_millis(20));
         }
