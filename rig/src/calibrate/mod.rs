@@ -22,6 +22,7 @@ pub mod plan;
 pub mod resection;
 
 use crate::replay::{collect_tracks, ReplayOptions};
+use crate::session::calibration::camera_index;
 use crate::session::{Payload, SessionReader, SessionWriter};
 use crate::truth::SessionTruth;
 use anyhow::Context;
@@ -538,10 +539,7 @@ fn write_session(
         match &mut rec.payload {
             Payload::Tf(tf) => {
                 for t in &mut tf.transforms {
-                    let id = t
-                        .child_frame_id
-                        .strip_prefix("camera_")
-                        .and_then(|n| n.parse::<u8>().ok());
+                    let id = camera_index(&t.child_frame_id);
                     if let Some(c) = id.and_then(|id| cams.iter().find(|c| c.id == id)) {
                         *t = transform_of(c, t.header.stamp_ns);
                     }

@@ -10,6 +10,7 @@
 use super::network::{fate, NetworkOptions};
 use crate::drive::delivery::ByKey;
 pub use crate::drive::{Delivery, Kind};
+use crate::session::calibration::camera_index;
 use crate::session::{Payload, SessionReader};
 use ballrig_estimator::tcn::{Layout, PoseSample};
 use ballrig_timing::time::SessionTime;
@@ -135,12 +136,7 @@ impl Schedule {
                 else {
                     return;
                 };
-                let camera = p
-                    .header
-                    .frame_id
-                    .strip_prefix("camera_")
-                    .and_then(|n| n.parse().ok())
-                    .unwrap_or(255);
+                let camera = camera_index(&p.header.frame_id).unwrap_or(255);
                 let send = publish;
                 let d = Delivery {
                     seq: self.seq,

@@ -123,16 +123,7 @@ impl Plan {
     /// The topic and message a delivery publishes.
     pub fn message(&self, d: &Delivery) -> Option<(usize, &Cdr)> {
         match d.kind {
-            Kind::Detection {
-                camera,
-                stamp,
-                frame,
-                u,
-                ..
-            } => self
-                .detections
-                .get(&det_key(camera, stamp, frame, u))
-                .map(|(t, c, _)| (*t, c)),
+            Kind::Detection { .. } => self.detection(d).map(|(t, c, _)| (*t, c)),
             Kind::Pose { sample, .. } => self
                 .poses
                 .get(&(sample.track, sample.t.to_bits()))
@@ -143,6 +134,10 @@ impl Plan {
 
     /// The header a detection delivery was published with.
     pub fn header(&self, d: &Delivery) -> Option<&Header> {
+        self.detection(d).map(|(_, _, h)| h)
+    }
+
+    fn detection(&self, d: &Delivery) -> Option<&(usize, Cdr, Header)> {
         match d.kind {
             Kind::Detection {
                 camera,
@@ -150,10 +145,7 @@ impl Plan {
                 frame,
                 u,
                 ..
-            } => self
-                .detections
-                .get(&det_key(camera, stamp, frame, u))
-                .map(|(_, _, h)| h),
+            } => self.detections.get(&det_key(camera, stamp, frame, u)),
             _ => None,
         }
     }

@@ -10,6 +10,7 @@ use super::raw::Cdr;
 use crate::datagram::{encode_no_track, encode_prediction, Datagram, Payload, Prediction};
 use crate::drive::Event;
 use crate::serve::Service;
+use crate::session::calibration::camera_index;
 use crate::session::cdr::CdrError;
 use crate::session::msgs::{
     BallDetection, Header, PoseKeypoints, RosEncode, RosMessage, ShotEvent,
@@ -51,6 +52,10 @@ pub struct NodeCounts {
     pub malformed: BTreeMap<String, u64>,
     pub answers: u64,
     pub answer_errors: u64,
+    /// Samples fed after one written later (on another topic, read in an
+    /// earlier wakeup): the tracker saw them out of order, as a late
+    /// network delivers them, so its estimates may differ from a replay's.
+    pub out_of_order: u64,
 }
 
 fn kind(e: &CdrError) -> &'static str {
@@ -97,6 +102,7 @@ pub fn run(
     // was written (the writers' source timestamps): drained reader by
     // reader, six cameras' detections would be fed out of order.
     let mut batch: Vec<(Option<rustdds::Timestamp>, usize, Cdr)> = Vec::with_capacity(256);
+    let mut newest: Option<rustdds::Timestamp> = None;
     while !stop.load(Ordering::Relaxed) {
         // A short timeout: a wakeup can come before its sample is readable
         // (seen here: without it, answers waited for the next sample, 32 ms
@@ -116,8 +122,12 @@ pub fn run(
             }
         }
         batch.sort_by_key(|b| b.0);
-        for (_, i, sample) in batch.drain(..) {
+        for (at, i, sample) in batch.drain(..) {
             counts.samples += 1;
+            if at < newest {
+                counts.out_of_order += 1;
+            }
+            newest = newest.max(at);
             let payload = match decode(&inputs[i].0, &sample) {
                 Ok(p) => p,
                 Err(k) => {
@@ -214,12 +224,7 @@ fn decode(input: &Input, s: &Cdr) -> Result<Option<(Payload, Option<Header>)>, &
             else {
                 return Ok(None);
             };
-            let camera = p
-                .header
-                .frame_id
-                .strip_prefix("camera_")
-                .and_then(|n| n.parse().ok())
-                .unwrap_or(255);
+            let camera = camera_index(&p.header.frame_id).unwrap_or(255);
             Some((
                 Payload::Pose {
                     camera,
