@@ -143,3 +143,46 @@ def test_unknown_and_malformed_answers_are_counted_and_never_scored(ballrig, ses
     else:
         assert d["malformed"] == {"cdr_truncated": 1}, d
     assert d["never_answered"] == 0, "the run went on and every detection was answered"
+
+
+def test_play_publishes_the_chosen_topics_from_the_offset_to_a_cyclone_node(ballrig, session):
+    # From 1 s into the session, twice as fast, one camera and the
+    # calibration: the node (subscribed to two cameras) gets exactly the
+    # detections rosbags counts on that topic from that time, none of the
+    # other's, and the calibration it joined too late for.
+    node_cmd = node(46, session).split()
+    node_cmd[node_cmd.index("--cameras") + 1] = "0,1"
+    n = subprocess.Popen(node_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert n.stdout.readline().strip() == "ready"
+        r = subprocess.run([ballrig, "play", str(session), "--domain", "46", "--rate", "2",
+                            "--start-offset", "1", "--topics", "/camera_0/ball,/tf_static",
+                            "--wait-for-readers-s", "30", "--json", "-"],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+    finally:
+        n.terminate()
+        _, err = n.communicate(timeout=30)
+    played = json.loads(r.stdout)
+    got = json.loads(err.strip().splitlines()[-1])
+    with AnyReader([session]) as reader:
+        epoch = min(t for _, t, _ in reader.messages())
+        conns = [c for c in reader.connections if c.topic == "/camera_0/ball"]
+        expected = sum(1 for _, t, _ in reader.messages(connections=conns) if t - epoch >= 1e9)
+    assert expected > 100
+    assert played["written"] == {"/camera_0/ball": expected, "/tf_static": 1}, played
+    assert got["by_camera"] == {"camera_0": expected}, got
+    assert got["tf_static"] == 1, got
+    p = played["pacing_error_us"]
+    assert 0 <= p["p50"] <= p["p99"] <= p["max"], p
+    assert played["discovery_s"] is not None and played["loops"] == 1
+
+
+def test_play_refuses_a_topic_the_session_does_not_have_and_a_reader_that_never_comes(ballrig, session):
+    r = subprocess.run([ballrig, "play", str(session), "--domain", "47", "--topics", "/camera_9/ball"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--topics /camera_9/ball: the session publishes no such topic" in r.stderr, r.stderr
+    r = subprocess.run([ballrig, "play", str(session), "--domain", "47", "--wait-for-readers-s", "1"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1, (r.returncode, r.stderr)
+    assert re.search(r"/camera_\d+/ball: no ROS 2 node subscribed in 1\.\d s \(domain 47", r.stderr), r.stderr

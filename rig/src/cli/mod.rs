@@ -9,6 +9,7 @@ pub mod info;
 pub mod json;
 pub mod label;
 pub mod paths;
+pub mod play;
 pub mod replay;
 pub mod report;
 pub mod ros2;
@@ -36,6 +37,8 @@ pub enum Command {
     Info(info::Args),
     /// Replay a session through a tracker; print latency and landing error.
     Replay(Box<replay::Args>),
+    /// Publish a session on ROS 2 at the rig's timing, nothing scored.
+    Play(play::Args),
     /// Run the tracker as the field service on UDP datagrams.
     Serve(serve::Args),
     /// Replay what a budget file lists and check every limit (CI gates).
@@ -59,6 +62,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Exit> {
         Command::Simulate(a) => simulate::run(a),
         Command::Info(a) => info::run(a),
         Command::Replay(a) => replay::run(*a),
+        Command::Play(a) => play::run(a),
         Command::Serve(a) => serve::run_cli(a),
         Command::Gate(a) => gate::run(a),
         Command::Report(a) => report::run(a),

@@ -92,6 +92,11 @@ pub fn relative(s: &str) -> Result<f64, String> {
     within(s, 0.0, 10.0, true)
 }
 
+/// Seconds, 0 to a day.
+pub fn seconds(s: &str) -> Result<f64, String> {
+    within(s, 0.0, MAX_DURATION_NS as f64 / 1e9, false)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,6 +7,7 @@ pub mod dut;
 pub mod estimates;
 pub mod export;
 pub mod network;
+pub mod play;
 pub mod prepared;
 pub mod realtime;
 pub mod ros2;

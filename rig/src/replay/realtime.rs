@@ -98,6 +98,13 @@ impl Timeline {
     pub(crate) fn session(&self, m: MonoTime) -> SessionTime {
         SessionTime(((m - self.origin) as f64 * self.rate) as i64)
     }
+    /// The same start on the wall clock, there at session time `t`.
+    pub(crate) fn starting_at(self, t: SessionTime) -> Self {
+        Self {
+            origin: self.origin + -((t.ns() as f64 / self.rate) as i64),
+            rate: self.rate,
+        }
+    }
 }
 
 /// What both transports set up: the session read ahead, the clock's

@@ -20,7 +20,7 @@ use crate::session::SessionFile;
 use ballrig_timing::histogram::Latency;
 use ballrig_timing::pacing::{OsSleeper, Pacer};
 use ballrig_timing::pinning::{pin_current, set_fifo_priority};
-use ballrig_timing::time::MonoTime;
+use ballrig_timing::time::{MonoTime, SessionTime};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::OnceLock;
@@ -141,20 +141,24 @@ impl Publishing {
 }
 
 /// What publishing counted beside the replayer's own figures.
-#[derive(Default, Clone, Copy)]
+#[derive(Default, Clone)]
 pub struct Published {
+    /// Samples written, by plan topic.
+    pub written: Vec<u64>,
     pub unpublished: u64,
     pub write_errors: u64,
 }
 
 /// The replayer on DDS: each delivery's message at its arrival time (the
-/// injected delay applied at the sender), detections kept with when they
-/// entered the network where `keep` (a tracker under test is scored on
-/// them).
+/// injected delay applied at the sender), from session time `from` on,
+/// detections kept with when they entered the network where `keep` (a
+/// tracker under test is scored on them).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn send_dds(
     mut reader: Reader,
     pubs: &Publishing,
     timeline: Timeline,
+    from: SessionTime,
     core: Option<usize>,
     rt: &RealtimeOptions,
     done: &AtomicBool,
@@ -164,10 +168,16 @@ pub(crate) fn send_dds(
     let fifo = set_fifo_priority(10);
     let mut sent = SentLog::new(keep);
     let mut pacing = Latency::new();
-    let mut counts = Published::default();
+    let mut counts = Published {
+        written: vec![0; pubs.writers.len()],
+        ..Published::default()
+    };
     let pacer = Pacer::new(&*rt.clock, OsSleeper);
     let stopped = || rt.stop.load(Ordering::Relaxed);
     while let Some(d) = reader.next(&rt.stop) {
+        if d.arrival < from {
+            continue;
+        }
         let due = timeline.at(d.arrival);
         let Some(at) = pacer.wait_until(due, &stopped) else {
             break;
@@ -182,7 +192,10 @@ pub(crate) fn send_dds(
                     // Stamped as rmw stamps every sample: a node reading
                     // several topics puts them back in the order written.
                     let now = Some(rustdds::Timestamp::now());
-                    counts.write_errors += w.dds.write(m.clone(), now).is_err() as u64;
+                    match w.dds.write(m.clone(), now) {
+                        Ok(()) => counts.written[t] += 1,
+                        Err(_) => counts.write_errors += 1,
+                    }
                 }
             }
             None => counts.unpublished += 1,
@@ -244,8 +257,11 @@ pub(super) fn exchange(
         .detection_topics()
         .filter_map(|i| pubs.writers[i].as_ref())
         .collect();
-    pubs.node
-        .wait_matched(&detections, &r.prediction_topic, &ANSWERS, r.match_timeout)?;
+    pubs.node.wait_matched(
+        &detections,
+        Some((&r.prediction_topic, &ANSWERS)),
+        r.match_timeout,
+    )?;
     let discovery_s = t0.elapsed().as_secs_f64();
     std::thread::sleep(r.settle);
     let schedule = super::schedule::Schedule::new(p.file.reader()?, p.truth.epoch_ns, opts.network);
@@ -304,6 +320,7 @@ pub(super) fn exchange(
             setup.reader,
             &pubs,
             timeline,
+            SessionTime(i64::MIN),
             cores.0,
             rt,
             &setup.done_sending,

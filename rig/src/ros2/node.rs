@@ -178,8 +178,7 @@ impl Node {
     pub fn wait_matched(
         &self,
         writers: &[&Writer],
-        answers: &str,
-        requested: &Qos,
+        answers: Option<(&str, &Qos)>,
         timeout: Duration,
     ) -> anyhow::Result<Duration> {
         let began = Instant::now();
@@ -188,7 +187,7 @@ impl Node {
                 .iter()
                 .filter_map(|w| self.matched(w).err().map(|why| (w, why)))
                 .collect();
-            let answering = self.has_publisher(answers, requested);
+            let answering = answers.is_none_or(|(t, q)| self.has_publisher(t, q));
             if unmatched.is_empty() && answering {
                 return Ok(began.elapsed());
             }
@@ -213,6 +212,7 @@ impl Node {
                     ))
                     .into());
                 }
+                let answers = answers.map_or("", |a| a.0);
                 return Err(Unmatched(format!(
                     "{answers}: no ROS 2 node published the answers in {waited:.1} s (domain {}; --prediction-topic names another)",
                     self.participant.domain_id()
