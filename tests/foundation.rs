@@ -1010,7 +1010,7 @@ const LAYERS: [&[&str]; 5] = [
     ],
     &["drive"],
     &["scoring", "tally", "results"],
-    &["replay", "serve"],
+    &["replay", "serve", "ros2"],
     &["calibrate", "fit_ball", "label", "gate", "report", "cli"],
 ];
 

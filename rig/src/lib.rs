@@ -18,7 +18,8 @@
 //! 4. **Runners**: `replay` (a prepared session, its schedule and injected
 //!    network, fast or in real time, the estimates MCAP and the trace) and
 //!    `serve` (the field service on datagrams; the replay's udp transport
-//!    runs it).
+//!    runs it), `ros2` (ROS 2 on DDS: the publishing plan, the answer,
+//!    `serve --ros2`).
 //! 5. **Commands**: `calibrate`, `fit_ball`, `label`, `gate`, `report` and `cli`.
 
 pub mod ball;

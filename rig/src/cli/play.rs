@@ -14,6 +14,7 @@ use std::time::Duration;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
+    /// The session (MCAP) to publish.
     pub session: PathBuf,
     /// Speed: 1 is real time, 2 twice as fast.
     #[arg(long, default_value_t = 1.0, value_parser = crate::cli::values::speed)]

@@ -3,11 +3,15 @@
 pub mod alphapose;
 pub mod calibration;
 pub mod cdr;
+mod decode;
+pub mod guard;
 pub mod msgdef;
 pub mod msgs;
 pub mod problems;
 pub mod qos;
 pub mod reader;
+mod scan;
+pub mod topic;
 pub mod viz;
 pub mod writer;
 
