@@ -1,4 +1,8 @@
-# Field-session corpus gate as a Kubernetes Indexed Job: one pod per shard.
+# A corpus (ballrig corpus, docs/ci.md) as a Kubernetes Indexed Job: one pod
+# per shard of its cells, into a shared volume; `ballrig report merge` over
+# the shard folders follows (the CI step in docs/ci.md). A pod that fails is
+# run again for its index: done cells (results and key both there) are
+# skipped, so a retry does only what was left.
 apiVersion: batch/v1
 kind: Job
 metadata:
@@ -7,13 +11,13 @@ spec:
   completionMode: Indexed
   completions: 4
   parallelism: 4
-  backoffLimit: 0
+  backoffLimitPerIndex: 2
   template:
     spec:
       restartPolicy: Never
       containers:
         - name: gate
-          image: registry.example/ballrig:release   # an image with ballrig and the corpus budget file
+          image: registry.example/ballrig:release   # an image with ballrig
           resources:
             requests: { cpu: "2", memory: "4Gi" }   # the rig's two cores: replayer and tracker
             limits: { cpu: "2", memory: "4Gi" }
@@ -21,9 +25,7 @@ spec:
           args:
             - >
               i=$((JOB_COMPLETION_INDEX + 1));
-              ballrig gate --budgets /corpus/corpus.toml --profile rig
-              --shard $i/4 --results /results/shard-$i --junit /results/gate-$i.xml;
-              code=$?; [ $code -le 1 ] || exit $code; exit 0
+              ballrig corpus run /corpus/corpus.toml --shard $i/4 --results /results/shard-$i
           volumeMounts:
             - { name: corpus, mountPath: /corpus, readOnly: true }
             - { name: results, mountPath: /results }

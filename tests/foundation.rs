@@ -1011,7 +1011,15 @@ const LAYERS: [&[&str]; 5] = [
     &["drive"],
     &["scoring", "tally", "results"],
     &["replay", "serve", "ros2"],
-    &["calibrate", "fit_ball", "label", "gate", "report", "cli"],
+    &[
+        "calibrate",
+        "fit_ball",
+        "label",
+        "gate",
+        "corpus",
+        "report",
+        "cli",
+    ],
 ];
 
 /// Every top-level module of rig/src and the others its code (tests left

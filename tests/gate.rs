@@ -390,3 +390,115 @@ fn gate_run_and_dut_overrides_that_match_nothing_are_refused() {
     assert_eq!(code, 2, "{text}");
     assert!(text.contains("no run with a tracker under test"), "{text}");
 }
+
+fn corpus(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .arg("corpus")
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).to_string(),
+        String::from_utf8_lossy(&out.stderr).to_string(),
+    )
+}
+
+/// A corpus's cells replay into one results file each; a session that is
+/// not one is named, its cells counted failed (exit 1), the others done; a
+/// rerun skips what is done, a changed session is replayed again; shards
+/// split the cells with none left out or given twice; a bad corpus file is
+/// refused naming it (exit 2).
+#[test]
+fn a_corpus_runs_its_cells_skips_the_done_and_names_what_it_could_not() {
+    let dir = tmp("corpus");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("s")).unwrap();
+    for seed in ["1", "2"] {
+        let ok = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+            .args(["simulate", "--shots", "2", "--seed", seed, "--out"])
+            .arg(dir.join(format!("s/sim{seed}.mcap")))
+            .output()
+            .unwrap();
+        assert!(ok.status.success());
+    }
+    std::fs::write(dir.join("s/sim3.mcap"), b"not an mcap").unwrap();
+    let file = dir.join("corpus.toml");
+    std::fs::write(
+        &file,
+        "[[sessions]]\npath = \"s/sim*.mcap\"\n\n[[run]]\nname = \"fg\"\n\n[[run]]\nname = \"ekf\"\nestimator = \"ekf\"\n",
+    )
+    .unwrap();
+    let f = file.to_str().unwrap();
+    let results = dir.join("r");
+    let r = results.to_str().unwrap();
+    let (code, out, err) = corpus(&["run", f, "--results", r]);
+    assert_eq!(code, 1, "{out}{err}");
+    assert!(
+        out.contains("6 cells: 4 replayed, 0 already done, 2 failed"),
+        "{out}"
+    );
+    assert!(
+        err.contains("corpus: sim3.fg failed: ") && err.contains("sim3.mcap"),
+        "{err}"
+    );
+    for cell in ["sim1.fg", "sim1.ekf", "sim2.fg", "sim2.ekf"] {
+        let text = std::fs::read_to_string(results.join(format!("{cell}.json"))).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert!(v["landing_rmse_m"]["first"]["mean"].is_array(), "{cell}");
+    }
+    // Again, the broken session left out: nothing to replay.
+    std::fs::remove_file(dir.join("s/sim3.mcap")).unwrap();
+    let (code, out, _) = corpus(&["run", f, "--results", r]);
+    assert_eq!(code, 0);
+    assert!(out.contains("4 cells: 0 replayed, 4 already done"), "{out}");
+    // A session that changed is replayed again, the other is not.
+    let ok = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .args(["simulate", "--shots", "2", "--seed", "7", "--out"])
+        .arg(dir.join("s/sim2.mcap"))
+        .output()
+        .unwrap();
+    assert!(ok.status.success());
+    let (_, out, _) = corpus(&["run", f, "--results", r]);
+    assert!(out.contains("4 cells: 2 replayed, 2 already done"), "{out}");
+    // Shards: every cell in exactly one.
+    let mut all = Vec::new();
+    for s in ["1/3", "2/3", "3/3"] {
+        let (code, out, _) = corpus(&["plan", f, "--shard", s]);
+        assert_eq!(code, 0);
+        all.extend(
+            out.lines()
+                .map(|l| l.split('\t').next().unwrap().to_string()),
+        );
+    }
+    all.sort();
+    assert_eq!(all, ["sim1.ekf", "sim1.fg", "sim2.ekf", "sim2.fg"]);
+    // Bad corpus files.
+    for (text, says) in [
+        (
+            "[[sessions]]\npath = \"x\"\nsurprise = 1\n[[run]]\nname = \"a\"\n",
+            "unknown field",
+        ),
+        (
+            "[[sessions]]\npath = \"s/*.mcap\"\n[[run]]\nname = \"a\"\n[[run]]\nname = \"a\"\n",
+            "given twice",
+        ),
+        (
+            "[[sessions]]\npath = \"s/none*.mcap\"\n[[run]]\nname = \"a\"\n",
+            "no session matches",
+        ),
+        (
+            "[[sessions]]\npath = \"s/*.mcap\"\n[[run]]\nname = \"a b\"\n",
+            "letters, digits",
+        ),
+    ] {
+        let bad = dir.join("bad.toml");
+        std::fs::write(&bad, text).unwrap();
+        let (code, _, err) = corpus(&["plan", bad.to_str().unwrap()]);
+        assert_eq!(code, 2, "{text}: {err}");
+        assert!(
+            err.contains("bad.toml") && err.contains(says),
+            "{text}: {err}"
+        );
+    }
+}

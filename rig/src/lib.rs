@@ -20,11 +20,13 @@
 //!    `serve` (the field service on datagrams; the replay's udp transport
 //!    runs it), `ros2` (ROS 2 on DDS: the publishing plan, the answer,
 //!    `serve --ros2`).
-//! 5. **Commands**: `calibrate`, `fit_ball`, `label`, `gate`, `report` and `cli`.
+//! 5. **Commands**: `calibrate`, `fit_ball`, `label`, `gate`, `corpus`, `report`
+//!    and `cli`.
 
 pub mod ball;
 pub mod calibrate;
 pub mod cli;
+pub mod corpus;
 pub mod datagram;
 pub mod drive;
 pub mod fit_ball;

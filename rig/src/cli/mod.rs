@@ -2,6 +2,7 @@
 
 pub mod ball;
 pub mod calibrate;
+pub mod corpus;
 pub mod fit_ball;
 pub mod gate;
 pub mod import;
@@ -41,6 +42,8 @@ pub enum Command {
     Play(play::Args),
     /// Run the tracker as the field service on UDP datagrams.
     Serve(serve::Args),
+    /// A corpus's cells (sessions x runs): list them or replay them, by shard.
+    Corpus(corpus::Args),
     /// Replay what a budget file lists and check every limit (CI gates).
     Gate(gate::Args),
     /// Markdown and HTML reports from results; regressions against a baseline.
@@ -64,6 +67,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Exit> {
         Command::Replay(a) => replay::run(*a),
         Command::Play(a) => play::run(a),
         Command::Serve(a) => serve::run_cli(a),
+        Command::Corpus(a) => corpus::run(a),
         Command::Gate(a) => gate::run(a),
         Command::Report(a) => report::run(a),
         Command::Import(a) => import::run(a),

@@ -1,0 +1,384 @@
+//! A corpus (`ballrig corpus`): sessions crossed with runs, each cell a
+//! deterministic fast replay whose results file is named after it, so
+//! shards run anywhere (`--shard i/n`, a CI matrix, a Ray cluster:
+//! `clients/python/ray_corpus.py`) and `report merge` puts them together.
+//!
+//! A cell is done when its results file and its key file (`CELL.key`) are
+//! both there and the key matches: a hash of the session's bytes, the
+//! run's options (the ball file's bytes too) and the ballrig binary's own
+//! bytes. A rerun skips done cells, so a shard killed part-way and run
+//! again does only what was left; the key is written after the results, so
+//! a cell killed while writing is never taken for done.
+
+use crate::ball::{Ball, BounceKind, CourtKind};
+use crate::drive::{EstimatorKind, SpinPriorMode};
+use crate::replay::{run_fast, ReplayOptions};
+use crate::results::TruthChoice;
+use serde::Deserialize;
+use std::hash::Hasher;
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CorpusFile {
+    #[serde(rename = "sessions")]
+    pub sessions: Vec<SessionSpec>,
+    #[serde(rename = "run")]
+    pub runs: Vec<RunSpec>,
+    /// The file it was read from (errors name it).
+    #[serde(skip)]
+    pub source: PathBuf,
+}
+
+/// Sessions by path, relative to the corpus file; `*` and `?` may stand in
+/// the file name (not in folder names).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionSpec {
+    pub path: String,
+    /// What to score against (`replay --truth`).
+    #[serde(default)]
+    pub truth: TruthChoice,
+    /// What the report groups them by (e.g. `simulated`, `field`).
+    #[serde(default = "default_kind")]
+    pub kind: String,
+}
+
+fn default_kind() -> String {
+    "session".into()
+}
+
+#[derive(Clone, Debug, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSpec {
+    pub name: String,
+    #[serde(default = "fg")]
+    pub estimator: EstimatorKind,
+    #[serde(default = "none")]
+    pub spin_prior: SpinPriorMode,
+    #[serde(default = "default_bounce")]
+    pub bounce: BounceKind,
+    #[serde(default = "default_court")]
+    pub court: CourtKind,
+    /// A ball file, relative to the corpus file; the session's own ball,
+    /// else the built-in one, by default.
+    #[serde(default)]
+    pub ball: Option<PathBuf>,
+}
+
+fn fg() -> EstimatorKind {
+    EstimatorKind::Fg
+}
+fn none() -> SpinPriorMode {
+    SpinPriorMode::None
+}
+fn default_bounce() -> BounceKind {
+    crate::ball::DEFAULT_BOUNCE
+}
+fn default_court() -> CourtKind {
+    crate::ball::DEFAULT_COURT
+}
+
+/// One session replayed by one run.
+#[derive(Clone, Debug)]
+pub struct Cell {
+    /// `SESSION-STEM.RUN`: its results file is `NAME.json`.
+    pub name: String,
+    pub session: PathBuf,
+    pub truth: TruthChoice,
+    pub kind: String,
+    pub run: RunSpec,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CorpusError {
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Invalid { path: String, message: String },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CorpusError + '_ {
+    move |source| CorpusError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// `*` any run of characters, `?` one.
+fn matches(pattern: &[char], name: &[char]) -> bool {
+    match (pattern.first(), name.first()) {
+        (None, None) => true,
+        (Some('*'), _) => {
+            matches(&pattern[1..], name) || (!name.is_empty() && matches(pattern, &name[1..]))
+        }
+        (Some('?'), Some(_)) => matches(&pattern[1..], &name[1..]),
+        (Some(p), Some(n)) if p == n => matches(&pattern[1..], &name[1..]),
+        _ => false,
+    }
+}
+
+fn expand(base: &Path, pattern: &str) -> Result<Vec<PathBuf>, CorpusError> {
+    let full = base.join(pattern);
+    let name = full
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
+    if !name.contains(['*', '?']) {
+        return Ok(vec![full]);
+    }
+    let dir = full.parent().unwrap_or(Path::new("."));
+    let pat: Vec<char> = name.chars().collect();
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).map_err(io(dir))? {
+        let p = e.map_err(io(dir))?.path();
+        let n: Vec<char> = p
+            .file_name()
+            .map(|n| n.to_string_lossy().chars().collect())
+            .unwrap_or_default();
+        if p.is_file() && matches(&pat, &n) {
+            out.push(p);
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+impl CorpusFile {
+    pub fn read(path: &Path) -> Result<Self, CorpusError> {
+        let text = std::fs::read_to_string(path).map_err(io(path))?;
+        let mut f: CorpusFile = toml::from_str(&text).map_err(|e| CorpusError::Invalid {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let invalid = |message: String| CorpusError::Invalid {
+            path: path.display().to_string(),
+            message,
+        };
+        let mut names = std::collections::BTreeSet::new();
+        for r in &f.runs {
+            if r.name.is_empty()
+                || !r
+                    .name
+                    .chars()
+                    .all(|c| c.is_alphanumeric() || "-_".contains(c))
+            {
+                return Err(invalid(format!(
+                    "run name {:?}: letters, digits, - and _ only",
+                    r.name
+                )));
+            }
+            if !names.insert(&r.name) {
+                return Err(invalid(format!("run name {:?} is given twice", r.name)));
+            }
+        }
+        f.source = path.to_path_buf();
+        Ok(f)
+    }
+
+    /// Every cell, sessions (sorted, each once) by runs, in a fixed order.
+    pub fn cells(&self, base: &Path) -> Result<Vec<Cell>, CorpusError> {
+        let mut cells = Vec::new();
+        let mut seen = std::collections::BTreeMap::new();
+        for s in &self.sessions {
+            let found = expand(base, &s.path)?;
+            if found.is_empty() {
+                return Err(CorpusError::Invalid {
+                    path: self.source.display().to_string(),
+                    message: format!(
+                        "sessions path {:?}: no session matches ({})",
+                        s.path,
+                        base.join(&s.path).display()
+                    ),
+                });
+            }
+            for session in found {
+                let stem = session
+                    .file_stem()
+                    .map(|n| n.to_string_lossy().to_string())
+                    .unwrap_or_default();
+                if let Some(prev) = seen.insert(stem.clone(), session.clone()) {
+                    if prev != session {
+                        return Err(CorpusError::Invalid {
+                            path: session.display().to_string(),
+                            message: format!(
+                                "two sessions named {stem} ({}): cells are named by the file's stem",
+                                prev.display()
+                            ),
+                        });
+                    }
+                    continue;
+                }
+                for r in &self.runs {
+                    let mut run = r.clone();
+                    run.ball = r.ball.as_ref().map(|b| base.join(b));
+                    cells.push(Cell {
+                        name: format!("{stem}.{}", r.name),
+                        session: session.clone(),
+                        truth: s.truth,
+                        kind: s.kind.clone(),
+                        run,
+                    });
+                }
+            }
+        }
+        Ok(cells)
+    }
+}
+
+/// Cells `i` of `n` (1-based): every n-th from the (i-1)-th.
+pub fn shard(cells: Vec<Cell>, shard: Option<(usize, usize)>) -> Vec<Cell> {
+    match shard {
+        None => cells,
+        Some((i, n)) => cells
+            .into_iter()
+            .enumerate()
+            .filter(|(k, _)| k % n == i - 1)
+            .map(|(_, c)| c)
+            .collect(),
+    }
+}
+
+fn hash_file(h: &mut impl Hasher, path: &Path) -> Result<(), CorpusError> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(path).map_err(io(path))?;
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = f.read(&mut buf).map_err(io(path))?;
+        if n == 0 {
+            return Ok(());
+        }
+        h.write(&buf[..n]);
+    }
+}
+
+/// The ballrig binary's bytes, hashed once per process.
+fn binary_key() -> u64 {
+    static KEY: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    *KEY.get_or_init(|| {
+        let mut h = std::hash::DefaultHasher::new();
+        match std::env::current_exe() {
+            Ok(p) if hash_file(&mut h, &p).is_ok() => {}
+            // No binary to read: no cell is ever taken for done.
+            _ => h.write_u128(
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_nanos()),
+            ),
+        }
+        h.finish()
+    })
+}
+
+impl Cell {
+    /// What the cell's results depend on: the session's bytes, the run,
+    /// the truth, the ball file and the binary.
+    pub fn key(&self) -> Result<String, CorpusError> {
+        let mut h = std::hash::DefaultHasher::new();
+        hash_file(&mut h, &self.session)?;
+        h.write(
+            serde_json::to_string(&(&self.run, self.truth))
+                .unwrap_or_default()
+                .as_bytes(),
+        );
+        if let Some(b) = &self.run.ball {
+            hash_file(&mut h, b)?;
+        }
+        h.write_u64(binary_key());
+        Ok(format!("{:016x}", h.finish()))
+    }
+
+    fn options(&self) -> anyhow::Result<ReplayOptions> {
+        let metadata = crate::session::SessionReader::open(&self.session)?.metadata;
+        let ball = match &self.run.ball {
+            Some(p) => Ball::read(p)?,
+            None => Ball::of_session(&self.session, &metadata)?.unwrap_or_else(Ball::built_in),
+        };
+        let mut opts = ReplayOptions {
+            estimator: self.run.estimator,
+            spin_prior: self.run.spin_prior,
+            truth: self.truth,
+            ..ReplayOptions::with_ball(&self.session, self.run.bounce, self.run.court)
+        };
+        opts.fg.model = ball.model(self.run.bounce, self.run.court, opts.fg.model);
+        Ok(opts)
+    }
+}
+
+/// What a corpus run did with each cell.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Outcome {
+    Replayed,
+    /// Its results and key were there and the key matched.
+    AlreadyDone,
+    Failed(String),
+}
+
+/// Runs `cells` into `dir`, skipping the done ones; `on_cell` hears each.
+pub fn run(
+    cells: &[Cell],
+    dir: &Path,
+    stop: &std::sync::atomic::AtomicBool,
+    mut on_cell: impl FnMut(&Cell, &Outcome),
+) -> Result<Vec<Outcome>, CorpusError> {
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let mut out = Vec::with_capacity(cells.len());
+    for c in cells {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            break;
+        }
+        let results = dir.join(format!("{}.json", c.name));
+        let key_path = dir.join(format!("{}.key", c.name));
+        let outcome = match c.key() {
+            Err(e) => Outcome::Failed(e.to_string()),
+            Ok(key) => {
+                let done = results.is_file()
+                    && std::fs::read_to_string(&key_path).is_ok_and(|k| k.trim() == key);
+                if done {
+                    Outcome::AlreadyDone
+                } else {
+                    let _ = std::fs::remove_file(&key_path);
+                    let r = c
+                        .options()
+                        .and_then(|o| run_fast(&o, |_| {}))
+                        .and_then(|r| r.write(&results));
+                    match r {
+                        Ok(()) => {
+                            std::fs::write(&key_path, format!("{key}\n")).map_err(io(&key_path))?;
+                            Outcome::Replayed
+                        }
+                        Err(e) => Outcome::Failed(format!("{e:#}")),
+                    }
+                }
+            }
+        };
+        on_cell(c, &outcome);
+        out.push(outcome);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::matches;
+
+    fn m(p: &str, n: &str) -> bool {
+        matches(
+            &p.chars().collect::<Vec<_>>(),
+            &n.chars().collect::<Vec<_>>(),
+        )
+    }
+
+    #[test]
+    fn a_pattern_matches_names_as_a_shell_would() {
+        assert!(m("*.mcap", "s1.mcap"));
+        assert!(m("s?.mcap", "s1.mcap"));
+        assert!(!m("s?.mcap", "s10.mcap"));
+        assert!(m("s*", "s"));
+        assert!(!m("*.mcap", "s1.mcap.partial"));
+        assert!(m("a*b*c", "aXbYc"));
+    }
+}
