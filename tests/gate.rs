@@ -473,6 +473,53 @@ fn a_corpus_runs_its_cells_skips_the_done_and_names_what_it_could_not() {
     }
     all.sort();
     assert_eq!(all, ["sim1.ekf", "sim1.fg", "sim2.ekf", "sim2.fg"]);
+    // A merge of results from another binary or corpus file is refused
+    // naming the file and the key, and writes nothing.
+    let other = dir.join("other");
+    let merge = |out: &Path| {
+        let o = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+            .args(["report", "merge", r])
+            .arg(&other)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap();
+        (
+            o.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&o.stderr).to_string(),
+        )
+    };
+    std::fs::create_dir_all(&other).unwrap();
+    for ext in ["json", "key"] {
+        std::fs::copy(
+            results.join(format!("sim1.fg.{ext}")),
+            other.join(format!("zz.fg.{ext}")),
+        )
+        .unwrap();
+    }
+    let key = std::fs::read_to_string(other.join("zz.fg.key")).unwrap();
+    let (code, err) = merge(&dir.join("merged-ok"));
+    assert_eq!(code, 0, "{err}");
+    for name in ["binary", "corpus"] {
+        let tampered: String = key
+            .lines()
+            .map(|l| match l.strip_prefix(name) {
+                Some(_) => format!("{name} 0000000000000000\n"),
+                None => format!("{l}\n"),
+            })
+            .collect();
+        std::fs::write(other.join("zz.fg.key"), tampered).unwrap();
+        let out = dir.join(format!("merged-{name}"));
+        let (code, err) = merge(&out);
+        assert_eq!(code, 2, "{err}");
+        assert!(
+            err.contains("zz.fg.key")
+                && err.contains(&format!("key `{name}`"))
+                && err.contains("nothing merged"),
+            "{err}"
+        );
+        assert!(!out.exists(), "a refused merge wrote {}", out.display());
+    }
     // Bad corpus files.
     for (text, says) in [
         (
@@ -490,6 +537,10 @@ fn a_corpus_runs_its_cells_skips_the_done_and_names_what_it_could_not() {
         (
             "[[sessions]]\npath = \"s/*.mcap\"\n[[run]]\nname = \"a b\"\n",
             "letters, digits",
+        ),
+        (
+            "[[sessions]]\npath = \"s/gone.mcap\"\n[[run]]\nname = \"a\"\n",
+            "no such session",
         ),
     ] {
         let bad = dir.join("bad.toml");

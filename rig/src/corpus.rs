@@ -28,6 +28,10 @@ pub struct CorpusFile {
     /// The file it was read from (errors name it).
     #[serde(skip)]
     pub source: PathBuf,
+    /// A hash of its text: cells of one corpus carry it in their keys, so
+    /// a merge can tell another corpus's results.
+    #[serde(skip)]
+    pub key: String,
 }
 
 /// Sessions by path, relative to the corpus file; `*` and `?` may stand in
@@ -88,6 +92,8 @@ pub struct Cell {
     pub truth: TruthChoice,
     pub kind: String,
     pub run: RunSpec,
+    /// The corpus file's key.
+    pub corpus: String,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -176,6 +182,9 @@ impl CorpusFile {
             }
         }
         f.source = path.to_path_buf();
+        let mut h = std::hash::DefaultHasher::new();
+        h.write(text.as_bytes());
+        f.key = format!("{:016x}", h.finish());
         Ok(f)
     }
 
@@ -185,6 +194,18 @@ impl CorpusFile {
         let mut seen = std::collections::BTreeMap::new();
         for s in &self.sessions {
             let found = expand(base, &s.path)?;
+            if let [one] = &found[..] {
+                if !one.is_file() {
+                    return Err(CorpusError::Invalid {
+                        path: self.source.display().to_string(),
+                        message: format!(
+                            "sessions path {:?}: no such session ({})",
+                            s.path,
+                            one.display()
+                        ),
+                    });
+                }
+            }
             if found.is_empty() {
                 return Err(CorpusError::Invalid {
                     path: self.source.display().to_string(),
@@ -221,6 +242,7 @@ impl CorpusFile {
                         truth: s.truth,
                         kind: s.kind.clone(),
                         run,
+                        corpus: self.key.clone(),
                     });
                 }
             }
@@ -308,6 +330,46 @@ impl Cell {
     }
 }
 
+/// A done cell's key file (`CELL.key`): the cell's own key, the binary's
+/// and the corpus file's.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct CellKey {
+    pub cell: String,
+    pub binary: String,
+    pub corpus: String,
+}
+
+impl CellKey {
+    pub fn render(&self) -> String {
+        format!(
+            "cell {}\nbinary {}\ncorpus {}\n",
+            self.cell, self.binary, self.corpus
+        )
+    }
+
+    pub fn parse(path: &Path, text: &str) -> Result<Self, CorpusError> {
+        let field = |name: &str| {
+            text.lines()
+                .find_map(|l| l.strip_prefix(name)?.strip_prefix(' '))
+                .map(|v| v.trim().to_string())
+                .ok_or_else(|| CorpusError::Invalid {
+                    path: path.display().to_string(),
+                    message: format!("not a cell key: no `{name}` line"),
+                })
+        };
+        Ok(Self {
+            cell: field("cell")?,
+            binary: field("binary")?,
+            corpus: field("corpus")?,
+        })
+    }
+}
+
+/// The ballrig binary's key, as cell keys carry it.
+pub fn binary() -> String {
+    format!("{:016x}", binary_key())
+}
+
 /// What a corpus run did with each cell.
 #[derive(Debug, PartialEq, Eq)]
 pub enum Outcome {
@@ -335,9 +397,21 @@ pub fn run(
         let outcome = match c.key() {
             Err(e) => Outcome::Failed(e.to_string()),
             Ok(key) => {
-                let done = results.is_file()
-                    && std::fs::read_to_string(&key_path).is_ok_and(|k| k.trim() == key);
+                let want = CellKey {
+                    cell: key,
+                    binary: binary(),
+                    corpus: c.corpus.clone(),
+                };
+                let had = std::fs::read_to_string(&key_path)
+                    .ok()
+                    .and_then(|t| CellKey::parse(&key_path, &t).ok());
+                let done = results.is_file() && had.as_ref().is_some_and(|k| k.cell == want.cell);
                 if done {
+                    // The same inputs and binary: only the corpus file
+                    // around it changed (a run added), so it is this one's.
+                    if had.as_ref() != Some(&want) {
+                        std::fs::write(&key_path, want.render()).map_err(io(&key_path))?;
+                    }
                     Outcome::AlreadyDone
                 } else {
                     let _ = std::fs::remove_file(&key_path);
@@ -347,7 +421,7 @@ pub fn run(
                         .and_then(|r| r.write(&results));
                     match r {
                         Ok(()) => {
-                            std::fs::write(&key_path, format!("{key}\n")).map_err(io(&key_path))?;
+                            std::fs::write(&key_path, want.render()).map_err(io(&key_path))?;
                             Outcome::Replayed
                         }
                         Err(e) => Outcome::Failed(format!("{e:#}")),

@@ -764,16 +764,49 @@ fn shot_views(body: &mut String, runs: &BTreeMap<String, Results>) {
 
 /// Merges shard folders into one; a run present twice must be identical.
 pub fn merge(inputs: &[std::path::PathBuf], out: &Path) -> anyhow::Result<usize> {
-    std::fs::create_dir_all(out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
-    let mut seen: BTreeMap<String, String> = BTreeMap::new();
+    // Everything is read and checked before anything is written: a merge
+    // that is refused leaves no half-merged folder.
+    let mut seen: BTreeMap<String, (String, Option<String>)> = BTreeMap::new();
+    // A corpus's cells carry keys (`CELL.key`): all must come from one
+    // binary and one corpus file.
+    let mut origin: Option<(std::path::PathBuf, crate::corpus::CellKey)> = None;
     for dir in inputs {
-        for e in std::fs::read_dir(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))? {
-            let p = e?.path();
+        let mut entries: Vec<_> = std::fs::read_dir(dir)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?
+            .collect::<Result<_, _>>()?;
+        entries.sort_by_key(|e| e.path());
+        for e in entries {
+            let p = e.path();
             if p.extension().and_then(|x| x.to_str()) != Some("json") {
                 continue;
             }
             let text = std::fs::read_to_string(&p)?;
             read_results(&p, &text)?;
+            let key_path = p.with_extension("key");
+            let key = match std::fs::read_to_string(&key_path) {
+                Ok(t) => {
+                    let k = crate::corpus::CellKey::parse(&key_path, &t)?;
+                    match &origin {
+                        None => origin = Some((key_path.clone(), k)),
+                        Some((first, o)) => {
+                            for (name, got, had) in [
+                                ("binary", &k.binary, &o.binary),
+                                ("corpus", &k.corpus, &o.corpus),
+                            ] {
+                                anyhow::ensure!(
+                                    got == had,
+                                    "{}: key `{name}` is {got} where {} has {had}: results of another {}; nothing merged",
+                                    key_path.display(),
+                                    first.display(),
+                                    if name == "binary" { "ballrig binary" } else { "corpus file" }
+                                );
+                            }
+                        }
+                    }
+                    Some(t)
+                }
+                Err(_) => None,
+            };
             let name = p
                 .file_name()
                 .unwrap_or_default()
@@ -781,14 +814,20 @@ pub fn merge(inputs: &[std::path::PathBuf], out: &Path) -> anyhow::Result<usize>
                 .to_string();
             if let Some(prev) = seen.get(&name) {
                 anyhow::ensure!(
-                    prev == &text,
-                    "{}: run `{name}` is in two shards with different results",
+                    prev.0 == text,
+                    "{}: run `{name}` is in two shards with different results; nothing merged",
                     p.display()
                 );
                 continue;
             }
-            std::fs::write(out.join(&name), &text)?;
-            seen.insert(name, text);
+            seen.insert(name, (text, key));
+        }
+    }
+    std::fs::create_dir_all(out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
+    for (name, (text, key)) in &seen {
+        std::fs::write(out.join(name), text)?;
+        if let Some(k) = key {
+            std::fs::write(out.join(name).with_extension("key"), k)?;
         }
     }
     Ok(seen.len())
