@@ -520,6 +520,19 @@ fn a_corpus_runs_its_cells_skips_the_done_and_names_what_it_could_not() {
         );
         assert!(!out.exists(), "a refused merge wrote {}", out.display());
     }
+    // The report groups a corpus's cells by session kind and run.
+    let rep = dir.join("rep");
+    let o = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .args(["report", "--results", r, "--out"])
+        .arg(&rep)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(rep.join("report.md")).unwrap();
+    assert!(md.contains("## By session kind"), "{md}");
+    for run in ["ekf", "fg"] {
+        assert!(md.contains(&format!("| session | {run} | 2 | 4 |")), "{md}");
+    }
     // Bad corpus files.
     for (text, says) in [
         (

@@ -337,13 +337,16 @@ pub struct CellKey {
     pub cell: String,
     pub binary: String,
     pub corpus: String,
+    /// The session's kind and the run's name, for the report's grouping.
+    pub kind: String,
+    pub run: String,
 }
 
 impl CellKey {
     pub fn render(&self) -> String {
         format!(
-            "cell {}\nbinary {}\ncorpus {}\n",
-            self.cell, self.binary, self.corpus
+            "cell {}\nbinary {}\ncorpus {}\nkind {}\nrun {}\n",
+            self.cell, self.binary, self.corpus, self.kind, self.run
         )
     }
 
@@ -361,6 +364,8 @@ impl CellKey {
             cell: field("cell")?,
             binary: field("binary")?,
             corpus: field("corpus")?,
+            kind: field("kind")?,
+            run: field("run")?,
         })
     }
 }
@@ -401,6 +406,8 @@ pub fn run(
                     cell: key,
                     binary: binary(),
                     corpus: c.corpus.clone(),
+                    kind: c.kind.replace(['\n', '\r'], " "),
+                    run: c.run.name.clone(),
                 };
                 let had = std::fs::read_to_string(&key_path)
                     .ok()

@@ -73,8 +73,12 @@ pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
         None => report::Baseline::default(),
     };
     std::fs::create_dir_all(&out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
-    std::fs::write(out.join("report.md"), report::markdown(&runs, &base))?;
-    std::fs::write(out.join("report.html"), report::html(&runs, &base))?;
+    let kinds = report::Kinds::load(&results)?;
+    std::fs::write(
+        out.join("report.md"),
+        report::markdown(&runs, &base, &kinds),
+    )?;
+    std::fs::write(out.join("report.html"), report::html(&runs, &base, &kinds))?;
     // Under `paired`, a landing error by stage that has an interval is
     // judged by it; every other figure by the mean rule.
     let judged_paired = |d: &&report::Delta| {

@@ -516,9 +516,139 @@ fn md(text: &str) -> String {
         .replace(['\n', '\r'], " ")
 }
 
-pub fn markdown(runs: &BTreeMap<String, Results>, base: &Baseline) -> String {
+/// A corpus's cells by results name: (session kind, run), from their key
+/// files (`corpus run`); empty for results of anything else.
+#[derive(Default)]
+pub struct Kinds(pub BTreeMap<String, (String, String)>);
+
+impl Kinds {
+    pub fn load(dir: &Path) -> anyhow::Result<Self> {
+        let mut k = BTreeMap::new();
+        for e in std::fs::read_dir(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))? {
+            let p = e?.path();
+            if p.extension().and_then(|x| x.to_str()) != Some("key") {
+                continue;
+            }
+            let text = std::fs::read_to_string(&p)?;
+            let key = crate::corpus::CellKey::parse(&p, &text)?;
+            let name = p
+                .file_stem()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .to_string();
+            k.insert(name, (key.kind, key.run));
+        }
+        Ok(Self(k))
+    }
+}
+
+/// A corpus by session kind and run: landing error, coverage at stage 1
+/// and the error before the bounce, pooled over the sessions' shots.
+fn kind_table(runs: &BTreeMap<String, Results>, kinds: &Kinds) -> Option<Table> {
+    use crate::scoring::timeliness::horizon_key;
+    #[derive(Default)]
+    struct Pool {
+        sessions: u64,
+        shots: u64,
+        // Sums of value x weight and the weights, per column.
+        sums: [(f64, f64); 12],
+    }
+    let mut pools: BTreeMap<(String, String), Pool> = BTreeMap::new();
+    for (name, r) in runs {
+        let Some(k) = kinds.0.get(name) else { continue };
+        let p = pools.entry(k.clone()).or_default();
+        p.sessions += 1;
+        p.shots += r.shots;
+        let w = r.shots as f64;
+        let means = r
+            .landing_rmse_m
+            .first
+            .mean
+            .iter()
+            .chain(&r.landing_rmse_m.second.mean);
+        for (i, v) in means.enumerate() {
+            if let Some(v) = v {
+                p.sums[i].0 += v * w;
+                p.sums[i].1 += w;
+            }
+        }
+        if let Some(c) = r
+            .landing_coverage
+            .as_ref()
+            .and_then(|c| c.first)
+            .and_then(|c| c[0])
+        {
+            p.sums[8].0 += c * w;
+            p.sums[8].1 += w;
+        }
+        // RMSEs pool as squares over the shots that had a landing in force.
+        let at = r.landing_at_horizon_m.as_ref();
+        for (i, (land, ms)) in [(0, 400), (1, 600)].into_iter().enumerate() {
+            if let Some(h) = at
+                .and_then(|a| a.landing(land))
+                .and_then(|m| m.get(&horizon_key(ms)))
+            {
+                if let Some(e) = h.rmse {
+                    let n = r.shots.saturating_sub(h.missing) as f64;
+                    p.sums[9 + i].0 += e * e * n;
+                    p.sums[9 + i].1 += n;
+                }
+            }
+        }
+    }
+    if pools.is_empty() {
+        return None;
+    }
+    let rows = pools
+        .into_iter()
+        .map(|((kind, run), p)| {
+            let avg = |i: usize| (p.sums[i].1 > 0.0).then(|| p.sums[i].0 / p.sums[i].1);
+            let mut row: Vec<Cell> = vec![
+                kind.into(),
+                run.into(),
+                p.sessions.to_string().into(),
+                p.shots.to_string().into(),
+            ];
+            row.extend((0..8).map(|i| f(avg(i))));
+            row.push(
+                avg(8)
+                    .map(|c| format!("{:.1} %", 100.0 * c))
+                    .unwrap_or_else(|| "-".into())
+                    .into(),
+            );
+            row.extend((9..11).map(|i| f(avg(i).map(f64::sqrt))));
+            row
+        })
+        .collect();
+    Some(Table {
+        heading: "By session kind (a corpus's cells; means weighted by shots)".into(),
+        head: vec![
+            "kind",
+            "run",
+            "sessions",
+            "shots",
+            "first 1",
+            "first 2",
+            "first 3",
+            "first 4",
+            "second 1",
+            "second 2",
+            "second 3",
+            "second 4",
+            "coverage first 1",
+            "first 0.4 s",
+            "second 0.6 s",
+        ],
+        rows,
+    })
+}
+
+pub fn markdown(runs: &BTreeMap<String, Results>, base: &Baseline, kinds: &Kinds) -> String {
     let mut s = String::from("# ballrig report\n");
-    for t in tables(runs, base) {
+    for t in kind_table(runs, kinds)
+        .into_iter()
+        .chain(tables(runs, base))
+    {
         let _ = write!(s, "\n## {}\n\n|", md(&t.heading));
         for h in &t.head {
             let _ = write!(s, " {h} |");
@@ -538,12 +668,12 @@ pub fn markdown(runs: &BTreeMap<String, Results>, base: &Baseline) -> String {
     s
 }
 
-pub fn html(runs: &BTreeMap<String, Results>, base: &Baseline) -> String {
+pub fn html(runs: &BTreeMap<String, Results>, base: &Baseline, kinds: &Kinds) -> String {
     // The plot read first, above the tables: the robot's question.
     let mut body = String::from("<h1>ballrig report</h1><div class=grid>");
     before_bounce_plots(&mut body, runs);
     body.push_str("</div>");
-    html_tables(&mut body, runs, base);
+    html_tables(&mut body, runs, base, kinds);
     body.push_str("<h2>Plots</h2><div class=grid>");
     landing_plots(&mut body, runs);
     latency_plots(&mut body, runs);
@@ -558,8 +688,16 @@ td,th{{border:1px solid #ccc;padding:3px 8px;font-size:13px}}th{{background:#f3f
 }
 
 /// The tables, as HTML.
-fn html_tables(body: &mut String, runs: &BTreeMap<String, Results>, base: &Baseline) {
-    for t in tables(runs, base) {
+fn html_tables(
+    body: &mut String,
+    runs: &BTreeMap<String, Results>,
+    base: &Baseline,
+    kinds: &Kinds,
+) {
+    for t in kind_table(runs, kinds)
+        .into_iter()
+        .chain(tables(runs, base))
+    {
         let _ = write!(body, "<h2>{}</h2><table><tr>", svg::esc(&t.heading));
         for h in &t.head {
             let _ = write!(body, "<th>{}</th>", svg::esc(h));
