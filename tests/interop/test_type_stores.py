@@ -71,11 +71,15 @@ def test_every_standard_type_matches_the_distribution(written, distro):
 
 def test_the_ballrig_types_written_are_the_packages(written, root):
     package = package_types(root)
-    assert len(package) == 8, sorted(package)
+    assert len(package) == 9, sorted(package)
+    # A tracker's answer on ROS 2 (replay --dut-ros2): published by the
+    # tracker, never in a file ballrig writes.
+    answer = "ballrig_msgs/msg/LandingAnswer"
+    assert answer in package
     seen = set()
     for fname, types in written.items():
         for name, definition in types.items():
             if name.startswith("ballrig_msgs/"):
                 assert definition == package[name], f"{fname}: {name}"
                 seen.add(name)
-    assert seen == set(package), sorted(set(package) - seen)
+    assert seen == set(package) - {answer}, sorted(set(package) - seen)
