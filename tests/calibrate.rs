@@ -5,7 +5,8 @@
 //! found level at z = 0, and the landing error with the refined
 //! calibration is no worse than with the true one by more than a little.
 
-use rig::replay::{read_cameras, run_fast, ReplayOptions};
+use rig::replay::{run_fast, ReplayOptions};
+use rig::session::calibration::read_cameras;
 use rig::session::{Payload, SessionReader, SessionWriter};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -12,8 +12,9 @@ use ballrig_estimator::tracker::{Detection, Outcome, SpinPrior, Tracker};
 use rig::drive::SpinPriorMode;
 use rig::replay::network::NetworkOptions;
 use rig::replay::schedule::{Kind, Schedule};
-use rig::replay::{collect_tracks, read_cameras, run_fast, EstimatorKind, ReplayOptions};
+use rig::replay::{collect_tracks, run_fast, EstimatorKind, ReplayOptions};
 use rig::results::TruthKind;
+use rig::session::calibration::read_cameras;
 use rig::session::SessionReader;
 use rig::truth::SessionTruth;
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -279,7 +280,7 @@ fn every_tracker_refuses_bad_detections_without_feeding_them() {
     let cams = read_cameras(&fixture()).unwrap();
     let o = opts(SpinPriorMode::None);
     for kind in [EstimatorKind::Fg, EstimatorKind::Ekf, EstimatorKind::Aekf] {
-        let mut t = rig::replay::make_tracker(kind, &cams, &o);
+        let mut t = rig::drive::make_tracker(kind, &cams, o.fg, o.baseline);
         let d = |camera: u8, px: [f64; 2]| Detection { camera, t: 1.0, px };
         assert_eq!(
             t.feed(&d(0, [f64::NAN, 3.0])),

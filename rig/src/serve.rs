@@ -278,7 +278,7 @@ mod tests {
 
     fn service(clock: Arc<Manual>) -> Service {
         let f = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap");
-        let cams = crate::replay::read_cameras(&f).unwrap();
+        let cams = crate::session::calibration::read_cameras(&f).unwrap();
         let ids: Vec<u8> = cams.iter().map(|c| c.id).collect();
         let tracker: Box<dyn ballrig_estimator::tracker::Tracker + Send> = Box::new(
             ballrig_estimator::baseline::ekf(&cams, Default::default(), Default::default()),

@@ -133,7 +133,7 @@ fn write_session(
     use crate::session::calibration::transform_of;
     let mut r = SessionReader::open(session)?;
     // Metadata comes first: read the old calibration up front.
-    let old = crate::replay::read_cameras(session)?;
+    let old = crate::session::calibration::read_cameras(session)?;
     let mut meta = r.metadata.clone();
     let previous: BTreeMap<String, serde_json::Value> = old
         .iter()
@@ -206,7 +206,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
     let g = params.gravity;
     let epoch = SessionTruth::read(session)?.epoch_ns;
     let dets = detections(session, epoch)?;
-    let recorded = crate::replay::read_cameras(session)?;
+    let recorded = crate::session::calibration::read_cameras(session)?;
     let fl0 = flights(session)?;
     anyhow::ensure!(
         !fl0.is_empty(),

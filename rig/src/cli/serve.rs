@@ -1,8 +1,9 @@
 //! `ballrig serve`: the tracker as the field service.
 
+use crate::drive::make_tracker;
 use crate::drive::{Driver, EstimatorKind, SpinPriorMode, SpinPriors};
-use crate::replay::{make_tracker, read_cameras};
 use crate::serve::{run, Predictions, Service};
+use crate::session::calibration::read_cameras;
 use crate::tally::Tally;
 use ballrig_timing::clock::{Clock, SystemMonotonic};
 use std::net::{SocketAddr, UdpSocket};
@@ -100,7 +101,7 @@ pub fn run_cli(args: Args) -> anyhow::Result<crate::cli::Exit> {
     };
     let clock: Arc<dyn Clock> = Arc::new(SystemMonotonic);
     let mut driver = Driver::new(
-        make_tracker(args.estimator, &cams, &opts),
+        make_tracker(args.estimator, &cams, opts.fg, opts.baseline),
         SpinPriors::new(args.spin_prior, Default::default()),
         clock.clone(),
     );

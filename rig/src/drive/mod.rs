@@ -41,6 +41,7 @@ impl std::fmt::Display for EstimatorKind {
     }
 }
 
+use ballrig_estimator::camera::Camera;
 use ballrig_estimator::tcn::{PoseHistory, SpinTcn};
 use ballrig_estimator::tracker::{Detection, Tracker};
 use ballrig_timing::clock::Clock;
@@ -220,6 +221,22 @@ impl<T: Tracker + ?Sized> Driver<T> {
     }
 }
 
+/// Builds the tracker for a session's cameras: the factor graph with `fg`,
+/// the baselines with `baseline` and the graph's ball.
+pub fn make_tracker(
+    kind: EstimatorKind,
+    cams: &[Camera],
+    fg: ballrig_estimator::fg::FgConfig,
+    baseline: ballrig_estimator::baseline::filter::FilterConfig,
+) -> Box<dyn Tracker + Send> {
+    use ballrig_estimator::baseline;
+    match kind {
+        EstimatorKind::Fg => Box::new(ballrig_estimator::fg::FgTracker::new(cams, fg)),
+        EstimatorKind::Ekf => Box::new(baseline::ekf(cams, baseline, fg.model.params)),
+        EstimatorKind::Aekf => Box::new(baseline::aekf(cams, baseline, fg.model.params)),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -231,7 +248,7 @@ mod tests {
 
     fn cameras() -> Vec<ballrig_estimator::camera::Camera> {
         let f = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/default.mcap");
-        crate::replay::read_cameras(&f).unwrap()
+        crate::session::calibration::read_cameras(&f).unwrap()
     }
 
     fn delivery(seq: u64, kind: Kind) -> Delivery {

@@ -22,7 +22,7 @@ use crate::results::{LandingBlock, LatencyBlock, Mode, Results, TruthKind};
 use crate::scoring::{landing_rmse, Scorer};
 use crate::tally::Tally;
 use ballrig_estimator::camera::Camera;
-use ballrig_estimator::fg::{FgConfig, FgTracker};
+use ballrig_estimator::fg::FgConfig;
 use ballrig_estimator::tracker::Tracker;
 use ballrig_timing::clock::{Clock, Monotonic};
 use ballrig_timing::histogram::Latency;
@@ -92,39 +92,6 @@ impl ReplayOptions {
 /// The machine's monotonic clock, for runs that are not given one.
 pub fn machine_clock() -> Arc<dyn Clock> {
     Arc::new(Monotonic::new())
-}
-
-/// Builds the tracker for a session's cameras.
-pub fn make_tracker(
-    kind: EstimatorKind,
-    cams: &[Camera],
-    opts: &ReplayOptions,
-) -> Box<dyn Tracker + Send> {
-    use ballrig_estimator::baseline;
-    match kind {
-        EstimatorKind::Fg => Box::new(FgTracker::new(cams, opts.fg)),
-        EstimatorKind::Ekf => Box::new(baseline::ekf(cams, opts.baseline, opts.fg.model.params)),
-        EstimatorKind::Aekf => Box::new(baseline::aekf(cams, opts.baseline, opts.fg.model.params)),
-    }
-}
-
-/// Reads the calibration at the head of a session (everything before the
-/// first detection).
-pub fn read_cameras(path: &Path) -> anyhow::Result<Vec<Camera>> {
-    let mut r = crate::session::SessionReader::open(path)?;
-    while let Some(rec) = r.next() {
-        if matches!(rec.payload, crate::session::Payload::Detection { .. }) {
-            break;
-        }
-    }
-    let cams: Vec<Camera> = r.cameras().into_values().collect();
-    if cams.is_empty() {
-        anyhow::bail!(
-            "{}: no camera has a calibration (camera_info and /tf_static): nothing to replay",
-            path.display()
-        );
-    }
-    Ok(cams)
 }
 
 /// Replays as fast as possible. `on_event` sees the driver's event stream.

@@ -2,7 +2,8 @@
 //! read in one pass, the truth to score against (hindsight truth for a
 //! field recording) and the TCN loaded, before anything is replayed.
 
-use super::{fast_pass, make_tracker, EstimatorKind, ReplayOptions};
+use super::{fast_pass, EstimatorKind, ReplayOptions};
+use crate::drive::make_tracker;
 use crate::drive::{Driver, SpinPriorMode, SpinPriors};
 use crate::results::TruthKind;
 use crate::session::SessionFile;
@@ -145,7 +146,7 @@ impl Prepared {
 
     /// The tracker `opts` names, for these cameras.
     pub fn tracker(&self, opts: &ReplayOptions) -> Box<dyn Tracker + Send> {
-        make_tracker(opts.estimator, &self.cameras, opts)
+        make_tracker(opts.estimator, &self.cameras, opts.fg, opts.baseline)
     }
 
     /// The factor graph's tracks over the whole session (every state, as

@@ -5,6 +5,7 @@ use ballrig_estimator::camera::{Camera, Distortion, Intrinsics};
 use ballrig_estimator::physics::Mat3;
 use ballrig_estimator::physics::Vec3;
 use nalgebra::{Quaternion, Rotation3, UnitQuaternion};
+use std::path::Path;
 
 /// Camera index from `camera_<n>`.
 pub fn camera_index(frame: &str) -> Option<u8> {
@@ -175,4 +176,23 @@ pub fn camera_from(
         )),
         center,
     }
+}
+
+/// Reads the calibration at the head of a session (everything before the
+/// first detection).
+pub fn read_cameras(path: &Path) -> anyhow::Result<Vec<Camera>> {
+    let mut r = super::SessionReader::open(path)?;
+    while let Some(rec) = r.next() {
+        if matches!(rec.payload, super::Payload::Detection { .. }) {
+            break;
+        }
+    }
+    let cams: Vec<Camera> = r.cameras().into_values().collect();
+    if cams.is_empty() {
+        anyhow::bail!(
+            "{}: no camera has a calibration (camera_info and /tf_static): nothing to replay",
+            path.display()
+        );
+    }
+    Ok(cams)
 }
