@@ -16,6 +16,7 @@ pub mod report;
 pub mod ros2;
 pub mod serve;
 pub mod simulate;
+pub mod tracker;
 pub mod values;
 
 /// The command line (the binary parses it; the fuzzers too).

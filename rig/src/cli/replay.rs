@@ -14,18 +14,8 @@ use std::path::PathBuf;
 pub struct Args {
     /// Session (MCAP); the committed default fixture when omitted.
     pub session: Option<PathBuf>,
-    /// Which tracker.
-    #[arg(long, value_enum, default_value_t = EstimatorKind::Fg)]
-    pub estimator: EstimatorKind,
-    /// Where the spin prior on W_0 comes from.
-    #[arg(long, value_enum, default_value_t = SpinPriorMode::None)]
-    pub spin_prior: SpinPriorMode,
     #[command(flatten)]
-    pub ball: crate::cli::ball::BallArgs,
-    /// The TCN (ONNX, with its JSON beside it) for `--spin-prior tcn`;
-    /// the committed fixtures/models/spin_tcn.onnx, built in, by default.
-    #[arg(long)]
-    pub tcn_model: Option<PathBuf>,
+    pub tracker: crate::cli::tracker::TrackerArgs,
     /// The truth scored against: `auto` is the session's own (its /truth,
     /// or the reference it carries), else bounces observed from the
     /// detections alone; `hindsight` is the factor graph's smoother.
@@ -229,12 +219,7 @@ pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
         .output("--out", args.out.as_deref())
         .output("--trace", args.trace.as_deref())
         .output("--export-tracks", args.export_tracks.as_deref());
-    if let Some(m) = &args.tcn_model {
-        paths = paths.input("--tcn-model", m);
-    }
-    if let Some(b) = &args.ball.ball {
-        paths = paths.input("--ball", b);
-    }
+    paths = args.tracker.inputs(paths);
     paths.check()?;
     // A tracker address that cannot be one, or a port this run's tracker
     // could not own, is refused before anything is started or claimed.
@@ -257,13 +242,14 @@ pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
         }
     }
     // A bad --ball is refused before the session is read.
-    args.ball.check()?;
+    args.tracker.ball.check()?;
     let mut opts = replay_options(&args, session);
     let clock = machine_clock();
     let prepared = Prepared::new(&opts, &clock)?;
     // The ball needs the session's metadata: set once the session is
     // open (what Prepared made does not depend on it).
     opts.fg.model = args
+        .tracker
         .ball
         .model(&opts.session, &prepared.metadata, opts.fg.model)?;
     let json_stdout = crate::cli::json::is_stdout(args.json.as_deref());
@@ -299,8 +285,8 @@ fn replay_options(args: &Args, session: PathBuf) -> ReplayOptions {
     use ballrig_estimator::baseline::filter::FilterConfig;
     ReplayOptions {
         session,
-        estimator: args.estimator,
-        spin_prior: args.spin_prior,
+        estimator: args.tracker.estimator,
+        spin_prior: args.tracker.spin_prior,
         network: NetworkOptions {
             latency_ns: args.latency,
             jitter_ns: args.jitter,
@@ -317,7 +303,7 @@ fn replay_options(args: &Args, session: PathBuf) -> ReplayOptions {
             ..Default::default()
         },
         exclude_cameras: args.exclude_camera.clone(),
-        tcn_model: args.tcn_model.clone(),
+        tcn_model: args.tracker.tcn_model.clone(),
         truth: args.truth,
     }
 }
@@ -354,8 +340,8 @@ impl Outputs {
                 meta.insert("session".into(), opts.session.display().to_string());
                 meta.insert("estimator".into(), opts.estimator.name().into());
                 meta.insert("spin_prior".into(), opts.spin_prior.name().into());
-                meta.insert("bounce".into(), args.ball.bounce.name().into());
-                meta.insert("court".into(), args.ball.court.name().into());
+                meta.insert("bounce".into(), args.tracker.ball.bounce.name().into());
+                meta.insert("court".into(), args.tracker.ball.court.name().into());
                 Some(crate::replay::estimates::EstimatesWriter::create(
                     p,
                     &prepared.cameras,

@@ -1,7 +1,7 @@
 //! `ballrig serve`: the tracker as the field service.
 
 use crate::drive::make_tracker;
-use crate::drive::{Driver, EstimatorKind, SpinPriorMode, SpinPriors};
+use crate::drive::{Driver, SpinPriorMode, SpinPriors};
 use crate::serve::{run, Predictions, Service};
 use crate::session::calibration::read_cameras;
 use crate::tally::Tally;
@@ -28,15 +28,8 @@ pub struct Args {
     /// first, then one prediction (or no track) per detection.
     #[arg(long)]
     pub reply: bool,
-    /// Which tracker serves.
-    #[arg(long, value_enum, default_value_t = EstimatorKind::Fg)]
-    pub estimator: EstimatorKind,
-    /// Where the spin prior on W_0 comes from (`label` needs truth, which a
-    /// field service does not have).
-    #[arg(long, value_enum, default_value_t = SpinPriorMode::None)]
-    pub spin_prior: SpinPriorMode,
     #[command(flatten)]
-    pub ball: crate::cli::ball::BallArgs,
+    pub tracker: crate::cli::tracker::TrackerArgs,
     /// Stamps are already on the session's time axis (no epoch subtracted).
     #[arg(long)]
     pub session_time: bool,
@@ -48,9 +41,6 @@ pub struct Args {
     /// service is behind; what overflows it is counted `kernel_drops`).
     #[arg(long, default_value_t = 4 << 20, value_parser = clap::value_parser!(u32).range(4096..=1 << 30))]
     pub recv_buffer: u32,
-    /// The TCN for `--spin-prior tcn` (default: the built-in model).
-    #[arg(long)]
-    pub tcn_model: Option<PathBuf>,
     /// Serve as a ROS 2 node instead (no ROS install needed): subscribe to
     /// the cameras' `/camera_N/ball`, `/shots` and `/pose/keypoints`, and
     /// publish a `ballrig_msgs/LandingAnswer` after each detection on
@@ -80,33 +70,34 @@ pub fn run_cli(args: Args) -> anyhow::Result<crate::cli::Exit> {
     let mut paths = crate::cli::paths::Paths::new()
         .input("--calibration", &args.calibration)
         .output("--json", args.json.as_deref());
-    if let Some(m) = &args.tcn_model {
-        paths = paths.input("--tcn-model", m);
-    }
+    paths = args.tracker.inputs(paths);
     paths.check()?;
     let cams = read_cameras(&args.calibration)?;
     let opts = crate::replay::ReplayOptions {
-        estimator: args.estimator,
+        estimator: args.tracker.estimator,
         fg: {
             let meta = crate::session::SessionReader::open(&args.calibration)?
                 .metadata
                 .clone();
             let mut fg = ballrig_estimator::fg::FgConfig::default();
-            fg.model = args.ball.model(&args.calibration, &meta, fg.model)?;
+            fg.model = args
+                .tracker
+                .ball
+                .model(&args.calibration, &meta, fg.model)?;
             fg
         },
-        spin_prior: args.spin_prior,
-        tcn_model: args.tcn_model.clone(),
+        spin_prior: args.tracker.spin_prior,
+        tcn_model: args.tracker.tcn_model.clone(),
         ..crate::replay::ReplayOptions::new(&args.calibration)
     };
     let clock: Arc<dyn Clock> = Arc::new(SystemMonotonic);
     let mut driver = Driver::new(
-        make_tracker(args.estimator, &cams, opts.fg, opts.baseline),
-        SpinPriors::new(args.spin_prior, Default::default()),
+        make_tracker(args.tracker.estimator, &cams, opts.fg, opts.baseline),
+        SpinPriors::new(args.tracker.spin_prior, Default::default()),
         clock.clone(),
     );
-    if args.spin_prior == SpinPriorMode::Tcn {
-        driver = driver.with_tcn(crate::replay::load_tcn(args.tcn_model.as_deref())?);
+    if args.tracker.spin_prior == SpinPriorMode::Tcn {
+        driver = driver.with_tcn(crate::replay::load_tcn(args.tracker.tcn_model.as_deref())?);
     }
     let epoch = if args.session_time {
         Some(0)
@@ -142,8 +133,8 @@ pub fn run_cli(args: Args) -> anyhow::Result<crate::cli::Exit> {
         let pct =
             |l: &ballrig_timing::histogram::Latency| l.percentiles().map(crate::results::Pct::from);
         let report = serde_json::json!({
-            "estimator": args.estimator.name(),
-            "spin_prior": args.spin_prior.name(),
+            "estimator": args.tracker.estimator.name(),
+            "spin_prior": args.tracker.spin_prior.name(),
             "ros2": { "domain": domain, "prediction_topic": args.prediction_topic, "node": counts },
             "counters": service.counters,
             "detections": tally.counts,
@@ -178,8 +169,8 @@ pub fn run_cli(args: Args) -> anyhow::Result<crate::cli::Exit> {
     let pct =
         |l: &ballrig_timing::histogram::Latency| l.percentiles().map(crate::results::Pct::from);
     let report = serde_json::json!({
-        "estimator": args.estimator.name(),
-        "spin_prior": args.spin_prior.name(),
+        "estimator": args.tracker.estimator.name(),
+        "spin_prior": args.tracker.spin_prior.name(),
         "tcn": crate::replay::tcn_block(&tally, &opts),
         "recv_buffer_bytes": crate::udp::recv_buffer(&socket),
         "counters": service.counters,
