@@ -86,20 +86,16 @@ def test_ballrig_serve_as_a_ros2_node_scores_exactly_the_in_process_replay(ballr
     fast = json.loads(subprocess.run([ballrig, "replay", str(session), "--fast", "--json", "-"],
                                      capture_output=True, text=True, check=True).stdout)
     # Six cameras are six DDS topics: a busy machine can hand the node a
-    # sample after one written later, which it then folds out of order
-    # like a late delivery. The node counts those. A run with none is held
-    # to exact equality; up to three runs look for one. Where every run
-    # had some (beside a busy loop: 2-9 of 2,823 samples, landing RMSE
-    # within 0.20 mm of the replay's, 6 runs), each stays within 1 mm and
-    # under 1 % of samples out of order.
-    def rmse(res):
-        return [v for land in ("first", "second") for k in ("mean", "std")
-                for v in res["landing_rmse_m"][land][k]]
-    runs = []
+    # sample after one written later, which it would fold out of order like
+    # a late delivery. The node holds each sample 20 ms and feeds them in
+    # write order (--reorder-window; beside a busy loop without it every
+    # run had 2-12 of 2,823 out of order, and their landing RMSE moved by
+    # up to 5 mm); it counts any that still came too late, and such a run
+    # is repeated. A run with none must score exactly the replay.
     for attempt in range(3):
         own = tmp_path / f"serve-{attempt}.json"
         cmd = (f"{ballrig} serve --ros2 --domain 42 --session-epoch --shed-after 0 "
-               f"--calibration {session} --json {own}")
+               f"--reorder-window 20ms --calibration {session} --json {own}")
         r, res, _ = replay(ballrig, session, tmp_path, 42, cmd)
         assert r.returncode == 0, r.stderr
         assert res["dut"]["never_answered"] == 0
@@ -107,15 +103,12 @@ def test_ballrig_serve_as_a_ros2_node_scores_exactly_the_in_process_replay(ballr
         assert res["deadline_misses"] == 0, "nothing late at 250 ms"
         node_counts = json.loads(own.read_text())["ros2"]["node"]
         assert node_counts["answers"] == fast["detections"]["received"], node_counts
-        runs.append((node_counts["out_of_order"], res))
         if node_counts["out_of_order"] == 0:
-            assert res["landing_rmse_m"] == fast["landing_rmse_m"], "scored from outside, over DDS"
-            return
+            break
         print(f"attempt {attempt}: {node_counts['out_of_order']} samples out of order; again")
-    for late, res in runs:
-        assert late < 0.01 * node_counts["samples"], runs
-        worst = max(abs(a - b) for a, b in zip(rmse(res), rmse(fast)))
-        assert worst < 1e-3, (late, worst)
+    else:
+        pytest.fail("a sample out of write order in 3 runs, beyond a 20 ms window")
+    assert res["landing_rmse_m"] == fast["landing_rmse_m"], "scored from outside, over DDS"
 
 
 def test_a_node_that_never_appears_fails_the_run_naming_the_topic_and_the_wait(ballrig, session, tmp_path):

@@ -53,6 +53,12 @@ pub struct Args {
     /// With --ros2: where the answers are published.
     #[arg(long, requires = "ros2", default_value = "/ballrig/prediction")]
     pub prediction_topic: String,
+    /// With --ros2: hold each sample this long after it was written and
+    /// feed them in the order written (six cameras are six DDS topics, read
+    /// apart, where one UDP socket keeps the order); the writers' clock and
+    /// this machine's must be one. 0 feeds each sample as it is read.
+    #[arg(long, requires = "ros2", default_value = "0ms", value_parser = crate::cli::replay::parse_duration_ns)]
+    pub reorder_window: i64,
     /// Measure time from the --calibration session's start (its first log
     /// time), as a replay of that session does: the node then states
     /// exactly what an in-process replay of it states. By default the
@@ -119,9 +125,16 @@ pub fn run_cli(args: Args) -> anyhow::Result<crate::cli::Exit> {
         let mut tally = Tally::default();
         // Its readers and writer exist before it says so.
         let run = |service: &mut Service, tally: &mut Tally| {
-            crate::ros2::serve::run(&node, service, &ids, &args.prediction_topic, &stop, |e| {
-                tally.on_event(e)
-            })
+            let window = std::time::Duration::from_nanos(args.reorder_window as u64);
+            crate::ros2::serve::run(
+                &node,
+                service,
+                &ids,
+                &args.prediction_topic,
+                window,
+                &stop,
+                |e| tally.on_event(e),
+            )
         };
         println!(
             "ros2 node on domain {domain}: cameras {ids:?}, answers on {}",

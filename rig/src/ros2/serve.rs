@@ -73,6 +73,7 @@ pub fn run(
     service: &mut Service,
     cameras: &[u8],
     prediction_topic: &str,
+    reorder_window: Duration,
     stop: &AtomicBool,
     mut on_event: impl FnMut(&Event),
 ) -> anyhow::Result<NodeCounts> {
@@ -102,6 +103,9 @@ pub fn run(
     // was written (the writers' source timestamps): drained reader by
     // reader, six cameras' detections would be fed out of order.
     let mut batch: Vec<(Option<rustdds::Timestamp>, usize, Cdr)> = Vec::with_capacity(256);
+    // What the reorder window still holds, in write order.
+    let mut held: Vec<(Option<rustdds::Timestamp>, usize, Cdr)> = Vec::with_capacity(256);
+    let window = rustdds::Duration::from_std(reorder_window);
     let mut newest: Option<rustdds::Timestamp> = None;
     while !stop.load(Ordering::Relaxed) {
         // A short timeout: a wakeup can come before its sample is readable
@@ -121,7 +125,13 @@ pub fn run(
                 }
             }
         }
-        batch.sort_by_key(|b| b.0);
+        held.append(&mut batch);
+        held.sort_by_key(|b| b.0);
+        // Due: written at least the window ago (a sample without a source
+        // timestamp at once).
+        let due_before = rustdds::Timestamp::now() - window;
+        let due = held.partition_point(|b| b.0.is_none_or(|t| t <= due_before));
+        batch.extend(held.drain(..due));
         for (at, i, sample) in batch.drain(..) {
             counts.samples += 1;
             if at < newest {
