@@ -950,7 +950,7 @@ fn rosidl_translates_the_ballrig_msgs_package_to_the_fields_ballrig_writes() {
         .map(|e| format!("msg/{}", e.unwrap().file_name().to_string_lossy()))
         .collect();
     msgs.sort();
-    assert_eq!(msgs.len(), 8, "{msgs:?}");
+    assert_eq!(msgs.len(), 9, "{msgs:?}");
     let o = Command::new("rosidl")
         .args(["translate", "--to", "idl", "-o"])
         .arg(&out)
@@ -981,7 +981,13 @@ fn rosidl_translates_the_ballrig_msgs_package_to_the_fields_ballrig_writes() {
     for m in &msgs {
         let name = m.trim_start_matches("msg/").trim_end_matches(".msg");
         let idl = std::fs::read_to_string(out.join(format!("msg/{name}.idl"))).unwrap();
-        let body = &idl[idl.find(&format!("struct {name} {{")).unwrap()..];
+        let mut body = idl[idl.find(&format!("struct {name} {{")).unwrap()..].to_string();
+        // A field's comment in the .msg is an annotation before it in the
+        // IDL: `@verbatim (language="comment", text="...")`, over lines.
+        while let Some(at) = body.find("@verbatim (") {
+            let end = body[at..].find("\")").map_or(body.len(), |e| at + e + 2);
+            body.replace_range(at..end, "");
+        }
         let fields: Vec<(String, String)> = body
             .lines()
             .skip(1)

@@ -37,6 +37,8 @@ pub const SPIN_LABEL: &str = include_str!("../../../ros/ballrig_msgs/msg/SpinLab
 pub const LANDING_PREDICTION: &str =
     include_str!("../../../ros/ballrig_msgs/msg/LandingPrediction.msg");
 pub const LANDING_ERROR: &str = include_str!("../../../ros/ballrig_msgs/msg/LandingError.msg");
+/// What a tracker under test publishes over ROS 2 (`replay --dut-ros2`).
+pub const LANDING_ANSWER: &str = include_str!("../../../ros/ballrig_msgs/msg/LandingAnswer.msg");
 pub const DURATION: &str = "int32 sec\nuint32 nanosec\n";
 pub const POSE: &str = "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n";
 pub const COLOR_RGBA: &str = "float32 r\nfloat32 g\nfloat32 b\nfloat32 a\n";
@@ -80,6 +82,7 @@ pub fn known(name: &str) -> Option<&'static str> {
         "ballrig_msgs/SpinLabel" => SPIN_LABEL,
         "ballrig_msgs/LandingPrediction" => LANDING_PREDICTION,
         "ballrig_msgs/LandingError" => LANDING_ERROR,
+        "ballrig_msgs/LandingAnswer" => LANDING_ANSWER,
         "builtin_interfaces/Duration" => DURATION,
         "geometry_msgs/Pose" => POSE,
         "std_msgs/ColorRGBA" => COLOR_RGBA,
