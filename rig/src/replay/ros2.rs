@@ -224,18 +224,6 @@ fn key_of(pubs: &Publishing, d: &Delivery) -> Option<HeaderKey> {
         .map(|h| (h.frame_id.clone(), h.stamp_ns))
 }
 
-/// A malformed answer's kind, for the results' counts.
-fn damage(e: &crate::session::cdr::CdrError) -> String {
-    use crate::session::cdr::CdrError as E;
-    match e {
-        E::NoHeader(_) | E::Truncated { .. } => "cdr_truncated",
-        E::Encapsulation(..) => "cdr_encapsulation",
-        E::BadString { .. } | E::BadLength { .. } => "cdr_bad_field",
-        E::Invalid { .. } => "cdr_invalid_value",
-    }
-    .into()
-}
-
 /// The ROS 2 exchange of a tracker under test.
 pub(super) fn exchange(
     p: &Prepared,
@@ -303,7 +291,7 @@ pub(super) fn exchange(
                     };
                     let at = rt.clock.now();
                     let a = LandingAnswer::from_cdr(&sample.into_value().payload())
-                        .map_err(|e| damage(&e));
+                        .map_err(|e| crate::ros2::serve::kind(&e).to_string());
                     hearing.heard(
                         a.as_ref()
                             .ok()

@@ -58,7 +58,8 @@ pub struct NodeCounts {
     pub out_of_order: u64,
 }
 
-fn kind(e: &CdrError) -> &'static str {
+/// A sample's decoding failure by kind, for the counts (`cdr_truncated`, ...).
+pub(crate) fn kind(e: &CdrError) -> &'static str {
     match e {
         CdrError::NoHeader(_) | CdrError::Truncated { .. } => "cdr_truncated",
         CdrError::Encapsulation(..) => "cdr_encapsulation",
