@@ -566,3 +566,90 @@ fn a_corpus_runs_its_cells_skips_the_done_and_names_what_it_could_not() {
         );
     }
 }
+
+/// A corpus against its baseline: each session kind and run pooled over
+/// its cells, every session's shots paired with themselves (the shots of
+/// all its cells counted, each named by cell and id). The same corpus
+/// twice: no change at every figure, nothing moved; one shot of one cell
+/// worse by 0.5 m: that shot named first where its figure is pooled.
+#[test]
+fn a_corpus_against_its_baseline_is_paired_over_every_session_of_a_run() {
+    let dir = tmp("corpus-paired");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("s")).unwrap();
+    for seed in ["1", "2"] {
+        let ok = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+            .args(["simulate", "--shots", "3", "--seed", seed, "--out"])
+            .arg(dir.join(format!("s/sim{seed}.mcap")))
+            .output()
+            .unwrap();
+        assert!(ok.status.success());
+    }
+    let file = dir.join("corpus.toml");
+    std::fs::write(
+        &file,
+        "[[sessions]]\npath = \"s/sim*.mcap\"\nkind = \"simulated\"\n\n[[run]]\nname = \"ekf\"\nestimator = \"ekf\"\n",
+    )
+    .unwrap();
+    let (new, old) = (dir.join("new"), dir.join("old"));
+    for r in [&new, &old] {
+        let (code, out, err) = corpus(&[
+            "run",
+            file.to_str().unwrap(),
+            "--results",
+            r.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 0, "{out}{err}");
+    }
+    let report = |tag: &str| {
+        let rep = dir.join(tag);
+        let o = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+            .args(["report", "--regression", "paired", "--results"])
+            .arg(&new)
+            .arg("--baseline")
+            .arg(&old)
+            .arg("--out")
+            .arg(&rep)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+        std::fs::read_to_string(rep.join("report.md")).unwrap()
+    };
+    let row = |md: &str, run: &str, metric: &str| -> Vec<String> {
+        let line = md
+            .lines()
+            .find(|l| l.starts_with(&format!("| {run} | {metric} |")))
+            .unwrap_or_else(|| panic!("no {run} {metric} row: {md}"));
+        line.split('|').map(|c| c.trim().to_string()).collect()
+    };
+    let md = report("same");
+    let m = "landing_first_stage2_m";
+    let pooled = row(&md, "corpus simulated/ekf", m);
+    let shots = |r: &[String]| r[3].parse::<usize>().unwrap();
+    assert_eq!(
+        shots(&pooled),
+        shots(&row(&md, "sim1.ekf", m)) + shots(&row(&md, "sim2.ekf", m)),
+        "{pooled:?}"
+    );
+    assert_eq!(pooled[5], "+0.0000", "{pooled:?}");
+    assert_eq!(pooled[7], "no change shown", "{pooled:?}");
+    assert_eq!(pooled[8], "none", "{pooled:?}");
+
+    let p = new.join("sim2.ekf.json");
+    let mut r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    let id = r["shots_detail"][1]["shot"].as_u64().unwrap();
+    let e = &mut r["shots_detail"][1]["rmse_by_stage"][0][1];
+    *e = serde_json::json!(e.as_f64().unwrap() + 0.5);
+    std::fs::write(&p, r.to_string()).unwrap();
+    let md = report("one-worse");
+    let pooled = row(&md, "corpus simulated/ekf", m);
+    assert!(
+        pooled[8].starts_with(&format!("sim2.ekf#{id}: ")),
+        "{pooled:?}"
+    );
+    assert!(
+        pooled[5].starts_with('+') && pooled[5] != "+0.0000",
+        "{pooled:?}"
+    );
+}

@@ -46,3 +46,45 @@ def test_paired_intervals_agree_with_numpy(ballrig, root, tmp_path):
         nlo, nhi = np.percentile(means, [2.5, 97.5])
         slack = max(0.15 * (nhi - nlo), 2e-4)
         assert abs(nlo - lo) < slack and abs(nhi - hi) < slack, (metric, (lo, hi), (nlo, nhi))
+
+
+def test_a_corpus_pooled_by_run_agrees_with_numpy(ballrig, root, tmp_path):
+    """A corpus's run pooled over its sessions: every session's shots
+    paired with themselves (the grip bounce as the baseline release)."""
+    sessions = tmp_path / "s"
+    sessions.mkdir()
+    for seed in ("3", "4"):
+        subprocess.run([ballrig, "simulate", "--shots", "6", "--seed", seed,
+                        "--out", str(sessions / f"sim{seed}.mcap")], check=True, capture_output=True)
+    for tag, bounce in (("now", "slip"), ("base", "grip")):
+        (tmp_path / f"{tag}.toml").write_text(
+            f'[[sessions]]\npath = "s/*.mcap"\nkind = "simulated"\n\n'
+            f'[[run]]\nname = "fg"\nbounce = "{bounce}"\n')
+        subprocess.run([ballrig, "corpus", "run", str(tmp_path / f"{tag}.toml"),
+                        "--results", str(tmp_path / tag)], check=True, capture_output=True)
+    out = tmp_path / "out"
+    subprocess.run([ballrig, "report", "--results", str(tmp_path / "now"), "--baseline",
+                    str(tmp_path / "base"), "--out", str(out)], capture_output=True)
+    rows = {}
+    for line in open(out / "report.md"):
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 8 and cells[0] == "corpus simulated/fg" and ".." in cells[5]:
+            lo, hi = (float(x) for x in cells[5].split(".."))
+            rows[cells[1]] = (int(cells[2]), float(cells[4]), lo, hi)
+    assert len(rows) >= 6, rows
+    assert any(abs(r[1]) > 1e-3 for r in rows.values()), ("the two bounces score alike", rows)
+    rng = np.random.default_rng(0)
+    for metric, (n, mean, lo, hi) in rows.items():
+        which, stage = metric[len("landing_"):-len("_m")].split("_stage")
+        w, s = ("first", "second").index(which), int(stage) - 1
+        d = []
+        for cell in ("sim3.fg.json", "sim4.fg.json"):
+            a, b = per_shot(tmp_path / "base" / cell, w, s), per_shot(tmp_path / "now" / cell, w, s)
+            d += [b[k] - a[k] for k in sorted(a) if k in b]
+        d = np.array(d)
+        assert len(d) == n, metric
+        assert abs(d.mean() - mean) < 1e-4, (metric, d.mean(), mean)
+        means = d[rng.integers(0, n, size=(20000, n))].mean(axis=1)
+        nlo, nhi = np.percentile(means, [2.5, 97.5])
+        slack = max(0.15 * (nhi - nlo), 2e-4)
+        assert abs(nlo - lo) < slack and abs(nhi - hi) < slack, (metric, (lo, hi), (nlo, nhi))

@@ -68,12 +68,12 @@ pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     }
     paths.check()?;
     let runs = report::load_dir(&results)?;
+    let kinds = report::Kinds::load(&results)?;
     let base = match &args.baseline {
-        Some(b) => report::Baseline::of(&runs, &report::load_dir(b)?, args.tolerance),
+        Some(b) => report::Baseline::of(&runs, &report::load_dir(b)?, &kinds, args.tolerance),
         None => report::Baseline::default(),
     };
     std::fs::create_dir_all(&out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
-    let kinds = report::Kinds::load(&results)?;
     std::fs::write(
         out.join("report.md"),
         report::markdown(&runs, &base, &kinds),

@@ -131,10 +131,17 @@ pub struct Baseline {
 }
 
 impl Baseline {
-    pub fn of(new: &BTreeMap<String, Results>, old: &BTreeMap<String, Results>, tol: f64) -> Self {
+    /// `kinds`: the corpus cells of `new` (empty for other results), whose
+    /// shots are also paired pooled by session kind and run.
+    pub fn of(
+        new: &BTreeMap<String, Results>,
+        old: &BTreeMap<String, Results>,
+        kinds: &Kinds,
+        tol: f64,
+    ) -> Self {
         Self {
             deltas: deltas(new, old, tol),
-            paired: paired::paired(new, old, tol),
+            paired: paired::paired(new, old, &kinds.0, tol),
             tol,
         }
     }
@@ -418,7 +425,7 @@ fn tables(runs: &BTreeMap<String, Results>, base: &Baseline) -> Vec<Table> {
                             },
                             mark: (p.verdict == paired::Verdict::Regression).then_some("REGRESSION"),
                         },
-                        moved.join("; ").into(),
+                        if moved.is_empty() { "none".to_string().into() } else { moved.join("; ").into() },
                     ]
                 })
                 .collect(),

@@ -37,6 +37,8 @@ impl Verdict {
 /// One metric of one run against its baseline, paired shot by shot.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Paired {
+    /// A results file's name, or a corpus's session kind and run
+    /// (`corpus simulated/fg`) pooled over its cells.
     pub run: String,
     pub metric: String,
     /// Shots both scored at this stage.
@@ -49,9 +51,10 @@ pub struct Paired {
     pub hi: f64,
     pub tolerance: f64,
     pub verdict: Verdict,
-    /// The shots that moved most: (shot id, baseline, now), largest change
-    /// first, at most three.
-    pub moved: Vec<(u32, f64, f64)>,
+    /// The shots that moved most: (shot, baseline, now), largest change
+    /// first, at most three, none that did not move; a shot is its id, or
+    /// `CELL#id` pooled.
+    pub moved: Vec<(String, f64, f64)>,
 }
 
 /// Per-shot values of `r` by shot id, for landing `w` and stage `s`.
@@ -76,57 +79,102 @@ pub fn bootstrap(d: &[f64], seed: u64) -> (f64, f64, f64) {
     (mean, at(0.025), at(0.975))
 }
 
-/// Every landing-by-stage metric of every run both folders hold, on the
-/// same session, with at least two shots paired.
+/// Every landing-by-stage metric with at least two shots paired: for a
+/// corpus (`kinds`: results name -> session kind and run), each kind and
+/// run pooled over its cells first, the same shots of every session
+/// paired; then every run both folders hold on the same session.
 pub fn paired(
     new: &BTreeMap<String, Results>,
     old: &BTreeMap<String, Results>,
+    kinds: &BTreeMap<String, (String, String)>,
     tol: f64,
 ) -> Vec<Paired> {
+    let both: BTreeMap<&str, (&Results, &Results)> = new
+        .iter()
+        .filter_map(|(name, n)| {
+            let o = old.get(name).filter(|o| o.session == n.session)?;
+            Some((name.as_str(), (n, o)))
+        })
+        .collect();
     let mut out = Vec::new();
     let mut stream = SEED;
-    for (name, n) in new {
-        let Some(o) = old.get(name).filter(|o| o.session == n.session) else {
-            continue;
-        };
-        for (w, which) in [(0, "first"), (1, "second")] {
-            for s in 0..4 {
-                stream += 1;
+    let mut pooled: BTreeMap<String, Vec<Cell<'_>>> = BTreeMap::new();
+    for (name, &pair) in &both {
+        if let Some((kind, run)) = kinds.get(*name) {
+            pooled
+                .entry(format!("corpus {kind}/{run}"))
+                .or_default()
+                .push((name, pair));
+        }
+    }
+    for (label, cells) in &pooled {
+        out.extend(group(label, cells, true, tol, &mut stream));
+    }
+    for (name, &pair) in &both {
+        out.extend(group(name, &[(name, pair)], false, tol, &mut stream));
+    }
+    out
+}
+
+/// A results name and its (now, baseline).
+type Cell<'a> = (&'a str, (&'a Results, &'a Results));
+
+/// The metrics of one group of cells (now, baseline), each shot paired
+/// with itself; `stream` seeds each metric's bootstrap apart.
+fn group(
+    label: &str,
+    cells: &[Cell<'_>],
+    pooled: bool,
+    tol: f64,
+    stream: &mut u64,
+) -> Vec<Paired> {
+    let mut out = Vec::new();
+    for (w, which) in [(0, "first"), (1, "second")] {
+        for s in 0..4 {
+            *stream += 1;
+            let mut pairs: Vec<(String, f64, f64)> = Vec::new();
+            for (name, (n, o)) in cells {
                 let (a, b) = (per_shot(o, w, s), per_shot(n, w, s));
-                let pairs: Vec<(u32, f64, f64)> = a
-                    .iter()
-                    .filter_map(|(id, &x)| Some((*id, x, *b.get(id)?)))
-                    .collect();
-                if pairs.len() < 2 {
-                    continue;
-                }
-                let d: Vec<f64> = pairs.iter().map(|p| p.2 - p.1).collect();
-                let (mean, lo, hi) = bootstrap(&d, stream);
-                let baseline_mean = pairs.iter().map(|p| p.1).sum::<f64>() / pairs.len() as f64;
-                let tolerance = tol * baseline_mean + 0.005;
-                let verdict = if lo > tolerance {
-                    Verdict::Regression
-                } else if hi < -tolerance {
-                    Verdict::Improvement
-                } else {
-                    Verdict::NoChangeShown
-                };
-                let mut moved = pairs.clone();
-                moved.sort_by(|x, y| (y.2 - y.1).abs().total_cmp(&(x.2 - x.1).abs()));
-                moved.truncate(3);
-                out.push(Paired {
-                    run: name.clone(),
-                    metric: format!("landing_{which}_stage{}_m", s + 1),
-                    shots: pairs.len(),
-                    baseline_mean,
-                    mean,
-                    lo,
-                    hi,
-                    tolerance,
-                    verdict,
-                    moved,
-                });
+                pairs.extend(a.iter().filter_map(|(id, &x)| {
+                    let shot = if pooled {
+                        format!("{name}#{id}")
+                    } else {
+                        id.to_string()
+                    };
+                    Some((shot, x, *b.get(id)?))
+                }));
             }
+            if pairs.len() < 2 {
+                continue;
+            }
+            let d: Vec<f64> = pairs.iter().map(|p| p.2 - p.1).collect();
+            let (mean, lo, hi) = bootstrap(&d, *stream);
+            let baseline_mean = pairs.iter().map(|p| p.1).sum::<f64>() / pairs.len() as f64;
+            let tolerance = tol * baseline_mean + 0.005;
+            let verdict = if lo > tolerance {
+                Verdict::Regression
+            } else if hi < -tolerance {
+                Verdict::Improvement
+            } else {
+                Verdict::NoChangeShown
+            };
+            let shots = pairs.len();
+            let mut moved = pairs;
+            moved.retain(|p| p.2 != p.1);
+            moved.sort_by(|x, y| (y.2 - y.1).abs().total_cmp(&(x.2 - x.1).abs()));
+            moved.truncate(3);
+            out.push(Paired {
+                run: label.to_string(),
+                metric: format!("landing_{which}_stage{}_m", s + 1),
+                shots,
+                baseline_mean,
+                mean,
+                lo,
+                hi,
+                tolerance,
+                verdict,
+                moved,
+            });
         }
     }
     out
