@@ -121,13 +121,7 @@ type Cell<'a> = (&'a str, (&'a Results, &'a Results));
 
 /// The metrics of one group of cells (now, baseline), each shot paired
 /// with itself; `stream` seeds each metric's bootstrap apart.
-fn group(
-    label: &str,
-    cells: &[Cell<'_>],
-    pooled: bool,
-    tol: f64,
-    stream: &mut u64,
-) -> Vec<Paired> {
+fn group(label: &str, cells: &[Cell<'_>], pooled: bool, tol: f64, stream: &mut u64) -> Vec<Paired> {
     let mut out = Vec::new();
     for (w, which) in [(0, "first"), (1, "second")] {
         for s in 0..4 {
