@@ -36,18 +36,19 @@ pub use report::{
 use work::{dets_shifted, Input, Work, MIN_CORRESPONDENCES};
 
 use crate::replay::{collect_tracks, ReplayOptions};
-use crate::session::calibration::camera_index;
-use crate::session::{Payload, SessionReader, SessionWriter};
+use crate::session::recalibration::Recalibration;
+use crate::session::{Payload, SessionFile, SessionReader, SessionWriter};
 use crate::truth::SessionTruth;
 use ballrig_estimator::camera::{by_id, Camera};
 use ballrig_estimator::fg::batch::{self, BatchConfig};
 use ballrig_estimator::fg::system::Node;
 use ballrig_estimator::physics::{BallParams, Vec3};
-use ballrig_timing::time::{ns, SessionTime};
+use ballrig_timing::time::SessionTime;
 use nalgebra::UnitQuaternion;
 use resection::Priors;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 #[derive(Clone, Debug)]
 pub struct Options {
@@ -72,8 +73,11 @@ const CALIBRATION_BOUNCE: crate::ball::BounceKind = crate::ball::BounceKind::Gri
 
 /// Each flight's states and spins, smoothed in batch with the session's
 /// cameras.
-fn smoothed(session: &Path) -> anyhow::Result<Vec<bundle::Flight>> {
-    let opts = ReplayOptions::with_bounce(session, CALIBRATION_BOUNCE);
+fn smoothed(session: &Path, re: Option<Arc<Recalibration>>) -> anyhow::Result<Vec<bundle::Flight>> {
+    let opts = ReplayOptions {
+        recalibration: re,
+        ..ReplayOptions::with_bounce(session, CALIBRATION_BOUNCE)
+    };
     let (_, tracks, cams) = collect_tracks(&opts)?;
     let all = by_id(&cams);
     let mut out = Vec::new();
@@ -99,8 +103,11 @@ fn smoothed(session: &Path) -> anyhow::Result<Vec<bundle::Flight>> {
 }
 
 /// Each flight's states, smoothed in batch with the session's cameras.
-fn flights(session: &Path) -> anyhow::Result<Vec<Vec<Node>>> {
-    Ok(smoothed(session)?.into_iter().map(|f| f.nodes).collect())
+fn flights(session: &Path, re: Option<Arc<Recalibration>>) -> anyhow::Result<Vec<Vec<Node>>> {
+    Ok(smoothed(session, re)?
+        .into_iter()
+        .map(|f| f.nodes)
+        .collect())
 }
 
 /// Every detection of the session: (camera, t from epoch, pixel).
@@ -119,82 +126,14 @@ fn detections(session: &Path, epoch_ns: i64) -> anyhow::Result<Vec<(u8, f64, [f6
     Ok(out)
 }
 
-/// Writes `session` with `cams` as its calibration (stamps shifted by each
-/// camera's clock offset, positions moved by `frame`), the old calibration
-/// kept in the metadata.
-fn write_session(
-    session: &Path,
-    out: &Path,
-    cams: &[Camera],
-    offsets: &BTreeMap<u8, f64>,
-    frame: &(UnitQuaternion<f64>, Vec3),
-    note: &str,
-) -> anyhow::Result<PathBuf> {
-    use crate::session::calibration::transform_of;
-    let mut r = SessionReader::open(session)?;
-    // Metadata comes first: read the old calibration up front.
-    let old = crate::session::calibration::read_cameras(session)?;
-    let mut meta = r.metadata.clone();
-    let previous: BTreeMap<String, serde_json::Value> = old
-        .iter()
-        .map(|c| {
-            let q = c.rotation.quaternion();
-            (
-                format!("camera_{}", c.id),
-                serde_json::json!({"center": [c.center.x, c.center.y, c.center.z], "rotation_xyzw": [q.i, q.j, q.k, q.w]}),
-            )
-        })
-        .collect();
-    meta.insert(
-        "calibration_previous".into(),
-        serde_json::to_string(&previous)?,
-    );
-    meta.insert("calibrated".into(), note.into());
-    meta.insert("ground_z".into(), "0".into());
-    let mut w = SessionWriter::create(out, &meta)?;
-    let (q, o) = frame;
-    let moved = |p: [f64; 3]| {
-        let v = q * (Vec3::from(p) - o);
-        [v.x, v.y, v.z]
-    };
-    let turned = |p: [f64; 3]| {
-        let v = q * Vec3::from(p);
-        [v.x, v.y, v.z]
-    };
-    while let Some(mut rec) = r.next() {
-        match &mut rec.payload {
-            Payload::Tf(tf) => {
-                for t in &mut tf.transforms {
-                    let id = camera_index(&t.child_frame_id);
-                    if let Some(c) = id.and_then(|id| cams.iter().find(|c| c.id == id)) {
-                        *t = transform_of(c, t.header.stamp_ns);
-                    }
-                }
-            }
-            Payload::CameraInfo { camera, info } => {
-                if let Some(c) = cams.iter().find(|c| c.id == *camera) {
-                    // The intrinsics as refined (the focal length, with
-                    // `--focal`); everything else as recorded.
-                    let fresh =
-                        crate::session::calibration::camera_info_of(c, info.header.stamp_ns);
-                    info.k = fresh.k;
-                    info.p = fresh.p;
-                }
-            }
-            Payload::Detection { camera, det } => {
-                if let Some(off) = offsets.get(camera) {
-                    det.header.stamp_ns -= ns(*off);
-                }
-            }
-            Payload::TruthBall(b) => {
-                b.position = moved(b.position);
-                b.velocity = turned(b.velocity);
-                b.spin = turned(b.spin);
-            }
-            Payload::TruthBounce(b) => b.position = moved(b.position),
-            Payload::TruthSpin(s) => s.spin = turned(s.spin),
-            _ => {}
-        }
+/// Writes `session` as `re` reads it: its calibration, its clocks and its
+/// world recalibrated, the old calibration kept in the metadata.
+fn write_session(session: &Path, out: &Path, re: Recalibration) -> anyhow::Result<PathBuf> {
+    let mut r = SessionFile::open(session)?
+        .recalibrated(Some(Arc::new(re)))
+        .reader()?;
+    let mut w = SessionWriter::create(out, &r.metadata.clone())?;
+    while let Some(rec) = r.next() {
         w.write_record(&rec)?;
     }
     w.finish()
@@ -207,7 +146,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
     let epoch = SessionTruth::read(session)?.epoch_ns;
     let dets = detections(session, epoch)?;
     let recorded = crate::session::calibration::read_cameras(session)?;
-    let fl0 = flights(session)?;
+    let fl0 = flights(session, None)?;
     anyhow::ensure!(
         !fl0.is_empty(),
         "{}: no flight tracked with the recorded calibration: nothing to calibrate against",
@@ -222,7 +161,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         .unwrap_or(0);
     let inp = Input {
         session,
-        tmp: out.with_extension("round.mcap"),
+        recorded: recorded.clone(),
         dets,
         opts,
         reference,
@@ -322,8 +261,7 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         opts.time_offsets,
         opts.level && plane.is_some()
     );
-    write_session(session, out, &w.cams, &w.offsets, &w.frame, &note)?;
-    let _ = std::fs::remove_file(&inp.tmp);
+    write_session(session, out, w.recalibration(&inp, &note))?;
     // The changes are reported in the recorded world.
     let unlevel = |c: &Camera| Camera {
         rotation: w.frame.0.inverse() * c.rotation,

@@ -11,10 +11,10 @@ use super::plan;
 use super::report::{spread, BundleReport, ClockCovariance, GaugeReport, Phase};
 use super::resection::{median_residual, ransac, refine, Correspondence};
 use super::smoothed;
-use super::write_session;
 use super::Options;
 use super::CALIBRATION_BOUNCE;
 use crate::replay::ReplayOptions;
+use crate::session::recalibration::Recalibration;
 use ballrig_estimator::camera::{by_id, Camera};
 use ballrig_estimator::fg::batch::BatchConfig;
 use ballrig_estimator::fg::poses::PosePriors;
@@ -22,13 +22,14 @@ use ballrig_estimator::fg::system::{Model, Node};
 use ballrig_estimator::physics::{BallParams, Vec3};
 use nalgebra::UnitQuaternion;
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
+use std::sync::Arc;
 
 /// What one calibration works on, read once.
 pub(super) struct Input<'a> {
     pub(super) session: &'a Path,
-    /// Each round's re-tracked session.
-    pub(super) tmp: PathBuf,
+    /// The session's own calibration.
+    pub(super) recorded: Vec<Camera>,
     pub(super) dets: Vec<(u8, f64, [f64; 2])>,
     pub(super) opts: &'a Options,
     /// The clocks' reference: the camera the flights lean on most.
@@ -51,22 +52,18 @@ pub(super) struct Work {
 }
 
 impl Work {
-    /// This calibration's session, for tracking (`inp.tmp`).
-    pub(super) fn write_tmp(&self, inp: &Input) -> anyhow::Result<PathBuf> {
-        write_session(
-            inp.session,
-            &inp.tmp,
-            &self.cams,
-            &self.offsets,
-            &self.frame,
-            "round",
-        )
+    /// The session as this calibration reads it; `note` says what made it.
+    pub(super) fn recalibration(&self, inp: &Input, note: &str) -> Recalibration {
+        Recalibration::new(&inp.recorded, &self.cams, &self.offsets, &self.frame, note)
     }
 
-    /// The flights tracked again with this calibration.
+    /// The flights tracked again with this calibration, the session read
+    /// through it in memory.
     pub(super) fn retrack(&mut self, inp: &Input) -> anyhow::Result<()> {
-        self.write_tmp(inp)?;
-        self.fl = flights(&inp.tmp)?;
+        self.fl = flights(
+            inp.session,
+            Some(Arc::new(self.recalibration(inp, "round"))),
+        )?;
         Ok(())
     }
 
@@ -256,8 +253,10 @@ impl Work {
     /// anchor as in the rounds; undone where it made the typical camera
     /// worse.
     pub(super) fn bundle(&mut self, inp: &Input) -> anyhow::Result<BundleReport> {
-        self.write_tmp(inp)?;
-        let fl = smoothed(&inp.tmp)?;
+        let fl = smoothed(
+            inp.session,
+            Some(Arc::new(self.recalibration(inp, "round"))),
+        )?;
         let typical_before_px = self.typical(inp);
         let model = ReplayOptions::with_bounce(inp.session, CALIBRATION_BOUNCE)
             .fg

@@ -305,6 +305,7 @@ fn replay_options(args: &Args, session: PathBuf) -> ReplayOptions {
         exclude_cameras: args.exclude_camera.clone(),
         tcn_model: args.tracker.tcn_model.clone(),
         truth: args.truth,
+        recalibration: None,
     }
 }
 

@@ -47,6 +47,8 @@ pub struct ReplayOptions {
     pub tcn_model: Option<PathBuf>,
     /// The truth scored against.
     pub truth: crate::results::TruthChoice,
+    /// The session read as if recalibrated (calibrate's rounds), if set.
+    pub recalibration: Option<Arc<crate::session::recalibration::Recalibration>>,
 }
 
 impl ReplayOptions {
@@ -85,6 +87,7 @@ impl ReplayOptions {
             exclude_cameras: Vec::new(),
             tcn_model: None,
             truth: Default::default(),
+            recalibration: None,
         }
     }
 }

@@ -43,7 +43,7 @@ impl Prepared {
     /// once more, each flight the factor graph tracked smoothed in batch,
     /// its bounces taken as the truth).
     pub fn new(opts: &ReplayOptions, clock: &Arc<dyn Clock>) -> anyhow::Result<Self> {
-        let file = SessionFile::open(&opts.session)?;
+        let file = SessionFile::open(&opts.session)?.recalibrated(opts.recalibration.clone());
         let mut r = file.reader()?;
         let mut at_first = None;
         let truth = SessionTruth::collect(&mut r, |r| at_first = Some(r.cameras()));

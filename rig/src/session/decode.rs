@@ -54,19 +54,6 @@ impl SessionReader {
                     );
                     return None;
                 }
-                let calibrated = self
-                    .cameras
-                    .get(&camera)
-                    .is_some_and(|c| c.intrinsics.is_some() && c.pose.is_some());
-                if !calibrated {
-                    self.problems.add(
-                        ProblemKind::NoCalibration,
-                        Some(&topic),
-                        Some(t),
-                        format!("camera_{camera} has no calibration (camera_info and /tf_static) before this detection"),
-                    );
-                    return None;
-                }
                 Payload::Detection { camera, det }
             }
             Topic::CameraInfo(camera) => {
@@ -74,14 +61,6 @@ impl SessionReader {
                     Ok(d) => d,
                     Err(e) => return decode_err(&mut self.problems, e),
                 };
-                match intrinsics_from(&info) {
-                    Ok(k) => self.cameras.entry(camera).or_default().intrinsics = Some(k),
-                    Err(e) => {
-                        self.problems
-                            .add(ProblemKind::BadCalibration, Some(&topic), Some(t), e);
-                        return None;
-                    }
-                }
                 Payload::CameraInfo {
                     camera,
                     info: Box::new(info),
@@ -92,32 +71,6 @@ impl SessionReader {
                     Ok(d) => d,
                     Err(e) => return decode_err(&mut self.problems, e),
                 };
-                for tr in &tf.transforms {
-                    let Some(cam) = camera_index(&tr.child_frame_id) else {
-                        continue;
-                    };
-                    if tr.header.frame_id != "world" {
-                        self.problems.add(
-                            ProblemKind::BadCalibration,
-                            Some(&topic),
-                            Some(t),
-                            format!(
-                                "transform to {} is from `{}`, expected `world`",
-                                tr.child_frame_id, tr.header.frame_id
-                            ),
-                        );
-                        continue;
-                    }
-                    match pose_from(tr) {
-                        Ok(p) => self.cameras.entry(cam).or_default().pose = Some(p),
-                        Err(e) => self.problems.add(
-                            ProblemKind::BadCalibration,
-                            Some(&topic),
-                            Some(t),
-                            format!("{}: {e}", tr.child_frame_id),
-                        ),
-                    }
-                }
                 Payload::Tf(tf)
             }
             Topic::Pose => match PoseKeypoints::from_cdr(data) {
@@ -141,6 +94,15 @@ impl SessionReader {
                 Err(e) => return decode_err(&mut self.problems, e),
             },
         };
+        // Read as recalibrated (calibrate's rounds), before the cameras
+        // are taken from it.
+        let mut payload = payload;
+        if let Some(r) = &self.recalibration {
+            r.apply(&mut payload);
+        }
+        if !self.register(&payload, &topic, t) {
+            return None;
+        }
         let stamp = match &payload {
             Payload::Detection { det, .. } => Some(det.header.stamp_ns),
             Payload::Pose(p) => Some(p.header.stamp_ns),
@@ -164,5 +126,66 @@ impl SessionReader {
             publish_time: h.publish_time,
             payload,
         })
+    }
+
+    /// The cameras as the records give them (each transform and camera_info
+    /// taken, a bad one counted), and a detection kept only from a camera
+    /// calibrated by then: whether the record is delivered.
+    fn register(&mut self, payload: &Payload, topic: &str, t: u64) -> bool {
+        match payload {
+            Payload::Detection { camera, .. } => {
+                let calibrated = self
+                    .cameras
+                    .get(camera)
+                    .is_some_and(|c| c.intrinsics.is_some() && c.pose.is_some());
+                if !calibrated {
+                    self.problems.add(
+                        ProblemKind::NoCalibration,
+                        Some(topic),
+                        Some(t),
+                        format!("camera_{camera} has no calibration (camera_info and /tf_static) before this detection"),
+                    );
+                    return false;
+                }
+            }
+            Payload::CameraInfo { camera, info } => match intrinsics_from(info) {
+                Ok(k) => self.cameras.entry(*camera).or_default().intrinsics = Some(k),
+                Err(e) => {
+                    self.problems
+                        .add(ProblemKind::BadCalibration, Some(topic), Some(t), e);
+                    return false;
+                }
+            },
+            Payload::Tf(tf) => {
+                for tr in &tf.transforms {
+                    let Some(cam) = camera_index(&tr.child_frame_id) else {
+                        continue;
+                    };
+                    if tr.header.frame_id != "world" {
+                        self.problems.add(
+                            ProblemKind::BadCalibration,
+                            Some(topic),
+                            Some(t),
+                            format!(
+                                "transform to {} is from `{}`, expected `world`",
+                                tr.child_frame_id, tr.header.frame_id
+                            ),
+                        );
+                        continue;
+                    }
+                    match pose_from(tr) {
+                        Ok(p) => self.cameras.entry(cam).or_default().pose = Some(p),
+                        Err(e) => self.problems.add(
+                            ProblemKind::BadCalibration,
+                            Some(topic),
+                            Some(t),
+                            format!("{}: {e}", tr.child_frame_id),
+                        ),
+                    }
+                }
+            }
+            _ => {}
+        }
+        true
     }
 }

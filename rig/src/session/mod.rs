@@ -10,6 +10,7 @@ pub mod msgs;
 pub mod problems;
 pub mod qos;
 pub mod reader;
+pub mod recalibration;
 mod scan;
 pub mod topic;
 pub mod viz;

@@ -10,6 +10,7 @@ pub use super::guard::{record_fits, record_limit};
 use super::msgdef;
 use super::msgs::*;
 use super::problems::{ProblemKind, Problems};
+use super::recalibration::Recalibration;
 use super::scan::LinearScan;
 pub use super::topic::Topic;
 use super::writer::SESSION_METADATA;
@@ -118,6 +119,8 @@ impl std::fmt::Display for ReadPath {
 pub struct SessionFile {
     path: PathBuf,
     file: Arc<File>,
+    /// Read as if recalibrated (`calibrate`'s rounds), if set.
+    recalibration: Option<Arc<Recalibration>>,
 }
 
 impl SessionFile {
@@ -129,7 +132,15 @@ impl SessionFile {
         Ok(Self {
             path: path.to_path_buf(),
             file: Arc::new(file),
+            recalibration: None,
         })
+    }
+
+    /// Every reader of this file reads it through `r`: its metadata, its
+    /// cameras and every record as the file `r` would write reads.
+    pub fn recalibrated(mut self, r: Option<Arc<Recalibration>>) -> Self {
+        self.recalibration = r;
+        self
     }
 
     pub fn path(&self) -> &Path {
@@ -138,7 +149,12 @@ impl SessionFile {
 
     /// A reader from the start of the file.
     pub fn reader(&self) -> Result<SessionReader, OpenError> {
-        SessionReader::from_file(&self.path, &self.file)
+        let mut r = SessionReader::from_file(&self.path, &self.file)?;
+        if let Some(re) = &self.recalibration {
+            re.apply_metadata(&mut r.metadata);
+            r.recalibration = Some(re.clone());
+        }
+        Ok(r)
     }
 }
 
@@ -200,6 +216,8 @@ pub struct SessionReader {
     pub(super) stated_messages: Option<u64>,
     /// Log time of the last message delivered.
     pub(super) last_log_time: Option<u64>,
+    /// Applied to every record as decoded, before its cameras are taken.
+    pub(super) recalibration: Option<Arc<Recalibration>>,
 }
 
 /// The largest gap in log time between consecutive messages that is not a
@@ -267,6 +285,7 @@ impl SessionReader {
             raw_messages: 0,
             stated_messages: None,
             last_log_time: None,
+            recalibration: None,
         };
         // A summary whose records do not hold together is not trusted: the
         // file is then read record by record.
