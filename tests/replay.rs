@@ -156,7 +156,7 @@ fn the_udp_transport_delivers_every_datagram_to_the_service() {
     let (r, _) = run_realtime(&o, &ro, Transport::Udp, |_| {}, |_| {}).unwrap();
     let fast = run_fast(&o, |_| {}).unwrap();
     let s = r.serve.expect("serve counters");
-    assert_eq!(s.valid, s.datagrams);
+    assert_eq!(s.valid, s.datagrams, "{s:?}");
     assert_eq!(
         r.detections.received, fast.detections.received,
         "no datagram lost on loopback"

@@ -5,10 +5,10 @@
 use crate::datagram::{
     encode_no_track, encode_prediction, Datagram, DatagramError, Hello, Payload,
 };
-use crate::drive::{Delivery, Driver, Event, Kind};
+use crate::drive::timing::Timing;
+use crate::drive::{Consumer, Delivery, Driver, Event, Kind};
 pub use crate::results::ServeCounters;
 use ballrig_timing::clock::Clock;
-use ballrig_timing::histogram::Latency;
 use ballrig_timing::time::{MonoTime, SessionTime, NS_PER_S};
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -43,10 +43,8 @@ pub struct Service {
     /// sender already uses session time).
     epoch_ns: Option<i64>,
     pub counters: ServeCounters,
-    pub compute: Latency,
-    pub end_to_end: Latency,
-    pub budget: ballrig_timing::time::Budget,
-    pub deadline_misses: u64,
+    /// Compute, end-to-end and deadline misses, from its event stream.
+    pub timing: Timing,
     /// Shed detections older than this when read (ns since they entered
     /// the network); `None` processes everything (the rig's replays do, to
     /// measure).
@@ -75,10 +73,7 @@ impl Service {
             greeted: Vec::with_capacity(16),
             epoch_ns,
             counters: ServeCounters::default(),
-            compute: Latency::new(),
-            end_to_end: Latency::new(),
-            budget: ballrig_timing::time::Budget::DEFAULT,
-            deadline_misses: 0,
+            timing: Timing::default(),
             shed_after_ns: None,
         }
     }
@@ -187,25 +182,16 @@ impl Service {
         };
         let Self {
             driver,
-            clock,
             predictions,
             counters,
-            compute,
-            end_to_end,
-            budget,
-            deadline_misses,
+            timing,
             ..
         } = self;
-        driver.handle(&delivery, &mut |e| {
+        // The datagram's wire time is its send, on the service's clock.
+        let sent_at = (d.wire_ns > 0).then_some(MonoTime(d.wire_ns));
+        driver.handle_sent(&delivery, sent_at, &mut |e| {
+            timing.on_event(&e);
             if let Some(p) = e.fed() {
-                compute.record(p.compute_ns);
-                if d.wire_ns > 0 {
-                    let e2e = clock.now() - MonoTime(d.wire_ns);
-                    end_to_end.record(e2e);
-                    if budget.missed(e2e) {
-                        *deadline_misses += 1;
-                    }
-                }
                 let sent = match (&*predictions, p.estimate, from) {
                     (Predictions::To(sock, to), Some(est), _) => {
                         Some(sock.send_to(&encode_prediction(d.seq, &est), to))
@@ -322,8 +308,11 @@ mod tests {
         s.handle(&detection(1, 9_940_000_000), None, &mut count);
         s.handle(&detection(2, 9_960_000_000), None, &mut count);
         assert_eq!((s.counters.valid, s.counters.shed_stale, fed), (2, 1, 1));
-        let e2e = s.end_to_end.percentiles().expect("one recorded");
+        let e2e = s.timing.end_to_end.percentiles().expect("one recorded");
         assert!((e2e.max - 40_000.0).abs() < 40.0, "{e2e:?} us");
-        assert_eq!(s.deadline_misses, 1, "40 ms is beyond the 5 ms budget");
+        assert_eq!(
+            s.timing.deadline_misses, 1,
+            "40 ms is beyond the 5 ms budget"
+        );
     }
 }

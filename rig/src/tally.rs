@@ -1,7 +1,7 @@
 //! Counts a run from its event stream: what became of the detections, per
 //! camera; the tracker's resets; what the TCN did; the pose frames.
 
-use crate::drive::{Event, Fate};
+use crate::drive::{Consumer, Event, Fate};
 use crate::results::DetectionCounts;
 use ballrig_estimator::tracker::{Outcome, Refusal, ResidualHistogram};
 
@@ -40,8 +40,8 @@ impl Default for Tally {
     }
 }
 
-impl Tally {
-    pub fn on_event(&mut self, e: &Event) {
+impl Consumer for Tally {
+    fn on_event(&mut self, e: &Event) {
         match e {
             Event::Detection(p) => {
                 self.counts.received += 1;

@@ -1,6 +1,6 @@
 //! `ballrig replay`: drive a tracker with a recorded session.
 
-use crate::drive::SpinPriorMode;
+use crate::drive::{Consumer, SpinPriorMode};
 use crate::replay::network::NetworkOptions;
 use crate::replay::realtime::RealtimeOptions;
 use crate::replay::{
@@ -314,10 +314,9 @@ fn replay_options(args: &Args, session: PathBuf) -> ReplayOptions {
 /// second with how far the run got).
 struct Outputs {
     trace: Option<Vec<serde_json::Value>>,
+    /// After a failed write (a full disk) it writes no more: the run goes
+    /// on, the results say so.
     estimates: Option<crate::replay::estimates::EstimatesWriter>,
-    /// The first write the estimates MCAP failed (a full disk): the run
-    /// goes on, the results say so.
-    write_error: Option<anyhow::Error>,
     reserved: Option<crate::results::ReservedResults>,
     session: String,
     opts: (EstimatorKind, SpinPriorMode, Mode),
@@ -372,7 +371,6 @@ impl Outputs {
         Ok(Self {
             trace: args.trace.as_ref().map(|_| Vec::new()),
             estimates,
-            write_error: None,
             reserved,
             session,
             opts: kinds,
@@ -415,10 +413,8 @@ impl Outputs {
                 t.push(l);
             }
         }
-        if let (Some(w), None) = (self.estimates.as_mut(), &self.write_error) {
-            if let Err(err) = w.on_event(e) {
-                self.write_error = Some(err);
-            }
+        if let Some(w) = self.estimates.as_mut() {
+            w.on_event(e);
         }
     }
 
@@ -436,19 +432,18 @@ impl Outputs {
         if let (Some(p), Some(t)) = (&args.trace, &self.trace) {
             crate::replay::export::write_trace(p, t)?;
         }
-        if let (Some(w), None) = (self.estimates.take(), &self.write_error) {
-            if let Err(e) = w.finish(results.complete) {
-                self.write_error = Some(e);
-            }
-        }
-        if let Some(e) = &self.write_error {
+        let write_error = self
+            .estimates
+            .take()
+            .and_then(|w| w.finish(results.complete).err());
+        if let Some(e) = &write_error {
             results.complete = false;
             results.incomplete = Some(format!("estimates MCAP: {e:#}"));
         }
         if let Some(r) = self.reserved.take() {
             r.finish(&results)?;
         }
-        if let Some(e) = self.write_error {
+        if let Some(e) = write_error {
             if crate::cli::json::is_stdout(args.json.as_deref()) {
                 crate::cli::json::write(std::path::Path::new("-"), &results)?;
             }

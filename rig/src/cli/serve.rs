@@ -1,7 +1,7 @@
 //! `ballrig serve`: the tracker as the field service.
 
 use crate::drive::make_tracker;
-use crate::drive::{Driver, SpinPriorMode, SpinPriors};
+use crate::drive::{Consumer, Driver, SpinPriorMode, SpinPriors};
 use crate::serve::{run, Predictions, Service};
 use crate::session::calibration::read_cameras;
 use crate::tally::Tally;
@@ -151,7 +151,7 @@ pub fn run_cli(args: Args) -> anyhow::Result<crate::cli::Exit> {
             "ros2": { "domain": domain, "prediction_topic": args.prediction_topic, "node": counts },
             "counters": service.counters,
             "detections": tally.counts,
-            "latency_us": { "compute": pct(&service.compute) },
+            "latency_us": { "compute": pct(&service.timing.compute) },
             "max_rss_kb": max_rss_kb(),
         });
         if let Some(p) = &args.json {
@@ -188,8 +188,8 @@ pub fn run_cli(args: Args) -> anyhow::Result<crate::cli::Exit> {
         "recv_buffer_bytes": crate::udp::recv_buffer(&socket),
         "counters": service.counters,
         "detections": tally.counts,
-        "latency_us": { "compute": pct(&service.compute), "end_to_end": pct(&service.end_to_end) },
-        "deadline_misses": service.deadline_misses,
+        "latency_us": { "compute": pct(&service.timing.compute), "end_to_end": pct(&service.timing.end_to_end) },
+        "deadline_misses": service.timing.deadline_misses,
         "max_rss_kb": max_rss_kb(),
     });
     if let Some(p) = &args.json {

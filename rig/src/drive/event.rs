@@ -17,6 +17,18 @@ pub enum Fate {
     Fed(Outcome),
 }
 
+/// When the statement about a detection came, against when the detection
+/// was sent (what its deadline counts from).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Answer {
+    /// The send time is not known (a fast replay): compute time only.
+    Untimed,
+    /// This many ns after the detection was sent.
+    After(i64),
+    /// Never: a tracker under test that did not answer it.
+    Never,
+}
+
 /// One detection, processed.
 #[derive(Clone, Copy, Debug)]
 pub struct Processed {
@@ -26,6 +38,8 @@ pub struct Processed {
     pub estimate: Option<Estimate>,
     /// The driver's time on it, ns (by the driver's clock).
     pub compute_ns: i64,
+    /// When the statement came after the detection's send.
+    pub answer: Answer,
 }
 
 impl Processed {
@@ -102,4 +116,10 @@ impl Event {
             _ => None,
         }
     }
+}
+
+/// A reader of the event stream: scoring, the counts, timing, the
+/// estimates MCAP each see every event, in order.
+pub trait Consumer {
+    fn on_event(&mut self, e: &Event);
 }

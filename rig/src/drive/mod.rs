@@ -9,9 +9,10 @@ pub mod dedup;
 pub mod delivery;
 pub mod event;
 pub mod spin;
+pub mod timing;
 
 pub use delivery::{Delivery, Kind};
-pub use event::{Event, Fate, Processed};
+pub use event::{Answer, Consumer, Event, Fate, Processed};
 pub use spin::{SpinPriorMode, SpinPriors};
 
 /// Which tracker.
@@ -45,6 +46,7 @@ use ballrig_estimator::camera::Camera;
 use ballrig_estimator::tcn::{PoseHistory, SpinTcn};
 use ballrig_estimator::tracker::{Detection, Tracker};
 use ballrig_timing::clock::Clock;
+use ballrig_timing::time::MonoTime;
 use dedup::Dedup;
 use std::sync::Arc;
 
@@ -113,6 +115,18 @@ impl<T: Tracker + ?Sized> Driver<T> {
 
     /// Handles one delivery; `emit` sees what it did, in order.
     pub fn handle(&mut self, d: &Delivery, emit: &mut impl FnMut(Event)) {
+        self.handle_sent(d, None, emit)
+    }
+
+    /// [`Self::handle`] of a delivery sent at `sent_at` (by the driver's
+    /// clock): each statement says how long after its send it came.
+    pub fn handle_sent(
+        &mut self,
+        d: &Delivery,
+        sent_at: Option<MonoTime>,
+        emit: &mut impl FnMut(Event),
+    ) {
+        let answer = |now: MonoTime| sent_at.map_or(Answer::Untimed, |s| Answer::After(now - s));
         match d.kind {
             Kind::Shot { id, contact } => {
                 let (prior, from_label) = self.priors.at_start(id);
@@ -148,11 +162,13 @@ impl<T: Tracker + ?Sized> Driver<T> {
                     None
                 };
                 if let Some(fate) = fate {
+                    let now = self.clock.now();
                     emit(Event::Detection(Processed {
                         delivery: *d,
                         fate,
                         estimate: None,
-                        compute_ns: self.clock.now() - t0,
+                        compute_ns: now - t0,
+                        answer: answer(now),
                     }));
                     return;
                 }
@@ -166,11 +182,13 @@ impl<T: Tracker + ?Sized> Driver<T> {
                 let outcome = self.tracker.feed(&det);
                 let reset = self.tracker.take_reset_reason();
                 let estimate = self.tracker.estimate();
+                let now = self.clock.now();
                 emit(Event::Detection(Processed {
                     delivery: *d,
                     fate: Fate::Fed(outcome),
                     estimate,
-                    compute_ns: self.clock.now() - t0,
+                    compute_ns: now - t0,
+                    answer: answer(now),
                 }));
                 if let Some(reason) = reset {
                     emit(Event::TrackReset { t: det.t, reason });

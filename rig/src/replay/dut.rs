@@ -11,10 +11,9 @@
 use super::realtime::{send_udp, Measured, RealtimeOptions, Setup};
 use super::{results, Consumers, Prepared, ReplayOptions};
 use crate::datagram::{DatagramError, Hello, Prediction, HELLO_MAGIC};
-use crate::drive::{Delivery, Event, Fate, Kind, Processed};
+use crate::drive::{Answer, Consumer, Delivery, Event, Fate, Kind, Processed};
 use crate::results::{DutBlock, Mode, Results};
 use ballrig_estimator::tracker::{Estimate, Outcome};
-use ballrig_timing::histogram::Latency;
 use ballrig_timing::time::{secs, MonoTime};
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::net::{SocketAddr, UdpSocket};
@@ -404,28 +403,27 @@ pub fn run(
         stderr_dropped_bytes: stderr_dropped,
         ..Default::default()
     };
-    let scored = score(p, &sent.sent, &heard, rt.budget, rt.rate, &mut block);
-    let mut run = Consumers::new(p);
+    let events = score(p, &sent.sent, &heard, rt.budget, rt.rate, &mut block);
+    let mut run = Consumers::new(p, rt.budget);
     // Its answer counts from each detection's deadline, as it is scored.
     run.scorer.in_force =
         crate::scoring::InForce::AfterSend((rt.budget.ns() as f64 * rt.rate) as i64);
-    for e in &scored.events {
+    for e in &events {
         run.on_event(e);
     }
     let mut r = results(opts, &run, Mode::Realtime, &sent.schedule, p);
     r.detections.received = block.detections_sent;
     r.detections.used = block.detections_sent - block.never_answered;
-    r.latency_us.end_to_end = scored.end_to_end.percentiles().map(Into::into);
+    // Its compute is its own: only the answers' times are the rig's.
+    let end_to_end = &run.timing.end_to_end;
+    r.latency_us.end_to_end = end_to_end.percentiles().map(Into::into);
     r.latency_us.pacing_error = sent.pacing.percentiles().map(Into::into);
-    for (name, h) in [
-        ("end_to_end", &scored.end_to_end),
-        ("pacing_error", &sent.pacing),
-    ] {
+    for (name, h) in [("end_to_end", end_to_end), ("pacing_error", &sent.pacing)] {
         if let Some(c) = crate::results::cdf(h) {
             r.latency_cdf_us.insert(name.into(), c);
         }
     }
-    r.deadline_misses = scored.deadline_misses;
+    r.deadline_misses = run.timing.deadline_misses;
     r.steal_ms = steal0
         .zip(ballrig_timing::pinning::steal_ms())
         .map(|(a, b)| b - a);
@@ -439,9 +437,7 @@ pub fn run(
     // Its model is its own.
     r.ball = None;
     let m = Measured {
-        end_to_end: scored.end_to_end,
         pacing: sent.pacing,
-        deadline_misses: scored.deadline_misses,
         cores_given: (sent.core, None),
         interrupted: rt.stop.load(Ordering::Relaxed),
         fifo: sent.fifo,
@@ -532,15 +528,9 @@ fn exchange_udp(
     })
 }
 
-struct Scored {
-    /// A detection event per detection sent, with the estimate in force.
-    events: Vec<Event>,
-    end_to_end: Latency,
-    deadline_misses: u64,
-}
-
 /// Counts what the tracker sent and finds, for each detection, the
-/// prediction in force at its deadline.
+/// prediction in force at its deadline: a detection event per detection
+/// sent, with that estimate and when it was answered, then the end.
 fn score(
     p: &Prepared,
     sent: &[(Delivery, MonoTime)],
@@ -548,7 +538,7 @@ fn score(
     budget: ballrig_timing::time::Budget,
     rate: f64,
     block: &mut DutBlock,
-) -> Scored {
+) -> Vec<Event> {
     // When a detection's datagram left the rig: its wire time plus the
     // injected delay, which the sender applies before sending.
     let left_rig =
@@ -606,22 +596,16 @@ fn score(
         }
     }
     block.malformed = malformed;
-    let mut end_to_end = Latency::new();
-    let mut deadline_misses = 0;
     let mut events = Vec::with_capacity(first.len() + 1);
     for (i, (d, at)) in first.iter().enumerate() {
-        match answered[i] {
-            Some(a) => {
-                end_to_end.record(a - *at);
-                if budget.missed(a - *at) {
-                    deadline_misses += 1;
-                }
-            }
+        // Timed from its send, like every statement (`drive::timing`).
+        let answer = match answered[i] {
+            Some(a) => Answer::After(a - *at),
             None => {
                 block.never_answered += 1;
-                deadline_misses += 1;
+                Answer::Never
             }
-        }
+        };
         let deadline = budget.deadline(*at);
         // Both arrival and the detection named grow along `in_force`: the
         // predictions that qualify are the shorter of two prefixes.
@@ -636,15 +620,12 @@ fn score(
             fate: Fate::Fed(Outcome::Used),
             estimate,
             compute_ns: 0,
+            answer,
         }));
     }
     events.push(Event::Finished {
         camera_residuals: Vec::new(),
         court: None,
     });
-    Scored {
-        events,
-        end_to_end,
-        deadline_misses,
-    }
+    events
 }

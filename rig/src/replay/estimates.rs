@@ -6,6 +6,7 @@
 //! path and the landing points.
 
 use super::Event;
+use crate::drive::Consumer;
 use crate::session::calibration::{camera_info_of, frame_name, transform_of};
 use crate::session::msgs::{BallStateMsg, Header, TfMessage};
 use crate::session::viz::{
@@ -27,6 +28,8 @@ pub struct EstimatesWriter {
     last_marker_ns: Option<i64>,
     last_shot: Option<u32>,
     pub written: u64,
+    /// The first write that failed: nothing is written after it.
+    failed: Option<anyhow::Error>,
 }
 
 impl EstimatesWriter {
@@ -57,10 +60,16 @@ impl EstimatesWriter {
             last_marker_ns: None,
             last_shot: None,
             written: 0,
+            failed: None,
         })
     }
 
-    pub fn on_event(&mut self, e: &Event) -> anyhow::Result<()> {
+    /// Whether a write has failed (the file then reads up to it).
+    pub fn failed(&self) -> bool {
+        self.failed.is_some()
+    }
+
+    fn write_event(&mut self, e: &Event) -> anyhow::Result<()> {
         let Some(e) = e.fed() else {
             return Ok(());
         };
@@ -197,12 +206,27 @@ impl EstimatesWriter {
     }
 
     /// Closes the file; `complete` is false after an interruption.
+    /// Closes the file; after a failed write, that write's error (the
+    /// file left as it was, readable up to it).
     pub fn finish(mut self, complete: bool) -> anyhow::Result<()> {
+        if let Some(e) = self.failed {
+            return Err(e);
+        }
         let mut meta = BTreeMap::new();
         meta.insert("complete".to_string(), complete.to_string());
         meta.insert("messages".to_string(), self.written.to_string());
         self.w.write_metadata("ballrig.replay", meta)?;
         self.w.finish()?;
         Ok(())
+    }
+}
+
+impl Consumer for EstimatesWriter {
+    fn on_event(&mut self, e: &Event) {
+        if self.failed.is_none() {
+            if let Err(err) = self.write_event(e) {
+                self.failed = Some(err);
+            }
+        }
     }
 }

@@ -16,8 +16,9 @@ pub mod schedule;
 pub use crate::drive::Event;
 pub use prepared::{load_tcn, Prepared};
 
+use crate::drive::timing::Timing;
 pub use crate::drive::EstimatorKind;
-use crate::drive::{Delivery, Driver, SpinPriorMode};
+use crate::drive::{Consumer, Delivery, Driver, SpinPriorMode};
 use crate::results::{LandingBlock, LatencyBlock, Mode, Results, TruthKind};
 use crate::scoring::{landing_rmse, Scorer};
 use crate::tally::Tally;
@@ -26,7 +27,7 @@ use ballrig_estimator::fg::FgConfig;
 use ballrig_estimator::tracker::Tracker;
 use ballrig_timing::clock::{Clock, Monotonic};
 use ballrig_timing::histogram::Latency;
-use ballrig_timing::time::{secs, SessionTime};
+use ballrig_timing::time::{secs, Budget, SessionTime};
 use network::NetworkOptions;
 use schedule::Schedule;
 use std::path::{Path, PathBuf};
@@ -156,22 +157,28 @@ pub fn truth_for(opts: &ReplayOptions) -> anyhow::Result<(crate::truth::SessionT
     Ok((p.truth, p.truth_kind))
 }
 
-/// Consumers every run has: scoring and counts.
+/// Consumers every run has: scoring, counts and timing.
 pub(crate) struct Consumers {
     scorer: Scorer,
     tally: Tally,
+    timing: Timing,
 }
 
 impl Consumers {
-    pub(crate) fn new(p: &Prepared) -> Self {
+    pub(crate) fn new(p: &Prepared, budget: Budget) -> Self {
         Self {
             scorer: Scorer::new(p.truth.clone()),
             tally: Tally::default(),
+            timing: Timing::new(budget),
         }
     }
-    pub(crate) fn on_event(&mut self, e: &Event) {
+}
+
+impl Consumer for Consumers {
+    fn on_event(&mut self, e: &Event) {
         self.tally.on_event(e);
         self.scorer.on_event(e);
+        self.timing.on_event(e);
     }
 }
 
@@ -184,8 +191,8 @@ pub(crate) fn fast_pass<T: Tracker + Send + ?Sized>(
     mut on_event: impl FnMut(&Event),
 ) -> anyhow::Result<(Results, Driver<T>)> {
     let schedule = Schedule::new(p.file.reader()?, p.truth.epoch_ns, opts.network);
-    let mut run = Consumers::new(p);
-    let mut compute = Latency::new();
+    // A fast replay has no deadlines: its statements are untimed.
+    let mut run = Consumers::new(p, Budget::DEFAULT);
     let mut work = Latency::new();
     let started = clock.now();
     let mut last_arrival = SessionTime(0);
@@ -195,31 +202,29 @@ pub(crate) fn fast_pass<T: Tracker + Send + ?Sized>(
     };
     let schedule = pipelined(schedule, |d| {
         let t0 = clock.now();
-        let mut fed = None;
+        let mut fed = false;
         driver.handle(d, &mut |e| {
-            if let Some(p) = e.fed() {
-                fed = Some(p.compute_ns);
-            }
+            fed |= e.fed().is_some();
             emit(e)
         });
         // Deferred work runs after the statement, outside its compute time.
         driver.idle();
         last_arrival = d.arrival;
-        if let Some(c) = fed {
-            compute.record(c);
+        if fed {
             work.record(clock.now() - t0);
         }
     });
     driver.finish(&mut emit);
     let wall = secs(clock.now() - started);
     let mut r = results(opts, &run, Mode::Fast, &schedule, p);
+    let compute = &run.timing.compute;
     r.latency_us = LatencyBlock {
         compute: compute.percentiles().map(Into::into),
         end_to_end: None,
         pacing_error: None,
     };
     r.work_us = work.percentiles().map(Into::into);
-    if let Some(c) = crate::results::cdf(&compute) {
+    if let Some(c) = crate::results::cdf(compute) {
         r.latency_cdf_us.insert("compute".into(), c);
     }
     r.wall_s = wall;
@@ -305,7 +310,7 @@ pub fn run_realtime_prepared(
     let max_delay = n.latency_ns + n.reorder_delay_ns + 8 * n.jitter_ns + 1_000_000;
     let started = rt.clock.now();
     let steal0 = ballrig_timing::pinning::steal_ms();
-    let mut run = Consumers::new(p);
+    let mut run = Consumers::new(p, rt.budget);
     let mut consume = |e: &Event| {
         run.on_event(e);
         on_event(e);
@@ -334,18 +339,19 @@ pub fn run_realtime_prepared(
     r.steal_ms = steal0
         .zip(ballrig_timing::pinning::steal_ms())
         .map(|(a, b)| b - a);
+    let t = &run.timing;
     r.latency_us = LatencyBlock {
-        compute: m.compute.percentiles().map(Into::into),
-        end_to_end: m.end_to_end.percentiles().map(Into::into),
+        compute: t.compute.percentiles().map(Into::into),
+        end_to_end: t.end_to_end.percentiles().map(Into::into),
         pacing_error: m.pacing.percentiles().map(Into::into),
     };
     r.work_us = m.work.percentiles().map(Into::into);
-    r.deadline_misses = m.deadline_misses;
+    r.deadline_misses = t.deadline_misses;
     r.queue_depth_max = Some(m.queue_depth_max);
     r.out_of_order = Some(m.out_of_order);
     for (name, h) in [
-        ("compute", &m.compute),
-        ("end_to_end", &m.end_to_end),
+        ("compute", &t.compute),
+        ("end_to_end", &t.end_to_end),
         ("pacing_error", &m.pacing),
     ] {
         if let Some(c) = crate::results::cdf(h) {

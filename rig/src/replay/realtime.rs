@@ -60,13 +60,10 @@ impl RealtimeOptions {
 /// What the real-time run measured.
 #[derive(Default)]
 pub struct Measured {
-    pub compute: Latency,
     /// The statement's compute plus the deferred step after it.
     pub work: Latency,
-    pub end_to_end: Latency,
     pub pacing: Latency,
     pub queue_depth_max: usize,
-    pub deadline_misses: u64,
     /// Deliveries processed after one that should have come later.
     pub out_of_order: u64,
     pub cores_given: (Option<usize>, Option<usize>),
@@ -390,26 +387,17 @@ fn track_inproc(
         let depth = heap.len() + from_replayer.len();
         m.queue_depth_max = m.queue_depth_max.max(depth);
         let t0 = clock.now();
-        let mut fed = None;
-        driver.handle(&s.d, &mut |ev| {
-            if let Some(p) = ev.fed() {
-                fed = Some(p.compute_ns);
-            }
+        let mut fed = false;
+        // Each statement says how long after its send it came: the timing
+        // is the event stream's (`drive::timing`), read on the main thread.
+        driver.handle_sent(&s.d, Some(s.sent_at), &mut |ev| {
+            fed |= ev.fed().is_some();
             push(&mut to_main, ev);
         });
-        let t1 = clock.now();
-        if let Some(c) = fed {
-            m.compute.record(c);
-            let e2e = t1 - s.sent_at;
-            m.end_to_end.record(e2e);
-            if rt.budget.missed(e2e) {
-                m.deadline_misses += 1;
-            }
-        }
         // Deferred work, once the prediction is out: a detection that
         // arrives meanwhile waits, and its end-to-end time shows it.
         driver.idle();
-        if fed.is_some() {
+        if fed {
             m.work.record(clock.now() - t0);
         }
     }
@@ -648,7 +636,7 @@ pub fn run_udp(
                 crate::serve::Predictions::None,
                 Some(0),
             );
-            service.budget = rt.budget;
+            service.timing.budget = rt.budget;
             let res = if rt.external.is_some() {
                 // The tracker runs elsewhere: nothing to receive here.
                 while !done_sending.load(Ordering::Acquire) && !rt.stop.load(Ordering::Relaxed) {
@@ -671,10 +659,7 @@ pub fn run_udp(
         let r = replayer.join().expect("replayer thread")?;
         let (service, given_b) = tracker.join().expect("tracker thread")?;
         let m = Measured {
-            compute: service.compute,
-            end_to_end: service.end_to_end,
             pacing: r.pacing,
-            deadline_misses: service.deadline_misses,
             cores_given: (r.core, given_b),
             interrupted: rt.stop.load(Ordering::Relaxed),
             fifo: r.fifo,

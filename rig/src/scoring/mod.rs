@@ -12,7 +12,7 @@
 
 pub mod timeliness;
 
-use crate::drive::{Delivery, Event, Kind};
+use crate::drive::{Consumer, Delivery, Event, Kind};
 use crate::truth::SessionTruth;
 use ballrig_estimator::physics::{Vec3, HZ};
 use ballrig_estimator::tracker::Estimate;
@@ -249,18 +249,8 @@ pub struct Scorer {
     pub in_force: InForce,
 }
 
-impl Scorer {
-    pub fn new(truth: SessionTruth) -> Self {
-        Self {
-            truth,
-            open: BTreeMap::new(),
-            scores: Vec::new(),
-            spin_errors_hz: Vec::new(),
-            in_force: InForce::OnArrival,
-        }
-    }
-
-    pub fn on_event(&mut self, e: &Event) {
+impl Consumer for Scorer {
+    fn on_event(&mut self, e: &Event) {
         match e {
             Event::ShotStarted {
                 shot,
@@ -280,6 +270,18 @@ impl Scorer {
             }
             Event::Finished { .. } => self.finish(),
             _ => {}
+        }
+    }
+}
+
+impl Scorer {
+    pub fn new(truth: SessionTruth) -> Self {
+        Self {
+            truth,
+            open: BTreeMap::new(),
+            scores: Vec::new(),
+            spin_errors_hz: Vec::new(),
+            in_force: InForce::OnArrival,
         }
     }
 
