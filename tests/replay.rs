@@ -118,10 +118,13 @@ fn a_fast_replay_on_a_manual_clock_measures_nothing_and_states_the_same() {
     };
     let mut real = Trace::new();
     let r = run_fast(&o, |e| collect(e, &mut real)).unwrap();
-    let clock = std::sync::Arc::new(ballrig_timing::clock::Manual::default());
-    clock.set(123_456_789);
+    let manual_clock = std::sync::Arc::new(ballrig_timing::clock::Manual::default());
+    manual_clock.set(123_456_789);
+    let clock: std::sync::Arc<dyn ballrig_timing::clock::Clock> = manual_clock;
     let mut manual = Trace::new();
-    let m = rig::replay::run_fast_clocked(&o, clock, |e| collect(e, &mut manual)).unwrap();
+    let m = rig::replay::Prepared::new(&o, &clock)
+        .and_then(|p| p.run_fast(&o, None, clock, |e| collect(e, &mut manual)))
+        .unwrap();
     assert!(!manual.is_empty() && manual == real, "the same estimates");
     let c = m.latency_us.compute.expect("compute recorded");
     let w = m.work_us.expect("work recorded");

@@ -11,7 +11,7 @@
 //! options otherwise, as `ballrig simulate` without them).
 
 use rig::ball::{Ball, DEFAULT_BOUNCE};
-use rig::replay::{machine_clock, run_fast_prepared, run_fast_tracker, Prepared, ReplayOptions};
+use rig::replay::{machine_clock, Prepared, ReplayOptions};
 use rig::sim::oracle::{Oracle, OracleBall};
 use rig::sim::{shots::Profile, SimOptions};
 use std::path::PathBuf;
@@ -91,16 +91,11 @@ fn main() -> anyhow::Result<()> {
         opts.profile.name()
     );
     for (name, ball) in rows {
-        let r = match ball {
-            Some(b) => run_fast_tracker(
-                &p,
-                &ropts,
-                Box::new(Oracle::new(shots.clone(), b)),
-                clock.clone(),
-                |_| {},
-            )?,
-            None => run_fast_prepared(&p, &ropts, clock.clone(), |_| {})?,
-        };
+        let oracle = ball.map(|b| {
+            Box::new(Oracle::new(shots.clone(), b))
+                as Box<dyn ballrig_estimator::tracker::Tracker + Send>
+        });
+        let r = p.run_fast(&ropts, oracle, clock.clone(), |_| {})?;
         let f = |m: &[Option<f64>; 4]| {
             m.map(|x| x.map_or("-".into(), |x| format!("{x:.3}")))
                 .join(" / ")

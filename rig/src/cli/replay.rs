@@ -4,8 +4,7 @@ use crate::drive::{Consumer, SpinPriorMode};
 use crate::replay::network::NetworkOptions;
 use crate::replay::realtime::RealtimeOptions;
 use crate::replay::{
-    machine_clock, run_fast_prepared, run_realtime_prepared, EstimatorKind, Prepared,
-    ReplayOptions, Transport,
+    machine_clock, run_realtime_prepared, EstimatorKind, Prepared, ReplayOptions, Transport,
 };
 use crate::results::{Mode, Results};
 use std::path::PathBuf;
@@ -256,7 +255,7 @@ pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     let mut outputs = Outputs::create(&args, &opts, &prepared, clock.clone(), json_stdout)?;
     let mut record = |e: &crate::replay::Event| outputs.on_event(e);
     let ran = if args.fast {
-        run_fast_prepared(&prepared, &opts, clock.clone(), &mut record)
+        prepared.run_fast(&opts, None, clock.clone(), &mut record)
     } else {
         realtime(&args, &prepared, &opts, stop, json_stdout, &mut record)
     };

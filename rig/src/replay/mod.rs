@@ -99,40 +99,11 @@ pub fn machine_clock() -> Arc<dyn Clock> {
 }
 
 /// Replays as fast as possible. `on_event` sees the driver's event stream.
+/// ([`Prepared::run_fast`] runs a session prepared once, on a given clock
+/// or with a tracker of the caller's.)
 pub fn run_fast(opts: &ReplayOptions, on_event: impl FnMut(&Event)) -> anyhow::Result<Results> {
-    run_fast_clocked(opts, machine_clock(), on_event)
-}
-
-/// [`run_fast`] on the given clock (which times the compute and the run).
-pub fn run_fast_clocked(
-    opts: &ReplayOptions,
-    clock: Arc<dyn Clock>,
-    on_event: impl FnMut(&Event),
-) -> anyhow::Result<Results> {
-    let p = Prepared::new(opts, &clock)?;
-    run_fast_prepared(&p, opts, clock, on_event)
-}
-
-/// [`run_fast`] of a prepared session.
-pub fn run_fast_prepared(
-    p: &Prepared,
-    opts: &ReplayOptions,
-    clock: Arc<dyn Clock>,
-    on_event: impl FnMut(&Event),
-) -> anyhow::Result<Results> {
-    run_fast_tracker(p, opts, p.tracker(opts), clock, on_event)
-}
-
-/// [`run_fast_prepared`] with a tracker of the caller's (an oracle, say).
-pub fn run_fast_tracker(
-    p: &Prepared,
-    opts: &ReplayOptions,
-    tracker: Box<dyn ballrig_estimator::tracker::Tracker + Send>,
-    clock: Arc<dyn Clock>,
-    on_event: impl FnMut(&Event),
-) -> anyhow::Result<Results> {
-    let driver = p.driver(opts, tracker, clock.clone());
-    fast_pass(p, opts, driver, &clock, on_event).map(|(r, _)| r)
+    let clock = machine_clock();
+    Prepared::new(opts, &clock)?.run_fast(opts, None, clock, on_event)
 }
 
 /// The factor graph's tracks over a whole session (every state, as the

@@ -144,6 +144,21 @@ impl Prepared {
         }
     }
 
+    /// Replays the session as fast as possible into `tracker` (by default
+    /// the one `opts` names); `clock` times the compute and the run;
+    /// `on_event` sees the driver's event stream.
+    pub fn run_fast(
+        &self,
+        opts: &ReplayOptions,
+        tracker: Option<Box<dyn Tracker + Send>>,
+        clock: Arc<dyn Clock>,
+        on_event: impl FnMut(&super::Event),
+    ) -> anyhow::Result<crate::results::Results> {
+        let tracker = tracker.unwrap_or_else(|| self.tracker(opts));
+        let driver = self.driver(opts, tracker, clock.clone());
+        fast_pass(self, opts, driver, &clock, on_event).map(|(r, _)| r)
+    }
+
     /// The tracker `opts` names, for these cameras.
     pub fn tracker(&self, opts: &ReplayOptions) -> Box<dyn Tracker + Send> {
         make_tracker(opts.estimator, &self.cameras, opts.fg, opts.baseline)
