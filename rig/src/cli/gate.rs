@@ -1,10 +1,6 @@
 //! `ballrig gate`: replay what a budget file lists and check every limit.
 
-use crate::gate::{evaluate, junit, BudgetFile, Check};
-use crate::replay::realtime::RealtimeOptions;
-use crate::replay::{run_fast, run_realtime, ReplayOptions, Transport};
-use crate::results::{Mode, Results};
-use ballrig_timing::time::secs;
+use crate::gate::{junit, BudgetFile};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -55,94 +51,6 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
     Ok((i, n))
 }
 
-fn replay(
-    spec: &crate::gate::RunSpec,
-    base: &Path,
-    session: &Path,
-    stop: &Arc<AtomicBool>,
-    results: Option<&Path>,
-) -> anyhow::Result<Results> {
-    let opts = ReplayOptions {
-        estimator: spec.estimator,
-        spin_prior: spec.spin_prior,
-        ..ReplayOptions::with_ball(session, spec.bounce, spec.court)
-    };
-    if spec.mode == Mode::Fast {
-        return run_fast(&opts, |_| {});
-    }
-    let rt = RealtimeOptions {
-        rate: spec.rate.unwrap_or(1.0),
-        cores: Some((0, 1)),
-        ..RealtimeOptions::new(stop.clone())
-    };
-    if let Some(addr) = spec.dut {
-        let dut = crate::replay::dut::DutOptions {
-            cmd: spec.dut_cmd.clone(),
-            // The command's paths are relative to the budget file, as the
-            // sessions are.
-            cwd: (!base.as_os_str().is_empty()).then(|| base.to_path_buf()),
-            stderr: results.map(|d| d.join(format!("{}.dut-stderr.log", spec.name))),
-            ..crate::replay::dut::DutOptions::new(addr)
-        };
-        let p = crate::replay::Prepared::new(&opts, &rt.clock)?;
-        return Ok(crate::replay::dut::run(&p, &opts, &rt, &dut)?.0);
-    }
-    let transport = spec.transport.unwrap_or(Transport::Inproc);
-    Ok(run_realtime(&opts, &rt, transport, |_| {}, |_| {})?.0)
-}
-
-/// Instructions per detection of a fast replay of `session`, by callgrind.
-fn instructions_per_detection(spec: &crate::gate::RunSpec, session: &Path) -> anyhow::Result<f64> {
-    let dir = std::env::temp_dir().join(format!("ballrig-gate-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    let out = dir.join(format!("{}.callgrind", spec.name));
-    let json = dir.join(format!("{}.json", spec.name));
-    let exe = std::env::current_exe()?;
-    let status = std::process::Command::new("valgrind")
-        .arg("--tool=callgrind")
-        .arg(format!("--callgrind-out-file={}", out.display()))
-        .arg(&exe)
-        .args([
-            "replay",
-            "--fast",
-            "--quiet",
-            "--estimator",
-            spec.estimator.name(),
-            "--spin-prior",
-            spec.spin_prior.name(),
-            "--bounce",
-            spec.bounce.name(),
-            "--court",
-            spec.court.name(),
-            "--json",
-        ])
-        .arg(&json)
-        .arg(session)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .status()
-        .map_err(|e| {
-            anyhow::anyhow!("valgrind: {e} (install valgrind for the instruction check)")
-        })?;
-    anyhow::ensure!(
-        status.success(),
-        "valgrind --tool=callgrind failed: {status}"
-    );
-    let text = std::fs::read_to_string(&out)?;
-    let total: f64 = text
-        .lines()
-        .find_map(|l| {
-            l.strip_prefix("summary:")
-                .or_else(|| l.strip_prefix("totals:"))
-        })
-        .and_then(|v| v.split_whitespace().next())
-        .and_then(|v| v.parse().ok())
-        .ok_or_else(|| anyhow::anyhow!("{}: no summary line", out.display()))?;
-    let r: Results = serde_json::from_str(&std::fs::read_to_string(&json)?)?;
-    let _ = std::fs::remove_dir_all(&dir);
-    Ok(total / (r.detections.received.max(1) as f64))
-}
-
 pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
     // CI jobs name a report path under a folder of their own (e.g.
     // target/gate/junit.xml): the gate makes that folder.
@@ -176,150 +84,43 @@ pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
         .clone()
         .or(file.default_profile.clone())
         .unwrap_or_else(|| "ci".into());
-    if !file.runs.iter().any(|r| r.budgets.contains_key(&profile)) {
-        eprintln!(
-            "ballrig gate: {}: no run has limits for profile `{profile}`",
-            args.budgets.display()
-        );
-        return Ok(crate::cli::Exit::CouldNotRun);
-    }
-    let base = args
-        .budgets
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_default();
-    if let Some(dir) = &args.results {
-        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-    }
-    let mut checks: Vec<Check> = Vec::new();
-    let mut errors: Vec<(String, String)> = Vec::new();
-    let clock = crate::replay::machine_clock();
-    let mut seconds: std::collections::BTreeMap<String, f64> = Default::default();
-    if let Some(name) = args
-        .only
-        .iter()
-        .find(|n| !file.runs.iter().any(|r| &&r.name == n))
-    {
-        eprintln!(
-            "ballrig gate: --run {name}: {} has no run of that name",
-            args.budgets.display()
-        );
-        return Ok(crate::cli::Exit::CouldNotRun);
-    }
-    if args.dut.is_some() && !file.runs.iter().any(|r| r.dut.is_some()) {
-        eprintln!(
-            "ballrig gate: --dut: {} has no run with a tracker under test (dut) to replace",
-            args.budgets.display()
-        );
-        return Ok(crate::cli::Exit::CouldNotRun);
-    }
-    for (i, spec) in file.runs.iter().enumerate() {
-        if let Some((k, n)) = args.shard {
-            if i % n != k - 1 {
-                continue;
-            }
+    let sel = crate::gate::run::Selection {
+        shard: args.shard,
+        only: args.only.clone(),
+        dut: args.dut.map(|a| (a, args.dut_cmd.clone())),
+    };
+    let out = match crate::gate::run::run(
+        &file,
+        &args.budgets,
+        &profile,
+        &sel,
+        &stop,
+        args.results.as_deref(),
+    ) {
+        Ok(o) => o,
+        Err(e) if e.is::<crate::gate::run::GateError>() => {
+            eprintln!("ballrig gate: {e}");
+            return Ok(crate::cli::Exit::CouldNotRun);
         }
-        if !args.only.is_empty() && !args.only.contains(&spec.name) {
-            continue;
-        }
-        let mut spec = spec.clone();
-        if spec.dut.is_some() && args.dut.is_some() {
-            spec.dut = args.dut;
-            spec.dut_cmd = args.dut_cmd.clone();
-        }
-        let spec = &spec;
-        let Some(limits) = spec.budgets.get(&profile) else {
-            continue;
-        };
-        if stop.load(std::sync::atomic::Ordering::Relaxed) {
-            errors.push((
-                spec.name.clone(),
-                "not run: the gate was stopped (SIGINT or SIGTERM)".into(),
-            ));
-            continue;
-        }
-        let session = base.join(&spec.session);
-        eprintln!(
-            "gate: run `{}` ({} {} {}, {})",
-            spec.name,
-            spec.estimator,
-            spec.spin_prior,
-            spec.mode,
-            session.display()
-        );
-        let started = clock.now();
-        let r = replay(spec, &base, &session, &stop, args.results.as_deref());
-        seconds.insert(spec.name.clone(), secs(clock.now() - started));
-        let r = match r {
-            Ok(r) => r,
-            Err(e) => {
-                errors.push((spec.name.clone(), format!("{e:#}")));
-                continue;
-            }
-        };
-        if let Some(dir) = &args.results {
-            r.write(&dir.join(format!("{}.json", spec.name)))?;
-        }
-        checks.extend(evaluate(&spec.name, limits, &r));
-        if let Some(limit) = limits.instructions_per_detection_max {
-            let started = clock.now();
-            match instructions_per_detection(spec, &session) {
-                Ok(m) => checks.push(crate::gate::checks::instructions(&spec.name, limit, m)),
-                Err(e) => errors.push((spec.name.clone(), format!("instruction count: {e:#}"))),
-            }
-            *seconds.entry(spec.name.clone()).or_default() += secs(clock.now() - started);
-        }
-    }
-    // The summary, printed and kept for the JUnit's <system-out>.
-    use std::fmt::Write as _;
-    let mut summary = String::new();
-    let _ = writeln!(
-        summary,
-        "{:<22} {:<32} {:>14} {:>14}  verdict",
-        "run", "check", "limit", "measured"
-    );
-    for c in &checks {
-        let m = c
-            .measured
-            .map(|m| format!("{m:.4}"))
-            .unwrap_or_else(|| "-".into());
-        let _ = writeln!(
-            summary,
-            "{:<22} {:<32} {:>2} {:>11.4} {:>14}  {}",
-            c.run,
-            c.name,
-            c.op,
-            c.limit,
-            m,
-            if c.pass { "pass" } else { "FAIL" }
-        );
-    }
-    for (run, e) in &errors {
-        let _ = writeln!(summary, "{run:<22} could not run: {e}");
-    }
-    let failed = checks.iter().filter(|c| !c.pass).count();
-    let _ = writeln!(
-        summary,
-        "profile {profile}: {} checks, {failed} failed, {} runs could not run",
-        checks.len(),
-        errors.len()
-    );
+        Err(e) => return Err(e),
+    };
+    let summary = out.summary();
     print!("{summary}");
     if let Some(p) = &args.junit {
         let report = junit::Report {
             profile: &profile,
-            checks: &checks,
-            errors: &errors,
-            seconds: &seconds,
+            checks: &out.checks,
+            errors: &out.errors,
+            seconds: &out.seconds,
             summary: &summary,
         };
         std::fs::write(p, junit::render(&report))
             .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
     }
     // Exit codes: 0 every check held, 1 one failed, 2 a run could not run.
-    Ok(if !errors.is_empty() {
+    Ok(if !out.errors.is_empty() {
         crate::cli::Exit::CouldNotRun
     } else {
-        crate::cli::Exit::failure_if(failed > 0)
+        crate::cli::Exit::failure_if(out.failed() > 0)
     })
 }

@@ -6,6 +6,7 @@
 pub mod budgets;
 pub mod checks;
 pub mod junit;
+pub mod run;
 
 pub use budgets::{BudgetFile, Limits, RunSpec};
 pub use checks::{evaluate, Check};
