@@ -263,6 +263,191 @@ pub(super) fn camera_reports(
     cameras
 }
 
+/// A leave-one-out median and p90 (px) and its count, as the table shows it.
+fn loo(l: &Loo) -> String {
+    match (l.median, l.p90) {
+        (Some(m), Some(p)) => format!("{m:8.2} {p:8.2} {:6}", l.n),
+        _ => format!("{:>8} {:>8} {:6}", "-", "-", l.n),
+    }
+}
+
+impl Report {
+    /// What `calibrate` prints: how it went, each camera, the court
+    /// plane; `no_level` as asked, `out` the session written.
+    pub fn text(&self, no_level: bool, out: &Path) -> String {
+        use std::fmt::Write as _;
+        let r = self;
+        let mut text = String::new();
+        // Writing to a String cannot fail.
+        macro_rules! say {
+                ($($t:tt)*) => {{
+                    let _ = writeln!(text, $($t)*);
+                }};
+            }
+        say!(
+            "reconcile the camera groups first: {} ({})",
+            if r.reconcile { "yes" } else { "no" },
+            r.reconcile_why
+        );
+        for (i, p) in r.passes.iter().enumerate() {
+            let phases: Vec<String> = p
+                .phases
+                .iter()
+                .map(|ph| {
+                    format!(
+                        "{} round{} against the {}{}{}{}",
+                        ph.rounds,
+                        if ph.rounds == 1 { "" } else { "s" },
+                        if ph.against == "views" {
+                            "other cameras' views"
+                        } else {
+                            "smoothed flights"
+                        },
+                        if ph.converged { ", converged" } else { "" },
+                        if ph.undone {
+                            " (the last undone: it made the typical camera worse)"
+                        } else {
+                            ""
+                        },
+                        ph.typical_px
+                            .map_or(String::new(), |t| format!(", typical camera {t:.2} px"))
+                    )
+                })
+                .collect();
+            say!(
+                "pass {} in the {} world: {}; levelling {:.2} deg, {:.3} m",
+                i + 1,
+                p.world,
+                phases.join(", "),
+                p.levelled_deg,
+                p.levelled_m
+            );
+        }
+        if let Some(b) = &r.bundle {
+            say!(
+                "joint bundle adjustment: {} flights, {} states, {} unknowns, {} stored entries; {} iterations in {:.1} s; cost {:.0} -> {:.0}; typical camera {:.3} -> {:.3} px; cameras moved up to {:.3} deg / {:.1} mm{}",
+                b.flights, b.states, b.unknowns, b.nonzeros, b.iterations, b.seconds, b.cost_before, b.cost_after,
+                b.typical_before_px, b.typical_after_px, b.moved_deg, b.moved_m * 1e3,
+                if b.undone { " (undone: it made the typical camera worse)" } else { "" }
+            );
+            if let Some(s) = b.pixel_noise_px {
+                say!(
+                    "  the detections' noise by the adjustment's residuals {s:.3} px (a robust std): adjusted again weighing them by it"
+                );
+            }
+            if let (Some(d), Some(l)) = (b.drag_coefficient, b.lift_scale) {
+                say!(
+                    "  the flights' own drag coefficients {:.3} / {:.3} / {:.3} and lift scales {:.2} / {:.2} / {:.2} (smallest / median / largest)",
+                    d[0], d[1], d[2], l[0], l[1], l[2]
+                );
+            }
+            if !b.clock_std_ms.is_empty() {
+                let sd: Vec<String> = b
+                    .clock_std_ms
+                    .iter()
+                    .map(|(n, s)| format!("{n} {s:.3}"))
+                    .collect();
+                say!(
+                    "  the clocks' std against {} (ms; the adjustment's covariance): {}",
+                    r.clock_reference
+                        .as_deref()
+                        .unwrap_or("the reference camera"),
+                    sd.join(", ")
+                );
+            }
+        }
+        if let Some(g) = &r.gauge {
+            say!(
+                "the rig's horizontal position and heading (which the ball does not see) from the recorded calibration: turned {:.3} deg, shifted ({:.1}, {:.1}) mm onto {} (within {:.1} mm of where recorded){}",
+                g.turn_deg,
+                g.shift_m[0] * 1e3,
+                g.shift_m[1] * 1e3,
+                g.held_by.join(", "),
+                g.agree_within_m * 1e3,
+                if g.moved_from_record.is_empty() {
+                    String::new()
+                } else {
+                    format!("; moved from the record: {}", g.moved_from_record.join(", "))
+                }
+            );
+        }
+        say!("leave-one-out residual (px)   before: median      p90      n   after: median      p90      n   moved deg / m   clock ms");
+        for (name, c) in &r.cameras {
+            say!(
+                "  {name:<12}                {}           {}   {:6.2} / {:5.2}   {:7.2}{}",
+                loo(&c.before),
+                loo(&c.after),
+                c.rotation_change_deg,
+                c.center_change_m,
+                c.clock_offset_ms,
+                if c.reinitialised {
+                    "  (re-initialised by RANSAC)"
+                } else {
+                    ""
+                }
+            );
+        }
+        say!("flights: {}", r.flights.len());
+        for f in &r.flights {
+            let b = match (f.first_bounce_t, f.first_bounce) {
+                (Some(t), Some(p)) => format!(
+                    "first bounce {t:.3} s at ({:.2}, {:.2}, {:.3})",
+                    p[0], p[1], p[2]
+                ),
+                _ => "no bounce found".into(),
+            };
+            say!(
+                "  launch {:.3} s at ({:.2}, {:.2}, {:.2}); {b}",
+                f.launch_t,
+                f.launch[0],
+                f.launch[1],
+                f.launch[2]
+            );
+        }
+        match (r.plane_rms_m, r.plane_tilt_deg, r.plane_height_m) {
+            (Some(rms), Some(tilt), Some(h)) => say!(
+                "court plane over {} bounces{}: fit RMS {:.1} mm, tilt {:.2} deg, {:.3} m at the origin (the last pass's world){}",
+                r.bounce_points.len() - r.plane_outliers,
+                if r.plane_outliers > 0 {
+                    format!(" ({} more left out as outliers)", r.plane_outliers)
+                } else {
+                    String::new()
+                },
+                rms * 1e3,
+                tilt,
+                h,
+                match (no_level, r.plane_tilt_levelled) {
+                    (true, _) => String::new(),
+                    (false, true) => format!(
+                        " ({:.1} standard errors from level); world levelled to it (z = 0, z up)",
+                        r.plane_tilt_sigmas.unwrap_or(f64::NAN)
+                    ),
+                    (false, false) => format!(
+                        "; a tilt of {:.1} standard errors is not resolved (more than {} needed): the court is level in this world, moved to z = 0",
+                        r.plane_tilt_sigmas.unwrap_or(f64::NAN),
+                        crate::calibrate::plan::TILT_SIGMAS
+                    ),
+                }
+            ),
+            _ => say!(
+                "court plane: {} bounces found, fewer than {}; world not levelled",
+                r.bounce_points.len(),
+                crate::calibrate::MIN_BOUNCES
+            ),
+        }
+        if r.plane_along_a_line {
+            say!(
+                "  (the bounces lie near one line: the tilt across it is not observable and is taken as 0)"
+            );
+        }
+        say!(
+            "{}: calibration written (the previous one in its metadata)",
+            out.display()
+        );
+        text
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::{CameraReport, Loo};
