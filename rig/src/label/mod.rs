@@ -8,6 +8,7 @@
 //! Each shot's label goes with its pose window (the same window the replay
 //! builds online, see `ballrig_estimator::tcn::window`).
 
+pub mod dataset;
 pub mod npz;
 
 use crate::drive::{EstimatorKind, SpinPriorMode};
