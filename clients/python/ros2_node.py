@@ -11,8 +11,8 @@ scores is known from the session's truth alone. Modes for the rig's tests:
              a LandingAnswer
   reliable   subscribe reliable, which the session's best-effort detection
              topics cannot match (the rig names the policy)
-Prints "ready" when its readers and writer exist; on SIGTERM prints what
-it received, as JSON, to standard error.
+Prints "ready" when its readers and writer exist; on SIGTERM, once nothing
+has arrived for 0.5 s, prints what it received, as JSON, to standard error.
 """
 
 import argparse
@@ -20,6 +20,7 @@ import json
 import signal
 import sys
 import threading
+import time
 from dataclasses import dataclass
 
 from cyclonedds.core import Listener, Policy, Qos
@@ -78,6 +79,10 @@ def main():
         bad = DataWriter(dp2, Topic(dp2, dds_topic("/ballrig/prediction"), Truncated), qos=answers_qos)
     got = {"detections": 0, "by_camera": {}, "tf_static": 0}
     lock = threading.Lock()
+    # When the last sample was taken: the counts are printed once none has
+    # come for a while, so a SIGTERM sent as the publisher finishes does not
+    # cut off what is still on its way or queued in the reader.
+    last = [time.monotonic()]
     x, y, z = a.landing
 
     def answer(det: BallDetection):
@@ -105,6 +110,7 @@ def main():
                 if not isinstance(det, BallDetection):
                     continue
                 with lock:
+                    last[0] = time.monotonic()
                     got["detections"] += 1
                     c = got["by_camera"]
                     c[det.header.frame_id] = c.get(det.header.frame_id, 0) + 1
@@ -151,6 +157,15 @@ def main():
     signal.signal(signal.SIGINT, stop)
     print("ready", flush=True)
     done.wait()
+    # Quiet for 0.5 s (at most 10 s of waiting): every sample delivered is
+    # counted.
+    until = time.monotonic() + 10.0
+    while time.monotonic() < until:
+        with lock:
+            quiet = time.monotonic() - last[0]
+        if quiet >= 0.5:
+            break
+        time.sleep(0.05)
     with lock:
         print(json.dumps(got), file=sys.stderr, flush=True)
     del readers
