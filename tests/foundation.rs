@@ -1015,7 +1015,7 @@ const LAYERS: [&[&str]; 5] = [
         "session", "datagram", "truth", "observed", "import", "ball", "sim", "udp",
     ],
     &["drive"],
-    &["scoring", "tally", "results"],
+    &["scoring", "tally", "results", "paired"],
     &["replay", "serve", "ros2"],
     &[
         "calibrate",

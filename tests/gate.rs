@@ -391,6 +391,78 @@ fn gate_run_and_dut_overrides_that_match_nothing_are_refused() {
     assert!(text.contains("no run with a tracker under test"), "{text}");
 }
 
+/// `regression = "paired"`: a run held to the previous release's results
+/// of the same run shot by shot. The grip bounce against the slip bounce's
+/// results (a real regression of the second landing, 0.395 -> ~0.89 m at
+/// stage 2 on the default fixture) fails naming the paired check; the same
+/// release against itself passes with every interval at zero; the grip
+/// results as the baseline of the slip bounce (an improvement) pass; no
+/// baseline, or a baseline that is the results folder, cannot run (exit 2).
+#[test]
+fn a_paired_regression_budget_fails_a_real_regression_and_passes_no_change() {
+    let _one = serial();
+    let file = |name: &str, bounce: &str| {
+        let p = tmp(&format!("paired-{name}.toml"));
+        let text = format!(
+            "[[run]]\nname = \"fg-fast\"\nsession = \"{}\"\nmode = \"fast\"\nbounce = \"{bounce}\"\n\
+             [run.budgets.ci]\nregression = \"paired\"\n",
+            root().join("fixtures/default.mcap").display()
+        );
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let (slip, grip) = (file("slip", "slip"), file("grip", "grip"));
+    let dir = |n: &str| {
+        let d = tmp(n);
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    };
+    let (old_slip, old_grip) = (dir("paired-old-slip"), dir("paired-old-grip"));
+
+    // No baseline: the run's paired checks cannot run, named.
+    let (code, text, _) = gate_with(&slip, &old_slip, &[]);
+    assert_eq!(code, 2, "{text}");
+    assert!(
+        text.contains("regression = \"paired\": needs --baseline"),
+        "{text}"
+    );
+    let (code, text, _) = gate_with(&grip, &old_grip, &[]);
+    assert_eq!(code, 2, "{text}");
+
+    let base = |d: &Path| ["--baseline".to_string(), d.display().to_string()];
+    let run = |budgets: &Path, out: &str, b: &Path| {
+        let a = base(b);
+        gate_with(budgets, &dir(out), &[a[0].as_str(), a[1].as_str()])
+    };
+
+    // The grip bounce against the slip bounce's results: a regression.
+    let r = run(&grip, "paired-now-grip", &old_slip);
+    eprintln!("{}", r.1);
+    assert_fails_on("grip against slip", &r, "paired_lo_landing_second_stage2_m");
+    // The same release against itself: every interval exactly zero.
+    let (code, text, failures) = run(&slip, "paired-now-slip", &old_slip);
+    assert_eq!(code, 0, "{text}\n{failures:#?}");
+    let paired: Vec<&str> = text
+        .lines()
+        .filter(|l| l.contains("paired_lo_landing_"))
+        .collect();
+    assert!(paired.len() >= 6, "{text}");
+    for l in &paired {
+        let measured: f64 = l.split_whitespace().nth(4).unwrap().parse().unwrap();
+        assert_eq!(measured, 0.0, "{l}");
+    }
+    // The slip bounce against the grip bounce's results: an improvement.
+    let (code, text, _) = run(&slip, "paired-now-slip2", &old_grip);
+    assert_eq!(code, 0, "{text}");
+
+    // A baseline that is the results folder would be overwritten.
+    let b = base(&old_slip);
+    let (code, text, _) = gate_with(&slip, &old_slip, &[b[0].as_str(), b[1].as_str()]);
+    assert_eq!(code, 2, "{text}");
+    assert!(text.contains("is the input --baseline"), "{text}");
+}
+
 fn corpus(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_ballrig"))
         .arg("corpus")

@@ -14,7 +14,8 @@
 //!    stream.
 //! 3. **Consumers of the stream**: `scoring` (landing error by stage, spin
 //!    prior error), `tally` (what became of the detections), `results` (the
-//!    results file they fill).
+//!    results file they fill), `paired` (two releases' results compared shot
+//!    by shot).
 //! 4. **Runners**: `replay` (a prepared session, its schedule and injected
 //!    network, fast or in real time, the estimates MCAP and the trace) and
 //!    `serve` (the field service on datagrams; the replay's udp transport
@@ -34,6 +35,7 @@ pub mod gate;
 pub mod import;
 pub mod label;
 pub mod observed;
+pub mod paired;
 pub mod replay;
 pub mod report;
 pub mod results;

@@ -624,3 +624,76 @@ impl Results {
         Ok(())
     }
 }
+
+/// The results-format version this reader reads.
+pub const RESULTS_VERSION: u64 = 1;
+
+/// One results file: refused, naming the file, when it is not one, or is
+/// of a later format version than this reader's (results-format.md).
+pub fn read_results(p: &std::path::Path, text: &str) -> anyhow::Result<Results> {
+    let v: serde_json::Value = serde_json::from_str(text)
+        .map_err(|e| anyhow::anyhow!("{}: not JSON: {e}", p.display()))?;
+    match v.get("ballrig_results").and_then(serde_json::Value::as_u64) {
+        None => anyhow::bail!(
+            "{}: not a results file (no `ballrig_results` version)",
+            p.display()
+        ),
+        Some(n) if n > RESULTS_VERSION || n == 0 => anyhow::bail!(
+            "{}: results format version {n}; this ballrig reads version {RESULTS_VERSION}",
+            p.display()
+        ),
+        Some(_) => {}
+    }
+    in_range(&v, &mut String::new()).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+    serde_json::from_value(v)
+        .map_err(|e| anyhow::anyhow!("{}: not a results file: {e}", p.display()))
+}
+
+/// The largest magnitude any figure of a results file may have: above
+/// every count, time (us) and cost ballrig writes, far below where sums
+/// and plot ranges overflow.
+pub const RESULTS_MAX_ABS: f64 = 1e12;
+
+/// The largest landing error a results file may hold, m (a court is 24 m
+/// long; a tracker can be far off, not this far).
+pub const LANDING_MAX_M: f64 = 1e4;
+
+/// Every number in `v` within range, else the key that is not, by path.
+fn in_range(v: &serde_json::Value, path: &mut String) -> Result<(), String> {
+    use serde_json::Value;
+    match v {
+        Value::Number(n) => {
+            let x = n.as_f64().unwrap_or(f64::INFINITY);
+            let landing = path.starts_with("landing_rmse_m");
+            if landing && !(0.0..=LANDING_MAX_M).contains(&x) {
+                return Err(format!(
+                    "key {path} = {n} is out of range (0 to {LANDING_MAX_M} m)"
+                ));
+            }
+            if x.abs() > RESULTS_MAX_ABS {
+                return Err(format!(
+                    "key {path} = {n} is out of range (|x| <= {RESULTS_MAX_ABS:e})"
+                ));
+            }
+            Ok(())
+        }
+        Value::Array(a) => a.iter().enumerate().try_for_each(|(i, x)| {
+            let n = path.len();
+            path.push_str(&format!("[{i}]"));
+            let r = in_range(x, path);
+            path.truncate(n);
+            r
+        }),
+        Value::Object(o) => o.iter().try_for_each(|(k, x)| {
+            let n = path.len();
+            if !path.is_empty() {
+                path.push('.');
+            }
+            path.push_str(k);
+            let r = in_range(x, path);
+            path.truncate(n);
+            r
+        }),
+        _ => Ok(()),
+    }
+}

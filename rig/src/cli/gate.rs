@@ -33,6 +33,11 @@ pub struct Args {
     /// The command that starts it (as `replay --dut-cmd`).
     #[arg(long, requires = "dut")]
     pub dut_cmd: Option<String>,
+    /// The previous release's results folder (its `gate --results DIR`):
+    /// runs whose limits say `regression = "paired"` are held to it, shot
+    /// by shot.
+    #[arg(long)]
+    pub baseline: Option<PathBuf>,
 }
 
 pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
@@ -64,6 +69,7 @@ pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
         .input("--budgets", &args.budgets)
         .output("--junit", args.junit.as_deref())
         .output_dir("--results", args.results.as_deref())
+        .inputs("--baseline", args.baseline.as_slice())
         .check()?;
     // A CI timeout's SIGTERM (or Ctrl-C) stops the gate between runs (a
     // real-time run at once): the JUnit and the summary are still written,
@@ -88,6 +94,7 @@ pub fn run(args: Args) -> anyhow::Result<crate::cli::Exit> {
         shard: args.shard,
         only: args.only.clone(),
         dut: args.dut.map(|a| (a, args.dut_cmd.clone())),
+        baseline: args.baseline.clone(),
     };
     let out = match crate::gate::run::run(
         &file,

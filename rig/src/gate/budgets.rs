@@ -113,7 +113,25 @@ pub struct Limits {
     /// a fast replay of the run's session): deterministic, for shared
     /// runners where wall-clock percentiles are noise.
     pub instructions_per_detection_max: Option<f64>,
+    /// `"paired"`: with `gate --baseline DIR` (the previous release's
+    /// results, `gate --results DIR` of its binary), each landing and stage
+    /// fails where the paired per-shot change's bootstrap 95 % interval is
+    /// wholly above the tolerance (as `report --regression paired`).
+    pub regression: Option<Regression>,
+    /// Relative worsening (plus 5 mm) that counts as a regression: 0.10 by
+    /// default, as `report --tolerance`.
+    pub regression_tolerance: Option<f64>,
 }
+
+/// How a run is compared with its baseline.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Regression {
+    Paired,
+}
+
+/// `regression_tolerance` when the file leaves it out.
+pub const DEFAULT_REGRESSION_TOLERANCE: f64 = 0.10;
 
 impl Limits {
     /// Every limit set, by name, as numbers (a NaN, infinite or negative
@@ -132,6 +150,7 @@ impl Limits {
             ("pacing_max_us", self.pacing_max_us),
             ("spin_prior_rmse_hz", self.spin_prior_rmse_hz),
             ("speed_x_min", self.speed_x_min),
+            ("regression_tolerance", self.regression_tolerance),
             (
                 "instructions_per_detection_max",
                 self.instructions_per_detection_max,

@@ -2,6 +2,7 @@
 //! under test of the caller's in place of the file's), replayed and held
 //! to its profile's limits; a run that could not run is named with why.
 
+use super::budgets::{Limits, Regression, DEFAULT_REGRESSION_TOLERANCE};
 use super::{evaluate, BudgetFile, Check, RunSpec};
 use crate::replay::realtime::RealtimeOptions;
 use crate::replay::{run_fast, run_realtime, ReplayOptions, Transport};
@@ -21,6 +22,9 @@ pub struct Selection {
     pub only: Vec<String>,
     /// A tracker under test (address and command) for every run with one.
     pub dut: Option<(std::net::SocketAddr, Option<String>)>,
+    /// The previous release's results folder (`RUN.json` each), for runs
+    /// with `regression = "paired"`.
+    pub baseline: Option<std::path::PathBuf>,
 }
 
 /// Why a gate could not start.
@@ -178,6 +182,14 @@ pub fn run(
             r.write(&dir.join(format!("{}.json", spec.name)))?;
         }
         out.checks.extend(evaluate(&spec.name, limits, &r));
+        if limits.regression == Some(Regression::Paired) {
+            match paired_checks(&spec.name, limits, &r, sel.baseline.as_deref()) {
+                Ok(c) => out.checks.extend(c),
+                Err(e) => out
+                    .errors
+                    .push((spec.name.clone(), format!("regression = \"paired\": {e:#}"))),
+            }
+        }
         if let Some(limit) = limits.instructions_per_detection_max {
             let started = clock.now();
             match instructions_per_detection(spec, &session) {
@@ -192,6 +204,59 @@ pub fn run(
         }
     }
     Ok(out)
+}
+
+/// One check per landing and stage against the baseline's results of the
+/// same run, paired shot by shot: it holds unless the change's bootstrap
+/// 95 % interval lies wholly above the tolerance (`paired_lo_*`: measured
+/// is the interval's lower end). The two releases' results are paired by run name, on the
+/// same session file wherever each checkout keeps it.
+fn paired_checks(
+    run: &str,
+    limits: &Limits,
+    now: &Results,
+    baseline: Option<&Path>,
+) -> anyhow::Result<Vec<Check>> {
+    use crate::paired::{paired, Verdict};
+    let dir = baseline.ok_or_else(|| {
+        anyhow::anyhow!(
+            "needs --baseline DIR, the previous release's results (its `gate --results DIR`)"
+        )
+    })?;
+    let path = dir.join(format!("{run}.json"));
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| anyhow::anyhow!("--baseline: {}: {e}", path.display()))?;
+    let mut old = crate::results::read_results(&path, &text)?;
+    let file = |s: &str| Path::new(s).file_name().map(|f| f.to_os_string());
+    anyhow::ensure!(
+        file(&old.session) == file(&now.session),
+        "--baseline: {} replayed {}, this run {}",
+        path.display(),
+        old.session,
+        now.session
+    );
+    old.session.clone_from(&now.session);
+    let tol = limits
+        .regression_tolerance
+        .unwrap_or(DEFAULT_REGRESSION_TOLERANCE);
+    let one = |r: Results| BTreeMap::from([(run.to_string(), r)]);
+    let checks: Vec<Check> = paired(&one(now.clone()), &one(old), &BTreeMap::new(), tol)
+        .into_iter()
+        .map(|p| Check {
+            run: run.into(),
+            name: format!("paired_lo_{}", p.metric),
+            op: "<=",
+            limit: p.tolerance,
+            measured: Some(p.lo),
+            pass: p.verdict != Verdict::Regression,
+        })
+        .collect();
+    anyhow::ensure!(
+        !checks.is_empty(),
+        "--baseline: {}: no landing scored on two shots by both releases",
+        path.display()
+    );
+    Ok(checks)
 }
 
 fn replay(
