@@ -463,6 +463,38 @@ fn a_paired_regression_budget_fails_a_real_regression_and_passes_no_change() {
     assert!(text.contains("is the input --baseline"), "{text}");
 }
 
+/// A fresh folder `name` with `s/simSEED.mcap`, a simulated session of
+/// `shots` shots for each seed.
+fn simulated(name: &str, seeds: &[&str], shots: u32) -> PathBuf {
+    let dir = tmp(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("s")).unwrap();
+    for seed in seeds {
+        simulate(&dir.join(format!("s/sim{seed}.mcap")), seed, shots);
+    }
+    dir
+}
+
+fn simulate(out: &Path, seed: &str, shots: u32) {
+    let ok = Command::new(env!("CARGO_BIN_EXE_ballrig"))
+        .args([
+            "simulate",
+            "--shots",
+            &shots.to_string(),
+            "--seed",
+            seed,
+            "--out",
+        ])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+}
+
 fn corpus(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_ballrig"))
         .arg("corpus")
@@ -483,17 +515,7 @@ fn corpus(args: &[&str]) -> (i32, String, String) {
 /// refused naming it (exit 2).
 #[test]
 fn a_corpus_runs_its_cells_skips_the_done_and_names_what_it_could_not() {
-    let dir = tmp("corpus");
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(dir.join("s")).unwrap();
-    for seed in ["1", "2"] {
-        let ok = Command::new(env!("CARGO_BIN_EXE_ballrig"))
-            .args(["simulate", "--shots", "2", "--seed", seed, "--out"])
-            .arg(dir.join(format!("s/sim{seed}.mcap")))
-            .output()
-            .unwrap();
-        assert!(ok.status.success());
-    }
+    let dir = simulated("corpus", &["1", "2"], 2);
     std::fs::write(dir.join("s/sim3.mcap"), b"not an mcap").unwrap();
     let file = dir.join("corpus.toml");
     std::fs::write(
@@ -525,12 +547,7 @@ fn a_corpus_runs_its_cells_skips_the_done_and_names_what_it_could_not() {
     assert_eq!(code, 0);
     assert!(out.contains("4 cells: 0 replayed, 4 already done"), "{out}");
     // A session that changed is replayed again, the other is not.
-    let ok = Command::new(env!("CARGO_BIN_EXE_ballrig"))
-        .args(["simulate", "--shots", "2", "--seed", "7", "--out"])
-        .arg(dir.join("s/sim2.mcap"))
-        .output()
-        .unwrap();
-    assert!(ok.status.success());
+    simulate(&dir.join("s/sim2.mcap"), "7", 2);
     let (_, out, _) = corpus(&["run", f, "--results", r]);
     assert!(out.contains("4 cells: 2 replayed, 2 already done"), "{out}");
     // Shards: every cell in exactly one.
@@ -639,6 +656,87 @@ fn a_corpus_runs_its_cells_skips_the_done_and_names_what_it_could_not() {
     }
 }
 
+/// A corpus run with a tracker under test: each of its cells a real-time
+/// replay to the command it names (`ballrig serve --reply` here, started
+/// per cell on a port the cell picks, with the cell's session), scored from
+/// outside; two shards side by side on one machine each start their own
+/// tracker and neither scores the other's; a rerun skips the done cells;
+/// `dut` without a command, or a command with no port to listen on, is
+/// refused naming the file.
+#[test]
+fn a_corpus_run_with_a_tracker_under_test_replays_each_cell_to_its_own_tracker() {
+    let dir = simulated("corpus-dut", &["4", "5"], 2);
+    let file = dir.join("corpus.toml");
+    std::fs::write(
+        &file,
+        "[[sessions]]\npath = \"s/sim*.mcap\"\n\n[[run]]\nname = \"served\"\n\
+         dut_cmd = \"\\\"$BALLRIG\\\" serve --reply --session-time --shed-after 0 \
+         --listen 127.0.0.1:{port} --calibration {session}\"\n",
+    )
+    .unwrap();
+    let (f, results) = (file.to_str().unwrap(), dir.join("r"));
+    let r = results.to_str().unwrap();
+    // Both shards at once: two trackers, two ports.
+    let shard = |s: &str| {
+        Command::new(env!("CARGO_BIN_EXE_ballrig"))
+            .args(["corpus", "run", f, "--results", r, "--shard", s])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (a, b) = (shard("1/2"), shard("2/2"));
+    let mut ports = Vec::new();
+    for (child, cell) in [(a, "sim4.served"), (b, "sim5.served")] {
+        let out = child.wait_with_output().unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).to_string()
+            + &String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "{text}");
+        assert!(text.contains("1 cells: 1 replayed"), "{text}");
+        let v: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(results.join(format!("{cell}.json"))).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(v["mode"], "realtime", "{cell}");
+        let dut = &v["dut"];
+        assert_eq!(dut["ready"], true, "{cell}: {dut}");
+        let command = dut["command"].as_str().unwrap();
+        let session = dir.join(format!("s/{}.mcap", cell.split('.').next().unwrap()));
+        assert!(
+            command.contains(&format!("--calibration '{}'", session.display())),
+            "{command}"
+        );
+        let addr = dut["addr"].as_str().unwrap();
+        assert!(command.contains(&format!("--listen {addr} ")), "{command}");
+        ports.push(addr.to_string());
+        // Its own tracker answered every detection it was sent.
+        assert_eq!(dut["never_answered"], 0, "{cell}: {dut}");
+        assert!(dut["detections_sent"].as_u64().unwrap() > 100, "{dut}");
+        assert!(v["landing_rmse_m"]["first"]["mean"][3].is_number(), "{v}");
+    }
+    assert_ne!(ports[0], ports[1], "two shards, two trackers");
+    let (code, out, _) = corpus(&["run", f, "--results", r]);
+    assert_eq!(code, 0);
+    assert!(out.contains("2 cells: 0 replayed, 2 already done"), "{out}");
+
+    for (bad, why) in [
+        (
+            "[[run]]\nname = \"x\"\ndut = \"127.0.0.1:9000\"\n",
+            "dut needs dut_cmd",
+        ),
+        (
+            "[[run]]\nname = \"x\"\ndut_cmd = \"my_tracker\"\n",
+            "names no `{port}`",
+        ),
+    ] {
+        let p = dir.join("bad.toml");
+        std::fs::write(&p, format!("[[sessions]]\npath = \"s/sim*.mcap\"\n\n{bad}")).unwrap();
+        let (code, _, err) = corpus(&["plan", p.to_str().unwrap()]);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains("bad.toml") && err.contains(why), "{err}");
+    }
+}
+
 /// A corpus against its baseline: each session kind and run pooled over
 /// its cells, every session's shots paired with themselves (the shots of
 /// all its cells counted, each named by cell and id). The same corpus
@@ -646,17 +744,7 @@ fn a_corpus_runs_its_cells_skips_the_done_and_names_what_it_could_not() {
 /// worse by 0.5 m: that shot named first where its figure is pooled.
 #[test]
 fn a_corpus_against_its_baseline_is_paired_over_every_session_of_a_run() {
-    let dir = tmp("corpus-paired");
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(dir.join("s")).unwrap();
-    for seed in ["1", "2"] {
-        let ok = Command::new(env!("CARGO_BIN_EXE_ballrig"))
-            .args(["simulate", "--shots", "3", "--seed", seed, "--out"])
-            .arg(dir.join(format!("s/sim{seed}.mcap")))
-            .output()
-            .unwrap();
-        assert!(ok.status.success());
-    }
+    let dir = simulated("corpus-paired", &["1", "2"], 3);
     let file = dir.join("corpus.toml");
     std::fs::write(
         &file,

@@ -1,5 +1,6 @@
 //! A corpus (`ballrig corpus`): sessions crossed with runs, each cell a
-//! deterministic fast replay whose results file is named after it, so
+//! deterministic fast replay (or, for a run with a tracker under test, a
+//! real-time replay to it) whose results file is named after it, so
 //! shards run anywhere (`--shard i/n`, a CI matrix, a Ray cluster:
 //! `clients/python/ray_corpus.py`) and `report merge` puts them together.
 //!
@@ -12,11 +13,15 @@
 
 use crate::ball::{Ball, BounceKind, CourtKind};
 use crate::drive::{EstimatorKind, SpinPriorMode};
+use crate::replay::dut::DutOptions;
+use crate::replay::realtime::RealtimeOptions;
 use crate::replay::{run_fast, ReplayOptions};
 use crate::results::TruthChoice;
 use serde::Deserialize;
 use std::hash::Hasher;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -68,6 +73,20 @@ pub struct RunSpec {
     /// else the built-in one, by default.
     #[serde(default)]
     pub ball: Option<PathBuf>,
+    /// A tracker under test (docs/protocol.md) in place of the rig's own:
+    /// the command that starts it (`sh -c`, in the corpus file's folder,
+    /// `$BALLRIG` the binary). Its cells are real-time replays to it,
+    /// scored from outside, so not deterministic; `{session}` in it is the
+    /// cell's session (shell-quoted) and `{port}`, without `dut`, a free
+    /// UDP port on 127.0.0.1 the cell picks, so shards side by side on one
+    /// machine never share a tracker. Its key holds the command, not the
+    /// tracker's own files: a changed tracker needs its cells' `.key` files
+    /// removed.
+    #[serde(default)]
+    pub dut_cmd: Option<String>,
+    /// The address it listens on, where it is not `{port}` on this machine.
+    #[serde(default)]
+    pub dut: Option<std::net::SocketAddr>,
 }
 
 fn fg() -> EstimatorKind {
@@ -94,6 +113,8 @@ pub struct Cell {
     pub run: RunSpec,
     /// The corpus file's key.
     pub corpus: String,
+    /// The corpus file's folder (a tracker under test starts there).
+    pub base: PathBuf,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -180,6 +201,22 @@ impl CorpusFile {
             if !names.insert(&r.name) {
                 return Err(invalid(format!("run name {:?} is given twice", r.name)));
             }
+            match (&r.dut_cmd, r.dut) {
+                (None, Some(_)) => {
+                    return Err(invalid(format!(
+                        "run {:?}: dut needs dut_cmd, the command that starts the tracker",
+                        r.name
+                    )))
+                }
+                (Some(c), None) if !c.contains("{port}") => {
+                    return Err(invalid(format!(
+                        "run {:?}: dut_cmd names no `{{port}}` and no dut address is given: \
+                         where would the tracker listen?",
+                        r.name
+                    )))
+                }
+                _ => {}
+            }
         }
         f.source = path.to_path_buf();
         let mut h = std::hash::DefaultHasher::new();
@@ -243,6 +280,7 @@ impl CorpusFile {
                         kind: s.kind.clone(),
                         run,
                         corpus: self.key.clone(),
+                        base: base.to_path_buf(),
                     });
                 }
             }
@@ -330,6 +368,53 @@ impl Cell {
     }
 }
 
+impl Cell {
+    /// A deterministic fast replay, or a real-time one to the run's tracker
+    /// under test (its standard error in `dir/CELL.dut-stderr.log`).
+    fn replay(
+        &self,
+        opts: &ReplayOptions,
+        dir: &Path,
+        stop: &Arc<AtomicBool>,
+    ) -> anyhow::Result<crate::results::Results> {
+        let Some(cmd) = &self.run.dut_cmd else {
+            return run_fast(opts, |_| {});
+        };
+        let addr = match self.run.dut {
+            Some(a) => a,
+            None => free_port()?,
+        };
+        let cmd = cmd
+            .replace("{port}", &addr.port().to_string())
+            .replace("{session}", &shell_quoted(&self.session));
+        let rt = RealtimeOptions {
+            cores: Some((0, 1)),
+            ..RealtimeOptions::new(stop.clone())
+        };
+        let dut = DutOptions {
+            cmd: Some(cmd),
+            cwd: (!self.base.as_os_str().is_empty()).then(|| self.base.clone()),
+            stderr: Some(dir.join(format!("{}.dut-stderr.log", self.name))),
+            ..DutOptions::new(addr)
+        };
+        let p = crate::replay::Prepared::new(opts, &rt.clock)?;
+        Ok(crate::replay::dut::run(&p, opts, &rt, &dut)?.0)
+    }
+}
+
+/// A UDP port on 127.0.0.1 free when asked (the kernel's pick; the tracker
+/// binds it a moment later, and `dut::run` refuses to start if another
+/// process took it first).
+fn free_port() -> anyhow::Result<std::net::SocketAddr> {
+    let probe = std::net::UdpSocket::bind(("127.0.0.1", 0))?;
+    Ok(probe.local_addr()?)
+}
+
+/// `p` as one word for `sh -c`.
+fn shell_quoted(p: &Path) -> String {
+    format!("'{}'", p.display().to_string().replace('\'', "'\\''"))
+}
+
 /// A done cell's key file (`CELL.key`): the cell's own key, the binary's
 /// and the corpus file's.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -388,13 +473,13 @@ pub enum Outcome {
 pub fn run(
     cells: &[Cell],
     dir: &Path,
-    stop: &std::sync::atomic::AtomicBool,
+    stop: &Arc<AtomicBool>,
     mut on_cell: impl FnMut(&Cell, &Outcome),
 ) -> Result<Vec<Outcome>, CorpusError> {
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let mut out = Vec::with_capacity(cells.len());
     for c in cells {
-        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+        if stop.load(Ordering::Relaxed) {
             break;
         }
         let results = dir.join(format!("{}.json", c.name));
@@ -424,8 +509,16 @@ pub fn run(
                     let _ = std::fs::remove_file(&key_path);
                     let r = c
                         .options()
-                        .and_then(|o| run_fast(&o, |_| {}))
-                        .and_then(|r| r.write(&results));
+                        .and_then(|o| c.replay(&o, dir, stop))
+                        .and_then(|r| r.write(&results).map(|()| r))
+                        .and_then(|r| match r.complete {
+                            true => Ok(()),
+                            // Written for what it holds, never taken for done.
+                            false => anyhow::bail!(
+                                "the run did not finish ({})",
+                                r.incomplete.as_deref().unwrap_or("stopped")
+                            ),
+                        });
                     match r {
                         Ok(()) => {
                             std::fs::write(&key_path, want.render()).map_err(io(&key_path))?;
