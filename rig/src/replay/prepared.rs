@@ -2,18 +2,16 @@
 //! read in one pass, the truth to score against (hindsight truth for a
 //! field recording) and the TCN loaded, before anything is replayed.
 
-use super::{fast_pass, EstimatorKind, ReplayOptions};
+use super::ReplayOptions;
 use crate::drive::make_tracker;
 use crate::drive::{Driver, SpinPriorMode, SpinPriors};
 use crate::results::TruthKind;
 use crate::session::SessionFile;
-use crate::truth::{SessionTruth, ShotTruth};
+use crate::truth::SessionTruth;
 use ballrig_estimator::camera::Camera;
-use ballrig_estimator::fg::{FgConfig, FgTracker, TrackRecord};
 use ballrig_estimator::tcn::SpinTcn;
 use ballrig_estimator::tracker::Tracker;
 use ballrig_timing::clock::Clock;
-use ballrig_timing::time::SessionTime;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -39,10 +37,9 @@ impl Prepared {
     /// (`opts.truth`): the session's own where it has bounces (`reference`
     /// when its metadata says they come from other code's trajectory);
     /// otherwise, or when asked, observed truth (the detections read once
-    /// more, `observed`); by option, hindsight truth (the session replayed
-    /// once more, each flight the factor graph tracked smoothed in batch,
-    /// its bounces taken as the truth).
-    pub fn new(opts: &ReplayOptions, clock: &Arc<dyn Clock>) -> anyhow::Result<Self> {
+    /// more, `observed`). Hindsight truth, which replays the session, is
+    /// [`Prepared::new`]'s (replay/hindsight.rs).
+    pub fn open(opts: &ReplayOptions) -> anyhow::Result<Self> {
         let file = SessionFile::open(&opts.session)?.recalibrated(opts.recalibration.clone());
         let mut r = file.reader()?;
         let mut at_first = None;
@@ -105,19 +102,6 @@ impl Prepared {
             p.truth = o.truth;
             p.unscored = o.unscored;
             p.truth_kind = TruthKind::Observed;
-        } else if opts.truth == TruthChoice::Hindsight {
-            // Hindsight truth is made with one model (the published grip
-            // bounce) whatever the tracker under test uses, so that the
-            // tracker's options do not move the truth it is scored against.
-            let mut fg_opts = ReplayOptions {
-                estimator: EstimatorKind::Fg,
-                ..opts.clone()
-            };
-            fg_opts.fg.model.params =
-                crate::ball::Ball::built_in().params(crate::ball::BounceKind::Grip);
-            let (_, tracks) = p.tracks(&fg_opts, &p.session_truth, TruthKind::Session, clock)?;
-            p.truth = hindsight(&p.session_truth, &tracks, &p.cameras, &fg_opts.fg);
-            p.truth_kind = TruthKind::Hindsight;
         }
         Ok(p)
     }
@@ -144,120 +128,10 @@ impl Prepared {
         }
     }
 
-    /// Replays the session as fast as possible into `tracker` (by default
-    /// the one `opts` names); `clock` times the compute and the run;
-    /// `on_event` sees the driver's event stream.
-    pub fn run_fast(
-        &self,
-        opts: &ReplayOptions,
-        tracker: Option<Box<dyn Tracker + Send>>,
-        clock: Arc<dyn Clock>,
-        on_event: impl FnMut(&super::Event),
-    ) -> anyhow::Result<crate::results::Results> {
-        let tracker = tracker.unwrap_or_else(|| self.tracker(opts));
-        let driver = self.driver(opts, tracker, clock.clone());
-        fast_pass(self, opts, driver, &clock, on_event).map(|(r, _)| r)
-    }
-
     /// The tracker `opts` names, for these cameras.
     pub fn tracker(&self, opts: &ReplayOptions) -> Box<dyn Tracker + Send> {
         make_tracker(opts.estimator, &self.cameras, opts.fg, opts.baseline)
     }
-
-    /// The factor graph's tracks over the whole session (every state, as
-    /// the incremental smoother left it), from a fast replay scored against
-    /// (and with spin labels from) `truth`.
-    pub fn tracks(
-        &self,
-        opts: &ReplayOptions,
-        truth: &SessionTruth,
-        truth_kind: TruthKind,
-        clock: &Arc<dyn Clock>,
-    ) -> anyhow::Result<(crate::results::Results, Vec<TrackRecord>)> {
-        let fg = FgConfig {
-            record_history: true,
-            ..opts.fg
-        };
-        let against = Prepared {
-            file: self.file.clone(),
-            cameras: self.cameras.clone(),
-            session_truth: self.session_truth.clone(),
-            truth: truth.clone(),
-            truth_kind,
-            unscored: self.unscored.clone(),
-            tcn: self.tcn.clone(),
-            metadata: self.metadata.clone(),
-        };
-        let driver = against.driver(
-            opts,
-            Box::new(FgTracker::new(&self.cameras, fg)),
-            clock.clone(),
-        );
-        let (r, driver) = fast_pass(&against, opts, driver, clock, |_| {})?;
-        let mut fg = driver.into_tracker();
-        fg.reset();
-        Ok((r, std::mem::take(&mut fg.finished)))
-    }
-}
-
-fn hindsight(
-    base: &SessionTruth,
-    tracks: &[TrackRecord],
-    cams: &[Camera],
-    fg: &FgConfig,
-) -> SessionTruth {
-    use ballrig_estimator::fg::batch::{self, BatchConfig};
-    use ballrig_estimator::physics::time_to_contact;
-    let all = ballrig_estimator::camera::by_id(cams);
-    let mut t = SessionTruth {
-        epoch_ns: base.epoch_ns,
-        ..Default::default()
-    };
-    let params = fg.model.params;
-    for tr in tracks.iter().filter(|tr| tr.nodes.len() >= 200) {
-        let Ok(b) = batch::solve(
-            &tr.nodes,
-            tr.spins,
-            &all,
-            &fg.model,
-            tr.spin_mean,
-            tr.spin_sigma,
-            &BatchConfig::default(),
-        ) else {
-            continue;
-        };
-        let mut bounces = [None; 2];
-        let mut bounce_at = [None; 2];
-        for w in b.nodes.windows(2) {
-            if w[1].seg > w[0].seg && (w[0].seg as usize) < 2 {
-                let tau = time_to_contact(&w[0].l(), &w[0].v(), w[1].t - w[0].t, &params);
-                let mut p = w[0].l() + w[0].v() * tau;
-                p.z = params.contact_z();
-                bounces[w[0].seg as usize] = Some(p);
-                bounce_at[w[0].seg as usize] = Some(SessionTime::from_secs(w[0].t + tau));
-            }
-        }
-        if bounces[0].is_none() {
-            continue;
-        }
-        let id = t.shots.len() as u32;
-
-        t.shots.insert(
-            id,
-            ShotTruth {
-                id,
-                contact: SessionTime::from_secs(b.nodes[0].t),
-                hitter: "hindsight".into(),
-                spin: Some(b.spins[0]),
-                bounces,
-                bounce_at,
-                end: Some(SessionTime::from_secs(b.nodes[b.nodes.len() - 1].t)),
-                path: Vec::new(),
-            },
-        );
-        t.order.push(id);
-    }
-    t
 }
 
 /// The committed TCN, built into the binary so `--spin-prior tcn` works
