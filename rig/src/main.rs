@@ -22,7 +22,7 @@ fn main() {
     match result {
         Ok(exit) => std::process::exit(exit.code()),
         Err(e) => {
-            eprintln!("ballrig: {e:#}");
+            eprintln!("ballrig: {}", message(&e));
             // A tracker under test that never matched the rig's topics:
             // the run ran, and found that.
             if e.chain().any(|c| c.is::<rig::ros2::node::Unmatched>()) {
@@ -31,4 +31,20 @@ fn main() {
             std::process::exit(cli::Exit::CouldNotRun.code());
         }
     }
+}
+
+/// The error and its causes, each cause once: typed errors name their
+/// file and show their cause, which the chain holds again.
+fn message(e: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for cause in e.chain() {
+        let c = cause.to_string();
+        if !msg.contains(&c) {
+            if !msg.is_empty() {
+                msg.push_str(": ");
+            }
+            msg.push_str(&c);
+        }
+    }
+    msg
 }

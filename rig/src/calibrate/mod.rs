@@ -136,7 +136,7 @@ fn write_session(session: &Path, out: &Path, re: Recalibration) -> anyhow::Resul
     while let Some(rec) = r.next() {
         w.write_record(&rec)?;
     }
-    w.finish()
+    Ok(w.finish()?)
 }
 
 /// Calibrates `session` into `out`.

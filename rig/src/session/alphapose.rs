@@ -34,13 +34,43 @@ fn stem(name: &str) -> &str {
     base.rsplit_once('.').map(|(s, _)| s).unwrap_or(base)
 }
 
+/// Why a frame-times or AlphaPose file could not be read, naming it.
+#[derive(Debug, thiserror::Error)]
+pub enum PoseFileError {
+    #[error("{file}: line {line}: `{text}` is not {expected}")]
+    BadLine {
+        file: String,
+        line: usize,
+        text: String,
+        expected: &'static str,
+    },
+    #[error("{file}: no frame times")]
+    NoTimes { file: String },
+    #[error("{file}: not a JSON list of people (AlphaPose's format): {source}")]
+    NotPeople {
+        file: String,
+        source: serde_json::Error,
+    },
+    #[error("{file}: not JSON: {source}")]
+    NotJson {
+        file: String,
+        source: serde_json::Error,
+    },
+}
+
 /// The latest frame time taken, s (within i64 nanoseconds).
 const MAX_TIME_S: f64 = 9.0e9;
 
 impl FrameTimes {
     /// Parses the times file; a bad line is an error naming it.
-    pub fn parse(text: &str, file: &str) -> anyhow::Result<Self> {
+    pub fn parse(text: &str, file: &str) -> Result<Self, PoseFileError> {
         let mut t = FrameTimes::default();
+        let bad = |i: usize, line: &str, expected| PoseFileError::BadLine {
+            file: file.into(),
+            line: i + 1,
+            text: line.into(),
+            expected,
+        };
         for (i, line) in text.lines().enumerate() {
             let line = line.trim();
             if line.is_empty() || line.starts_with('#') {
@@ -52,18 +82,17 @@ impl FrameTimes {
                         t.by_name.insert(stem(name.trim()).to_string(), s);
                     }
                     _ if i == 0 => {} // a header
-                    _ => anyhow::bail!("{file}: line {}: `{line}` is not image_id,time_s", i + 1),
+                    _ => return Err(bad(i, line, "image_id,time_s")),
                 },
                 None => match line.parse::<f64>() {
                     Ok(s) if (0.0..MAX_TIME_S).contains(&s) => t.by_number.push(s),
-                    _ => anyhow::bail!("{file}: line {}: `{line}` is not a time in seconds", i + 1),
+                    _ => return Err(bad(i, line, "a time in seconds")),
                 },
             }
         }
-        anyhow::ensure!(
-            !(t.by_name.is_empty() && t.by_number.is_empty()),
-            "{file}: no frame times"
-        );
+        if t.by_name.is_empty() && t.by_number.is_empty() {
+            return Err(PoseFileError::NoTimes { file: file.into() });
+        }
         Ok(t)
     }
 
@@ -177,7 +206,7 @@ pub fn parse(
     file: &str,
     times: &FrameTimes,
     camera: u8,
-) -> anyhow::Result<(Poses, Vec<Refused>)> {
+) -> Result<(Poses, Vec<Refused>), PoseFileError> {
     use serde::de::{Deserializer, SeqAccess, Visitor};
     // The list is read one entry at a time: memory follows what is kept,
     // not the file (a file of 1e5 people in one image took 625 MB).
@@ -227,15 +256,22 @@ pub fn parse(
         per_image: HashMap::new(),
     };
     let mut de = serde_json::Deserializer::from_str(text);
-    de.deserialize_seq(&mut people).map_err(|e| {
-        if e.is_data() {
-            anyhow::anyhow!("{file}: not a JSON list of people (AlphaPose's format): {e}")
+    let file = file.to_string();
+    de.deserialize_seq(&mut people).map_err(|source| {
+        if source.is_data() {
+            PoseFileError::NotPeople {
+                file: file.clone(),
+                source,
+            }
         } else {
-            anyhow::anyhow!("{file}: not JSON: {e}")
+            PoseFileError::NotJson {
+                file: file.clone(),
+                source,
+            }
         }
     })?;
     de.end()
-        .map_err(|e| anyhow::anyhow!("{file}: not JSON: {e}"))?;
+        .map_err(|source| PoseFileError::NotJson { file, source })?;
     let People {
         mut ok, refused, ..
     } = people;

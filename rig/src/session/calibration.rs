@@ -180,7 +180,7 @@ pub fn camera_from(
 
 /// Reads the calibration at the head of a session (everything before the
 /// first detection).
-pub fn read_cameras(path: &Path) -> anyhow::Result<Vec<Camera>> {
+pub fn read_cameras(path: &Path) -> Result<Vec<Camera>, super::reader::OpenError> {
     let mut r = super::SessionReader::open(path)?;
     while let Some(rec) = r.next() {
         if matches!(rec.payload, super::Payload::Detection { .. }) {
@@ -189,10 +189,9 @@ pub fn read_cameras(path: &Path) -> anyhow::Result<Vec<Camera>> {
     }
     let cams: Vec<Camera> = r.cameras().into_values().collect();
     if cams.is_empty() {
-        anyhow::bail!(
-            "{}: no camera has a calibration (camera_info and /tf_static): nothing to replay",
-            path.display()
-        );
+        return Err(super::reader::OpenError::NoCalibration {
+            path: path.display().to_string(),
+        });
     }
     Ok(cams)
 }

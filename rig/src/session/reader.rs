@@ -235,6 +235,8 @@ pub enum OpenError {
     },
     #[error("{path}: not an MCAP file ({detail})")]
     NotMcap { path: String, detail: String },
+    #[error("{path}: no camera has a calibration (camera_info and /tf_static): nothing to replay")]
+    NoCalibration { path: String },
 }
 
 pub(super) const MAGIC: &[u8] = b"\x89MCAP0\r\n";

@@ -11,6 +11,27 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
+/// Why a session could not be written, naming the file.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    #[error("{path}: cannot create: {source}")]
+    Create {
+        path: String,
+        source: std::io::Error,
+    },
+    /// A record could not be written (a full disk, say).
+    #[error("{path}: {source}")]
+    Mcap {
+        path: String,
+        source: mcap::McapError,
+    },
+    #[error("{path}: cannot rename: {source}")]
+    Rename {
+        path: String,
+        source: std::io::Error,
+    },
+}
+
 /// Name of the session's metadata record.
 pub const SESSION_METADATA: &str = "ballrig.session";
 
@@ -26,26 +47,35 @@ pub struct SessionWriter {
 impl SessionWriter {
     /// Creates the file and writes the `ballrig.session` metadata
     /// (`format_version` is added; give `ground_z`, `source` and any others).
-    pub fn create(path: &Path, metadata: &BTreeMap<String, String>) -> anyhow::Result<Self> {
+    pub fn create(path: &Path, metadata: &BTreeMap<String, String>) -> Result<Self, WriteError> {
         let mut tmp = path.as_os_str().to_owned();
         tmp.push(".partial");
         let tmp = PathBuf::from(tmp);
-        let file = File::create(&tmp)
-            .map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", tmp.display()))?;
+        let file = File::create(&tmp).map_err(|source| WriteError::Create {
+            path: tmp.display().to_string(),
+            source,
+        })?;
+        let mcap_err = |source| WriteError::Mcap {
+            path: tmp.display().to_string(),
+            source,
+        };
         let mut writer = mcap::WriteOptions::new()
             .profile("ros2")
             .library("ballrig")
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(3)
             .chunk_size(Some(512 * 1024))
-            .create(BufWriter::new(file))?;
+            .create(BufWriter::new(file))
+            .map_err(mcap_err)?;
         let mut meta = metadata.clone();
         meta.insert("format_version".into(), "1".into());
         meta.entry("ground_z".into()).or_insert_with(|| "0".into());
-        writer.write_metadata(&Metadata {
-            name: SESSION_METADATA.into(),
-            metadata: meta,
-        })?;
+        writer
+            .write_metadata(&Metadata {
+                name: SESSION_METADATA.into(),
+                metadata: meta,
+            })
+            .map_err(mcap_err)?;
         Ok(Self {
             writer,
             schemas: HashMap::new(),
@@ -56,7 +86,14 @@ impl SessionWriter {
         })
     }
 
-    fn channel<M: RosEncode>(&mut self, topic: &str) -> anyhow::Result<u16> {
+    fn err(&self) -> impl FnOnce(mcap::McapError) -> WriteError + '_ {
+        |source| WriteError::Mcap {
+            path: self.tmp.display().to_string(),
+            source,
+        }
+    }
+
+    fn channel<M: RosEncode>(&mut self, topic: &str) -> Result<u16, WriteError> {
         if let Some(&id) = self.channels.get(topic) {
             return Ok(id);
         }
@@ -66,7 +103,11 @@ impl SessionWriter {
                 let text = msgdef::full_definition(M::TYPE);
                 let id = self
                     .writer
-                    .add_schema(M::TYPE, "ros2msg", text.as_bytes())?;
+                    .add_schema(M::TYPE, "ros2msg", text.as_bytes())
+                    .map_err(|source| WriteError::Mcap {
+                        path: self.tmp.display().to_string(),
+                        source,
+                    })?;
                 self.schemas.insert(M::TYPE, id);
                 id
             }
@@ -76,7 +117,13 @@ impl SessionWriter {
             "offered_qos_profiles".to_string(),
             super::qos::for_topic(topic).yaml(),
         );
-        let id = self.writer.add_channel(schema, topic, "cdr", &meta)?;
+        let id = self
+            .writer
+            .add_channel(schema, topic, "cdr", &meta)
+            .map_err(|source| WriteError::Mcap {
+                path: self.tmp.display().to_string(),
+                source,
+            })?;
         self.channels.insert(topic.to_string(), id);
         Ok(id)
     }
@@ -89,10 +136,10 @@ impl SessionWriter {
         log_time: u64,
         publish_time: u64,
         msg: &M,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), WriteError> {
         let channel_id = self.channel::<M>(topic)?;
         self.sequence = self.sequence.wrapping_add(1);
-        self.writer.write_to_known_channel(
+        let r = self.writer.write_to_known_channel(
             &MessageHeader {
                 channel_id,
                 sequence: self.sequence,
@@ -100,8 +147,8 @@ impl SessionWriter {
                 publish_time,
             },
             &msg.to_cdr(),
-        )?;
-        Ok(())
+        );
+        r.map_err(self.err())
     }
 
     /// Writes the cameras' calibration at `t0` (ns): `/tf_static`, then each
@@ -110,7 +157,7 @@ impl SessionWriter {
         &mut self,
         cams: impl IntoIterator<Item = &'c ballrig_estimator::camera::Camera> + Clone,
         t0: u64,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), WriteError> {
         use super::calibration::{camera_info_of, frame_name, transform_of};
         let transforms = cams
             .clone()
@@ -130,7 +177,7 @@ impl SessionWriter {
     }
 
     /// Writes a record as read from a session, to its topic, with its times.
-    pub fn write_record(&mut self, rec: &super::Record) -> anyhow::Result<()> {
+    pub fn write_record(&mut self, rec: &super::Record) -> Result<(), WriteError> {
         use super::Payload;
         let (l, p) = (rec.log_time, rec.publish_time);
         match &rec.payload {
@@ -157,20 +204,23 @@ impl SessionWriter {
         &mut self,
         name: &str,
         metadata: BTreeMap<String, String>,
-    ) -> anyhow::Result<()> {
-        self.writer.write_metadata(&Metadata {
+    ) -> Result<(), WriteError> {
+        let r = self.writer.write_metadata(&Metadata {
             name: name.into(),
             metadata,
-        })?;
-        Ok(())
+        });
+        r.map_err(self.err())
     }
 
     /// Writes the summary and moves the file to its final name.
-    pub fn finish(mut self) -> anyhow::Result<PathBuf> {
-        self.writer.finish()?;
+    pub fn finish(mut self) -> Result<PathBuf, WriteError> {
+        let r = self.writer.finish();
+        r.map_err(self.err())?;
         drop(self.writer);
-        std::fs::rename(&self.tmp, &self.path)
-            .map_err(|e| anyhow::anyhow!("{}: cannot rename: {e}", self.path.display()))?;
+        std::fs::rename(&self.tmp, &self.path).map_err(|source| WriteError::Rename {
+            path: self.path.display().to_string(),
+            source,
+        })?;
         Ok(self.path)
     }
 }
