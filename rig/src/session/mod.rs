@@ -12,6 +12,7 @@ pub mod qos;
 pub mod reader;
 pub mod recalibration;
 mod scan;
+pub mod summary;
 pub mod topic;
 pub mod viz;
 pub mod writer;
