@@ -78,90 +78,127 @@ pub fn run_cli(args: Args) -> anyhow::Result<crate::cli::Exit> {
         .output("--json", args.json.as_deref());
     paths = args.tracker.inputs(paths);
     paths.check()?;
-    let cams = read_cameras(&args.calibration)?;
-    let opts = crate::replay::ReplayOptions {
-        estimator: args.tracker.estimator,
-        fg: {
-            let meta = crate::session::SessionReader::open(&args.calibration)?
-                .metadata
-                .clone();
-            let mut fg = ballrig_estimator::fg::FgConfig::default();
-            fg.model = args
-                .tracker
-                .ball
-                .model(&args.calibration, &meta, fg.model)?;
-            fg
-        },
-        spin_prior: args.tracker.spin_prior,
-        tcn_model: args.tracker.tcn_model.clone(),
-        ..crate::replay::ReplayOptions::new(&args.calibration)
-    };
-    let clock: Arc<dyn Clock> = Arc::new(SystemMonotonic);
-    let mut driver = Driver::new(
-        make_tracker(args.tracker.estimator, &cams, opts.fg, opts.baseline),
-        SpinPriors::new(args.tracker.spin_prior, Default::default()),
-        clock.clone(),
-    );
-    if args.tracker.spin_prior == SpinPriorMode::Tcn {
-        driver = driver.with_tcn(crate::replay::load_tcn(args.tracker.tcn_model.as_deref())?);
-    }
-    let epoch = if args.session_time {
-        Some(0)
-    } else if args.session_epoch {
-        Some(crate::truth::SessionTruth::read(&args.calibration)?.epoch_ns)
-    } else {
-        None
-    };
-    let ids: Vec<u8> = cams.iter().map(|c| c.id).collect();
+    let tracker = Tracker::of(&args)?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, stop.clone())?;
     }
-    if args.ros2 {
-        let domain = crate::cli::ros2::domain(args.domain)?;
-        let node = crate::ros2::Node::new(domain)?;
-        let mut service = Service::new(driver, clock, &ids, Predictions::None, epoch);
-        service.shed_after_ns = (args.shed_after > 0).then_some(args.shed_after);
-        let mut tally = Tally::default();
-        // Its readers and writer exist before it says so.
-        let run = |service: &mut Service, tally: &mut Tally| {
-            let window = std::time::Duration::from_nanos(args.reorder_window as u64);
-            crate::ros2::serve::run(
-                &node,
-                service,
-                &ids,
-                &args.prediction_topic,
-                window,
-                &stop,
-                |e| tally.on_event(e),
-            )
-        };
-        println!(
-            "ros2 node on domain {domain}: cameras {ids:?}, answers on {}",
-            args.prediction_topic
-        );
-        use std::io::Write;
-        std::io::stdout().flush()?;
-        let counts = run(&mut service, &mut tally)?;
-        let pct =
-            |l: &ballrig_timing::histogram::Latency| l.percentiles().map(crate::results::Pct::from);
-        let report = serde_json::json!({
-            "estimator": args.tracker.estimator.name(),
-            "spin_prior": args.tracker.spin_prior.name(),
-            "ros2": { "domain": domain, "prediction_topic": args.prediction_topic, "node": counts },
-            "counters": service.counters,
-            "detections": tally.counts,
-            "latency_us": { "compute": pct(&service.timing.compute) },
-            "max_rss_kb": max_rss_kb(),
-        });
-        if let Some(p) = &args.json {
-            crate::cli::json::write(p, &report)?;
-        }
-        if !crate::cli::json::is_stdout(args.json.as_deref()) {
-            println!("{}", serde_json::to_string_pretty(&report)?);
-        }
-        return Ok(crate::cli::Exit::Success);
+    let report = if args.ros2 {
+        serve_ros2(&args, tracker, &stop)?
+    } else {
+        serve_udp(&args, tracker, &stop)?
+    };
+    if let Some(p) = &args.json {
+        crate::cli::json::write(p, &report)?;
     }
+    if !crate::cli::json::is_stdout(args.json.as_deref()) {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    }
+    Ok(crate::cli::Exit::Success)
+}
+
+/// The service's tracker, as the flags name it, for the --calibration
+/// session's cameras.
+struct Tracker {
+    opts: crate::replay::ReplayOptions,
+    driver: Driver<dyn ballrig_estimator::tracker::Tracker + Send>,
+    clock: Arc<dyn Clock>,
+    ids: Vec<u8>,
+    /// Subtracted from each stamp (`None`: the first stamp's second).
+    epoch: Option<i64>,
+}
+
+impl Tracker {
+    fn of(args: &Args) -> anyhow::Result<Self> {
+        let cams = read_cameras(&args.calibration)?;
+        let opts = crate::replay::ReplayOptions {
+            estimator: args.tracker.estimator,
+            fg: {
+                let meta = crate::session::SessionReader::open(&args.calibration)?
+                    .metadata
+                    .clone();
+                let mut fg = ballrig_estimator::fg::FgConfig::default();
+                fg.model = args
+                    .tracker
+                    .ball
+                    .model(&args.calibration, &meta, fg.model)?;
+                fg
+            },
+            spin_prior: args.tracker.spin_prior,
+            tcn_model: args.tracker.tcn_model.clone(),
+            ..crate::replay::ReplayOptions::new(&args.calibration)
+        };
+        let clock: Arc<dyn Clock> = Arc::new(SystemMonotonic);
+        let mut driver = Driver::new(
+            make_tracker(args.tracker.estimator, &cams, opts.fg, opts.baseline),
+            SpinPriors::new(args.tracker.spin_prior, Default::default()),
+            clock.clone(),
+        );
+        if args.tracker.spin_prior == SpinPriorMode::Tcn {
+            driver = driver.with_tcn(crate::replay::load_tcn(args.tracker.tcn_model.as_deref())?);
+        }
+        let epoch = if args.session_time {
+            Some(0)
+        } else if args.session_epoch {
+            Some(crate::truth::SessionTruth::read(&args.calibration)?.epoch_ns)
+        } else {
+            None
+        };
+        Ok(Self {
+            opts,
+            driver,
+            clock,
+            ids: cams.iter().map(|c| c.id).collect(),
+            epoch,
+        })
+    }
+}
+
+fn pct(l: &ballrig_timing::histogram::Latency) -> Option<crate::results::Pct> {
+    l.percentiles().map(crate::results::Pct::from)
+}
+
+/// As a ROS 2 node until stopped; its report.
+fn serve_ros2(
+    args: &Args,
+    t: Tracker,
+    stop: &Arc<AtomicBool>,
+) -> anyhow::Result<serde_json::Value> {
+    let domain = crate::cli::ros2::domain(args.domain)?;
+    let node = crate::ros2::Node::new(domain)?;
+    let mut service = Service::new(t.driver, t.clock, &t.ids, Predictions::None, t.epoch);
+    service.shed_after_ns = (args.shed_after > 0).then_some(args.shed_after);
+    let mut tally = Tally::default();
+    // Its readers and writer exist before it says so.
+    let window = std::time::Duration::from_nanos(args.reorder_window as u64);
+    println!(
+        "ros2 node on domain {domain}: cameras {:?}, answers on {}",
+        t.ids, args.prediction_topic
+    );
+    use std::io::Write;
+    std::io::stdout().flush()?;
+    let counts = crate::ros2::serve::run(
+        &node,
+        &mut service,
+        &t.ids,
+        &args.prediction_topic,
+        window,
+        stop,
+        |e| tally.on_event(e),
+    )?;
+    Ok(serde_json::json!({
+        "estimator": args.tracker.estimator.name(),
+        "spin_prior": args.tracker.spin_prior.name(),
+        "ros2": { "domain": domain, "prediction_topic": args.prediction_topic, "node": counts },
+        "counters": service.counters,
+        "detections": tally.counts,
+        "latency_us": { "compute": pct(&service.timing.compute) },
+        "max_rss_kb": max_rss_kb(),
+    }))
+}
+
+/// On the UDP contract until stopped; its report.
+fn serve_udp(args: &Args, t: Tracker, stop: &Arc<AtomicBool>) -> anyhow::Result<serde_json::Value> {
     let socket =
         UdpSocket::bind(args.listen).map_err(|e| anyhow::anyhow!("{}: {e}", args.listen))?;
     let predictions = match (args.predictions_to, args.reply) {
@@ -170,35 +207,26 @@ pub fn run_cli(args: Args) -> anyhow::Result<crate::cli::Exit> {
         (None, false) => Predictions::None,
     };
     crate::udp::set_recv_buffer(&socket, args.recv_buffer as usize);
-    let mut service = Service::new(driver, clock, &ids, predictions, epoch);
+    let mut service = Service::new(t.driver, t.clock, &t.ids, predictions, t.epoch);
     service.shed_after_ns = (args.shed_after > 0).then_some(args.shed_after);
     println!("listening on {}", socket.local_addr()?);
     use std::io::Write;
     std::io::stdout().flush()?;
     let never = AtomicBool::new(false);
     let mut tally = Tally::default();
-    run(&socket, &mut service, &stop, &never, |e| tally.on_event(&e))?;
+    run(&socket, &mut service, stop, &never, |e| tally.on_event(&e))?;
     service.counters.kernel_drops = crate::udp::kernel_drops(&socket);
-    let pct =
-        |l: &ballrig_timing::histogram::Latency| l.percentiles().map(crate::results::Pct::from);
-    let report = serde_json::json!({
+    Ok(serde_json::json!({
         "estimator": args.tracker.estimator.name(),
         "spin_prior": args.tracker.spin_prior.name(),
-        "tcn": crate::replay::tcn_block(&tally, &opts),
+        "tcn": crate::replay::tcn_block(&tally, &t.opts),
         "recv_buffer_bytes": crate::udp::recv_buffer(&socket),
         "counters": service.counters,
         "detections": tally.counts,
         "latency_us": { "compute": pct(&service.timing.compute), "end_to_end": pct(&service.timing.end_to_end) },
         "deadline_misses": service.timing.deadline_misses,
         "max_rss_kb": max_rss_kb(),
-    });
-    if let Some(p) = &args.json {
-        crate::cli::json::write(p, &report)?;
-    }
-    if !crate::cli::json::is_stdout(args.json.as_deref()) {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    }
-    Ok(crate::cli::Exit::Success)
+    }))
 }
 
 /// Peak resident memory of this process, kB (VmHWM).
