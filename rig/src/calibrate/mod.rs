@@ -181,74 +181,14 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
     if opts.time_offsets {
         w.settle_clocks(&inp)?;
     }
-    let radius = BallParams::default().radius;
-    let mut passes = Vec::new();
-    let mut bundled = None;
-    let (court, after, rows) = loop {
-        let phases = match opts.rounds {
-            plan::Rounds::Fixed(n) => {
-                let v = if reconcile { n.div_ceil(2) } else { 0 };
-                vec![
-                    w.phase(&inp, true, v, false)?,
-                    w.phase(&inp, false, n - v, false)?,
-                ]
-            }
-            plan::Rounds::Auto => {
-                let v = if reconcile { plan::MAX_ROUNDS } else { 0 };
-                vec![
-                    w.phase(&inp, true, v, true)?,
-                    w.phase(&inp, false, plan::MAX_ROUNDS, true)?,
-                ]
-            }
-        };
-        let mut court = Court::find(&w.cams, &w.fl, &params);
-        let level_to = |court: &Court| match (opts.level, court.plane()) {
-            (true, Some(p)) => level(p, radius),
-            _ => identity,
-        };
-        let mut f = level_to(&court);
-        let turned = f.0.angle().to_degrees();
-        passes.push(Pass {
-            world: if passes.is_empty() {
-                "recorded"
-            } else {
-                "levelled"
-            },
-            phases: phases.into_iter().filter(|p| p.rounds > 0).collect(),
-            levelled_deg: turned,
-            levelled_m: f.1.norm(),
-        });
-        let again = opts.rounds == plan::Rounds::Auto
-            && passes.len() < plan::MAX_PASSES
-            && (turned > plan::LEVEL_DEG || f.1.norm() > plan::LEVEL_M);
-        if !again {
-            if opts.bundle {
-                bundled = Some(w.bundle(&inp)?);
-                court = Court::find(&w.cams, &w.fl, &params);
-                f = level_to(&court);
-                // The pass's levelling is the one after the adjustment.
-                if let Some(p) = passes.last_mut() {
-                    p.levelled_deg = f.0.angle().to_degrees();
-                    p.levelled_m = f.1.norm();
-                }
-            }
-            // Measured in this pass's world, before its levelling (which
-            // moves cameras and ball alike).
-            let mut rows = Vec::new();
-            let after = loo(
-                &w.cams,
-                &w.fl,
-                &dets_shifted(&inp.dets, &w.offsets),
-                g,
-                opts.residuals.as_ref().map(|_| &mut rows),
-            );
-            w.level(&f);
-            break (court, after, rows);
-        }
-        w.level(&f);
-        w.retrack(&inp)?;
-        anyhow::ensure!(!w.fl.is_empty(), "no flight tracked in the levelled world");
-    };
+    let Settled {
+        court,
+        after,
+        rows,
+        passes,
+        bundled,
+    } = settle(&mut w, &inp, reconcile)?;
+    let radius = params.radius;
     let gauge = w.hold_gauge(&recorded);
     if let Some(path) = &opts.residuals {
         write_residuals(path, &rows)?;
@@ -278,6 +218,134 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
         &w.counts,
         &w.reinit,
     );
+    note_left_as_recorded(&mut cameras, &recorded, &w, &inp);
+    Ok(Report {
+        reconcile,
+        reconcile_why,
+        passes,
+        bundle: bundled,
+        gauge,
+        clock_reference: opts
+            .time_offsets
+            .then(|| format!("camera_{}", inp.reference)),
+        cameras,
+        flights: flights_report(&w.fl, &court),
+        bounce_points: court.bounces.iter().map(|b| b.2.p.into()).collect(),
+        plane_rms_m: court.fitted.map(|f| f.0 .3),
+        plane_tilt_deg: court
+            .fitted
+            .map(|((a, b, _, _), _)| (a * a + b * b).sqrt().atan().to_degrees()),
+        plane_tilt_sigmas: court.tilt_sigmas,
+        plane_tilt_levelled: court.turns(),
+        plane_height_m: plane.map(|p| p.2 - radius),
+        plane_along_a_line: court.fitted.is_some_and(|f| f.1),
+        plane_outliers: court.outliers,
+    })
+}
+
+/// What the passes left: the court found, each camera's leave-one-out in
+/// the last pass's world (with its residual rows when asked), the passes
+/// and the bundle adjustment's report.
+struct Settled {
+    court: Court,
+    after: BTreeMap<u8, report::Loo>,
+    rows: Vec<report::Residual>,
+    passes: Vec<Pass>,
+    bundled: Option<BundleReport>,
+}
+
+/// The rounds of each pass (reconcile, then refine), the court levelled
+/// after each, until the world stops turning (`--rounds auto`) or once;
+/// then the bundle adjustment where asked. `w` ends levelled.
+fn settle(w: &mut Work, inp: &Input, reconcile: bool) -> anyhow::Result<Settled> {
+    let opts = inp.opts;
+    let params = BallParams::default();
+    let g = params.gravity;
+    let radius = params.radius;
+    let identity = (UnitQuaternion::identity(), Vec3::zeros());
+    let mut passes = Vec::new();
+    let mut bundled = None;
+    let (court, after, rows) = loop {
+        let phases = match opts.rounds {
+            plan::Rounds::Fixed(n) => {
+                let v = if reconcile { n.div_ceil(2) } else { 0 };
+                vec![
+                    w.phase(inp, true, v, false)?,
+                    w.phase(inp, false, n - v, false)?,
+                ]
+            }
+            plan::Rounds::Auto => {
+                let v = if reconcile { plan::MAX_ROUNDS } else { 0 };
+                vec![
+                    w.phase(inp, true, v, true)?,
+                    w.phase(inp, false, plan::MAX_ROUNDS, true)?,
+                ]
+            }
+        };
+        let mut court = Court::find(&w.cams, &w.fl, &params);
+        let level_to = |court: &Court| match (opts.level, court.plane()) {
+            (true, Some(p)) => level(p, radius),
+            _ => identity,
+        };
+        let mut f = level_to(&court);
+        let turned = f.0.angle().to_degrees();
+        passes.push(Pass {
+            world: if passes.is_empty() {
+                "recorded"
+            } else {
+                "levelled"
+            },
+            phases: phases.into_iter().filter(|p| p.rounds > 0).collect(),
+            levelled_deg: turned,
+            levelled_m: f.1.norm(),
+        });
+        let again = opts.rounds == plan::Rounds::Auto
+            && passes.len() < plan::MAX_PASSES
+            && (turned > plan::LEVEL_DEG || f.1.norm() > plan::LEVEL_M);
+        if !again {
+            if opts.bundle {
+                bundled = Some(w.bundle(inp)?);
+                court = Court::find(&w.cams, &w.fl, &params);
+                f = level_to(&court);
+                // The pass's levelling is the one after the adjustment.
+                if let Some(p) = passes.last_mut() {
+                    p.levelled_deg = f.0.angle().to_degrees();
+                    p.levelled_m = f.1.norm();
+                }
+            }
+            // Measured in this pass's world, before its levelling (which
+            // moves cameras and ball alike).
+            let mut rows = Vec::new();
+            let after = loo(
+                &w.cams,
+                &w.fl,
+                &dets_shifted(&inp.dets, &w.offsets),
+                g,
+                opts.residuals.as_ref().map(|_| &mut rows),
+            );
+            w.level(&f);
+            break (court, after, rows);
+        }
+        w.level(&f);
+        w.retrack(inp)?;
+        anyhow::ensure!(!w.fl.is_empty(), "no flight tracked in the levelled world");
+    };
+    Ok(Settled {
+        court,
+        after,
+        rows,
+        passes,
+        bundled,
+    })
+}
+
+/// Each camera seen but not refined says why it was left as recorded.
+fn note_left_as_recorded(
+    cameras: &mut BTreeMap<String, CameraReport>,
+    recorded: &[Camera],
+    w: &Work,
+    inp: &Input,
+) {
     for (c, refined) in recorded.iter().zip(&w.refined) {
         let seen = inp.dets.iter().filter(|d| d.0 == c.id).count();
         // `--rounds 0` refines nothing by request.
@@ -290,39 +358,20 @@ pub fn calibrate(session: &Path, out: &Path, opts: &Options) -> anyhow::Result<R
             }
         }
     }
-    let flights_out =
-        w.fl.iter()
-            .enumerate()
-            .map(|(k, f)| {
-                let b = court.bounces.iter().find(|b| b.0 == k);
-                Flight {
-                    launch_t: f[0].t,
-                    launch: f[0].l().into(),
-                    first_bounce_t: b.map(|b| b.1),
-                    first_bounce: b.map(|b| b.2.p.into()),
-                }
-            })
-            .collect();
-    Ok(Report {
-        reconcile,
-        reconcile_why,
-        passes,
-        bundle: bundled,
-        gauge,
-        clock_reference: opts
-            .time_offsets
-            .then(|| format!("camera_{}", inp.reference)),
-        cameras,
-        flights: flights_out,
-        bounce_points: court.bounces.iter().map(|b| b.2.p.into()).collect(),
-        plane_rms_m: court.fitted.map(|f| f.0 .3),
-        plane_tilt_deg: court
-            .fitted
-            .map(|((a, b, _, _), _)| (a * a + b * b).sqrt().atan().to_degrees()),
-        plane_tilt_sigmas: court.tilt_sigmas,
-        plane_tilt_levelled: court.turns(),
-        plane_height_m: plane.map(|p| p.2 - radius),
-        plane_along_a_line: court.fitted.is_some_and(|f| f.1),
-        plane_outliers: court.outliers,
-    })
+}
+
+/// Each flight's launch and first bounce, as the court found them.
+fn flights_report(fl: &[Vec<Node>], court: &Court) -> Vec<Flight> {
+    fl.iter()
+        .enumerate()
+        .map(|(k, f)| {
+            let b = court.bounces.iter().find(|b| b.0 == k);
+            Flight {
+                launch_t: f[0].t,
+                launch: f[0].l().into(),
+                first_bounce_t: b.map(|b| b.1),
+                first_bounce: b.map(|b| b.2.p.into()),
+            }
+        })
+        .collect()
 }
