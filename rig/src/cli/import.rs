@@ -101,48 +101,7 @@ fn import_lfg(
     out_dir: Option<PathBuf>,
 ) -> anyhow::Result<crate::cli::Exit> {
     use crate::import::lfg::{self, Calibration};
-    anyhow::ensure!(
-        recordings.len() == 1 || reference.is_none(),
-        "--reference is for one recording ({} given)",
-        recordings.len()
-    );
-    anyhow::ensure!(
-        recordings.len() == 1 || merge || out.is_none(),
-        "{} recordings: --out-dir DIR, or --merge --out SESSION",
-        recordings.len()
-    );
-    let mut seen = std::collections::BTreeSet::new();
-    for r in recordings {
-        let key = std::fs::canonicalize(r).unwrap_or_else(|_| r.clone());
-        anyhow::ensure!(seen.insert(key), "{}: given twice", r.display());
-    }
-    let with_ref: Vec<lfg::Source> = recordings
-        .iter()
-        .map(|r| {
-            let f = if no_reference {
-                None
-            } else {
-                reference.clone().or_else(|| lfg::reference_beside(r))
-            };
-            (r.clone(), f)
-        })
-        .collect();
-    // One session per recording, or all of them into one.
-    let jobs: Vec<(Vec<lfg::Source>, PathBuf)> = match (&out, &out_dir) {
-        (Some(o), None) => vec![(with_ref, o.clone())],
-        (None, Some(d)) => {
-            std::fs::create_dir_all(d)
-                .map_err(|e| anyhow::anyhow!("--out-dir {}: {e}", d.display()))?;
-            with_ref
-                .into_iter()
-                .map(|r| {
-                    let o = d.join(lfg::session_name(&r.0));
-                    (vec![r], o)
-                })
-                .collect()
-        }
-        _ => anyhow::bail!("give --out SESSION.mcap (one recording, or --merge) or --out-dir DIR"),
-    };
+    let jobs = lfg::plan(recordings, reference, no_reference, merge, out, out_dir)?;
     let mut failed = 0;
     for (recs, out) in &jobs {
         let mut paths = crate::cli::paths::Paths::new().output("--out", Some(out));
@@ -161,22 +120,7 @@ fn import_lfg(
             .and_then(|_| lfg::import(recs, calibration, out))
         {
             Ok(imp) => {
-                println!(
-                    "{}: {} shots, {} detections from {} camera{}; reference: {}",
-                    imp.out.display(),
-                    imp.shots,
-                    imp.detections,
-                    imp.cameras,
-                    if imp.cameras == 1 { "" } else { "s" },
-                    match &imp.reference {
-                        Some(_) => format!(
-                            "{} bounces found, {} landings not",
-                            imp.reference_bounces,
-                            imp.unscored.len()
-                        ),
-                        None => "none".into(),
-                    }
-                );
+                println!("{}", imp.line());
                 for p in &imp.problems {
                     eprintln!("{p}");
                 }

@@ -66,6 +66,89 @@ pub fn session_name(recording: &Path) -> String {
     format!("{}.mcap", stem.strip_suffix("_clean").unwrap_or(stem))
 }
 
+/// One import: these recordings (each with its reference, if any) into
+/// one session.
+pub type Job = (Vec<Source>, PathBuf);
+
+/// The imports `import lfg` is asked for: one session per recording into
+/// `out_dir`, or all of them into `out` (one recording, or `merge`); each
+/// recording's reference given (`reference`, one recording only), found
+/// beside it, or none (`no_reference`). A recording given twice is refused.
+pub fn plan(
+    recordings: &[PathBuf],
+    reference: Option<PathBuf>,
+    no_reference: bool,
+    merge: bool,
+    out: Option<PathBuf>,
+    out_dir: Option<PathBuf>,
+) -> anyhow::Result<Vec<Job>> {
+    anyhow::ensure!(
+        recordings.len() == 1 || reference.is_none(),
+        "--reference is for one recording ({} given)",
+        recordings.len()
+    );
+    anyhow::ensure!(
+        recordings.len() == 1 || merge || out.is_none(),
+        "{} recordings: --out-dir DIR, or --merge --out SESSION",
+        recordings.len()
+    );
+    let mut seen = std::collections::BTreeSet::new();
+    for r in recordings {
+        let key = std::fs::canonicalize(r).unwrap_or_else(|_| r.clone());
+        anyhow::ensure!(seen.insert(key), "{}: given twice", r.display());
+    }
+    let with_ref: Vec<Source> = recordings
+        .iter()
+        .map(|r| {
+            let f = if no_reference {
+                None
+            } else {
+                reference.clone().or_else(|| reference_beside(r))
+            };
+            (r.clone(), f)
+        })
+        .collect();
+    // One session per recording, or all of them into one.
+    let jobs: Vec<Job> = match (&out, &out_dir) {
+        (Some(o), None) => vec![(with_ref, o.clone())],
+        (None, Some(d)) => {
+            std::fs::create_dir_all(d)
+                .map_err(|e| anyhow::anyhow!("--out-dir {}: {e}", d.display()))?;
+            with_ref
+                .into_iter()
+                .map(|r| {
+                    let o = d.join(session_name(&r.0));
+                    (vec![r], o)
+                })
+                .collect()
+        }
+        _ => anyhow::bail!("give --out SESSION.mcap (one recording, or --merge) or --out-dir DIR"),
+    };
+    Ok(jobs)
+}
+
+impl Imported {
+    /// The line `import lfg` prints for it.
+    pub fn line(&self) -> String {
+        format!(
+            "{}: {} shots, {} detections from {} camera{}; reference: {}",
+            self.out.display(),
+            self.shots,
+            self.detections,
+            self.cameras,
+            if self.cameras == 1 { "" } else { "s" },
+            match &self.reference {
+                Some(_) => format!(
+                    "{} bounces found, {} landings not",
+                    self.reference_bounces,
+                    self.unscored.len()
+                ),
+                None => "none".into(),
+            }
+        )
+    }
+}
+
 /// Where the cameras come from.
 #[derive(Clone, Debug)]
 pub enum Calibration {
