@@ -510,7 +510,7 @@ pub fn run(
                     let r = c
                         .options()
                         .and_then(|o| c.replay(&o, dir, stop))
-                        .and_then(|r| r.write(&results).map(|()| r))
+                        .and_then(|r| Ok(r.write(&results).map(|()| r)?))
                         .and_then(|r| match r.complete {
                             true => Ok(()),
                             // Written for what it holds, never taken for done.

@@ -514,6 +514,64 @@ pub fn cdf(h: &ballrig_timing::histogram::Latency) -> Option<Vec<(f64, f64)>> {
 /// Bytes claimed for a results file when a run starts.
 pub const RESERVE: usize = 1 << 20;
 
+/// Why a results file could not be written or read, naming it.
+#[derive(Debug, thiserror::Error)]
+pub enum ResultsError {
+    #[error("{path}: cannot create: {source}")]
+    Create {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: not JSON: {source}")]
+    NotJson {
+        path: String,
+        source: serde_json::Error,
+    },
+    #[error("{path}: not a results file (no `ballrig_results` version)")]
+    NoVersion { path: String },
+    #[error(
+        "{path}: results format version {version}; this ballrig reads version {RESULTS_VERSION}"
+    )]
+    Version { path: String, version: u64 },
+    #[error("{path}: {message}")]
+    OutOfRange { path: String, message: String },
+    #[error("{path}: not a results file: {source}")]
+    NotResults {
+        path: String,
+        source: serde_json::Error,
+    },
+    #[error("{path}: cannot put the results in JSON: {source}")]
+    Serialize {
+        path: String,
+        source: serde_json::Error,
+    },
+}
+
+fn shown(p: &std::path::Path) -> String {
+    p.display().to_string()
+}
+
+fn io_err(p: &std::path::Path) -> impl Fn(std::io::Error) -> ResultsError + '_ {
+    move |source| ResultsError::Io {
+        path: shown(p),
+        source,
+    }
+}
+
+fn to_json(p: &std::path::Path, v: &impl serde::Serialize) -> Result<String, ResultsError> {
+    serde_json::to_string_pretty(v)
+        .map(|t| t + "\n")
+        .map_err(|source| ResultsError::Serialize {
+            path: shown(p),
+            source,
+        })
+}
+
 /// A results file claimed when a run starts: a provisional results JSON
 /// (`"complete": false`, counts so far) padded with spaces to [`RESERVE`]
 /// bytes. Later versions overwrite it in place, so a run killed at any
@@ -525,26 +583,29 @@ pub struct ReservedResults {
 }
 
 impl ReservedResults {
-    pub fn create(path: &std::path::Path, provisional: &serde_json::Value) -> anyhow::Result<Self> {
-        let file = std::fs::File::create(path)
-            .map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", path.display()))?;
+    pub fn create(
+        path: &std::path::Path,
+        provisional: &serde_json::Value,
+    ) -> Result<Self, ResultsError> {
+        let file = std::fs::File::create(path).map_err(|source| ResultsError::Create {
+            path: shown(path),
+            source,
+        })?;
         let mut me = Self {
             path: path.to_owned(),
             file,
         };
-        me.put(&(serde_json::to_string_pretty(provisional)? + "\n"))?;
-        me.file
-            .sync_all()
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        me.put(&to_json(path, provisional)?)?;
+        me.file.sync_all().map_err(io_err(path))?;
         Ok(me)
     }
 
-    fn put(&mut self, text: &str) -> anyhow::Result<()> {
+    fn put(&mut self, text: &str) -> Result<(), ResultsError> {
         use std::os::unix::fs::FileExt;
-        let err = |e: std::io::Error| anyhow::anyhow!("{}: {e}", self.path.display());
+        let err = io_err(&self.path);
         if text.len() > RESERVE {
             // Larger than claimed: grow it (this may need disk space).
-            self.file.write_all_at(text.as_bytes(), 0).map_err(err)?;
+            self.file.write_all_at(text.as_bytes(), 0).map_err(&err)?;
             return self.file.set_len(text.len() as u64).map_err(err);
         }
         let mut buf = vec![b' '; RESERVE];
@@ -556,11 +617,11 @@ impl ReservedResults {
     /// Writes the final results and cuts the padding: the file is as large
     /// as its content (shrinking needs no disk space; killed between the
     /// two, the padded file still reads).
-    pub fn finish(mut self, v: &impl serde::Serialize) -> anyhow::Result<()> {
-        let text = serde_json::to_string_pretty(v)? + "\n";
+    pub fn finish(mut self, v: &impl serde::Serialize) -> Result<(), ResultsError> {
+        let text = to_json(&self.path, v)?;
         self.put(&text)?;
-        let err = |e: std::io::Error| anyhow::anyhow!("{}: {e}", self.path.display());
-        self.file.set_len(text.len() as u64).map_err(err)?;
+        let err = io_err(&self.path);
+        self.file.set_len(text.len() as u64).map_err(&err)?;
         self.file.sync_all().map_err(err)
     }
 
@@ -572,12 +633,10 @@ impl ReservedResults {
     }
 
     /// Overwrites the file with a newer provisional or the final results.
-    pub fn update(&mut self, v: &impl serde::Serialize) -> anyhow::Result<()> {
-        let text = serde_json::to_string_pretty(v)? + "\n";
+    pub fn update(&mut self, v: &impl serde::Serialize) -> Result<(), ResultsError> {
+        let text = to_json(&self.path, v)?;
         self.put(&text)?;
-        self.file
-            .sync_data()
-            .map_err(|e| anyhow::anyhow!("{}: {e}", self.path.display()))
+        self.file.sync_data().map_err(io_err(&self.path))
     }
 }
 
@@ -616,12 +675,10 @@ pub fn provisional(
 
 impl Results {
     /// Writes the file atomically (temp + rename), so it is always complete.
-    pub fn write(&self, path: &std::path::Path) -> anyhow::Result<()> {
+    pub fn write(&self, path: &std::path::Path) -> Result<(), ResultsError> {
         let tmp = path.with_extension("json.partial");
-        std::fs::write(&tmp, serde_json::to_string_pretty(self)? + "\n")
-            .map_err(|e| anyhow::anyhow!("{}: {e}", tmp.display()))?;
-        std::fs::rename(&tmp, path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        Ok(())
+        std::fs::write(&tmp, to_json(path, self)?).map_err(io_err(&tmp))?;
+        std::fs::rename(&tmp, path).map_err(io_err(path))
     }
 }
 
@@ -630,23 +687,30 @@ pub const RESULTS_VERSION: u64 = 1;
 
 /// One results file: refused, naming the file, when it is not one, or is
 /// of a later format version than this reader's (results-format.md).
-pub fn read_results(p: &std::path::Path, text: &str) -> anyhow::Result<Results> {
-    let v: serde_json::Value = serde_json::from_str(text)
-        .map_err(|e| anyhow::anyhow!("{}: not JSON: {e}", p.display()))?;
+pub fn read_results(p: &std::path::Path, text: &str) -> Result<Results, ResultsError> {
+    let v: serde_json::Value =
+        serde_json::from_str(text).map_err(|source| ResultsError::NotJson {
+            path: shown(p),
+            source,
+        })?;
     match v.get("ballrig_results").and_then(serde_json::Value::as_u64) {
-        None => anyhow::bail!(
-            "{}: not a results file (no `ballrig_results` version)",
-            p.display()
-        ),
-        Some(n) if n > RESULTS_VERSION || n == 0 => anyhow::bail!(
-            "{}: results format version {n}; this ballrig reads version {RESULTS_VERSION}",
-            p.display()
-        ),
+        None => return Err(ResultsError::NoVersion { path: shown(p) }),
+        Some(version) if version > RESULTS_VERSION || version == 0 => {
+            return Err(ResultsError::Version {
+                path: shown(p),
+                version,
+            })
+        }
         Some(_) => {}
     }
-    in_range(&v, &mut String::new()).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
-    serde_json::from_value(v)
-        .map_err(|e| anyhow::anyhow!("{}: not a results file: {e}", p.display()))
+    in_range(&v, &mut String::new()).map_err(|message| ResultsError::OutOfRange {
+        path: shown(p),
+        message,
+    })?;
+    serde_json::from_value(v).map_err(|source| ResultsError::NotResults {
+        path: shown(p),
+        source,
+    })
 }
 
 /// The largest magnitude any figure of a results file may have: above
