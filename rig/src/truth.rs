@@ -44,7 +44,7 @@ pub struct SessionTruth {
 }
 
 impl SessionTruth {
-    pub fn read(path: &Path) -> anyhow::Result<Self> {
+    pub fn read(path: &Path) -> Result<Self, crate::session::reader::OpenError> {
         let mut r = SessionReader::open(path)?;
         Ok(Self::collect(&mut r, |_| {}))
     }

@@ -11,6 +11,7 @@ pub mod shots;
 
 use crate::session::calibration::{camera_info_of, frame_name, transform_of};
 use crate::session::msgs::*;
+use crate::session::writer::WriteError;
 use crate::session::SessionWriter;
 use ballrig_estimator::physics::{BallParams, Vec3};
 use ballrig_timing::time::SessionTime;
@@ -154,7 +155,7 @@ impl Queue {
     }
 
     /// Writes every message logged before `until` (all when None).
-    fn flush(&mut self, w: &mut SessionWriter, until: Option<f64>) -> anyhow::Result<u64> {
+    fn flush(&mut self, w: &mut SessionWriter, until: Option<f64>) -> Result<u64, WriteError> {
         let limit = until.map(|t| ns(t) as u64).unwrap_or(u64::MAX);
         let mut n = 0;
         while self.heap.peek().is_some_and(|p| p.0.log < limit) {
@@ -246,7 +247,7 @@ impl ShotPlan {
     }
 
     /// Shot `id`, its window, and the flight's end.
-    fn next(&mut self, id: u32, players: &[Player]) -> anyhow::Result<(Shot, (f64, f64), f64)> {
+    fn next(&mut self, id: u32, players: &[Player]) -> Result<(Shot, (f64, f64), f64), SimError> {
         let contact = self.window_start + Self::POSE_LEAD;
         let shot = draw_shot(
             id,
@@ -268,7 +269,7 @@ impl ShotPlan {
 
 /// The shots a session simulated with `opts` holds, with their per-shot
 /// truth parameters and flights (what [`simulate`] draws, in its order).
-pub fn shots(opts: &SimOptions) -> anyhow::Result<Vec<Shot>> {
+pub fn shots(opts: &SimOptions) -> Result<Vec<Shot>, SimError> {
     let (_, _, players) = draw_rig(opts);
     let mut plan = ShotPlan::new(opts.seed, opts.world);
     (0..opts.shots)
@@ -276,8 +277,18 @@ pub fn shots(opts: &SimOptions) -> anyhow::Result<Vec<Shot>> {
         .collect()
 }
 
+/// Why a session could not be simulated.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The world drawn (`--world mismatch`) lets no shot land in 200 draws.
+    #[error("shot {shot}: no draw lands in the court")]
+    NoLanding { shot: u32 },
+    #[error(transparent)]
+    Write(#[from] WriteError),
+}
+
 /// Simulates a session into `out`.
-pub fn simulate(opts: &SimOptions, out: &Path) -> anyhow::Result<SimReport> {
+pub fn simulate(opts: &SimOptions, out: &Path) -> Result<SimReport, SimError> {
     let (cams, pose_cam, players) = draw_rig(opts);
     let mut streams: Vec<CameraStream> = cams
         .iter()
@@ -401,7 +412,7 @@ fn metadata(
 
 /// Every camera's calibration as recorded (/tf_static, camera_info), at
 /// the session's start.
-fn write_calibration(w: &mut SessionWriter, all: &[&SimCamera]) -> anyhow::Result<()> {
+fn write_calibration(w: &mut SessionWriter, all: &[&SimCamera]) -> Result<(), WriteError> {
     let tf = TfMessage {
         transforms: all
             .iter()
@@ -429,7 +440,7 @@ fn draw_shot(
     base: BallParams,
     world: &ballrig_estimator::physics::truth::World,
     rng: &mut ChaCha8Rng,
-) -> anyhow::Result<Shot> {
+) -> Result<Shot, SimError> {
     let player_idx = rng.random_range(0..players.len());
     for _ in 0..200 {
         if let Some(shot) = shots::plan_shot(
@@ -444,7 +455,7 @@ fn draw_shot(
             return Ok(shot);
         }
     }
-    anyhow::bail!("shot {id}: no draw lands in the court")
+    Err(SimError::NoLanding { shot: id })
 }
 
 /// The pose camera's frames of the shot: the hitter and a bystander, from
