@@ -117,7 +117,7 @@ fn import_lfg(
         };
         match paths
             .check()
-            .and_then(|_| lfg::import(recs, calibration, out))
+            .and_then(|_| Ok(lfg::import(recs, calibration, out)?))
         {
             Ok(imp) => {
                 println!("{}", imp.line());

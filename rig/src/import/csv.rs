@@ -17,6 +17,7 @@
 //! are not strictly ordered). A row that does not parse is counted, named
 //! by its line, and skipped.
 
+use super::{check, invalid, ImportError};
 use crate::session::calibration::{camera_from, camera_info_of, frame_name, transform_of};
 use crate::session::msgs::{BallDetection, Header};
 use crate::session::SessionWriter;
@@ -54,15 +55,12 @@ pub fn import(
     out: &Path,
     ground_z: f64,
     ball: Option<&Path>,
-) -> anyhow::Result<Imported> {
-    let text = std::fs::read_to_string(detections)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", detections.display()))?;
+) -> Result<Imported, ImportError> {
+    let text = std::fs::read_to_string(detections).map_err(|e| invalid(detections, e))?;
     let (mut rows, bad) = parse_csv(&text, format);
-    anyhow::ensure!(
-        !rows.is_empty(),
-        "{}: no detection rows",
-        detections.display()
-    );
+    check(!rows.is_empty(), || {
+        invalid(detections, "no detection rows")
+    })?;
     rows.sort_by_key(|r| r.0);
     let mut ids: Vec<u8> = rows.iter().map(|r| r.1).collect();
     ids.sort_unstable();
@@ -76,7 +74,7 @@ pub fn import(
     for c in &cams {
         crate::session::calibration::intrinsics_from(&camera_info_of(c, 0))
             .and_then(|_| crate::session::calibration::pose_from(&transform_of(c, 0)))
-            .map_err(|e| anyhow::anyhow!("{}: camera {}: {e}", calibration.display(), c.id))?;
+            .map_err(|e| invalid(calibration, format!("camera {}: {e}", c.id)))?;
     }
     let mut meta = BTreeMap::new();
     meta.insert("source".to_string(), "import".to_string());
@@ -89,8 +87,7 @@ pub fn import(
     if let Some(b) = ball {
         // Checked here, where the file can be named, and kept as written.
         crate::ball::Ball::read(b)?;
-        let text =
-            std::fs::read_to_string(b).map_err(|e| anyhow::anyhow!("{}: {e}", b.display()))?;
+        let text = std::fs::read_to_string(b).map_err(|e| invalid(b, e))?;
         meta.insert(crate::ball::METADATA_KEY.to_string(), text);
     }
     let mut w = SessionWriter::create(out, &meta)?;
@@ -126,39 +123,38 @@ pub fn import(
     })
 }
 
-fn f64s(v: &serde_json::Value, key: &str, n: usize, file: &Path) -> anyhow::Result<Vec<f64>> {
+fn f64s(v: &serde_json::Value, key: &str, n: usize, file: &Path) -> Result<Vec<f64>, ImportError> {
     let a = v
         .get(key)
         .and_then(|x| x.as_array())
-        .ok_or_else(|| anyhow::anyhow!("{}: no array `{key}`", file.display()))?;
+        .ok_or_else(|| invalid(file, format!("no array `{key}`")))?;
     let out: Vec<f64> = a.iter().filter_map(|x| x.as_f64()).collect();
-    anyhow::ensure!(
-        out.len() == n && a.len() == n,
-        "{}: `{key}` has {} numbers, expected {n}",
-        file.display(),
-        a.len()
-    );
+    check(out.len() == n && a.len() == n, || {
+        invalid(
+            file,
+            format!("`{key}` has {} numbers, expected {n}", a.len()),
+        )
+    })?;
     Ok(out)
 }
 
 /// The mcf4ball rig's cameras from its calibration folder.
-pub fn mcf4ball_cameras(dir: &Path, ids: &[u8]) -> anyhow::Result<Vec<Camera>> {
+pub fn mcf4ball_cameras(dir: &Path, ids: &[u8]) -> Result<Vec<Camera>, ImportError> {
     let mut out = Vec::new();
     for &i in ids {
         let prefix = format!("camera_param{}_", i as u32 + 1);
         let file = std::fs::read_dir(dir)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?
+            .map_err(|e| invalid(dir, e))?
             .filter_map(|e| e.ok().map(|e| e.path()))
             .find(|p| {
                 p.file_name()
                     .and_then(|n| n.to_str())
                     .is_some_and(|n| n.starts_with(&prefix) && n.ends_with(".json"))
             })
-            .ok_or_else(|| {
-                anyhow::anyhow!("{}: no {prefix}*.json for camera {i}", dir.display())
-            })?;
-        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&file)?)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            .ok_or_else(|| invalid(dir, format!("no {prefix}*.json for camera {i}")))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&file).map_err(|e| invalid(&file, e))?)
+                .map_err(|e| invalid(&file, e))?;
         let k = f64s(&v, "K", 9, &file)?;
         let d = f64s(&v, "d", 5, &file)?;
         let r = Mat3::from_row_slice(&f64s(&v, "R", 9, &file)?);
@@ -177,20 +173,18 @@ pub fn mcf4ball_cameras(dir: &Path, ids: &[u8]) -> anyhow::Result<Vec<Camera>> {
 /// The latest detection time a CSV may give, s.
 const MAX_TIME_S: f64 = 9.0e9;
 
-fn generic_cameras(file: &Path) -> anyhow::Result<Vec<Camera>> {
-    let text =
-        std::fs::read_to_string(file).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+fn generic_cameras(file: &Path) -> Result<Vec<Camera>, ImportError> {
+    let text = std::fs::read_to_string(file).map_err(|e| invalid(file, e))?;
     generic_cameras_from(&text, file)
 }
 
 /// The generic calibration JSON's cameras; `file` names it in errors.
-pub fn generic_cameras_from(text: &str, file: &Path) -> anyhow::Result<Vec<Camera>> {
-    let v: serde_json::Value =
-        serde_json::from_str(text).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+pub fn generic_cameras_from(text: &str, file: &Path) -> Result<Vec<Camera>, ImportError> {
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| invalid(file, e))?;
     let cams = v
         .get("cameras")
         .and_then(|c| c.as_array())
-        .ok_or_else(|| anyhow::anyhow!("{}: no `cameras` array", file.display()))?;
+        .ok_or_else(|| invalid(file, "no `cameras` array"))?;
     cams.iter()
         .map(|c| {
             let id = c
@@ -198,15 +192,11 @@ pub fn generic_cameras_from(text: &str, file: &Path) -> anyhow::Result<Vec<Camer
                 .and_then(|x| x.as_u64())
                 .filter(|&x| x < 255)
                 .ok_or_else(|| {
-                    anyhow::anyhow!("{}: camera without an `id` below 255", file.display())
+                    invalid(file, "camera without an `id` below 255")
                 })? as u8;
             let w = c.get("width").and_then(|x| x.as_u64()).unwrap_or(0) as u32;
             let h = c.get("height").and_then(|x| x.as_u64()).unwrap_or(0) as u32;
-            anyhow::ensure!(
-                w > 0 && h > 0,
-                "{}: camera {id}: width and height",
-                file.display()
-            );
+            check(w > 0 && h > 0, || invalid(file, format!("camera {id}: width and height")))?;
             let k = f64s(c, "K", 9, file)?;
             let d: Vec<f64> = match c.get("d") {
                 None => Vec::new(),
@@ -214,21 +204,13 @@ pub fn generic_cameras_from(text: &str, file: &Path) -> anyhow::Result<Vec<Camer
                     .ok()
                     .filter(|d| [0, 5, 8].contains(&d.len()))
                     .ok_or_else(|| {
-                        anyhow::anyhow!(
-                            "{}: camera {id}: `d` is not a list of 0, 5 or 8 numbers",
-                            file.display()
-                        )
+                        invalid(file, format!("camera {id}: `d` is not a list of 0, 5 or 8 numbers"))
                     })?,
             };
             let m = f64s(c, "world_T_camera", 16, file)?;
             let r = Mat3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
             let off = (r.transpose() * r - Mat3::identity()).norm();
-            anyhow::ensure!(
-                off < 1e-3 && r.determinant() > 0.0,
-                "{}: camera {id}: world_T_camera's rotation is not a rotation (|R'R - I| = {off:.3e}, det {:.3})",
-                file.display(),
-                r.determinant()
-            );
+            check(off < 1e-3 && r.determinant() > 0.0, || invalid(file, format!("camera {id}: world_T_camera's rotation is not a rotation (|R'R - I| = {off:.3e}, det {:.3})", r.determinant())))?;
             Ok(camera_from(id, w, h, &k, &d, r, Vec3::new(m[3], m[7], m[11])))
         })
         .collect()

@@ -11,6 +11,7 @@
 //! reference has no bounce: each counted and named in `Imported::problems`,
 //! the rest imported.
 
+use super::{check, invalid, ImportError};
 use crate::observed::{self, arcs, Unscored};
 use crate::session::calibration::{camera_from, frame_name};
 use crate::session::msgs::{BallBounce, BallDetection, BallStateMsg, Header, ShotEvent};
@@ -81,21 +82,23 @@ pub fn plan(
     merge: bool,
     out: Option<PathBuf>,
     out_dir: Option<PathBuf>,
-) -> anyhow::Result<Vec<Job>> {
-    anyhow::ensure!(
-        recordings.len() == 1 || reference.is_none(),
-        "--reference is for one recording ({} given)",
-        recordings.len()
-    );
-    anyhow::ensure!(
-        recordings.len() == 1 || merge || out.is_none(),
-        "{} recordings: --out-dir DIR, or --merge --out SESSION",
-        recordings.len()
-    );
+) -> Result<Vec<Job>, ImportError> {
+    check(recordings.len() == 1 || reference.is_none(), || {
+        ImportError::Refused(format!(
+            "--reference is for one recording ({} given)",
+            recordings.len()
+        ))
+    })?;
+    check(recordings.len() == 1 || merge || out.is_none(), || {
+        ImportError::Refused(format!(
+            "{} recordings: --out-dir DIR, or --merge --out SESSION",
+            recordings.len()
+        ))
+    })?;
     let mut seen = std::collections::BTreeSet::new();
     for r in recordings {
         let key = std::fs::canonicalize(r).unwrap_or_else(|_| r.clone());
-        anyhow::ensure!(seen.insert(key), "{}: given twice", r.display());
+        check(seen.insert(key), || invalid(r, "given twice"))?;
     }
     let with_ref: Vec<Source> = recordings
         .iter()
@@ -113,7 +116,7 @@ pub fn plan(
         (Some(o), None) => vec![(with_ref, o.clone())],
         (None, Some(d)) => {
             std::fs::create_dir_all(d)
-                .map_err(|e| anyhow::anyhow!("--out-dir {}: {e}", d.display()))?;
+                .map_err(|e| ImportError::Refused(format!("--out-dir {}: {e}", d.display())))?;
             with_ref
                 .into_iter()
                 .map(|r| {
@@ -122,7 +125,11 @@ pub fn plan(
                 })
                 .collect()
         }
-        _ => anyhow::bail!("give --out SESSION.mcap (one recording, or --merge) or --out-dir DIR"),
+        _ => {
+            return Err(ImportError::Refused(
+                "give --out SESSION.mcap (one recording, or --merge) or --out-dir DIR".into(),
+            ))
+        }
     };
     Ok(jobs)
 }
@@ -160,7 +167,7 @@ pub enum Calibration {
 }
 
 impl Calibration {
-    fn cameras(&self) -> anyhow::Result<BTreeMap<u8, Result<Camera, String>>> {
+    fn cameras(&self) -> Result<BTreeMap<u8, Result<Camera, String>>, ImportError> {
         match self {
             Calibration::Files(dir) => Ok(SERIALS
                 .iter()
@@ -210,15 +217,14 @@ fn read_recording(
     recording: &Path,
     cameras: &BTreeMap<u8, Camera>,
     problems: &mut Vec<String>,
-) -> anyhow::Result<Shots> {
-    let text = std::fs::read_to_string(recording)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", recording.display()))?;
-    let json: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| anyhow::anyhow!("{}: not JSON: {e}", recording.display()))?;
+) -> Result<Shots, ImportError> {
+    let text = std::fs::read_to_string(recording).map_err(|e| invalid(recording, e))?;
+    let json: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| invalid(recording, format!("not JSON: {e}")))?;
     let obj = json.as_object().ok_or_else(|| {
-        anyhow::anyhow!(
-            "{}: not a recording (an object of camera_k: [shot, ...])",
-            recording.display()
+        invalid(
+            recording,
+            "not a recording (an object of camera_k: [shot, ...])",
         )
     })?;
     let mut shots_of = Shots::new();
@@ -277,7 +283,7 @@ pub fn import(
     recordings: &[Source],
     calibration: &Calibration,
     out: &Path,
-) -> anyhow::Result<Imported> {
+) -> Result<Imported, ImportError> {
     let mut imp = Imported {
         out: out.to_owned(),
         reference: recordings.iter().find_map(|r| r.1.clone()),
@@ -294,12 +300,13 @@ pub fn import(
                 .push(format!("{e}: camera_{id} imported without its detections")),
         }
     }
-    anyhow::ensure!(
-        !cameras.is_empty(),
-        "{}: no camera has a calibration ({})",
-        calibration.describe(),
-        imp.problems.join("; ")
-    );
+    check(!cameras.is_empty(), || {
+        ImportError::Refused(format!(
+            "{}: no camera has a calibration ({})",
+            calibration.describe(),
+            imp.problems.join("; ")
+        ))
+    })?;
     let mut recs: Vec<Record> = Vec::new();
     let mut next_shot = 0u32;
     let mut frames: BTreeMap<u8, u32> = BTreeMap::new();
@@ -319,7 +326,9 @@ pub fn import(
             &mut imp,
         );
     }
-    anyhow::ensure!(imp.detections > 0, "no detection could be imported");
+    check(imp.detections > 0, || {
+        ImportError::Refused("no detection could be imported".into())
+    })?;
     imp.cameras = frames.len();
     recs.sort_by_key(|r| r.log_time);
     let mut meta = BTreeMap::new();
@@ -343,7 +352,7 @@ pub fn import(
         meta.insert("reference".to_string(), refs.join(" "));
         meta.insert(
             crate::truth::UNSCORED_KEY.to_string(),
-            serde_json::to_string(&imp.unscored)?,
+            serde_json::to_string(&imp.unscored).map_err(|e| invalid(out, e))?,
         );
     }
     let mut w = SessionWriter::create(out, &meta)?;
@@ -510,9 +519,8 @@ fn detection(v: &serde_json::Value, cam: &Camera) -> Option<(i64, f64, f64)> {
 fn read_reference(
     path: &Path,
     problems: &mut Vec<String>,
-) -> anyhow::Result<BTreeMap<u32, Vec<arcs::Point>>> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+) -> Result<BTreeMap<u32, Vec<arcs::Point>>, ImportError> {
+    let text = std::fs::read_to_string(path).map_err(|e| invalid(path, e))?;
     let mut out: BTreeMap<u32, Vec<arcs::Point>> = BTreeMap::new();
     let mut bad = 0;
     for (n, line) in text.lines().enumerate() {
@@ -557,59 +565,64 @@ fn read_reference(
 /// `camera_matrix`, `distortion_model` radtan with k1 k2 p1 p2 k3,
 /// `rotation_matrix` and `translation` with x_camera = R x_world + t,
 /// `image_width`, `image_height`).
-pub fn read_camera(path: &Path, id: u8) -> anyhow::Result<Camera> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    let y = super::yaml::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    let nums = |key: &str, n: usize| -> anyhow::Result<Vec<f64>> {
+pub fn read_camera(path: &Path, id: u8) -> Result<Camera, ImportError> {
+    let text = std::fs::read_to_string(path).map_err(|e| invalid(path, e))?;
+    let y = super::yaml::parse(&text).map_err(|e| invalid(path, e))?;
+    let nums = |key: &str, n: usize| -> Result<Vec<f64>, ImportError> {
         let v = y
             .get(key)
-            .ok_or_else(|| anyhow::anyhow!("{}: no `{key}`", path.display()))?;
-        let list = v.get("data").unwrap_or(v).list().ok_or_else(|| {
-            anyhow::anyhow!("{}: `{key}` is not a list of numbers", path.display())
-        })?;
+            .ok_or_else(|| invalid(path, format!("no `{key}`")))?;
+        let list = v
+            .get("data")
+            .unwrap_or(v)
+            .list()
+            .ok_or_else(|| invalid(path, format!("`{key}` is not a list of numbers")))?;
         let out: Vec<f64> = list
             .iter()
             .map(|s| s.parse::<f64>().ok().filter(|x| x.is_finite()))
             .collect::<Option<_>>()
             .ok_or_else(|| {
-                anyhow::anyhow!(
-                    "{}: `{key}` holds a value that is not a finite number",
-                    path.display()
+                invalid(
+                    path,
+                    format!("`{key}` holds a value that is not a finite number"),
                 )
             })?;
-        anyhow::ensure!(
-            out.len() == n,
-            "{}: `{key}` has {} values, {n} expected",
-            path.display(),
-            out.len()
-        );
+        check(out.len() == n, || {
+            invalid(
+                path,
+                format!("`{key}` has {} values, {n} expected", out.len()),
+            )
+        })?;
         Ok(out)
     };
-    let size = |key: &str| -> anyhow::Result<u32> {
+    let size = |key: &str| -> Result<u32, ImportError> {
         y.get(key)
             .and_then(|v| v.scalar())
             .and_then(|s| s.parse::<u32>().ok())
             .filter(|&n| (1..=100_000).contains(&n))
-            .ok_or_else(|| anyhow::anyhow!("{}: `{key}` is not an image size", path.display()))
+            .ok_or_else(|| invalid(path, format!("`{key}` is not an image size")))
     };
     let model = y.get("distortion_model").and_then(|v| v.scalar());
-    anyhow::ensure!(
-        matches!(model, Some("radtan" | "plumb_bob")),
-        "{}: distortion_model {model:?}: only radtan (plumb_bob) is read",
-        path.display()
-    );
+    check(matches!(model, Some("radtan" | "plumb_bob")), || {
+        invalid(
+            path,
+            format!("distortion_model {model:?}: only radtan (plumb_bob) is read"),
+        )
+    })?;
     let k = nums("camera_matrix", 9)?;
     let d = nums("distortion_coefficients", 5)?;
     let r = Mat3::from_row_slice(&nums("rotation_matrix", 9)?);
     let t = Vec3::from_row_slice(&nums("translation", 3)?);
     let ortho = (r * r.transpose() - Mat3::identity()).abs().max();
-    anyhow::ensure!(
-        ortho < 1e-6 && r.determinant() > 0.0,
-        "{}: rotation_matrix is not a rotation (|R R^T - I| {ortho:.2e}, det {:.3})",
-        path.display(),
-        r.determinant()
-    );
+    check(ortho < 1e-6 && r.determinant() > 0.0, || {
+        invalid(
+            path,
+            format!(
+                "rotation_matrix is not a rotation (|R R^T - I| {ortho:.2e}, det {:.3})",
+                r.determinant()
+            ),
+        )
+    })?;
     let (w, h) = (size("image_width")?, size("image_height")?);
     // x_camera = R x_world + t: world_R_camera = R^T, centre = -R^T t.
     Ok(camera_from(
