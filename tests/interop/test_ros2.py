@@ -60,8 +60,14 @@ def test_a_cyclone_node_gets_every_detection_with_its_qos_and_is_scored_from_the
     assert r.returncode == 0, r.stderr
     d = res["dut"]
     got = json.loads(log.strip().splitlines()[-1])
-    assert got["detections"] == d["detections_sent"] > 2000, (got, d)
-    assert d["never_answered"] == 0 and d["unknown_seq"] == 0 and d["malformed"] == {}, d
+    # The detections are best effort, as the session records them: a node
+    # on a loaded machine may miss some (beside a busy loop one CI run saw
+    # 4 of 2,823 missed, one each on four cameras; idle, none). What must
+    # hold whatever the load: every one it got was answered (the answers
+    # are reliable) and the rig counts exactly the others as never answered.
+    lost = d["detections_sent"] - got["detections"]
+    assert d["detections_sent"] > 2000 and 0 <= lost <= d["detections_sent"] // 100, (got, d)
+    assert d["never_answered"] == lost and d["unknown_seq"] == 0 and d["malformed"] == {}, d
     topics = d["ros2"]["topics"]
     assert "/camera_0/ball (best effort, volatile, depth 5)" in topics, topics
     assert "/tf_static (reliable, transient local, depth 1)" in topics, topics
@@ -91,23 +97,28 @@ def test_ballrig_serve_as_a_ros2_node_scores_exactly_the_in_process_replay(ballr
     # write order (--reorder-window; beside a busy loop without it every
     # run had 2-12 of 2,823 out of order, and their landing RMSE moved by
     # up to 5 mm); it counts any that still came too late, and such a run
-    # is repeated. A run with none must score exactly the replay.
+    # is repeated, as is one in which the node missed a sample (best effort,
+    # as the session records them; a loaded machine can lose one). A run
+    # with neither must score exactly the replay.
     for attempt in range(3):
         own = tmp_path / f"serve-{attempt}.json"
         cmd = (f"{ballrig} serve --ros2 --domain 42 --session-epoch --shed-after 0 "
                f"--reorder-window 20ms --calibration {session} --json {own}")
         r, res, _ = replay(ballrig, session, tmp_path, 42, cmd)
         assert r.returncode == 0, r.stderr
-        assert res["dut"]["never_answered"] == 0
-        assert res["dut"]["detections_sent"] == fast["detections"]["received"]
-        assert res["deadline_misses"] == 0, "nothing late at 250 ms"
+        d = res["dut"]
+        assert d["detections_sent"] == fast["detections"]["received"]
         node_counts = json.loads(own.read_text())["ros2"]["node"]
-        assert node_counts["answers"] == fast["detections"]["received"], node_counts
-        if node_counts["out_of_order"] == 0:
+        missed = d["detections_sent"] - node_counts["answers"]
+        assert 0 <= missed <= d["detections_sent"] // 100, (node_counts, d)
+        assert d["never_answered"] == missed, (node_counts, d)
+        if node_counts["out_of_order"] == 0 and missed == 0:
+            assert res["deadline_misses"] == 0, "nothing late at 250 ms"
             break
-        print(f"attempt {attempt}: {node_counts['out_of_order']} samples out of order; again")
+        print(f"attempt {attempt}: {node_counts['out_of_order']} samples out of order, "
+              f"{missed} missed; again")
     else:
-        pytest.fail("a sample out of write order in 3 runs, beyond a 20 ms window")
+        pytest.fail("in 3 runs, a sample out of write order beyond a 20 ms window or one missed")
     assert res["landing_rmse_m"] == fast["landing_rmse_m"], "scored from outside, over DDS"
 
 
@@ -127,7 +138,7 @@ def test_a_qos_the_node_cannot_match_is_named(ballrig, session, tmp_path):
 
 @pytest.mark.parametrize("mode,key", [("unknown", "unknown_seq"), ("malformed", "malformed")])
 def test_unknown_and_malformed_answers_are_counted_and_never_scored(ballrig, session, tmp_path, mode, key):
-    r, res, _ = replay(ballrig, session, tmp_path, 45 if mode == "unknown" else 46,
+    r, res, log = replay(ballrig, session, tmp_path, 45 if mode == "unknown" else 46,
                        node(45 if mode == "unknown" else 46, session, mode))
     assert r.returncode == 0, r.stderr
     d = res["dut"]
@@ -135,14 +146,18 @@ def test_unknown_and_malformed_answers_are_counted_and_never_scored(ballrig, ses
         assert d["unknown_seq"] == 1, d
     else:
         assert d["malformed"] == {"cdr_truncated": 1}, d
-    assert d["never_answered"] == 0, "the run went on and every detection was answered"
+    got = json.loads(log.strip().splitlines()[-1])
+    # Every detection it got was answered and the run went on (best effort:
+    # a loaded machine may make it miss a few, counted never answered).
+    assert d["never_answered"] == d["detections_sent"] - got["detections"], (got, d)
+    assert d["never_answered"] <= d["detections_sent"] // 100, d
 
 
 def test_play_publishes_the_chosen_topics_from_the_offset_to_a_cyclone_node(ballrig, session):
     # From 1 s into the session, twice as fast, one camera and the
-    # calibration: the node (subscribed to two cameras) gets exactly the
-    # detections rosbags counts on that topic from that time, none of the
-    # other's, and the calibration it joined too late for.
+    # calibration: the node (subscribed to two cameras) gets the detections
+    # rosbags counts on that topic from that time, none of the other's, and
+    # the calibration it joined too late for.
     node_cmd = node(46, session).split()
     node_cmd[node_cmd.index("--cameras") + 1] = "0,1"
     n = subprocess.Popen(node_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -164,7 +179,11 @@ def test_play_publishes_the_chosen_topics_from_the_offset_to_a_cyclone_node(ball
         expected = sum(1 for _, t, _ in reader.messages(connections=conns) if t - epoch >= 1e9)
     assert expected > 100
     assert played["written"] == {"/camera_0/ball": expected, "/tf_static": 1}, played
-    assert got["by_camera"] == {"camera_0": expected}, got
+    # Best effort, as the session records them: a loaded machine may make
+    # the node miss a sample (at most 1 % allowed); never one of the other
+    # camera's, never more than were written.
+    assert set(got["by_camera"]) == {"camera_0"}, got
+    assert expected - expected // 100 <= got["by_camera"]["camera_0"] <= expected, got
     assert got["tf_static"] == 1, got
     p = played["pacing_error_us"]
     assert 0 <= p["p50"] <= p["p99"] <= p["max"], p
